@@ -1,0 +1,19 @@
+PY ?= python3
+OUT ?= out
+
+.PHONY: install demo test lint bench
+
+install:
+	$(PY) -m pip install -q -e ".[test,bench]"
+
+demo: install
+	$(PY) -m sdf_fracture.cli demo --out $(OUT)
+
+test: install
+	$(PY) -m pytest -q -rs tests
+
+lint:
+	$(PY) -m ruff check sdf_fracture tests benchmarks gallery patterns
+
+bench: install
+	$(PY) benchmarks/bench_core.py

@@ -1,0 +1,49 @@
+"""The float64 numpy reference: interprets a lowered program.
+
+Every other backend is tested against this one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..sdf.node import Node
+from ..sdf.program import INSTRUCTIONS, Program
+
+
+def param_groups(program: Program, op, params: np.ndarray) -> list:
+    """Split an instruction's parameters into its groups (float or vec3)."""
+    ins = INSTRUCTIONS[op.name]
+    out = []
+    i = op.p0
+    for size in ins.params:
+        out.append(float(params[i]) if size == 1 else params[i : i + size])
+        i += size
+    return out
+
+
+def run_program(program: Program, points: np.ndarray) -> np.ndarray:
+    """Run ``program`` on (N, 3) float64 ``points``; intermediates are freed
+    after their last use, so memory stays at a few arrays of N."""
+    params = np.asarray(program.params, dtype=np.float64)
+    last_use: dict[int, int] = {}
+    for i, op in enumerate(program.ops):
+        for a in op.args:
+            last_use[a] = i
+    values: dict[int, np.ndarray] = {0: points}
+    for i, op in enumerate(program.ops):
+        ins = INSTRUCTIONS[op.name]
+        args = [values[a] for a in op.args]
+        values[op.out] = np.asarray(ins.numpy(*args, *param_groups(program, op, params), *op.static), dtype=np.float64)
+        for a in op.args:
+            if last_use.get(a) == i and a != program.output:
+                values.pop(a, None)
+    return values[program.output]
+
+
+def evaluate_numpy(node: Node, points: np.ndarray, chunk: int = 1 << 20) -> np.ndarray:
+    """Evaluate ``node`` at validated (N, 3) float64 points -> (N,) float64."""
+    program = node.program()
+    if len(points) <= chunk:
+        return run_program(program, points)
+    return np.concatenate([run_program(program, points[i : i + chunk]) for i in range(0, len(points), chunk)])

@@ -1,0 +1,119 @@
+"""Command line: ``sdf-fracture demo [--out DIR]``.
+
+Until the fracture pipeline lands, the demo builds the embedded CSG scene and
+writes what the library already produces: the GLSL shader, a coloured slice of
+the field and a JSON report (metadata, throughput of each backend, and their
+agreement).  Outputs are written atomically: a failed run leaves nothing
+half-written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def slice_image(values: np.ndarray, scale: float) -> np.ndarray:
+    """Colour a 2-D SDF slice: blue inside, orange outside, bands every
+    ``scale / 10`` metres, white on the surface.  Returns uint8 RGB."""
+    d = values / scale
+    inside = d < 0
+    base = np.where(inside[..., None], np.array([0.25, 0.45, 0.85]), np.array([0.95, 0.6, 0.3]))
+    bands = 0.8 + 0.2 * np.cos(2 * np.pi * 10 * d)
+    shade = 1.0 - np.exp(-6 * np.abs(d))
+    rgb = base * (bands * (0.4 + 0.6 * shade))[..., None]
+    rgb = np.where((np.abs(d) < 0.004)[..., None], 1.0, rgb)
+    return (np.clip(rgb, 0, 1) * 255).astype(np.uint8)
+
+
+def demo(out: Path, resolution: int = 512) -> dict:
+    """Build the CSG scene, evaluate it with every backend, write outputs."""
+    import imageio.v3 as iio
+
+    from . import csg_scene, init, kernel_stats, to_glsl
+    from .scenes import CSG_SCENE_DOMAIN
+
+    arch = init("cpu")
+    shape = csg_scene()
+    lo, hi = (np.array(v) for v in CSG_SCENE_DOMAIN)
+    n = 128
+    t0 = time.perf_counter()
+    grid = shape.evaluate_grid(lo, hi, n)
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    grid = shape.evaluate_grid(lo, hi, n)
+    taichi_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    ref = shape.evaluate_grid(lo, hi, n, backend="numpy")
+    numpy_s = time.perf_counter() - t0
+
+    xs = np.linspace(-1.1, 1.1, resolution)
+    pts = np.stack([*np.meshgrid(xs, xs, indexing="xy"), np.full((resolution, resolution), 0.3)], axis=-1)
+    values = shape(pts.reshape(-1, 3)).reshape(resolution, resolution)[::-1]
+    lo_b, hi_b = shape.bounds
+    report = {
+        "scene": "sphere(1) & box(1.5) - (cylinder_x(0.5) | cylinder_y(0.5) | cylinder_z(0.5))",
+        "arch": arch,
+        "nodes": shape.node_count(),
+        "instructions": len(shape.program().ops),
+        "exact": shape.exact,
+        "lipschitz": shape.lipschitz,
+        "bounds": [lo_b.tolist(), hi_b.tolist()],
+        "grid": n,
+        "taichi_first_call_s": compile_s,
+        "taichi_s": taichi_s,
+        "numpy_s": numpy_s,
+        "taichi_evals_per_s": n**3 / taichi_s,
+        "numpy_evals_per_s": n**3 / numpy_s,
+        "max_abs_taichi_f32_vs_numpy_f64": float(np.abs(grid - ref).max()),
+        "kernel_stats": kernel_stats(),
+    }
+    _atomic_write(out / "csg_scene.glsl", to_glsl(shape).encode())
+    _atomic_write(out / "slice_z0.3.png", iio.imwrite("<bytes>", slice_image(values, 1.0), extension=".png"))
+    _atomic_write(out / "report.json", (json.dumps(report, indent=2) + "\n").encode())
+    return report
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="sdf-fracture", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    p_demo = sub.add_parser("demo", help="run the embedded demo and write its outputs")
+    p_demo.add_argument("--out", type=Path, default=Path("out"), help="output folder (default: out)")
+    args = parser.parse_args(argv)
+    if args.command == "demo":
+        report = demo(args.out)
+        print(
+            json.dumps(
+                {
+                    k: report[k]
+                    for k in ("arch", "taichi_evals_per_s", "numpy_evals_per_s", "max_abs_taichi_f32_vs_numpy_f64")
+                },
+                indent=2,
+            )
+        )
+        print(f"wrote {args.out}/csg_scene.glsl, slice_z0.3.png, report.json")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,52 @@
+"""The SDF graph: nodes, the instruction table and the lowered program."""
+
+from .csg import difference, intersection, union
+from .modifiers import displace, round_, shell, warp
+from .node import SDF, Field, Node
+from .noise import Noise, noise
+from .primitives import (
+    box,
+    capped_cylinder,
+    capsule,
+    cone,
+    cylinder,
+    ellipsoid,
+    plane,
+    rounded_box,
+    sphere,
+    torus,
+)
+from .transforms import bend, orient, repeat, rotate, rotation_matrix, scale, translate, twist
+
+__all__ = [
+    "SDF",
+    "Field",
+    "Node",
+    "Noise",
+    "bend",
+    "box",
+    "capped_cylinder",
+    "capsule",
+    "cone",
+    "cylinder",
+    "difference",
+    "displace",
+    "ellipsoid",
+    "intersection",
+    "noise",
+    "orient",
+    "plane",
+    "repeat",
+    "rotate",
+    "rotation_matrix",
+    "round_",
+    "rounded_box",
+    "scale",
+    "shell",
+    "sphere",
+    "torus",
+    "translate",
+    "twist",
+    "union",
+    "warp",
+]

@@ -1,0 +1,461 @@
+"""Immutable SDF graph nodes.
+
+Conventions: SDF < 0 inside, > 0 outside; metres; right-handed, z up.
+
+Every node knows
+
+* ``exact``: whether its value is the true signed Euclidean distance,
+* ``lipschitz``: a constant L with ``|f(a) - f(b)| <= L |a - b|``; since the
+  node is zero on its surface, ``|f(p)| / L`` never exceeds the distance to it
+  and sphere tracing may step by ``f / L``,
+* ``bounds``: a conservative axis-aligned box ``(lo, hi)`` containing every
+  point with ``f < 0`` (``±inf`` where unbounded),
+* ``growth``: a constant m > 0 with ``f(p) >= m * dist(p, bounds)`` outside
+  the box; it turns sub-level sets ``f < t`` into boxes (round, displace,
+  smooth blends need them).
+
+Nodes are hash-consed: building the same structure twice returns the same
+object, so identical subgraphs are shared and lowered once.
+"""
+
+from __future__ import annotations
+
+import math
+import weakref
+from collections.abc import Iterable, Sequence
+from typing import TYPE_CHECKING, Any, ClassVar
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from .program import Builder, Program
+
+Vec3 = Sequence[float] | np.ndarray
+
+_INTERN: weakref.WeakValueDictionary[tuple, Node] = weakref.WeakValueDictionary()
+
+AXES = {"x": 0, "y": 1, "z": 2}
+
+
+# ---------------------------------------------------------------------------
+# Validation helpers: every public constructor checks its numbers here so bad
+# input raises a ValueError that names the parameter.
+# ---------------------------------------------------------------------------
+def check_scalar(name: str, value: Any, *, positive: bool = False, nonneg: bool = False) -> float:
+    """Return ``value`` as a finite float or raise ValueError naming ``name``."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be finite, got {v}")
+    if positive and v <= 0:
+        raise ValueError(f"{name} must be > 0, got {v}")
+    if nonneg and v < 0:
+        raise ValueError(f"{name} must be >= 0, got {v}")
+    return v
+
+
+def check_vec3(name: str, value: Any, *, positive: bool = False) -> np.ndarray:
+    """Return ``value`` as a finite float64 3-vector (a scalar is broadcast)."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a 3-vector of numbers, got {value!r}") from None
+    if arr.ndim == 0:
+        arr = np.full(3, float(arr))
+    if arr.shape != (3,):
+        raise ValueError(f"{name} must be a scalar or a 3-vector, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
+    if positive and np.any(arr <= 0):
+        raise ValueError(f"{name} must be > 0 in every component, got {arr.tolist()}")
+    return arr
+
+
+def check_axis(axis: Any) -> int:
+    """Axis name ``"x"|"y"|"z"`` (or 0, 1, 2) -> index."""
+    if isinstance(axis, str) and axis.lower() in AXES:
+        return AXES[axis.lower()]
+    if isinstance(axis, (int, np.integer)) and not isinstance(axis, bool) and 0 <= int(axis) <= 2:
+        return int(axis)
+    raise ValueError(f"unknown axis {axis!r}: expected 'x', 'y' or 'z'")
+
+
+def check_points(points: Any) -> np.ndarray:
+    """Points as an (N, 3) float64 array; a single (3,) point becomes (1, 3)."""
+    try:
+        arr = np.asarray(points, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError("points must be an (N, 3) array of numbers") from None
+    if arr.ndim == 1 and arr.shape == (3,):
+        arr = arr[None, :]
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise ValueError(f"points must have shape (N, 3), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError("points contain NaN or inf")
+    return arr
+
+
+# ---------------------------------------------------------------------------
+# Boxes
+# ---------------------------------------------------------------------------
+INF3 = np.full(3, np.inf)
+
+
+def box_union(boxes: Iterable[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    boxes = list(boxes)
+    lo = np.min([b[0] for b in boxes], axis=0)
+    hi = np.max([b[1] for b in boxes], axis=0)
+    return lo, hi
+
+
+def box_intersection(boxes: Iterable[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    boxes = list(boxes)
+    lo = np.max([b[0] for b in boxes], axis=0)
+    hi = np.min([b[1] for b in boxes], axis=0)
+    if np.any(lo > hi):
+        return INF3.copy(), -INF3
+    return lo, hi
+
+
+def box_expand(box: tuple[np.ndarray, np.ndarray], d: float) -> tuple[np.ndarray, np.ndarray]:
+    lo, hi = box
+    if np.any(lo > hi):  # empty stays empty
+        return lo, hi
+    return lo - d, hi + d
+
+
+def box_is_empty(box: tuple[np.ndarray, np.ndarray]) -> bool:
+    return bool(np.any(box[0] > box[1]))
+
+
+# ---------------------------------------------------------------------------
+# Nodes
+# ---------------------------------------------------------------------------
+class Node:
+    """Base of SDF nodes and scalar fields (noise).  Immutable and interned.
+
+    Subclasses set ``op`` and implement ``enter``/``exit`` (lowering, see
+    :func:`sdf_fracture.sdf.program.lower`) and ``_metadata``.
+    """
+
+    op: ClassVar[str] = "node"
+    __slots__ = ("children", "params", "static", "_key", "__weakref__", "_meta", "_program")
+
+    children: tuple[Node, ...]
+    params: tuple[float, ...]
+    static: tuple[Any, ...]
+
+    def __new__(cls, children: Sequence[Node] = (), params: Sequence[float] = (), static: Sequence[Any] = ()):
+        children = tuple(children)
+        params = tuple(float(v) for v in params)
+        static = tuple(static)
+        key = (cls, static, params, tuple(id(c) for c in children))
+        hit = _INTERN.get(key)
+        if hit is not None:
+            return hit
+        self = object.__new__(cls)
+        self.children = children
+        self.params = params
+        self.static = static
+        self._key = key
+        self._meta = None
+        self._program = None
+        _INTERN[key] = self
+        return self
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:  # construction happens in __new__
+        pass
+
+    def __reduce__(self):
+        return (_rebuild, (type(self), self.children, self.params, self.static))
+
+    # Lowering ---------------------------------------------------------------
+    def enter(self, b: Builder, p: int) -> list[tuple[Node, int]]:
+        return [(c, p) for c in self.children]
+
+    def exit(self, b: Builder, p: int, values: list[int]) -> int:
+        raise TypeError(f"{type(self).__name__} must implement exit()")
+
+    def program(self) -> Program:
+        """The lowered program (cached on the node)."""
+        if self._program is None:
+            from .program import lower
+
+            self._program = lower(self)
+        return self._program
+
+    def node_count(self) -> int:
+        """Number of distinct nodes in the graph (shared subgraphs counted once)."""
+        seen: set[int] = set()
+        stack: list[Node] = [self]
+        while stack:
+            n = stack.pop()
+            if id(n) in seen:
+                continue
+            seen.add(id(n))
+            stack.extend(n.children)
+        return len(seen)
+
+
+def _rebuild(cls, children, params, static):
+    return cls(children, params, static)
+
+
+class Field(Node):
+    """A scalar field that is not a distance (e.g. noise).
+
+    ``lipschitz`` bounds its gradient; ``amplitude`` bounds ``|value|``.
+    """
+
+    __slots__ = ()
+
+    @property
+    def lipschitz(self) -> float:
+        raise TypeError(f"{type(self).__name__} must implement lipschitz")
+
+    @property
+    def amplitude(self) -> float:
+        raise TypeError(f"{type(self).__name__} must implement amplitude")
+
+    def __call__(self, points: Any) -> np.ndarray:
+        from ..backends.numpy_backend import evaluate_numpy
+
+        return evaluate_numpy(self, check_points(points))
+
+
+class SDF(Node):
+    """A signed distance function (or a Lipschitz bound of one).
+
+    Build shapes with the constructors in :mod:`sdf_fracture` and combine them:
+    ``a | b`` (union), ``a & b`` (intersection), ``a - b`` (difference), and the
+    chained transforms and modifiers below.  Call ``shape(points)`` for float64
+    numpy values, ``shape.evaluate(points, backend="taichi")`` for a kernel.
+    """
+
+    __slots__ = ()
+
+    # Metadata ------------------------------------------------------------------
+    def _metadata(self) -> tuple[bool, float, tuple[np.ndarray, np.ndarray], float]:
+        """(exact, lipschitz, bounds, growth) from the children's metadata."""
+        raise TypeError(f"{type(self).__name__} must implement _metadata()")
+
+    def _meta_cached(self):
+        if self._meta is None:
+            # children first, iteratively, so deep graphs never recurse deeply
+            order: list[SDF] = []
+            stack: list[Node] = [self]
+            seen: set[int] = set()
+            while stack:
+                n = stack.pop()
+                if id(n) in seen or not isinstance(n, SDF) or n._meta is not None:
+                    continue
+                seen.add(id(n))
+                order.append(n)
+                stack.extend(n.children)
+            for n in reversed(order):
+                if n._meta is None:
+                    exact, lip, box, growth = n._metadata()
+                    n._meta = (
+                        bool(exact),
+                        float(lip),
+                        (np.asarray(box[0], float), np.asarray(box[1], float)),
+                        float(growth),
+                    )
+        return self._meta
+
+    @property
+    def exact(self) -> bool:
+        """True when the value is the exact signed Euclidean distance everywhere."""
+        return self._meta_cached()[0]
+
+    @property
+    def lipschitz(self) -> float:
+        """Lipschitz constant L: ``|f(a) - f(b)| <= L |a - b|``."""
+        return self._meta_cached()[1]
+
+    @property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Conservative AABB ``(lo, hi)`` of the region ``f < 0`` (metres)."""
+        lo, hi = self._meta_cached()[2]
+        return lo.copy(), hi.copy()
+
+    @property
+    def growth(self) -> float:
+        """m with ``f(p) >= m * dist(p, bounds)`` for p outside ``bounds``."""
+        return self._meta_cached()[3]
+
+    def sublevel_bounds(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """AABB containing every point with ``f < t`` for ``t >= 0``."""
+        return box_expand(self._meta_cached()[2], max(float(t), 0.0) / self.growth)
+
+    @property
+    def bounded(self) -> bool:
+        lo, hi = self.bounds
+        return bool(np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)))
+
+    # Evaluation ----------------------------------------------------------------
+    def __call__(self, points: Any) -> np.ndarray:
+        """Signed distance at ``points`` (N, 3) with numpy float64 -> (N,)."""
+        from ..backends.numpy_backend import evaluate_numpy
+
+        return evaluate_numpy(self, check_points(points))
+
+    def evaluate(self, points: Any, backend: str = "numpy", dtype: str = "f32") -> np.ndarray:
+        """Evaluate at ``points`` (N, 3).
+
+        Parameters
+        ----------
+        backend:
+            ``"numpy"`` (float64 reference) or ``"taichi"`` (a kernel on the
+            arch chosen by :func:`sdf_fracture.init`).
+        dtype:
+            ``"f32"`` or ``"f64"`` for the Taichi backend.
+        """
+        pts = check_points(points)
+        if backend == "numpy":
+            from ..backends.numpy_backend import evaluate_numpy
+
+            return evaluate_numpy(self, pts)
+        if backend == "taichi":
+            from ..backends.taichi_backend import evaluate_taichi
+
+            return evaluate_taichi(self, pts, dtype=dtype)
+        raise ValueError(f"unknown backend {backend!r}: expected 'numpy' or 'taichi'")
+
+    def evaluate_grid(
+        self,
+        lo: Vec3,
+        hi: Vec3,
+        shape: int | Sequence[int],
+        backend: str = "taichi",
+        dtype: str = "f32",
+        out: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Evaluate on the regular grid of ``shape`` samples spanning [lo, hi]
+        (both ends included) -> array of ``shape``; index [i, j, k] is the point
+        ``lo + (i, j, k) * (hi - lo) / (shape - 1)``.  ``out`` (Taichi only)
+        is an array to write into instead of allocating one."""
+        lo = check_vec3("lo", lo)
+        hi = check_vec3("hi", hi)
+        shp = np.broadcast_to(np.asarray(shape, dtype=np.int64), (3,))
+        if np.any(shp < 1):
+            raise ValueError(f"grid shape must be >= 1 in every axis, got {shp.tolist()}")
+        if np.any(hi < lo):
+            raise ValueError(f"grid hi must be >= lo, got lo={lo.tolist()} hi={hi.tolist()}")
+        if backend == "taichi":
+            from ..backends.taichi_backend import evaluate_grid_taichi
+
+            return evaluate_grid_taichi(self, lo, hi, tuple(int(s) for s in shp), dtype=dtype, out=out)
+        if backend == "numpy":
+            axes = [np.linspace(lo[a], hi[a], int(shp[a])) for a in range(3)]
+            pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+            return self(pts).reshape(tuple(int(s) for s in shp))
+        raise ValueError(f"unknown backend {backend!r}: expected 'numpy' or 'taichi'")
+
+    # CSG operators ---------------------------------------------------------------
+    def __or__(self, other: SDF) -> SDF:
+        from .csg import union
+
+        return union(self, other)
+
+    def __and__(self, other: SDF) -> SDF:
+        from .csg import intersection
+
+        return intersection(self, other)
+
+    def __sub__(self, other: SDF) -> SDF:
+        from .csg import difference
+
+        return difference(self, other)
+
+    def union(self, *others: SDF, k: float = 0.0) -> SDF:
+        from .csg import union
+
+        return union(self, *others, k=k)
+
+    def intersection(self, *others: SDF, k: float = 0.0) -> SDF:
+        from .csg import intersection
+
+        return intersection(self, *others, k=k)
+
+    def difference(self, *others: SDF, k: float = 0.0) -> SDF:
+        from .csg import difference
+
+        return difference(self, *others, k=k)
+
+    # Transforms (see transforms.py) -------------------------------------------------
+    def translate(self, offset: Vec3) -> SDF:
+        """Move the shape by ``offset`` (metres)."""
+        from .transforms import translate
+
+        return translate(self, offset)
+
+    def rotate(
+        self, angle: float | None = None, axis: Vec3 | str = "z", *, quaternion: Vec3 | None = None, matrix: Any = None
+    ) -> SDF:
+        """Rotate by ``angle`` radians (right-handed) about ``axis``, or by a
+        unit ``quaternion`` (w, x, y, z), or by a 3x3 rotation ``matrix``."""
+        from .transforms import rotate
+
+        return rotate(self, angle, axis, quaternion=quaternion, matrix=matrix)
+
+    def scale(self, factor: float | Vec3) -> SDF:
+        """Scale about the origin: uniform (exact) or per-axis (a bound)."""
+        from .transforms import scale
+
+        return scale(self, factor)
+
+    def orient(self, axis: str) -> SDF:
+        """Map the shape's z axis onto ``axis`` (``"x"``, ``"y"`` or ``"z"``)."""
+        from .transforms import orient
+
+        return orient(self, axis)
+
+    def twist(self, rate: float) -> SDF:
+        """Twist about z by ``rate`` radians per metre (a bound)."""
+        from .transforms import twist
+
+        return twist(self, rate)
+
+    def bend(self, rate: float) -> SDF:
+        """Bend in the xy plane, rotating by ``rate * x`` radians (a bound)."""
+        from .transforms import bend
+
+        return bend(self, rate)
+
+    def repeat(self, period: float | Vec3, count: int | Vec3 | None = None) -> SDF:
+        """Domain repetition with cell size ``period``; ``count`` copies per side
+        (``None``: infinite).  The shape must fit in one cell."""
+        from .transforms import repeat
+
+        return repeat(self, period, count)
+
+    # Modifiers (see modifiers.py) -----------------------------------------------------
+    def round(self, radius: float) -> SDF:
+        """Offset the surface outward by ``radius`` (rounds convex edges)."""
+        from .modifiers import round_
+
+        return round_(self, radius)
+
+    def shell(self, thickness: float) -> SDF:
+        """Hollow shell of total ``thickness`` centred on the surface."""
+        from .modifiers import shell
+
+        return shell(self, thickness)
+
+    def displace(self, noise: Field, amplitude: float) -> SDF:
+        """Add ``amplitude * noise(p)`` to the distance (a bound)."""
+        from .modifiers import displace
+
+        return displace(self, noise, amplitude)
+
+    def warp(self, noise: Field, amplitude: float) -> SDF:
+        """Evaluate at ``p + amplitude * vector_noise(p)`` (domain warp; a bound)."""
+        from .modifiers import warp
+
+        return warp(self, noise, amplitude)
+
+    def __repr__(self) -> str:
+        return f"<{type(self).__name__} nodes={self.node_count()} L={self.lipschitz:.3g} exact={self.exact}>"

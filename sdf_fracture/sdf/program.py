@@ -1,0 +1,199 @@
+"""The instruction table and the linear program every backend runs.
+
+An SDF graph is lowered once into a *program*: a list of SSA instructions over
+two kinds of variables, points (vec3) and scalars (distances, noise values).
+Points flow down the graph through transforms, distances flow back up.  Each
+backend is an emitter over this one list:
+
+* numpy float64 interprets it (the reference),
+* Taichi generates a kernel from it, with every number read from a parameter
+  array so that a parameter-only change reuses the compiled kernel,
+* GLSL generates a function ``float sdf(vec3 p)`` calling ``shaders/*.glsl``.
+
+Every instruction is registered once in :data:`INSTRUCTIONS`, with its numpy
+function, its Taichi ``ti.func`` and the name of its GLSL function side by side
+(they are defined next to each other in the module of the node that uses them).
+
+The graph is walked with an explicit stack, never Python recursion, so deep
+trees lower as well as shallow ones.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from .node import Node
+
+VEC = "vec"
+SCALAR = "scalar"
+
+
+@dataclass(frozen=True)
+class Instruction:
+    """One operation of the program, in every backend.
+
+    Attributes
+    ----------
+    name:
+        Unique name; also the structural identity of the operation.
+    args:
+        Kinds of the variable arguments, in order (``"vec"`` or ``"scalar"``).
+    params:
+        Sizes of the numeric parameter groups, in order: 1 (a float), 3 (a
+        vec3).  Parameters are numbers that may change without recompiling.
+    static:
+        Number of static integer arguments (structure: changing them
+        recompiles).
+    result:
+        Kind of the produced variable.
+    numpy:
+        ``numpy(*args, *param_groups, *static) -> ndarray``; float64 reference.
+    taichi:
+        A ``@ti.func`` with the same argument order.
+    glsl:
+        Name of the GLSL function in ``shaders/*.glsl`` with the same order.
+    """
+
+    name: str
+    args: tuple[str, ...]
+    params: tuple[int, ...]
+    result: str
+    numpy: Callable[..., Any]
+    taichi: Any
+    glsl: str
+    static: int = 0
+
+    @property
+    def nparams(self) -> int:
+        return int(sum(self.params))
+
+
+INSTRUCTIONS: dict[str, Instruction] = {}
+
+
+def instruction(
+    name: str,
+    *,
+    args: Sequence[str],
+    params: Sequence[int] = (),
+    result: str = SCALAR,
+    numpy: Callable[..., Any],
+    taichi: Any,
+    glsl: str,
+    static: int = 0,
+) -> Instruction:
+    """Register an instruction (once per name) and return it."""
+    if name in INSTRUCTIONS:
+        raise ValueError(f"instruction {name!r} registered twice")
+    ins = Instruction(name, tuple(args), tuple(params), result, numpy, taichi, glsl, static)
+    INSTRUCTIONS[name] = ins
+    return ins
+
+
+@dataclass(frozen=True)
+class Op:
+    """One emitted instruction: ``out = name(args..., params[p0:p0+n], static...)``."""
+
+    name: str
+    out: int
+    args: tuple[int, ...]
+    p0: int
+    static: tuple[int, ...]
+
+
+@dataclass
+class Program:
+    """A lowered SDF graph.
+
+    ``key`` identifies the structure (instruction sequence without numbers):
+    two programs with equal keys run the same compiled kernel, fed with
+    different ``params``.
+    """
+
+    ops: list[Op] = field(default_factory=list)
+    params: list[float] = field(default_factory=list)
+    kinds: list[str] = field(default_factory=lambda: [VEC])  # variable 0 is the input point
+    output: int = -1
+
+    @property
+    def key(self) -> tuple:
+        return (tuple((o.name, o.out, o.args, o.static) for o in self.ops), self.output)
+
+    def param_array(self, dtype: Any = np.float64) -> np.ndarray:
+        return np.asarray(self.params, dtype=dtype) if self.params else np.zeros(1, dtype=dtype)
+
+
+class Builder:
+    """Emits instructions with common-subexpression elimination."""
+
+    def __init__(self) -> None:
+        self.program = Program()
+        self._cse: dict[tuple, int] = {}
+
+    def emit(
+        self,
+        name: str,
+        args: Sequence[int] = (),
+        params: Sequence[float] = (),
+        static: Sequence[int] = (),
+    ) -> int:
+        ins = INSTRUCTIONS[name]
+        args = tuple(int(a) for a in args)
+        params = tuple(float(v) for v in params)
+        static = tuple(int(s) for s in static)
+        if len(args) != len(ins.args):
+            raise ValueError(f"{name}: expected {len(ins.args)} arguments, got {len(args)}")
+        for a, kind in zip(args, ins.args, strict=True):
+            if self.program.kinds[a] != kind:
+                raise ValueError(f"{name}: argument {a} is {self.program.kinds[a]}, expected {kind}")
+        if len(params) != ins.nparams:
+            raise ValueError(f"{name}: expected {ins.nparams} parameters, got {len(params)}")
+        if len(static) != ins.static:
+            raise ValueError(f"{name}: expected {ins.static} static arguments, got {len(static)}")
+        key = (name, args, params, static)
+        hit = self._cse.get(key)
+        if hit is not None:
+            return hit
+        prog = self.program
+        out = len(prog.kinds)
+        prog.kinds.append(ins.result)
+        prog.ops.append(Op(name, out, args, len(prog.params), static))
+        prog.params.extend(params)
+        self._cse[key] = out
+        return out
+
+
+def lower(root: Node) -> Program:
+    """Lower a graph into a :class:`Program` with an explicit stack.
+
+    Each node implements ``enter(builder, p) -> [(child, point_var), ...]``
+    (emitting any point transform) and ``exit(builder, p, child_vars) -> var``.
+    Results are memoised per (node, point variable), so a shared subgraph seen
+    through the same transform is emitted once.
+    """
+    b = Builder()
+    memo: dict[tuple[int, int], int] = {}
+    keep: list[Node] = []  # keeps ids stable while lowering
+    stack: list[tuple[Node, int, list | None]] = [(root, 0, None)]
+    while stack:
+        node, p, children = stack.pop()
+        key = (id(node), p)
+        if key in memo:
+            continue
+        if children is None:
+            kids = node.enter(b, p)
+            stack.append((node, p, kids))
+            for child, cp in reversed(kids):
+                if (id(child), cp) not in memo:
+                    stack.append((child, cp, None))
+            keep.append(node)
+        else:
+            values = [memo[(id(c), cp)] for c, cp in children]
+            memo[key] = node.exit(b, p, values)
+    b.program.output = memo[(id(root), 0)]
+    return b.program
