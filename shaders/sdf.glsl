@@ -29,8 +29,7 @@ float fCylinder(vec3 p, float r, float hh) {
 float fCapsule(vec3 p, vec3 a, vec3 b, float r) {
     vec3 pa = p - a;
     vec3 ba = b - a;
-    float denom = dot(ba, ba);
-    float h = denom > 0.0 ? clamp(dot(pa, ba) / denom, 0.0, 1.0) : 0.0;
+    float h = clamp(dot(pa, ba) / max(dot(ba, ba), 1e-30), 0.0, 1.0);
     return length(pa - h * ba) - r;
 }
 
@@ -75,7 +74,7 @@ float fScale(float d, float s) { return d * s; }
 
 vec3 _pRadialClamp(vec3 p, float radius) {
     float r = length(p.xy);
-    float f = r > radius ? radius / r : 1.0;
+    float f = radius / max(max(r, radius), 1e-30);
     return vec3(p.xy * f, p.z);
 }
 

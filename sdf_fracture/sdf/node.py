@@ -111,23 +111,19 @@ def box_union(boxes: Iterable[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarra
 
 
 def box_intersection(boxes: Iterable[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """Per axis, the overlap of the intervals, or the gap between them when
+    they are disjoint.  The gap box keeps the growth property of max() (each
+    point's separation from it is at most the largest separation from a
+    child), so sub-level boxes of an empty intersection stay valid."""
     boxes = list(boxes)
-    lo = np.max([b[0] for b in boxes], axis=0)
-    hi = np.min([b[1] for b in boxes], axis=0)
-    if np.any(lo > hi):
-        return INF3.copy(), -INF3
-    return lo, hi
+    top_lo = np.max([b[0] for b in boxes], axis=0)
+    low_hi = np.min([b[1] for b in boxes], axis=0)
+    return np.minimum(top_lo, low_hi), np.maximum(top_lo, low_hi)
 
 
 def box_expand(box: tuple[np.ndarray, np.ndarray], d: float) -> tuple[np.ndarray, np.ndarray]:
     lo, hi = box
-    if np.any(lo > hi):  # empty stays empty
-        return lo, hi
     return lo - d, hi + d
-
-
-def box_is_empty(box: tuple[np.ndarray, np.ndarray]) -> bool:
-    return bool(np.any(box[0] > box[1]))
 
 
 # ---------------------------------------------------------------------------

@@ -128,19 +128,21 @@ def _ti_grad_dot(h, x, y, z):
 
 @ti.func
 def _ti_perlin(p, seed):
+    # runtime loops (not ti.static): unrolling 8 corners x octaves x channels
+    # made one warp node take 5.5 s to compile; the loops cost little to run
     fl = ti.floor(p)
     i = ti.cast(fl, ti.i32)
     f = p - fl
     u = f * f * f * (f * (f * 6.0 - 15.0) + 10.0)
     out = 0.0 * p[0]
-    for corner in ti.static(range(8)):
+    for corner in range(8):
         ox = corner & 1
         oy = (corner >> 1) & 1
         oz = (corner >> 2) & 1
         h = _ti_hash(i[0] + ox, i[1] + oy, i[2] + oz, seed)
-        wx = u[0] if ox else 1.0 - u[0]
-        wy = u[1] if oy else 1.0 - u[1]
-        wz = u[2] if oz else 1.0 - u[2]
+        wx = u[0] * ox + (1.0 - u[0]) * (1 - ox)
+        wy = u[1] * oy + (1.0 - u[1]) * (1 - oy)
+        wz = u[2] * oz + (1.0 - u[2]) * (1 - oz)
         out += wx * wy * wz * _ti_grad_dot(h, f[0] - ox, f[1] - oy, f[2] - oz)
     return out
 
@@ -149,10 +151,10 @@ def _ti_perlin(p, seed):
 def ti_fbm(p, freq, gain, lacunarity, seed, octaves: ti.template()):
     total = 0.0 * p[0]
     amp = 1.0 + 0.0 * p[0]
-    f = freq
+    f = freq + 0.0 * p[0]
     s = ti.cast(seed, ti.u32)
-    for o in ti.static(range(octaves)):
-        total += amp * _ti_perlin(p * f, s + ti.u32(101 * o))
+    for o in range(octaves):
+        total += amp * _ti_perlin(p * f, s + ti.cast(101 * o, ti.u32))
         amp *= gain
         f *= lacunarity
     return total
@@ -218,7 +220,7 @@ class Noise(Field):
         return _np_fbm3(check_points(points), freq, gain, lac, seed, self.octaves)
 
 
-MAX_SEED = 1 << 24  # seeds travel as float32 parameters: integers below 2^24 are exact
+MAX_SEED = 1 << 23  # seeds (plus channel offsets) travel as float32: integers below 2^24 are exact
 
 
 def noise(scale: float = 1.0, octaves: int = 4, seed: int = 0, gain: float = 0.5, lacunarity: float = 2.0) -> Noise:
@@ -231,7 +233,7 @@ def noise(scale: float = 1.0, octaves: int = 4, seed: int = 0, gain: float = 0.5
     octaves:
         Number of fBm octaves, 1 to 12.
     seed:
-        Integer in [0, 2^24); the same seed gives the same field in every backend.
+        Integer in [0, 2^23); the same seed gives the same field in every backend.
     gain, lacunarity:
         Amplitude and frequency ratios between octaves (0 < gain <= 1, lacunarity >= 1).
     """
@@ -239,7 +241,7 @@ def noise(scale: float = 1.0, octaves: int = 4, seed: int = 0, gain: float = 0.5
     if not isinstance(octaves, (int, np.integer)) or isinstance(octaves, bool) or not 1 <= octaves <= 12:
         raise ValueError(f"octaves must be an integer in 1..12, got {octaves!r}")
     if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or not 0 <= seed < MAX_SEED:
-        raise ValueError(f"seed must be an integer in [0, 2^24), got {seed!r}")
+        raise ValueError(f"seed must be an integer in [0, 2^23), got {seed!r}")
     g = check_scalar("gain", gain, positive=True)
     if g > 1:
         raise ValueError(f"gain must be <= 1, got {g}")

@@ -258,8 +258,7 @@ def capped_cylinder(radius: float, height: float, axis: str = "z") -> SDF:
 def _np_capsule(p, a, bb, r):
     pa = p - a
     ba = bb - a
-    denom = float(np.dot(ba, ba))
-    h = np.clip(pa @ ba / denom, 0.0, 1.0) if denom > 0 else np.zeros(len(p))
+    h = np.clip(pa @ ba / max(float(np.dot(ba, ba)), 1e-30), 0.0, 1.0)
     return np.linalg.norm(pa - h[:, None] * ba, axis=1) - r
 
 
@@ -267,10 +266,8 @@ def _np_capsule(p, a, bb, r):
 def ti_capsule(p, a, bb, r):
     pa = p - a
     ba = bb - a
-    denom = ba.dot(ba)
-    h = 0.0
-    if denom > 0:
-        h = ti.math.clamp(pa.dot(ba) / denom, 0.0, 1.0)
+    # a == b gives pa . ba = 0, hence h = 0 (no literal-typed variable: f64 stays f64)
+    h = ti.math.clamp(pa.dot(ba) / ti.max(ba.dot(ba), 1e-30), 0.0, 1.0)
     return (pa - h * ba).norm() - r
 
 

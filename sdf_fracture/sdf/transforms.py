@@ -15,7 +15,6 @@ import taichi as ti
 from .node import (
     SDF,
     Vec3,
-    box_is_empty,
     check_axis,
     check_scalar,
     check_vec3,
@@ -174,10 +173,9 @@ class Rotate(SDF):
         c = self.children[0]
         lo, hi = c.bounds
         r = self.matrix
-        if box_is_empty((lo, hi)):
-            return c.exact, c.lipschitz, (lo, hi), c.growth
-        centre = np.where(np.isfinite(lo + hi), (lo + hi) / 2, 0.0)
-        half = np.where(np.isfinite(lo + hi), (hi - lo) / 2, np.inf)
+        finite = np.isfinite(lo) & np.isfinite(hi)
+        centre = np.where(finite, (np.where(finite, lo, 0) + np.where(finite, hi, 0)) / 2, 0.0)
+        half = np.where(finite, (np.where(finite, hi, 0) - np.where(finite, lo, 0)) / 2, np.inf)
         ctr = r @ centre
         ext = _abs_times(r, half)
         return c.exact, c.lipschitz, (ctr - ext, ctr + ext), c.growth
@@ -257,7 +255,7 @@ def orient(shape: SDF, axis: str) -> SDF:
 # ---------------------------------------------------------------------------
 def _np_radial_clamp(p, radius):
     r = np.hypot(p[:, 0], p[:, 1])
-    f = np.where(r > radius, radius / np.maximum(r, 1e-300), 1.0)
+    f = radius / np.maximum(np.maximum(r, radius), 1e-30)
     return np.stack([p[:, 0] * f, p[:, 1] * f, p[:, 2]], axis=1)
 
 
@@ -285,9 +283,8 @@ def _np_warp_post(d, p, radius, lc):
 @ti.func
 def _ti_radial_clamp(p, radius):
     r = ti.sqrt(p[0] * p[0] + p[1] * p[1])
-    f = 1.0
-    if r > radius:
-        f = radius / r
+    # 1 inside the cylinder; written without a literal so f64 kernels stay f64
+    f = radius / ti.max(r, radius, 1e-30)
     return ti.Vector([p[0] * f, p[1] * f, p[2]])
 
 

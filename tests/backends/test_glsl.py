@@ -1,0 +1,50 @@
+"""GLSL emitter: names, uniform parameters, the shader library."""
+
+import re
+
+import numpy as np
+import pytest
+
+import sdf_fracture as sf
+from sdf_fracture.backends import gl
+from sdf_fracture.sdf.program import INSTRUCTIONS
+
+GL_OK, GL_REASON = gl.gl_available()
+
+
+def test_every_instruction_has_its_glsl_function_in_shaders():
+    lib = sf.glsl_library()
+    for name, ins in INSTRUCTIONS.items():
+        assert re.search(rf"\b(float|vec3)\s+{ins.glsl}\s*\(", lib), f"{name}: {ins.glsl} missing from shaders/"
+
+
+def test_named_function_and_uniform_params():
+    shape = sf.sphere(0.5).translate((0.1, 0.2, 0.3)) | sf.box(0.4)
+    src = sf.to_glsl(shape, name="scene", params="uniform")
+    assert "float scene(vec3 v0)" in src
+    n = len(sf.glsl_params(shape))
+    assert f"uniform float scene_params[{n}];" in src
+    assert "0.1" not in src.split("uniform float scene_params")[1]
+    inline = sf.to_glsl(shape, name="scene", library=False)
+    assert "fSphere" in inline and "float fSphere" not in inline
+
+
+@pytest.mark.skipif(not GL_OK, reason=f"no headless GL 3.3 (EGL): {GL_REASON}")
+def test_uniform_mode_compiles_and_library_validates():
+    import shutil
+
+    if shutil.which("glslangValidator") is None:
+        pytest.skip("glslangValidator not installed")
+    shape = sf.csg_scene()
+    src = "#version 330 core\n" + sf.to_glsl(shape, params="uniform") + "out vec4 c;\nvoid main(){ c = vec4(sdf(gl_FragCoord.xyz)); }\n"
+    gl.validate_glsl(src)
+
+
+@pytest.mark.skipif(not GL_OK, reason=f"no headless GL 3.3 (EGL): {GL_REASON}")
+def test_noise_is_bit_identical_in_glsl_hash():
+    # the integer hash is exact in every backend: noise values agree to float32 rounding
+    n = sf.noise(0.37, octaves=2, seed=123)
+    p = np.random.default_rng(5).uniform(-3, 3, (50000, 3))
+    shape = sf.plane((0, 0, 1), 0).displace(n, 1.0)
+    got = gl.evaluate_glsl(sf.to_glsl(shape), p) - (p[:, 2])
+    np.testing.assert_allclose(got, n(p), atol=2e-5)

@@ -1,0 +1,17 @@
+"""The demo command writes its outputs."""
+
+import json
+
+import imageio.v3 as iio
+
+from sdf_fracture.cli import main
+
+
+def test_demo_writes_report_shader_and_image(tmp_path):
+    assert main(["demo", "--out", str(tmp_path)]) == 0
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["max_abs_taichi_f32_vs_numpy_f64"] < 1e-5
+    assert "float sdf(vec3 v0)" in (tmp_path / "csg_scene.glsl").read_text()
+    img = iio.imread(tmp_path / "slice_z0.3.png")
+    assert img.shape == (512, 512, 3) and img.std() > 10
+    assert not list(tmp_path.glob(".*.tmp"))
