@@ -118,14 +118,16 @@ def random_shape(rng: np.random.Generator, depth: int = 6) -> SDF:
     return _random_primitive(rng)
 
 
-def random_tree(rng: np.random.Generator, nodes: int) -> SDF:
+def random_tree(rng: np.random.Generator, nodes: int, offset: float = 0.0) -> SDF:
     """A tree of about ``nodes`` distinct nodes: primitives under transforms,
-    combined by balanced unions and differences (for compile benchmarks)."""
+    combined by balanced unions and differences (for compile benchmarks).
+    ``offset`` shifts every leaf: the same rng state with another offset gives
+    the same structure with other numbers."""
     leaves = []
     count = 0
     while count < nodes:
         leaf = _random_primitive(rng)
-        leaf = leaf.translate(rng.uniform(-1, 1, 3)).rotate(float(rng.uniform(0, 3)), rng.uniform(-1, 1, 3) + 1e-3)
+        leaf = leaf.translate(rng.uniform(-1, 1, 3) + offset).rotate(float(rng.uniform(0, 3)), rng.uniform(-1, 1, 3) + 1e-3)
         leaves.append(leaf)
         count = sum(s.node_count() for s in leaves) + len(leaves) // 2
     while len(leaves) > 1:
