@@ -53,24 +53,64 @@ def bench_eval(quick: bool) -> list[dict]:
 
     ref = shape.evaluate_grid(lo, hi, n, backend="numpy")
     t_np = best_of(lambda: shape.evaluate_grid(lo, hi, n, backend="numpy"), 1 if not quick else 1)
-    rows.append({"backend": "numpy f64", "mode": f"grid {n}^3", "seconds": t_np, "evals_per_s": count / t_np, "max_abs_err": 0.0})
+    rows.append(
+        {
+            "backend": "numpy f64",
+            "mode": f"grid {n}^3",
+            "seconds": t_np,
+            "evals_per_s": count / t_np,
+            "max_abs_err": 0.0,
+        }
+    )
     for dtype in ("f32", "f64"):
         out = np.empty((n, n, n), np.float32 if dtype == "f32" else np.float64)
         shape.evaluate_grid(lo, hi, n, dtype=dtype, out=out)
         err = float(np.abs(out - ref).max())
         t = best_of(lambda out=out, dtype=dtype: shape.evaluate_grid(lo, hi, n, dtype=dtype, out=out), reps)
-        rows.append({"backend": f"taichi {dtype}", "mode": f"grid {n}^3, reused output", "seconds": t, "evals_per_s": count / t, "max_abs_err": err})
+        rows.append(
+            {
+                "backend": f"taichi {dtype}",
+                "mode": f"grid {n}^3, reused output",
+                "seconds": t,
+                "evals_per_s": count / t,
+                "max_abs_err": err,
+            }
+        )
     t = best_of(lambda: shape.evaluate_grid(lo, hi, n), reps)
-    rows.append({"backend": "taichi f32", "mode": f"grid {n}^3, new output array", "seconds": t, "evals_per_s": count / t, "max_abs_err": rows[1]["max_abs_err"]})
+    rows.append(
+        {
+            "backend": "taichi f32",
+            "mode": f"grid {n}^3, new output array",
+            "seconds": t,
+            "evals_per_s": count / t,
+            "max_abs_err": rows[1]["max_abs_err"],
+        }
+    )
 
     m = 1 << (20 if quick else 24)
     pts = np.random.default_rng(0).uniform(lo[0], hi[0], (m, 3))
     pref = shape(pts)
     t_np = best_of(lambda: shape(pts), 1)
-    rows.append({"backend": "numpy f64", "mode": f"{m} random points", "seconds": t_np, "evals_per_s": m / t_np, "max_abs_err": 0.0})
+    rows.append(
+        {
+            "backend": "numpy f64",
+            "mode": f"{m} random points",
+            "seconds": t_np,
+            "evals_per_s": m / t_np,
+            "max_abs_err": 0.0,
+        }
+    )
     got = shape.evaluate(pts, backend="taichi")
     t = best_of(lambda: shape.evaluate(pts, backend="taichi"), reps)
-    rows.append({"backend": "taichi f32", "mode": f"{m} random points (incl. f64->f32 copy)", "seconds": t, "evals_per_s": m / t, "max_abs_err": float(np.abs(got - pref).max())})
+    rows.append(
+        {
+            "backend": "taichi f32",
+            "mode": f"{m} random points (incl. f64->f32 copy)",
+            "seconds": t,
+            "evals_per_s": m / t,
+            "max_abs_err": float(np.abs(got - pref).max()),
+        }
+    )
     return rows
 
 
@@ -169,11 +209,15 @@ def main() -> None:
     print("|---|---|---|---|---|---|")
     for r in eval_rows:
         ref = base if "grid" in r["mode"] else eval_rows[-2]["evals_per_s"]
-        print(f"| {r['backend']} | {r['mode']} | {r['seconds']:.3f} | {r['evals_per_s'] / 1e6:.1f} M | {r['evals_per_s'] / ref:.1f}x | {r['max_abs_err']:.2g} |")
+        print(
+            f"| {r['backend']} | {r['mode']} | {r['seconds']:.3f} | {r['evals_per_s'] / 1e6:.1f} M | {r['evals_per_s'] / ref:.1f}x | {r['max_abs_err']:.2g} |"
+        )
     comp_rows = bench_compile(args.quick)
     write_csv(RESULTS / "core_compile.csv", comp_rows)
     plot_compile(comp_rows, RESULTS / "core_compile.png")
-    print("\n| nodes | instructions | cold compile (s) | warm compile, offline cache (s) | parameter change (s) | recompiles | run 128^3 (s) |")
+    print(
+        "\n| nodes | instructions | cold compile (s) | warm compile, offline cache (s) | parameter change (s) | recompiles | run 128^3 (s) |"
+    )
     print("|---|---|---|---|---|---|---|")
     for r in comp_rows:
         print(

@@ -89,8 +89,12 @@ def _unary(rng: np.random.Generator) -> list[Callable[[SDF], SDF]]:
         lambda s: s.repeat(float(np.max(s.bounds[1] - s.bounds[0])) * 1.05 + 0.01, count=int(rng.integers(1, 3))),
         lambda s: s.round(u(0.0, 0.15)),
         lambda s: s.shell(u(0.05, 0.3)),
-        lambda s: s.displace(S.noise(u(0.3, 1.0), octaves=int(rng.integers(1, 4)), seed=int(rng.integers(0, 1000))), u(-0.08, 0.08)),
-        lambda s: s.warp(S.noise(u(0.4, 1.0), octaves=int(rng.integers(1, 3)), seed=int(rng.integers(0, 1000))), u(0.0, 0.08)),
+        lambda s: s.displace(
+            S.noise(u(0.3, 1.0), octaves=int(rng.integers(1, 4)), seed=int(rng.integers(0, 1000))), u(-0.08, 0.08)
+        ),
+        lambda s: s.warp(
+            S.noise(u(0.4, 1.0), octaves=int(rng.integers(1, 3)), seed=int(rng.integers(0, 1000))), u(0.0, 0.08)
+        ),
     ]
 
 
@@ -127,7 +131,9 @@ def random_tree(rng: np.random.Generator, nodes: int, offset: float = 0.0) -> SD
     count = 0
     while count < nodes:
         leaf = _random_primitive(rng)
-        leaf = leaf.translate(rng.uniform(-1, 1, 3) + offset).rotate(float(rng.uniform(0, 3)), rng.uniform(-1, 1, 3) + 1e-3)
+        leaf = leaf.translate(rng.uniform(-1, 1, 3) + offset).rotate(
+            float(rng.uniform(0, 3)), rng.uniform(-1, 1, 3) + 1e-3
+        )
         leaves.append(leaf)
         count = sum(s.node_count() for s in leaves) + len(leaves) // 2
     while len(leaves) > 1:

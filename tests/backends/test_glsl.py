@@ -36,7 +36,11 @@ def test_uniform_mode_compiles_and_library_validates():
     if shutil.which("glslangValidator") is None:
         pytest.skip("glslangValidator not installed")
     shape = sf.csg_scene()
-    src = "#version 330 core\n" + sf.to_glsl(shape, params="uniform") + "out vec4 c;\nvoid main(){ c = vec4(sdf(gl_FragCoord.xyz)); }\n"
+    src = (
+        "#version 330 core\n"
+        + sf.to_glsl(shape, params="uniform")
+        + "out vec4 c;\nvoid main(){ c = vec4(sdf(gl_FragCoord.xyz)); }\n"
+    )
     gl.validate_glsl(src)
 
 

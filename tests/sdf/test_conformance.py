@@ -52,5 +52,9 @@ def _validator_missing():
 @pytest.mark.skipif(_validator_missing(), reason="glslangValidator not installed (Debian: glslang-tools)")
 @pytest.mark.parametrize("name", IDS[:: max(1, len(IDS) // 60)] + list(node_zoo()))
 def test_glsl_passes_glslang(name):
-    src = "#version 330 core\n" + sf.to_glsl(SHAPES[name]) + "out vec4 c;\nvoid main() { c = vec4(sdf(gl_FragCoord.xyz)); }\n"
+    src = (
+        "#version 330 core\n"
+        + sf.to_glsl(SHAPES[name])
+        + "out vec4 c;\nvoid main() { c = vec4(sdf(gl_FragCoord.xyz)); }\n"
+    )
     gl.validate_glsl(src)
