@@ -11,6 +11,19 @@ Conventions: SDF < 0 inside, > 0 outside; metres; right-handed, z up.
 
 from .backends.glsl import glsl_library, glsl_params, to_glsl
 from .backends.taichi_backend import kernel_stats
+from .patterns import (
+    NO_WALL,
+    Pattern,
+    box_cells,
+    bricks,
+    clustered_seeds,
+    impact_seeds,
+    radial,
+    seeds_in,
+    slices,
+    uniform_seeds,
+    voronoi,
+)
 from .runtime import current_arch, init
 from .scenes import csg_scene
 from .sdf import (
@@ -21,11 +34,13 @@ from .sdf import (
     box,
     capped_cylinder,
     capsule,
+    complement,
     cone,
     cylinder,
     difference,
     displace,
     ellipsoid,
+    everything,
     intersection,
     noise,
     orient,
@@ -48,6 +63,19 @@ from .sdf import (
 __version__ = "0.1.0"
 
 __all__ = [
+    "NO_WALL",
+    "Pattern",
+    "box_cells",
+    "bricks",
+    "clustered_seeds",
+    "complement",
+    "everything",
+    "impact_seeds",
+    "radial",
+    "seeds_in",
+    "slices",
+    "uniform_seeds",
+    "voronoi",
     "SDF",
     "Field",
     "Noise",

@@ -54,6 +54,8 @@ float fCappedCone(vec3 p, float r1, float r2, float hh) {
     return s * sqrt(min(dot(ca, ca), dot(cb, cb)));
 }
 
+float fConstant(vec3 p, float c) { return c; }
+
 // ---------------------------------------------------------------- CSG
 float fOpUnion(float a, float b) { return min(a, b); }
 float fOpIntersection(float a, float b) { return max(a, b); }
@@ -170,4 +172,40 @@ vec3 pNoiseFbm3(vec3 p, float freq, float gain, float lacunarity, float seed, in
         fNoiseFbm(p, freq, gain, lacunarity, seed, octaves),
         fNoiseFbm(p, freq, gain, lacunarity, seed + 1009.0, octaves),
         fNoiseFbm(p, freq, gain, lacunarity, seed + 2018.0, octaves));
+}
+
+// ---------------------------------------------------------------- cells as shapes
+// Used by pattern.cell(i): exact SDFs of box cells and annular sectors.
+float fNegate(float d) { return -d; }
+
+float fIntervalBox(vec3 p, vec3 lo, vec3 hi) {
+    vec3 q = max(lo - p, p - hi);
+    return length(max(q, 0.0)) + min(max(q.x, max(q.y, q.z)), 0.0);
+}
+
+float _fSeg2(vec2 p, vec2 a, vec2 u, float len) {
+    float t = clamp(dot(p - a, u), 0.0, len);
+    return length(p - a - t * u);
+}
+
+float fSector(vec3 p, float rIn, float rOut, float a0, float span) {
+    const float TWO_PI = 6.28318530717958647692;
+    const float BIG = 1e30;
+    float rho = length(p.xy);
+    float t = atan(p.y, p.x) - a0;
+    t = t - TWO_PI * floor(t / TWO_PI);
+    bool full = span >= TWO_PI - 1e-6;
+    bool inAng = full || t < span;
+    vec2 u0 = vec2(cos(a0), sin(a0));
+    vec2 u1 = vec2(cos(a0 + span), sin(a0 + span));
+    float d = inAng ? abs(rho - rIn) : min(length(p.xy - rIn * u0), length(p.xy - rIn * u1));
+    if (rOut < BIG * 0.5) {
+        d = min(d, inAng ? abs(rho - rOut) : min(length(p.xy - rOut * u0), length(p.xy - rOut * u1)));
+    }
+    if (!full) {
+        float len = rOut - rIn;
+        d = min(d, _fSeg2(p.xy, rIn * u0, u0, len));
+        d = min(d, _fSeg2(p.xy, rIn * u1, u1, len));
+    }
+    return (inAng && rho >= rIn && rho < rOut) ? -d : d;
 }

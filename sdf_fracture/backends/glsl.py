@@ -15,9 +15,10 @@ from functools import cache
 from pathlib import Path
 
 from ..sdf.node import Node
-from ..sdf.program import INSTRUCTIONS, SCALAR, Program
+from ..sdf.program import CELL, INSTRUCTIONS, SCALAR, VEC, Program
 
 _LIBRARY_FILES = ("sdf.glsl",)
+_PATTERN_FILES = ("patterns.glsl",)  # read the global sf_table: included only with a table
 
 
 def shader_dir() -> Path:
@@ -34,10 +35,12 @@ def shader_dir() -> Path:
 
 
 @cache
-def glsl_library() -> str:
-    """Text of the GLSL library (every ``shaders/*.glsl`` file of the SDF core)."""
+def glsl_library(patterns: bool = False) -> str:
+    """Text of the GLSL library: the SDF core, plus the pattern functions
+    (which read the global ``float sf_table[]``) when ``patterns``."""
     d = shader_dir()
-    return "\n".join((d / name).read_text() for name in _LIBRARY_FILES)
+    names = _LIBRARY_FILES + (_PATTERN_FILES if patterns else ())
+    return "\n".join((d / name).read_text() for name in names)
 
 
 def _literal(v: float) -> str:
@@ -53,7 +56,9 @@ def _function(program: Program, name: str, params: str) -> str:
     def prm(i: int) -> str:
         return f"{name}_params[{i}]" if params == "uniform" else _literal(program.params[i])
 
-    lines = [f"float {name}(vec3 v0) {{"]
+    ret = "vec2" if program.kinds[program.output] == CELL else "float"
+    lines = [f"{ret} {name}(vec3 v0) {{"]
+    types = {SCALAR: "float", VEC: "vec3", CELL: "vec2"}
     for op in program.ops:
         ins = INSTRUCTIONS[op.name]
         args = [f"v{a}" for a in op.args]
@@ -65,7 +70,7 @@ def _function(program: Program, name: str, params: str) -> str:
                 args.append(f"vec{size}(" + ", ".join(prm(i + j) for j in range(size)) + ")")
             i += size
         args += [str(s) for s in op.static]
-        kind = "float" if ins.result == SCALAR else "vec3"
+        kind = types[ins.result]
         lines.append(f"    {kind} v{op.out} = {ins.glsl}({', '.join(args)});")
     lines.append(f"    return v{program.output};")
     lines.append("}")
@@ -92,9 +97,17 @@ def to_glsl(shape: Node, name: str = "sdf", *, params: str = "inline", library: 
     if params not in ("inline", "uniform"):
         raise ValueError(f"params must be 'inline' or 'uniform', got {params!r}")
     program = shape.program()
-    if program.kinds[program.output] != SCALAR:
-        raise ValueError("only scalar-valued graphs compile to GLSL")
-    parts = [glsl_library()] if library else []
+    if program.kinds[program.output] not in (SCALAR, CELL):
+        raise ValueError("only distance- or cell-valued graphs compile to GLSL")
+    parts = []
+    if program.tables:
+        # tables hold absolute offsets into the parameter array, so the whole
+        # array goes into the table (GLSL patterns suit up to a few thousand entries)
+        qual = "uniform" if params == "uniform" else "const"
+        body = "" if params == "uniform" else " = float[](" + ", ".join(_literal(v) for v in program.params) + ")"
+        parts.append(f"{qual} float sf_table[{len(program.params)}]{body};")
+    if library:
+        parts.append(glsl_library(patterns=program.tables))
     if params == "uniform":
         parts.append(f"uniform float {name}_params[{max(len(program.params), 1)}];")
     parts.append(_function(program, name, params))

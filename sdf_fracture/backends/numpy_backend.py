@@ -34,6 +34,8 @@ def run_program(program: Program, points: np.ndarray) -> np.ndarray:
     for i, op in enumerate(program.ops):
         ins = INSTRUCTIONS[op.name]
         args = [values[a] for a in op.args]
+        if ins.table:
+            args.append(params)
         values[op.out] = np.asarray(ins.numpy(*args, *param_groups(program, op, params), *op.static), dtype=np.float64)
         for a in op.args:
             if last_use.get(a) == i and a != program.output:

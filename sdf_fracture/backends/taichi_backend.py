@@ -26,7 +26,7 @@ import taichi as ti
 
 from .. import runtime
 from ..sdf.node import Node
-from ..sdf.program import INSTRUCTIONS, SCALAR, Program
+from ..sdf.program import CELL, INSTRUCTIONS, SCALAR, Program
 
 _DTYPES = {"f32": (ti.f32, np.float32), "f64": (ti.f64, np.float64)}
 
@@ -78,22 +78,26 @@ def generate_source(program: Program, dtype: str = "f32") -> str:
     """Python/Taichi source of the ``sdf`` ti.func and two kernels."""
     lines = ["@ti.func", "def sdf(v0, prm: ti.template()):"]
     for op in program.ops:
-        args = [f"v{a}" for a in op.args] + _param_exprs(op) + [str(s) for s in op.static]
+        args = [f"v{a}" for a in op.args]
+        if INSTRUCTIONS[op.name].table:
+            args.append("prm")
+        args += _param_exprs(op) + [str(s) for s in op.static]
         lines.append(f"    v{op.out} = T_{op.name}({', '.join(args)})")
     lines.append(f"    return v{program.output}")
+    out_t = "ti.types.vector(2, F)" if program.kinds[program.output] == CELL else "F"
     lines += [
         "",
         "",
         "@ti.kernel",
         "def eval_points(pts: ti.types.ndarray(dtype=ti.types.vector(3, F), ndim=1),",
-        "                out: ti.types.ndarray(dtype=F, ndim=1),",
+        f"                out: ti.types.ndarray(dtype={out_t}, ndim=1),",
         "                prm: ti.types.ndarray(dtype=F, ndim=1)):",
         "    for i in range(pts.shape[0]):",
         "        out[i] = sdf(pts[i], prm)",
         "",
         "",
         "@ti.kernel",
-        "def eval_grid(out: ti.types.ndarray(dtype=F, ndim=3),",
+        f"def eval_grid(out: ti.types.ndarray(dtype={out_t}, ndim=3),",
         "              prm: ti.types.ndarray(dtype=F, ndim=1),",
         "              geo: ti.types.ndarray(dtype=F, ndim=1)):",
         "    # rows in parallel, z innermost: 3-5x faster than a 3-D ndrange on CPU",
@@ -113,8 +117,8 @@ def compiled(node: Node, dtype: str = "f32") -> CompiledSDF:
         raise ValueError(f"unknown dtype {dtype!r}: expected 'f32' or 'f64'")
     generation = runtime.ensure_init()
     program = node.program()
-    if program.kinds[program.output] != SCALAR:
-        raise ValueError("only scalar-valued graphs compile to Taichi")
+    if program.kinds[program.output] not in (SCALAR, CELL):
+        raise ValueError("only distance- or cell-valued graphs compile to Taichi")
     cache_key = (program.key, dtype)
     hit = _CACHE.get(cache_key)
     if hit is not None and hit.generation == generation:
@@ -153,9 +157,11 @@ def evaluate_taichi(node: Node, points: np.ndarray, dtype: str = "f32") -> np.nd
     entry = compiled(node, dtype)
     np_dtype = _DTYPES[dtype][1]
     pts = np.ascontiguousarray(points, dtype=np_dtype)
-    out = np.empty(len(pts), dtype=np_dtype)
+    program = node.program()
+    width = (2,) if program.kinds[program.output] == CELL else ()
+    out = np.empty((len(pts), *width), dtype=np_dtype)
     if len(pts):
-        entry.points_kernel(pts, out, entry.params(node.program()))
+        entry.points_kernel(pts, out, entry.params(program))
     return out.astype(np.float64)
 
 

@@ -1,6 +1,6 @@
 """The SDF graph: nodes, the instruction table and the lowered program."""
 
-from .csg import difference, intersection, union
+from .csg import complement, difference, intersection, union
 from .modifiers import displace, round_, shell, warp
 from .node import SDF, Field, Node
 from .noise import Noise, noise
@@ -11,6 +11,7 @@ from .primitives import (
     cone,
     cylinder,
     ellipsoid,
+    everything,
     plane,
     rounded_box,
     sphere,
@@ -29,7 +30,9 @@ __all__ = [
     "capsule",
     "cone",
     "cylinder",
+    "complement",
     "difference",
+    "everything",
     "displace",
     "ellipsoid",
     "intersection",

@@ -78,6 +78,16 @@ def ti_ssub(a, b, k):
     return -ti_smin(-a, b, k)
 
 
+def _np_neg(d):
+    return -d
+
+
+@ti.func
+def ti_neg(d):
+    return -d
+
+
+instruction("neg", args=[SCALAR], numpy=_np_neg, taichi=ti_neg, glsl="fNegate")
 instruction("min", args=[SCALAR, SCALAR], numpy=_np_min, taichi=ti_min, glsl="fOpUnion")
 instruction("max", args=[SCALAR, SCALAR], numpy=_np_max, taichi=ti_max, glsl="fOpIntersection")
 instruction("sub", args=[SCALAR, SCALAR], numpy=_np_sub, taichi=ti_sub, glsl="fOpDifference")
@@ -214,3 +224,23 @@ def difference(a: SDF, *others: SDF, k: float = 0.0) -> SDF:
             head = head.children[0]
         kids = [head, *_dedup(rest)]
     return Difference(kids, params)
+
+
+class Complement(SDF):
+    """-child: everything outside the child."""
+
+    __slots__ = ()
+    op = "complement"
+
+    def exit(self, b, p, values):
+        return b.emit("neg", values)
+
+    def _metadata(self):
+        c = self.children[0]
+        return c.exact, c.lipschitz, (np.full(3, -np.inf), np.full(3, np.inf)), 1.0
+
+
+def complement(shape: SDF) -> SDF:
+    """Everything outside ``shape`` (the SDF negated).  Exact when ``shape`` is."""
+    (s,) = _shapes("complement", (shape,))
+    return s.children[0] if isinstance(s, Complement) else Complement((s,))

@@ -498,6 +498,42 @@ def cone(radius: float, height: float, top_radius: float = 0.0, axis: str = "z")
     return _oriented(Cone((), (r1, r2, h / 2.0)), axis)
 
 
+# ---------------------------------------------------------------------------
+# everything (all of space): the cell of a one-seed pattern
+# ---------------------------------------------------------------------------
+EVERYTHING = -1e30
+
+
+def _np_constant(p, c):
+    return np.full(len(p), c)
+
+
+@ti.func
+def ti_constant(p, c):
+    return 0.0 * p[0] + c
+
+
+instruction("constant", args=[VEC], params=[1], numpy=_np_constant, taichi=ti_constant, glsl="fConstant")
+
+
+class Everything(SDF):
+    """All of space: the constant -1e30 (no surface anywhere)."""
+
+    __slots__ = ()
+    op = "everything"
+
+    def exit(self, b, p, values):
+        return b.emit("constant", [p], (EVERYTHING,))
+
+    def _metadata(self):
+        return False, 1.0, (-INF3.copy(), INF3.copy()), 1.0
+
+
+def everything() -> SDF:
+    """The shape that fills all of space (value -1e30 everywhere)."""
+    return Everything((), ())
+
+
 PRIMITIVES = {
     "sphere": lambda: sphere(0.7, center=(0.1, -0.05, 0.02)),
     "box": lambda: box((1.2, 0.8, 0.6), center=(0.05, 0.0, -0.1)),

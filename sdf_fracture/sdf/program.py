@@ -31,6 +31,7 @@ if TYPE_CHECKING:
 
 VEC = "vec"
 SCALAR = "scalar"
+CELL = "cell"  # a pattern value: (cell id, distance to the cell's wall) as a vec2
 
 
 @dataclass(frozen=True)
@@ -49,6 +50,11 @@ class Instruction:
     static:
         Number of static integer arguments (structure: changing them
         recompiles).
+    table:
+        The instruction reads a variable-length table from the parameter
+        array: its first parameter is the table's offset there, filled in by
+        the builder; numpy and Taichi receive the whole parameter array right
+        after the variable arguments, GLSL reads the global ``sf_table``.
     result:
         Kind of the produced variable.
     numpy:
@@ -67,6 +73,7 @@ class Instruction:
     taichi: Any
     glsl: str
     static: int = 0
+    table: bool = False
 
     @property
     def nparams(self) -> int:
@@ -86,11 +93,14 @@ def instruction(
     taichi: Any,
     glsl: str,
     static: int = 0,
+    table: bool = False,
 ) -> Instruction:
     """Register an instruction (once per name) and return it."""
     if name in INSTRUCTIONS:
         raise ValueError(f"instruction {name!r} registered twice")
-    ins = Instruction(name, tuple(args), tuple(params), result, numpy, taichi, glsl, static)
+    if table and (not params or params[0] != 1):
+        raise ValueError(f"{name}: a table instruction's first parameter is its offset")
+    ins = Instruction(name, tuple(args), tuple(params), result, numpy, taichi, glsl, static, table)
     INSTRUCTIONS[name] = ins
     return ins
 
@@ -117,6 +127,7 @@ class Program:
 
     ops: list[Op] = field(default_factory=list)
     params: list[float] = field(default_factory=list)
+    tables: bool = False  # some instruction reads a table appended to params
     kinds: list[str] = field(default_factory=lambda: [VEC])  # variable 0 is the input point
     output: int = -1
 
@@ -134,6 +145,7 @@ class Builder:
     def __init__(self) -> None:
         self.program = Program()
         self._cse: dict[tuple, int] = {}
+        self._tables: list[tuple[int, np.ndarray]] = []
 
     def emit(
         self,
@@ -141,10 +153,20 @@ class Builder:
         args: Sequence[int] = (),
         params: Sequence[float] = (),
         static: Sequence[int] = (),
+        table: np.ndarray | None = None,
     ) -> int:
+        """Emit ``name``; a table instruction takes its parameters after the
+        offset slot and its ``table`` (1-D floats), appended at the end."""
         ins = INSTRUCTIONS[name]
         args = tuple(int(a) for a in args)
         params = tuple(float(v) for v in params)
+        digest = None
+        if ins.table:
+            if table is None:
+                raise ValueError(f"{name}: needs a table")
+            table = np.ascontiguousarray(table, dtype=np.float64).reshape(-1)
+            digest = (len(table), hash(table.tobytes()))
+            params = (0.0, *params)
         static = tuple(int(s) for s in static)
         if len(args) != len(ins.args):
             raise ValueError(f"{name}: expected {len(ins.args)} arguments, got {len(args)}")
@@ -155,17 +177,30 @@ class Builder:
             raise ValueError(f"{name}: expected {ins.nparams} parameters, got {len(params)}")
         if len(static) != ins.static:
             raise ValueError(f"{name}: expected {ins.static} static arguments, got {len(static)}")
-        key = (name, args, params, static)
+        key = (name, args, params, static, digest)
         hit = self._cse.get(key)
         if hit is not None:
             return hit
         prog = self.program
         out = len(prog.kinds)
         prog.kinds.append(ins.result)
+        if ins.table:
+            self._tables.append((len(prog.params), table))
+            prog.tables = True
         prog.ops.append(Op(name, out, args, len(prog.params), static))
         prog.params.extend(params)
         self._cse[key] = out
         return out
+
+    def finish(self, output: int) -> Program:
+        """Append the tables after every fixed parameter, so their sizes
+        never move another instruction's parameters (no recompiles)."""
+        prog = self.program
+        for slot, table in self._tables:
+            prog.params[slot] = float(len(prog.params))
+            prog.params.extend(table.tolist())
+        prog.output = output
+        return prog
 
 
 def lower(root: Node) -> Program:
@@ -195,5 +230,4 @@ def lower(root: Node) -> Program:
         else:
             values = [memo[(id(c), cp)] for c, cp in children]
             memo[key] = node.exit(b, p, values)
-    b.program.output = memo[(id(root), 0)]
-    return b.program
+    return b.finish(memo[(id(root), 0)])

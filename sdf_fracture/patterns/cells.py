@@ -1,0 +1,466 @@
+"""Instructions of pattern programs: cell lookups and cell-value operators.
+
+A pattern value (kind ``"cell"``) is a vec2 ``(cell id, distance to the wall
+of that cell)``; ids travel as floats (exact below 2^24).  Cell kinds read
+their data from a table appended to the parameter array (see
+:class:`sdf_fracture.sdf.program.Instruction`), so seeds, rows and counts are
+numbers, not structure: moving or re-seeding a pattern never recompiles.
+
+Each kind's numpy, Taichi and GLSL (``shaders/patterns.glsl``) forms are side
+by side here.  A point whose cell has no wall (a single Voronoi seed) reports
+``NO_WALL``.
+"""
+
+import math
+
+import numpy as np
+import taichi as ti
+from scipy.spatial import cKDTree
+
+from ..sdf.program import CELL, SCALAR, VEC, instruction
+
+NO_WALL = 1e30
+"""Boundary distance reported where a cell has no wall (metres)."""
+
+BIG = 1e30
+"""Stands for an unbounded side of a box cell (finite so float32 and GLSL agree)."""
+
+TWO_PI = 2.0 * math.pi
+
+
+# ---------------------------------------------------------------------------
+# interval boxes: cells of slices and bricks (exact SDF; +-BIG = unbounded)
+# ---------------------------------------------------------------------------
+def _np_interval_box(p, lo, hi):
+    q = np.maximum(lo - p, p - hi)
+    return np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0)
+
+
+@ti.func
+def ti_interval_box(p, lo, hi):
+    q = ti.max(lo - p, p - hi)
+    return ti.max(q, 0.0).norm() + ti.min(ti.max(q[0], q[1], q[2]), 0.0)
+
+
+instruction(
+    "interval_box", args=[VEC], params=[3, 3], numpy=_np_interval_box, taichi=ti_interval_box, glsl="fIntervalBox"
+)
+
+
+def _np_box_cells(p, prm, off):
+    base = int(off)
+    n = int(prm[base])
+    rows = prm[base + 1 : base + 1 + 6 * n].reshape(n, 6)
+    best = np.full(len(p), np.inf)
+    best_id = np.zeros(len(p))
+    for i in range(n):
+        d = _np_interval_box(p, rows[i, :3], rows[i, 3:])
+        better = d < best
+        best = np.where(better, d, best)
+        best_id = np.where(better, i, best_id)
+    return np.stack([best_id, -best], axis=1)
+
+
+@ti.func
+def ti_box_cells(p, prm: ti.template(), off):
+    base = ti.cast(off, ti.i32)
+    n = ti.cast(prm[base], ti.i32)
+    best = 0.0 * p[0] + BIG
+    best_id = 0.0 * p[0]
+    for i in range(n):
+        r = base + 1 + 6 * i
+        lo = ti.Vector([prm[r], prm[r + 1], prm[r + 2]])
+        hi = ti.Vector([prm[r + 3], prm[r + 4], prm[r + 5]])
+        d = ti_interval_box(p, lo, hi)
+        if d < best:
+            best = d
+            best_id = 0.0 * p[0] + i
+    return ti.Vector([best_id, -best])
+
+
+instruction(
+    "box_cells",
+    args=[VEC],
+    params=[1],
+    result=CELL,
+    table=True,
+    numpy=_np_box_cells,
+    taichi=ti_box_cells,
+    glsl="cBoxCells",
+)
+
+
+# ---------------------------------------------------------------------------
+# annular sectors: cells of radial (glass) patterns, extruded along z.
+# Exact: the distance to the union of the four boundary pieces (two arcs, two
+# radial segments), signed by the inside test.  r_out >= BIG / 2: no outer arc.
+# ---------------------------------------------------------------------------
+def _np_seg(px, py, ax, ay, ux, uy, length):
+    t = np.clip((px - ax) * ux + (py - ay) * uy, 0.0, length)
+    return np.hypot(px - ax - t * ux, py - ay - t * uy)
+
+
+def _np_sector(p, r_in, r_out, a0, span):
+    x, y = p[:, 0], p[:, 1]
+    rho = np.hypot(x, y)
+    t = np.mod(np.arctan2(y, x) - a0, TWO_PI)
+    full = span >= TWO_PI - 1e-9
+    in_ang = np.ones(len(p), bool) if full else t < span
+    a1 = a0 + span
+    u0 = (math.cos(a0), math.sin(a0))
+    u1 = (math.cos(a1), math.sin(a1))
+
+    def arc(r):
+        end = np.minimum(np.hypot(x - r * u0[0], y - r * u0[1]), np.hypot(x - r * u1[0], y - r * u1[1]))
+        return np.where(in_ang, np.abs(rho - r), end)
+
+    d = arc(r_in)
+    if r_out < BIG / 2:
+        d = np.minimum(d, arc(r_out))
+    if not full:
+        length = r_out - r_in
+        d = np.minimum(d, _np_seg(x, y, r_in * u0[0], r_in * u0[1], u0[0], u0[1], length))
+        d = np.minimum(d, _np_seg(x, y, r_in * u1[0], r_in * u1[1], u1[0], u1[1], length))
+    inside = in_ang & (rho >= r_in) & (rho < r_out)
+    return np.where(inside, -d, d)
+
+
+@ti.func
+def _ti_seg(px, py, ax, ay, ux, uy, length):
+    t = ti.math.clamp((px - ax) * ux + (py - ay) * uy, 0.0, length)
+    dx = px - ax - t * ux
+    dy = py - ay - t * uy
+    return ti.sqrt(dx * dx + dy * dy)
+
+
+@ti.func
+def ti_sector(p, r_in, r_out, a0, span):
+    x = p[0]
+    y = p[1]
+    rho = ti.sqrt(x * x + y * y)
+    t = ti.atan2(y, x) - a0
+    t = t - TWO_PI * ti.floor(t / TWO_PI)
+    full = span >= TWO_PI - 1e-6
+    in_ang = full or t < span
+    a1 = a0 + span
+    c0, s0 = ti.cos(a0), ti.sin(a0)
+    c1, s1 = ti.cos(a1), ti.sin(a1)
+    d = 0.0 * x + BIG
+    # inner arc
+    if in_ang:
+        d = ti.abs(rho - r_in)
+    else:
+        d = ti.min(
+            ti.sqrt((x - r_in * c0) ** 2 + (y - r_in * s0) ** 2), ti.sqrt((x - r_in * c1) ** 2 + (y - r_in * s1) ** 2)
+        )
+    if r_out < BIG / 2:
+        if in_ang:
+            d = ti.min(d, ti.abs(rho - r_out))
+        else:
+            d = ti.min(
+                d,
+                ti.sqrt((x - r_out * c0) ** 2 + (y - r_out * s0) ** 2),
+                ti.sqrt((x - r_out * c1) ** 2 + (y - r_out * s1) ** 2),
+            )
+    if not full:
+        length = r_out - r_in
+        d = ti.min(d, _ti_seg(x, y, r_in * c0, r_in * s0, c0, s0, length))
+        d = ti.min(d, _ti_seg(x, y, r_in * c1, r_in * s1, c1, s1, length))
+    out = d
+    if in_ang and rho >= r_in and rho < r_out:
+        out = -d
+    return out
+
+
+instruction("sector", args=[VEC], params=[1, 1, 1, 1], numpy=_np_sector, taichi=ti_sector, glsl="fSector")
+
+
+def _np_sector_cells(p, prm, off):
+    base = int(off)
+    n = int(prm[base])
+    rows = prm[base + 1 : base + 1 + 4 * n].reshape(n, 4)
+    best = np.full(len(p), np.inf)
+    best_id = np.zeros(len(p))
+    for i in range(n):
+        d = _np_sector(p, *rows[i])
+        better = d < best
+        best = np.where(better, d, best)
+        best_id = np.where(better, i, best_id)
+    return np.stack([best_id, -best], axis=1)
+
+
+@ti.func
+def ti_sector_cells(p, prm: ti.template(), off):
+    base = ti.cast(off, ti.i32)
+    n = ti.cast(prm[base], ti.i32)
+    best = 0.0 * p[0] + BIG
+    best_id = 0.0 * p[0]
+    for i in range(n):
+        r = base + 1 + 4 * i
+        d = ti_sector(p, prm[r], prm[r + 1], prm[r + 2], prm[r + 3])
+        if d < best:
+            best = d
+            best_id = 0.0 * p[0] + i
+    return ti.Vector([best_id, -best])
+
+
+instruction(
+    "sector_cells",
+    args=[VEC],
+    params=[1],
+    result=CELL,
+    table=True,
+    numpy=_np_sector_cells,
+    taichi=ti_sector_cells,
+    glsl="cSectorCells",
+)
+
+
+# ---------------------------------------------------------------------------
+# Voronoi.  Table: [n, gx, gy, gz, lo(3), h, origin(3), start(G + 1),
+# seeds(3n) relative to origin sorted by grid cell, ids(n)].  The wall of the
+# cell of nearest seed s1 is min over j of |e_j| / 2 - (x - s1) . e_j / |e_j|
+# = (d_j^2 - d_1^2) / (2 |e_j|) with e_j = s_j - s1; seeds with d_j - d1 >= 2 * wall cannot
+# lower it, which bounds the ring search.
+# ---------------------------------------------------------------------------
+VORONOI_HEADER = 11
+
+
+def voronoi_table(seeds: np.ndarray, per_cell: float = 2.0) -> np.ndarray:
+    """Grid acceleration table for ``seeds`` (n, 3) float64."""
+    n = len(seeds)
+    origin = seeds.mean(axis=0)
+    local = seeds - origin
+    lo = local.min(axis=0)
+    extent = local.max(axis=0) - lo
+    live = extent > 1e-12 * max(float(extent.max()), 1e-300)
+    if not np.any(live):
+        h = 1.0
+    else:
+        vol = float(np.prod(extent[live]))
+        h = (vol * per_cell / n) ** (1.0 / int(live.sum()))
+        h = max(h, float(extent.max()) / 256.0)
+    dims = np.maximum(np.ceil(extent / h).astype(np.int64), 1)
+    while int(np.prod(dims)) > 4 * n + 64:  # degenerate spreads: keep the grid small
+        h *= 1.25
+        dims = np.maximum(np.ceil(extent / h).astype(np.int64), 1)
+    cell = np.clip(np.floor((local - lo) / h).astype(np.int64), 0, dims - 1)
+    flat = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
+    order = np.argsort(flat, kind="stable")
+    counts = np.bincount(flat, minlength=int(np.prod(dims)))
+    start = np.concatenate([[0], np.cumsum(counts)])
+    return np.concatenate(
+        [
+            [n, *dims, *lo, h, *origin],
+            start,
+            local[order].reshape(-1),
+            order.astype(np.float64),
+        ]
+    )
+
+
+_TREES: dict[tuple, tuple] = {}
+
+
+def _np_voronoi(p, prm, off):
+    base = int(off)
+    n = int(prm[base])
+    dims = prm[base + 1 : base + 4].astype(np.int64)
+    origin = prm[base + 8 : base + 11]
+    s0 = base + VORONOI_HEADER + int(np.prod(dims)) + 1
+    local = prm[s0 : s0 + 3 * n].reshape(n, 3)
+    ids = prm[s0 + 3 * n : s0 + 4 * n]
+    key = (n, hash(local.tobytes()))
+    if key not in _TREES:
+        if len(_TREES) > 16:
+            _TREES.clear()
+        _TREES[key] = (cKDTree(local), local, ids)
+    tree, local, ids = _TREES[key]
+    x = p - origin
+    return np.stack(voronoi_query(tree, local, x, ids), axis=1)
+
+
+def voronoi_query(tree: cKDTree, seeds: np.ndarray, x: np.ndarray, ids: np.ndarray | None = None):
+    """(cell id, exact wall distance) of points ``x`` for ``seeds`` (float64)."""
+    n = len(seeds)
+    d1, i1 = tree.query(x, k=1)
+    cell = i1 if ids is None else ids[i1]
+    wall = np.full(len(x), NO_WALL)
+    if n == 1:
+        return np.asarray(cell, np.float64), wall
+    todo = np.arange(len(x))
+    k = min(16, n)
+    while len(todo):
+        d, idx = tree.query(x[todo], k=k)
+        s1 = seeds[i1[todo]]
+        e = seeds[idx[:, 1:]] - s1[:, None, :]
+        le = np.linalg.norm(e, axis=2)
+        w = le / 2 - ((x[todo] - s1)[:, None, :] * e).sum(axis=2) / le
+        wall[todo] = np.minimum(wall[todo], w.min(axis=1))
+        if k >= n:
+            break
+        # any seed beyond the k-th has a wall at least (d_k - d_1) / 2 away
+        done = (d[:, -1] - d1[todo]) / 2 >= wall[todo]
+        todo = todo[~done]
+        k = min(4 * k, n)
+    return np.asarray(cell, np.float64), wall
+
+
+@ti.func
+def ti_voronoi(p, prm: ti.template(), off):
+    base = ti.cast(off, ti.i32)
+    n = ti.cast(prm[base], ti.i32)
+    dims = ti.Vector([ti.cast(prm[base + 1], ti.i32), ti.cast(prm[base + 2], ti.i32), ti.cast(prm[base + 3], ti.i32)])
+    lo = ti.Vector([prm[base + 4], prm[base + 5], prm[base + 6]])
+    h = prm[base + 7]
+    x = p - ti.Vector([prm[base + 8], prm[base + 9], prm[base + 10]])
+    start = base + VORONOI_HEADER
+    s0 = start + dims[0] * dims[1] * dims[2] + 1
+    id0 = s0 + 3 * n
+    cf = ti.floor((x - lo) / h)
+    c = ti.Vector([0, 0, 0])
+    for a in ti.static(range(3)):
+        c[a] = ti.cast(ti.math.clamp(cf[a], 0.0, 0.0 + dims[a] - 1), ti.i32)
+    max_r = ti.max(dims[0], dims[1], dims[2])
+    # phase 1: nearest seed
+    best = 0.0 * x[0] + BIG
+    bi = -1
+    r = 0
+    while r <= max_r:
+        if bi >= 0 and (r - 1) * h > 0 and ((r - 1) * h) ** 2 >= best:
+            break
+        for dx in range(-r, r + 1):
+            for dy in range(-r, r + 1):
+                edge = ti.abs(dx) == r or ti.abs(dy) == r
+                dz = -r
+                while dz <= r:
+                    k = c + ti.Vector([dx, dy, dz])
+                    if k[0] >= 0 and k[1] >= 0 and k[2] >= 0 and k[0] < dims[0] and k[1] < dims[1] and k[2] < dims[2]:
+                        g = (k[0] * dims[1] + k[1]) * dims[2] + k[2]
+                        for j in range(ti.cast(prm[start + g], ti.i32), ti.cast(prm[start + g + 1], ti.i32)):
+                            s = ti.Vector([prm[s0 + 3 * j], prm[s0 + 3 * j + 1], prm[s0 + 3 * j + 2]])
+                            d2 = (x - s).norm_sqr()
+                            if d2 < best:
+                                best = d2
+                                bi = j
+                    if edge or r == 0:
+                        dz += 1
+                    else:
+                        dz += 2 * r
+        r += 1
+    s1 = ti.Vector([prm[s0 + 3 * bi], prm[s0 + 3 * bi + 1], prm[s0 + 3 * bi + 2]])
+    d1 = ti.sqrt(best)
+    u = x - s1
+    # phase 2: wall distance over seeds that can still lower it
+    wall = 0.0 * x[0] + BIG
+    r = 0
+    while r <= max_r:
+        if (r - 1) * h > 0 and (r - 1) * h >= d1 + 2.0 * wall:
+            break
+        for dx in range(-r, r + 1):
+            for dy in range(-r, r + 1):
+                edge = ti.abs(dx) == r or ti.abs(dy) == r
+                dz = -r
+                while dz <= r:
+                    k = c + ti.Vector([dx, dy, dz])
+                    if k[0] >= 0 and k[1] >= 0 and k[2] >= 0 and k[0] < dims[0] and k[1] < dims[1] and k[2] < dims[2]:
+                        g = (k[0] * dims[1] + k[1]) * dims[2] + k[2]
+                        for j in range(ti.cast(prm[start + g], ti.i32), ti.cast(prm[start + g + 1], ti.i32)):
+                            if j != bi:
+                                e = ti.Vector([prm[s0 + 3 * j], prm[s0 + 3 * j + 1], prm[s0 + 3 * j + 2]]) - s1
+                                le = e.norm()
+                                wall = ti.min(wall, 0.5 * le - u.dot(e) / le)
+                    if edge or r == 0:
+                        dz += 1
+                    else:
+                        dz += 2 * r
+        r += 1
+    return ti.Vector([prm[id0 + bi], wall])
+
+
+instruction(
+    "voronoi", args=[VEC], params=[1], result=CELL, table=True, numpy=_np_voronoi, taichi=ti_voronoi, glsl="cVoronoi"
+)
+
+
+# ---------------------------------------------------------------------------
+# cell-value operators
+# ---------------------------------------------------------------------------
+def _np_cell_scale(c, s):
+    return np.stack([c[:, 0], np.where(c[:, 1] >= NO_WALL * 0.5, NO_WALL, c[:, 1] * s)], axis=1)
+
+
+@ti.func
+def ti_cell_scale(c, s):
+    w = c[1] * s
+    if c[1] >= NO_WALL * 0.5:
+        w = c[1]
+    return ti.Vector([c[0], w])
+
+
+instruction(
+    "cell_scale", args=[CELL], params=[1], result=CELL, numpy=_np_cell_scale, taichi=ti_cell_scale, glsl="cScale"
+)
+
+
+def _np_cell_within(c, d, inv_lip, n_inner):
+    inside = d < 0
+    wall = np.abs(d) * inv_lip
+    return np.stack([np.where(inside, c[:, 0], n_inner), np.where(inside, np.minimum(c[:, 1], wall), wall)], axis=1)
+
+
+@ti.func
+def ti_cell_within(c, d, inv_lip, n_inner):
+    wall = ti.abs(d) * inv_lip
+    out = ti.Vector([n_inner + 0.0 * c[0], wall])
+    if d < 0:
+        out = ti.Vector([c[0], ti.min(c[1], wall)])
+    return out
+
+
+instruction(
+    "cell_within",
+    args=[CELL, SCALAR],
+    params=[1, 1],
+    result=CELL,
+    numpy=_np_cell_within,
+    taichi=ti_cell_within,
+    glsl="cWithin",
+)
+
+
+def _np_cell_refine(c, sub, prm, off, n_parent, n_sub):
+    base = int(off)
+    parent = c[:, 0].astype(np.int64)
+    k = prm[base + parent]
+    j = sub[:, 0]
+    refined = k >= 0
+    new_id = np.where(j == 0, c[:, 0], n_parent + k * (n_sub - 1) + j - 1)
+    return np.stack(
+        [np.where(refined, new_id, c[:, 0]), np.where(refined, np.minimum(c[:, 1], sub[:, 1]), c[:, 1])], axis=1
+    )
+
+
+@ti.func
+def ti_cell_refine(c, sub, prm: ti.template(), off, n_parent, n_sub):
+    k = prm[ti.cast(off, ti.i32) + ti.cast(c[0], ti.i32)]
+    out = c
+    if k >= 0:
+        j = sub[0]
+        new_id = c[0]
+        if j != 0:
+            new_id = n_parent + k * (n_sub - 1) + j - 1
+        out = ti.Vector([new_id, ti.min(c[1], sub[1])])
+    return out
+
+
+instruction(
+    "cell_refine",
+    args=[CELL, CELL],
+    params=[1, 1, 1],
+    result=CELL,
+    table=True,
+    numpy=_np_cell_refine,
+    taichi=ti_cell_refine,
+    glsl="cRefine",
+)
