@@ -30,6 +30,12 @@ vec2 cSectorCells(vec3 p, float off) {
     return vec2(bestId, -best);
 }
 
+float _cBoxGap2(vec3 x, vec3 lo, float h, ivec3 k) {
+    vec3 clo = lo + h * vec3(k);
+    vec3 gap = max(max(clo - x, x - (clo + h)), 0.0);
+    return dot(gap, gap);
+}
+
 vec2 cVoronoi(vec3 p, float off) {
     int base = int(off);
     int n = int(sf_table[base]);
@@ -51,6 +57,7 @@ vec2 cVoronoi(vec3 p, float off) {
             for (int dz = -r; dz <= r; dz += (edge || r == 0) ? 1 : 2 * r) {
                 ivec3 k = c + ivec3(dx, dy, dz);
                 if (any(lessThan(k, ivec3(0))) || any(greaterThanEqual(k, dims))) continue;
+                if (_cBoxGap2(x, lo, h, k) >= best) continue;
                 int g = (k.x * dims.y + k.y) * dims.z + k.z;
                 int j1 = int(sf_table[start + g + 1]);
                 for (int j = int(sf_table[start + g]); j < j1; j++) {
@@ -73,6 +80,8 @@ vec2 cVoronoi(vec3 p, float off) {
             for (int dz = -r; dz <= r; dz += (edge || r == 0) ? 1 : 2 * r) {
                 ivec3 k = c + ivec3(dx, dy, dz);
                 if (any(lessThan(k, ivec3(0))) || any(greaterThanEqual(k, dims))) continue;
+                float reach = d1 + 2.0 * wall;
+                if (_cBoxGap2(x, lo, h, k) >= reach * reach) continue;
                 int g = (k.x * dims.y + k.y) * dims.z + k.z;
                 int j1 = int(sf_table[start + g + 1]);
                 for (int j = int(sf_table[start + g]); j < j1; j++) {
@@ -99,4 +108,25 @@ vec2 cRefine(vec2 c, vec2 sub, float off, float nParent, float nSub) {
     if (k < 0.0) return c;
     float id = sub.x == 0.0 ? c.x : nParent + k * (nSub - 1.0) + sub.x - 1.0;
     return vec2(id, min(c.y, sub.y));
+}
+
+vec2 cLabelBoxes(vec3 p, float off) {
+    int base = int(off);
+    int n = int(sf_table[base]);
+    float best = 1e30;
+    float own = 0.0;
+    for (int i = 0; i < n; i++) {
+        int r = base + 1 + 7 * i;
+        float d = fIntervalBox(p, vec3(sf_table[r], sf_table[r + 1], sf_table[r + 2]),
+                               vec3(sf_table[r + 3], sf_table[r + 4], sf_table[r + 5]));
+        if (d < best) { best = d; own = sf_table[r + 6]; }
+    }
+    float wall = 1e30;
+    for (int i = 0; i < n; i++) {
+        int r = base + 1 + 7 * i;
+        if (sf_table[r + 6] == own) continue;
+        wall = min(wall, fIntervalBox(p, vec3(sf_table[r], sf_table[r + 1], sf_table[r + 2]),
+                                      vec3(sf_table[r + 3], sf_table[r + 4], sf_table[r + 5])));
+    }
+    return vec2(own, wall);
 }

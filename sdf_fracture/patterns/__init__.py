@@ -2,6 +2,8 @@
 
 from .base import Pattern, Placed, Refined, Warped, Within
 from .cells import NO_WALL
+from .cutout import Cutout, cutout
+from .io import from_json, load_pattern, save_pattern, to_json
 from .kinds import BoxCells, Sectors, box_cells, bricks, radial, slices
 from .seeds import clustered_seeds, impact_seeds, seeds_in, uniform_seeds
 from .voronoi import Voronoi, voronoi
@@ -9,6 +11,7 @@ from .voronoi import Voronoi, voronoi
 __all__ = [
     "NO_WALL",
     "BoxCells",
+    "Cutout",
     "Pattern",
     "Placed",
     "Refined",
@@ -19,6 +22,11 @@ __all__ = [
     "box_cells",
     "bricks",
     "clustered_seeds",
+    "cutout",
+    "from_json",
+    "load_pattern",
+    "save_pattern",
+    "to_json",
     "impact_seeds",
     "radial",
     "seeds_in",

@@ -307,6 +307,15 @@ def voronoi_query(tree: cKDTree, seeds: np.ndarray, x: np.ndarray, ids: np.ndarr
 
 
 @ti.func
+def _ti_box_gap2(x, lo, h, k):
+    # squared distance from x to grid cell k: cells farther than the best
+    # candidate so far are skipped without reading their seeds
+    clo = lo + h * k
+    gap = ti.max(ti.max(clo - x, x - (clo + h)), 0.0)
+    return gap.dot(gap)
+
+
+@ti.func
 def ti_voronoi(p, prm: ti.template(), off):
     base = ti.cast(off, ti.i32)
     n = ti.cast(prm[base], ti.i32)
@@ -335,7 +344,15 @@ def ti_voronoi(p, prm: ti.template(), off):
                 dz = -r
                 while dz <= r:
                     k = c + ti.Vector([dx, dy, dz])
-                    if k[0] >= 0 and k[1] >= 0 and k[2] >= 0 and k[0] < dims[0] and k[1] < dims[1] and k[2] < dims[2]:
+                    if (
+                        k[0] >= 0
+                        and k[1] >= 0
+                        and k[2] >= 0
+                        and k[0] < dims[0]
+                        and k[1] < dims[1]
+                        and k[2] < dims[2]
+                        and _ti_box_gap2(x, lo, h, k) < best
+                    ):
                         g = (k[0] * dims[1] + k[1]) * dims[2] + k[2]
                         for j in range(ti.cast(prm[start + g], ti.i32), ti.cast(prm[start + g + 1], ti.i32)):
                             s = ti.Vector([prm[s0 + 3 * j], prm[s0 + 3 * j + 1], prm[s0 + 3 * j + 2]])
@@ -363,7 +380,16 @@ def ti_voronoi(p, prm: ti.template(), off):
                 dz = -r
                 while dz <= r:
                     k = c + ti.Vector([dx, dy, dz])
-                    if k[0] >= 0 and k[1] >= 0 and k[2] >= 0 and k[0] < dims[0] and k[1] < dims[1] and k[2] < dims[2]:
+                    reach = d1 + 2.0 * wall
+                    if (
+                        k[0] >= 0
+                        and k[1] >= 0
+                        and k[2] >= 0
+                        and k[0] < dims[0]
+                        and k[1] < dims[1]
+                        and k[2] < dims[2]
+                        and _ti_box_gap2(x, lo, h, k) < reach * reach
+                    ):
                         g = (k[0] * dims[1] + k[1]) * dims[2] + k[2]
                         for j in range(ti.cast(prm[start + g], ti.i32), ti.cast(prm[start + g + 1], ti.i32)):
                             if j != bi:
@@ -463,4 +489,57 @@ instruction(
     numpy=_np_cell_refine,
     taichi=ti_cell_refine,
     glsl="cRefine",
+)
+
+
+# ---------------------------------------------------------------------------
+# labelled boxes: cutout patterns.  A cell is the union of the boxes carrying
+# its label; the boxes tile space, so the wall of a point's cell is at the
+# nearest box of another label: min over those of their (positive) SDFs.
+# Table rows: lo(3), hi(3), label.
+# ---------------------------------------------------------------------------
+def _np_label_boxes(p, prm, off):
+    base = int(off)
+    n = int(prm[base])
+    rows = prm[base + 1 : base + 1 + 7 * n].reshape(n, 7)
+    d = np.stack([_np_interval_box(p, r[:3], r[3:6]) for r in rows], axis=1)
+    labels = rows[:, 6]
+    own = labels[np.argmin(d, axis=1)]
+    other = np.where(labels[None, :] != own[:, None], d, np.inf).min(axis=1)
+    return np.stack([own, np.minimum(other, NO_WALL)], axis=1)
+
+
+@ti.func
+def ti_label_boxes(p, prm: ti.template(), off):
+    base = ti.cast(off, ti.i32)
+    n = ti.cast(prm[base], ti.i32)
+    best = 0.0 * p[0] + BIG
+    own = 0.0 * p[0]
+    for i in range(n):
+        r = base + 1 + 7 * i
+        d = ti_interval_box(
+            p, ti.Vector([prm[r], prm[r + 1], prm[r + 2]]), ti.Vector([prm[r + 3], prm[r + 4], prm[r + 5]])
+        )
+        if d < best:
+            best = d
+            own = prm[r + 6]
+    wall = 0.0 * p[0] + NO_WALL
+    for i in range(n):
+        r = base + 1 + 7 * i
+        if prm[r + 6] != own:
+            lo = ti.Vector([prm[r], prm[r + 1], prm[r + 2]])
+            hi = ti.Vector([prm[r + 3], prm[r + 4], prm[r + 5]])
+            wall = ti.min(wall, ti_interval_box(p, lo, hi))
+    return ti.Vector([own, wall])
+
+
+instruction(
+    "label_boxes",
+    args=[VEC],
+    params=[1],
+    result=CELL,
+    table=True,
+    numpy=_np_label_boxes,
+    taichi=ti_label_boxes,
+    glsl="cLabelBoxes",
 )
