@@ -198,7 +198,7 @@ float fSector(vec3 p, float rIn, float rOut, float a0, float span) {
     bool inAng = full || t < span;
     vec2 u0 = vec2(cos(a0), sin(a0));
     vec2 u1 = vec2(cos(a0 + span), sin(a0 + span));
-    float d = inAng ? abs(rho - rIn) : min(length(p.xy - rIn * u0), length(p.xy - rIn * u1));
+    float d = rIn <= 0.0 ? BIG : (inAng ? abs(rho - rIn) : min(length(p.xy - rIn * u0), length(p.xy - rIn * u1)));
     if (rOut < BIG * 0.5) {
         d = min(d, inAng ? abs(rho - rOut) : min(length(p.xy - rOut * u0), length(p.xy - rOut * u1)));
     }

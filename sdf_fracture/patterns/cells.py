@@ -114,7 +114,7 @@ def _np_sector(p, r_in, r_out, a0, span):
         end = np.minimum(np.hypot(x - r * u0[0], y - r * u0[1]), np.hypot(x - r * u1[0], y - r * u1[1]))
         return np.where(in_ang, np.abs(rho - r), end)
 
-    d = arc(r_in)
+    d = arc(r_in) if r_in > 0 else np.full(len(p), np.inf)  # a zero inner radius is no wall
     if r_out < BIG / 2:
         d = np.minimum(d, arc(r_out))
     if not full:
@@ -146,8 +146,10 @@ def ti_sector(p, r_in, r_out, a0, span):
     c0, s0 = ti.cos(a0), ti.sin(a0)
     c1, s1 = ti.cos(a1), ti.sin(a1)
     d = 0.0 * x + BIG
-    # inner arc
-    if in_ang:
+    # inner arc (a zero inner radius is no wall)
+    if r_in <= 0:
+        d = 0.0 * x + BIG
+    elif in_ang:
         d = ti.abs(rho - r_in)
     else:
         d = ti.min(

@@ -24,12 +24,12 @@ from typing import Any
 import numpy as np
 
 from ..sdf import csg, modifiers, primitives, transforms
-from ..sdf.noise import MAX_SEED, Noise
 from ..sdf.node import SDF, Field, Node
+from ..sdf.noise import MAX_SEED, Noise
 from . import base, kinds
+from .base import Pattern
 from .cutout import Cutout
 from .voronoi import Voronoi
-from .base import Pattern
 
 FORMAT = "sdf_fracture.pattern"
 VERSION = 1
@@ -147,9 +147,7 @@ def _check_semantics(name: str, params: list[float], static: list[int], kids: li
         raise ValueError("Box: the corner radius must be in [0, smallest half-size]")
     if name == "Orient" and static not in ([0], [1]):
         raise ValueError(f"Orient: axis must be 0 or 1, got {static}")
-    if name == "Noise" and (
-        not 1 <= static[0] <= 12 or p[3] != int(p[3]) or not 0 <= p[3] < MAX_SEED or p[2] < 1
-    ):
+    if name == "Noise" and (not 1 <= static[0] <= 12 or p[3] != int(p[3]) or not 0 <= p[3] < MAX_SEED or p[2] < 1):
         raise ValueError("Noise: octaves must be 1..12, seed an integer in [0, 2^23), lacunarity >= 1")
     if name == "Repeat" and not 0 <= static[0] <= 7:
         raise ValueError("Repeat: the axis mask must be 0..7")
