@@ -219,49 +219,42 @@ instruction(
 
 
 # ---------------------------------------------------------------------------
-# Voronoi.  Table: [n, gx, gy, gz, lo(3), h, origin(3), start(G + 1),
-# seeds(3n) relative to origin sorted by grid cell, ids(n)].  The wall of the
-# cell of nearest seed s1 is min over j of |e_j| / 2 - (x - s1) . e_j / |e_j|
-# = (d_j^2 - d_1^2) / (2 |e_j|) with e_j = s_j - s1; seeds with d_j - d1 >= 2 * wall cannot
-# lower it, which bounds the ring search.
+# Voronoi.  Table: [n, gx, gy, gz, lo(3), h, origin(3), rep(G), seeds(3n)
+# relative to origin, nb_start(n + 1), nb(...)]: a coarse grid whose cells
+# name a seed near them, and each seed's Delaunay neighbours.
+#
+# Nearest seed: a greedy walk over the Delaunay graph from the grid cell's
+# seed.  If s is not the nearest seed to x, a facet of s's Voronoi cell
+# separates them and the neighbour across it is nearer, so the walk ends at
+# the nearest seed.  Wall: the nearest bisector plane among the neighbours of
+# that seed, |e| / 2 - (x - s1) . e / |e| with e = s_j - s1; a superset of the
+# Voronoi neighbours is fine, since a redundant plane bounds a half-space
+# containing the cell and is never nearer than the cell's own walls.
 # ---------------------------------------------------------------------------
 VORONOI_HEADER = 11
 
 
-def voronoi_table(seeds: np.ndarray, per_cell: float = 2.0) -> np.ndarray:
-    """Grid acceleration table for ``seeds`` (n, 3) float64."""
+def voronoi_table(seeds: np.ndarray, indptr: np.ndarray, indices: np.ndarray) -> np.ndarray:
+    """Walk table for ``seeds`` (n, 3) float64; ``indptr``, ``indices`` hold
+    each seed's Delaunay neighbours (CSR), a superset of its Voronoi
+    neighbours."""
     n = len(seeds)
     origin = seeds.mean(axis=0)
     local = seeds - origin
     lo = local.min(axis=0)
     extent = local.max(axis=0) - lo
     live = extent > 1e-12 * max(float(extent.max()), 1e-300)
-    if not np.any(live):
-        h = 1.0
-    else:
-        vol = float(np.prod(extent[live]))
-        h = (vol * per_cell / n) ** (1.0 / int(live.sum()))
-        h = max(h, float(extent.max()) / 256.0)
+    h = 1.0
+    if np.any(live):  # about one grid cell per seed, at most 64 per axis
+        h = max((float(np.prod(extent[live])) / n) ** (1.0 / int(live.sum())), float(extent.max()) / 64.0)
     dims = np.maximum(np.ceil(extent / h).astype(np.int64), 1)
-    while int(np.prod(dims)) > 4 * n + 64:  # degenerate spreads: keep the grid small
-        h *= 1.25
-        dims = np.maximum(np.ceil(extent / h).astype(np.int64), 1)
-    cell = np.clip(np.floor((local - lo) / h).astype(np.int64), 0, dims - 1)
-    flat = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
-    order = np.argsort(flat, kind="stable")
-    counts = np.bincount(flat, minlength=int(np.prod(dims)))
-    start = np.concatenate([[0], np.cumsum(counts)])
-    return np.concatenate(
-        [
-            [n, *dims, *lo, h, *origin],
-            start,
-            local[order].reshape(-1),
-            order.astype(np.float64),
-        ]
-    )
+    axes = [lo[a] + (np.arange(dims[a]) + 0.5) * h for a in range(3)]
+    centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    _, rep = cKDTree(local).query(centres)
+    return np.concatenate([[n, *dims, *lo, h, *origin], rep, local.reshape(-1), indptr, indices]).astype(np.float64)
 
 
-_TREES: dict[tuple, tuple] = {}
+_TREES: dict[tuple, cKDTree] = {}
 
 
 def _np_voronoi(p, prm, off):
@@ -269,27 +262,25 @@ def _np_voronoi(p, prm, off):
     n = int(prm[base])
     dims = prm[base + 1 : base + 4].astype(np.int64)
     origin = prm[base + 8 : base + 11]
-    s0 = base + VORONOI_HEADER + int(np.prod(dims)) + 1
+    s0 = base + VORONOI_HEADER + int(np.prod(dims))
     local = prm[s0 : s0 + 3 * n].reshape(n, 3)
-    ids = prm[s0 + 3 * n : s0 + 4 * n]
     key = (n, hash(local.tobytes()))
     if key not in _TREES:
         if len(_TREES) > 16:
             _TREES.clear()
-        _TREES[key] = (cKDTree(local), local, ids)
-    tree, local, ids = _TREES[key]
-    x = p - origin
-    return np.stack(voronoi_query(tree, local, x, ids), axis=1)
+        _TREES[key] = cKDTree(local)
+    return np.stack(voronoi_query(_TREES[key], local, p - origin), axis=1)
 
 
-def voronoi_query(tree: cKDTree, seeds: np.ndarray, x: np.ndarray, ids: np.ndarray | None = None):
-    """(cell id, exact wall distance) of points ``x`` for ``seeds`` (float64)."""
+def voronoi_query(tree: cKDTree, seeds: np.ndarray, x: np.ndarray):
+    """(cell id, exact wall distance) of points ``x`` for ``seeds``, float64,
+    independent of the walk: KD-tree neighbours in growing batches until the
+    next one is provably too far ((d_k - d_1) / 2 >= wall)."""
     n = len(seeds)
     d1, i1 = tree.query(x, k=1)
-    cell = i1 if ids is None else ids[i1]
     wall = np.full(len(x), NO_WALL)
     if n == 1:
-        return np.asarray(cell, np.float64), wall
+        return np.asarray(i1, np.float64), wall
     todo = np.arange(len(x))
     k = min(16, n)
     while len(todo):
@@ -301,20 +292,10 @@ def voronoi_query(tree: cKDTree, seeds: np.ndarray, x: np.ndarray, ids: np.ndarr
         wall[todo] = np.minimum(wall[todo], w.min(axis=1))
         if k >= n:
             break
-        # any seed beyond the k-th has a wall at least (d_k - d_1) / 2 away
         done = (d[:, -1] - d1[todo]) / 2 >= wall[todo]
         todo = todo[~done]
         k = min(4 * k, n)
-    return np.asarray(cell, np.float64), wall
-
-
-@ti.func
-def _ti_box_gap2(x, lo, h, k):
-    # squared distance from x to grid cell k: cells farther than the best
-    # candidate so far are skipped without reading their seeds
-    clo = lo + h * k
-    gap = ti.max(ti.max(clo - x, x - (clo + h)), 0.0)
-    return gap.dot(gap)
+    return np.asarray(i1, np.float64), wall
 
 
 @ti.func
@@ -325,85 +306,37 @@ def ti_voronoi(p, prm: ti.template(), off):
     lo = ti.Vector([prm[base + 4], prm[base + 5], prm[base + 6]])
     h = prm[base + 7]
     x = p - ti.Vector([prm[base + 8], prm[base + 9], prm[base + 10]])
-    start = base + VORONOI_HEADER
-    s0 = start + dims[0] * dims[1] * dims[2] + 1
-    id0 = s0 + 3 * n
+    rep0 = base + VORONOI_HEADER
+    s0 = rep0 + dims[0] * dims[1] * dims[2]
+    nb0 = s0 + 3 * n
     cf = ti.floor((x - lo) / h)
     c = ti.Vector([0, 0, 0])
     for a in ti.static(range(3)):
         c[a] = ti.cast(ti.math.clamp(cf[a], 0.0, 0.0 + dims[a] - 1), ti.i32)
-    max_r = ti.max(dims[0], dims[1], dims[2])
-    # phase 1: nearest seed
-    best = 0.0 * x[0] + BIG
-    bi = -1
-    r = 0
-    while r <= max_r:
-        if bi >= 0 and (r - 1) * h > 0 and ((r - 1) * h) ** 2 >= best:
-            break
-        for dx in range(-r, r + 1):
-            for dy in range(-r, r + 1):
-                edge = ti.abs(dx) == r or ti.abs(dy) == r
-                dz = -r
-                while dz <= r:
-                    k = c + ti.Vector([dx, dy, dz])
-                    if (
-                        k[0] >= 0
-                        and k[1] >= 0
-                        and k[2] >= 0
-                        and k[0] < dims[0]
-                        and k[1] < dims[1]
-                        and k[2] < dims[2]
-                        and _ti_box_gap2(x, lo, h, k) < best
-                    ):
-                        g = (k[0] * dims[1] + k[1]) * dims[2] + k[2]
-                        for j in range(ti.cast(prm[start + g], ti.i32), ti.cast(prm[start + g + 1], ti.i32)):
-                            s = ti.Vector([prm[s0 + 3 * j], prm[s0 + 3 * j + 1], prm[s0 + 3 * j + 2]])
-                            d2 = (x - s).norm_sqr()
-                            if d2 < best:
-                                best = d2
-                                bi = j
-                    if edge or r == 0:
-                        dz += 1
-                    else:
-                        dz += 2 * r
-        r += 1
+    bi = ti.cast(prm[rep0 + (c[0] * dims[1] + c[1]) * dims[2] + c[2]], ti.i32)
     s1 = ti.Vector([prm[s0 + 3 * bi], prm[s0 + 3 * bi + 1], prm[s0 + 3 * bi + 2]])
-    d1 = ti.sqrt(best)
+    best = (x - s1).norm_sqr()
+    moving = 1
+    while moving:
+        moving = 0
+        nxt = bi
+        for t in range(ti.cast(prm[nb0 + bi], ti.i32), ti.cast(prm[nb0 + bi + 1], ti.i32)):
+            j = ti.cast(prm[nb0 + n + 1 + t], ti.i32)
+            d2 = (x - ti.Vector([prm[s0 + 3 * j], prm[s0 + 3 * j + 1], prm[s0 + 3 * j + 2]])).norm_sqr()
+            if d2 < best:
+                best = d2
+                nxt = j
+                moving = 1
+        bi = nxt
+    s1 = ti.Vector([prm[s0 + 3 * bi], prm[s0 + 3 * bi + 1], prm[s0 + 3 * bi + 2]])
     u = x - s1
-    # phase 2: wall distance over seeds that can still lower it
     wall = 0.0 * x[0] + BIG
-    r = 0
-    while r <= max_r:
-        if (r - 1) * h > 0 and (r - 1) * h >= d1 + 2.0 * wall:
-            break
-        for dx in range(-r, r + 1):
-            for dy in range(-r, r + 1):
-                edge = ti.abs(dx) == r or ti.abs(dy) == r
-                dz = -r
-                while dz <= r:
-                    k = c + ti.Vector([dx, dy, dz])
-                    reach = d1 + 2.0 * wall
-                    if (
-                        k[0] >= 0
-                        and k[1] >= 0
-                        and k[2] >= 0
-                        and k[0] < dims[0]
-                        and k[1] < dims[1]
-                        and k[2] < dims[2]
-                        and _ti_box_gap2(x, lo, h, k) < reach * reach
-                    ):
-                        g = (k[0] * dims[1] + k[1]) * dims[2] + k[2]
-                        for j in range(ti.cast(prm[start + g], ti.i32), ti.cast(prm[start + g + 1], ti.i32)):
-                            if j != bi:
-                                e = ti.Vector([prm[s0 + 3 * j], prm[s0 + 3 * j + 1], prm[s0 + 3 * j + 2]]) - s1
-                                le = e.norm()
-                                wall = ti.min(wall, 0.5 * le - u.dot(e) / le)
-                    if edge or r == 0:
-                        dz += 1
-                    else:
-                        dz += 2 * r
-        r += 1
-    return ti.Vector([prm[id0 + bi], wall])
+    for t in range(ti.cast(prm[nb0 + bi], ti.i32), ti.cast(prm[nb0 + bi + 1], ti.i32)):
+        j = ti.cast(prm[nb0 + n + 1 + t], ti.i32)
+        e = ti.Vector([prm[s0 + 3 * j], prm[s0 + 3 * j + 1], prm[s0 + 3 * j + 2]]) - s1
+        le = e.norm()
+        wall = ti.min(wall, 0.5 * le - u.dot(e) / le)
+    return ti.Vector([0.0 * x[0] + bi, wall])
 
 
 instruction(

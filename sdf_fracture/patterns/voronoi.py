@@ -45,7 +45,8 @@ class Voronoi(Pattern):
         return len(self.params) // 3
 
     def exit(self, b, p, values):
-        return b.emit("voronoi", [p], (), table=voronoi_table(self.seeds))
+        indptr, indices = _neighbor_graph(self)
+        return b.emit("voronoi", [p], (), table=voronoi_table(self.seeds, indptr, indices))
 
     def neighbors(self, i: int) -> np.ndarray:
         """Indices of the seeds whose bisector planes can bound cell ``i``
@@ -71,6 +72,8 @@ class Voronoi(Pattern):
 def _neighbor_graph(pattern: Voronoi) -> tuple[np.ndarray, np.ndarray]:
     seeds = pattern.seeds
     n = len(seeds)
+    if n == 1:
+        return np.zeros(2, np.int64), np.zeros(0, np.int64)
     if n <= 48:  # all pairs: cheap, and immune to every degeneracy
         indices = np.array([j for i in range(n) for j in range(n) if j != i], dtype=np.int64)
         return np.arange(0, n * (n - 1) + 1, n - 1, dtype=np.int64), indices
@@ -80,7 +83,7 @@ def _neighbor_graph(pattern: Voronoi) -> tuple[np.ndarray, np.ndarray]:
     pairs: list[np.ndarray] = []
     if rank >= 3:
         try:
-            indptr, indices = Delaunay(seeds).vertex_neighbor_vertices
+            indptr, indices = Delaunay(centred).vertex_neighbor_vertices
             pairs = [indices[indptr[i] : indptr[i + 1]] for i in range(n)]
         except QhullError:
             rank = 2
