@@ -131,7 +131,9 @@ def main() -> None:
         w.writerows(rows)
 
     def fmt(v):
-        return "-" if v != v else f"{v / 1e6:.2f} M"
+        if v != v:
+            return "-"
+        return f"{v / 1e6:.2f} M" if v >= 1e5 else f"{v / 1e3:.1f} k"
 
     print(f"\n{m} query points; ratios are Taichi over each peer, measured in this run.\n")
     print(

@@ -153,7 +153,8 @@ def kernel_stats() -> dict[str, int]:
 
 
 def evaluate_taichi(node: Node, points: np.ndarray, dtype: str = "f32") -> np.ndarray:
-    """Evaluate at validated (N, 3) float64 points -> (N,) float64."""
+    """Evaluate at validated (N, 3) points -> (N,) distances or (N, 2) cell
+    values, in the kernel's dtype (callers widen what they keep)."""
     entry = compiled(node, dtype)
     np_dtype = _DTYPES[dtype][1]
     pts = np.ascontiguousarray(points, dtype=np_dtype)
@@ -162,7 +163,7 @@ def evaluate_taichi(node: Node, points: np.ndarray, dtype: str = "f32") -> np.nd
     out = np.empty((len(pts), *width), dtype=np_dtype)
     if len(pts):
         entry.points_kernel(pts, out, entry.params(program))
-    return out.astype(np.float64)
+    return out
 
 
 def evaluate_grid_taichi(

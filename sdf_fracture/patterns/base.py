@@ -72,7 +72,8 @@ class Pattern(Node):
             raise ValueError(f"unknown backend {backend!r}: expected 'numpy' or 'taichi'")
         if len(pts) == 0:
             return np.zeros(0, np.int64), np.zeros(0)
-        return np.rint(out[:, 0]).astype(np.int64), out[:, 1]
+        # ids are exact integers in every backend's floats
+        return out[:, 0].astype(np.int64), out[:, 1].astype(np.float64)
 
     def cell_of(self, points: Any, backend: str = "numpy", dtype: str = "f32") -> np.ndarray:
         """Cell id of each point (N,) int64."""

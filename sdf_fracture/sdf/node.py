@@ -317,7 +317,7 @@ class SDF(Node):
         if backend == "taichi":
             from ..backends.taichi_backend import evaluate_taichi
 
-            return evaluate_taichi(self, pts, dtype=dtype)
+            return evaluate_taichi(self, pts, dtype=dtype).astype(np.float64)
         raise ValueError(f"unknown backend {backend!r}: expected 'numpy' or 'taichi'")
 
     def evaluate_grid(

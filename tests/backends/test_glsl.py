@@ -13,9 +13,11 @@ GL_OK, GL_REASON = gl.gl_available()
 
 
 def test_every_instruction_has_its_glsl_function_in_shaders():
-    lib = sf.glsl_library()
+    import sdf_fracture.patterns  # noqa: F401 - registers the pattern instructions
+
+    lib = sf.glsl_library(patterns=True)
     for name, ins in INSTRUCTIONS.items():
-        assert re.search(rf"\b(float|vec3)\s+{ins.glsl}\s*\(", lib), f"{name}: {ins.glsl} missing from shaders/"
+        assert re.search(rf"\b(float|vec2|vec3)\s+{ins.glsl}\s*\(", lib), f"{name}: {ins.glsl} missing from shaders/"
 
 
 def test_named_function_and_uniform_params():
