@@ -66,6 +66,9 @@ def main() -> None:
     counts = (10, 100, 1000, 10000) if args.quick else (10, 100, 1000, 10000, 100000)
     for n in counts:
         pattern = sf.voronoi(sf.uniform_seeds(n, (-1, -1, -1), (1, 1, 1), seed=n))
+        t0 = time.perf_counter()
+        pattern.program()  # lowering: Delaunay neighbours and the walk table
+        t_table = time.perf_counter() - t0
         ref_ids, ref_bd = pattern.evaluate(ref_pts)
         pattern.evaluate(pts[:16], backend="taichi")  # compile (once for every n)
         t_ti = best_of(lambda p=pattern: p.evaluate(pts, backend="taichi"), 3)
@@ -100,6 +103,7 @@ def main() -> None:
                 "brute_numpy_points_per_s": m / t_bf if t_bf == t_bf else float("nan"),
                 "max_wall_error": float(np.abs(bd - ref_bd).max()),
                 "id_mismatch_share": float(np.mean(ids[away] != ref_ids[away])),
+                "table_build_s": t_table,
             }
         )
         print(f"  voronoi {n}: {m / t_ti / 1e6:.2f} M points/s", file=sys.stderr)
@@ -122,6 +126,7 @@ def main() -> None:
                 "brute_numpy_points_per_s": float("nan"),
                 "max_wall_error": float(np.abs(bd - ref_bd).max()),
                 "id_mismatch_share": float(np.mean(ids[away] != ref_ids[away])),
+                "table_build_s": float("nan"),
             }
         )
     RESULTS.mkdir(parents=True, exist_ok=True)
@@ -138,16 +143,18 @@ def main() -> None:
     print(f"\n{m} query points; ratios are Taichi over each peer, measured in this run.\n")
     print(
         "| pattern | Taichi f32 kernel | Taichi f32 end to end | numpy f64 (KD-tree) | cKDTree nearest only "
-        "| brute numpy | Taichi end to end / cKDTree | max wall error | ids differing |"
+        "| brute numpy | Taichi end to end / cKDTree | max wall error | ids differing | table build (s) |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         ratio = r["taichi_f32_points_per_s"] / r["kdtree_nearest_only_points_per_s"]
+        build = "-" if r["table_build_s"] != r["table_build_s"] else f"{r['table_build_s']:.3f}"
         print(
             f"| {r['pattern']} | {fmt(r['taichi_f32_kernel_points_per_s'])} | {fmt(r['taichi_f32_points_per_s'])} | "
             f"{fmt(r['numpy_f64_points_per_s'])} | "
             f"{fmt(r['kdtree_nearest_only_points_per_s'])} | {fmt(r['brute_numpy_points_per_s'])} | "
-            f"{'-' if ratio != ratio else f'{ratio:.2f}x'} | {r['max_wall_error']:.2g} | {r['id_mismatch_share']:.1e} |"
+            f"{'-' if ratio != ratio else f'{ratio:.2f}x'} | {r['max_wall_error']:.2g} | {r['id_mismatch_share']:.1e} | "
+            f"{build} |"
         )
     import matplotlib
 

@@ -67,7 +67,7 @@ vec2 cVoronoi(vec3 p, float off) {
         int j = int(sf_table[nb0 + n + 1 + t]);
         vec3 e = vec3(sf_table[s0 + 3 * j], sf_table[s0 + 3 * j + 1], sf_table[s0 + 3 * j + 2]) - s1;
         float le = length(e);
-        wall = min(wall, 0.5 * le - dot(u, e) / le);
+        if (le > 0.0) wall = min(wall, 0.5 * le - dot(u, e) / le);
     }
     return vec2(float(bi), wall);
 }

@@ -18,7 +18,7 @@ from ..sdf.node import Node
 from ..sdf.program import CELL, INSTRUCTIONS, SCALAR, VEC, Program
 
 _LIBRARY_FILES = ("sdf.glsl",)
-_PATTERN_FILES = ("patterns.glsl",)  # read the global sf_table: included only with a table
+_PATTERN_FILES = ("patterns.glsl",)  # written against sf_table; specialised per function
 
 
 def shader_dir() -> Path:
@@ -35,12 +35,30 @@ def shader_dir() -> Path:
 
 
 @cache
-def glsl_library(patterns: bool = False) -> str:
-    """Text of the GLSL library: the SDF core, plus the pattern functions
-    (which read the global ``float sf_table[]``) when ``patterns``."""
-    d = shader_dir()
-    names = _LIBRARY_FILES + (_PATTERN_FILES if patterns else ())
-    return "\n".join((d / name).read_text() for name in names)
+def glsl_library() -> str:
+    """Text of the core GLSL library (``shaders/sdf.glsl``): include it once
+    per shader."""
+    return (shader_dir() / _LIBRARY_FILES[0]).read_text()
+
+
+@cache
+def _pattern_library_text() -> str:
+    return (shader_dir() / _PATTERN_FILES[0]).read_text()
+
+
+def pattern_library(name: str) -> str:
+    """The pattern functions specialised for the function ``name``: they read
+    its table ``<name>_params`` and carry the suffix ``_<name>``, so several
+    pattern functions can share one shader."""
+    text = _pattern_library_text()
+    for fn in _pattern_functions():
+        text = re.sub(rf"\b{fn}\b", f"{fn}_{name}", text)
+    return re.sub(r"\bsf_table\b", f"{name}_params", text)
+
+
+@cache
+def _pattern_functions() -> tuple[str, ...]:
+    return tuple(re.findall(r"^\w+\s+(\w+)\s*\(", _pattern_library_text(), flags=re.MULTILINE))
 
 
 def _literal(v: float) -> str:
@@ -55,6 +73,8 @@ def _literal(v: float) -> str:
 def _function(program: Program, name: str, params: str) -> str:
     def prm(i: int) -> str:
         return f"{name}_params[{i}]" if params == "uniform" else _literal(program.params[i])
+
+    specialised = set(_pattern_functions())
 
     ret = "vec2" if program.kinds[program.output] == CELL else "float"
     lines = [f"{ret} {name}(vec3 v0) {{"]
@@ -71,7 +91,8 @@ def _function(program: Program, name: str, params: str) -> str:
             i += size
         args += [str(s) for s in op.static]
         kind = types[ins.result]
-        lines.append(f"    {kind} v{op.out} = {ins.glsl}({', '.join(args)});")
+        fn = f"{ins.glsl}_{name}" if ins.glsl in specialised else ins.glsl
+        lines.append(f"    {kind} v{op.out} = {fn}({', '.join(args)});")
     lines.append(f"    return v{program.output};")
     lines.append("}")
     return "\n".join(lines)
@@ -89,8 +110,13 @@ def to_glsl(shape: Node, name: str = "sdf", *, params: str = "inline", library: 
         ``uniform float <name>_params[N]`` array; fill it from
         :func:`glsl_params`).
     library:
-        Prepend the GLSL library (set False when emitting several functions
-        into one shader: include :func:`glsl_library` once yourself).
+        Prepend the core GLSL library (set False when emitting several
+        functions into one shader: include :func:`glsl_library` once
+        yourself).  Pattern functions are specialised per function and always
+        emitted with it.
+
+    A pattern compiles to ``vec2 <name>(vec3 p)`` returning (cell id, wall
+    distance).
     """
     if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", name) or name.startswith("gl_") or "__" in name:
         raise ValueError(f"{name!r} is not a valid GLSL function name")
@@ -100,20 +126,25 @@ def to_glsl(shape: Node, name: str = "sdf", *, params: str = "inline", library: 
     if program.kinds[program.output] not in (SCALAR, CELL):
         raise ValueError("only distance- or cell-valued graphs compile to GLSL")
     parts = []
-    if program.tables:
-        # tables hold absolute offsets into the parameter array, so the whole
-        # array goes into the table (GLSL patterns suit up to a few thousand entries)
-        qual = "uniform" if params == "uniform" else "const"
-        body = "" if params == "uniform" else " = float[](" + ", ".join(_literal(v) for v in program.params) + ")"
-        parts.append(f"{qual} float sf_table[{len(program.params)}]{body};")
     if library:
-        parts.append(glsl_library(patterns=program.tables))
-    if params == "uniform":
-        parts.append(f"uniform float {name}_params[{max(len(program.params), 1)}];")
+        parts.append(glsl_library())
+    if program.tables or params == "uniform":
+        # pattern tables hold absolute offsets into the parameter array, so the
+        # whole array is declared (inline: a constant; GLSL patterns suit tables
+        # of up to a few thousand numbers)
+        n = max(len(program.params), 1)
+        if params == "uniform":
+            parts.append(f"uniform float {name}_params[{n}];")
+        else:
+            values = ", ".join(_literal(v) for v in program.params)
+            parts.append(f"const float {name}_params[{n}] = float[]({values});")
+    if program.kinds[program.output] == CELL or program.tables:
+        parts.append(pattern_library(name))
     parts.append(_function(program, name, params))
     return "\n\n".join(parts) + "\n"
 
 
 def glsl_params(shape: Node) -> list[float]:
-    """The numbers read by ``to_glsl(shape, params="uniform")``, in order."""
+    """The numbers read by ``to_glsl(shape, params="uniform")`` from
+    ``uniform float <name>_params[N]``, in order (pattern tables included)."""
     return list(shape.program().params)

@@ -20,9 +20,10 @@ from typing import Any
 import numpy as np
 
 from ..sdf.csg import intersection
-from ..sdf.node import SDF, Field, Node, Vec3, check_points, check_scalar, check_vec3
+from ..sdf.node import SDF, Field, Node, Vec3, check_points, check_scalar, check_seed, check_vec3, unit_vector
 from ..sdf.noise import Noise
 from ..sdf.transforms import rotation_matrix
+from .cells import NO_WALL
 
 
 class Pattern(Node):
@@ -72,8 +73,11 @@ class Pattern(Node):
             raise ValueError(f"unknown backend {backend!r}: expected 'numpy' or 'taichi'")
         if len(pts) == 0:
             return np.zeros(0, np.int64), np.zeros(0)
-        # ids are exact integers in every backend's floats
-        return out[:, 0].astype(np.int64), out[:, 1].astype(np.float64)
+        # ids are exact integers in every backend's floats; "no wall" is
+        # NO_WALL whatever the backend's rounding of it
+        wall = out[:, 1].astype(np.float64)
+        wall[wall >= NO_WALL / 2] = NO_WALL
+        return out[:, 0].astype(np.int64), wall
 
     def cell_of(self, points: Any, backend: str = "numpy", dtype: str = "f32") -> np.ndarray:
         """Cell id of each point (N,) int64."""
@@ -106,8 +110,8 @@ class Pattern(Node):
         Lipschitz constant ``1 + amplitude * sqrt(3) * noise.lipschitz``."""
         if not isinstance(noise, Noise):
             raise ValueError(f"warp: expected a noise field (sf.noise(...)), got {type(noise).__name__}")
-        a = check_scalar("amplitude", amplitude, nonneg=True)
-        return Warped((self, noise), (a, 1.0 + a * math.sqrt(3.0) * noise.lipschitz))
+        a = check_scalar("amplitude", amplitude)
+        return Warped((self, noise), (a, 1.0 + abs(a) * math.sqrt(3.0) * noise.lipschitz))
 
     def within(self, region: SDF) -> Pattern:
         """Cells of this pattern inside ``region``; everything outside is one
@@ -152,12 +156,12 @@ def place(
 ) -> Pattern:
     t = check_vec3("at", at)
     s = check_scalar("scale", scale, positive=True)
+    if not np.isfinite(1.0 / s):
+        raise ValueError(f"scale {s} is too small")
+    seed = check_seed(seed)
     frame = np.eye(3)
     if normal is not None:
-        n = check_vec3("normal", normal)
-        if np.linalg.norm(n) == 0:
-            raise ValueError("normal must be non-zero")
-        frame = frame_to(n)
+        frame = frame_to(unit_vector("normal", normal))
     if rotation is None:
         spin = 0.0
     elif isinstance(rotation, str):

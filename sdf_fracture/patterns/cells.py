@@ -104,7 +104,7 @@ def _np_sector(p, r_in, r_out, a0, span):
     x, y = p[:, 0], p[:, 1]
     rho = np.hypot(x, y)
     t = np.mod(np.arctan2(y, x) - a0, TWO_PI)
-    full = span >= TWO_PI - 1e-9
+    full = span >= TWO_PI - 1e-6  # the same threshold in Taichi and GLSL
     in_ang = np.ones(len(p), bool) if full else t < span
     a1 = a0 + span
     u0 = (math.cos(a0), math.sin(a0))
@@ -286,9 +286,13 @@ def voronoi_query(tree: cKDTree, seeds: np.ndarray, x: np.ndarray):
     while len(todo):
         d, idx = tree.query(x[todo], k=k)
         s1 = seeds[i1[todo]]
-        e = seeds[idx[:, 1:]] - s1[:, None, :]
+        e = seeds[idx] - s1[:, None, :]
         le = np.linalg.norm(e, axis=2)
-        w = le / 2 - ((x[todo] - s1)[:, None, :] * e).sum(axis=2) / le
+        # on ties the k-query may order the nearest seed anywhere: skip it by index
+        own = idx == i1[todo, None]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            w = le / 2 - ((x[todo] - s1)[:, None, :] * e).sum(axis=2) / le
+        w[own] = np.inf
         wall[todo] = np.minimum(wall[todo], w.min(axis=1))
         if k >= n:
             break
@@ -335,7 +339,8 @@ def ti_voronoi(p, prm: ti.template(), off):
         j = ti.cast(prm[nb0 + n + 1 + t], ti.i32)
         e = ti.Vector([prm[s0 + 3 * j], prm[s0 + 3 * j + 1], prm[s0 + 3 * j + 2]]) - s1
         le = e.norm()
-        wall = ti.min(wall, 0.5 * le - u.dot(e) / le)
+        if le > 0:  # seeds are merged far above float32 resolution; guard anyway
+            wall = ti.min(wall, 0.5 * le - u.dot(e) / le)
     return ti.Vector([0.0 * x[0] + bi, wall])
 
 

@@ -104,8 +104,10 @@ def cutout(image, size: float | tuple[float, float] = 1.0) -> Cutout:
     centred on the epicenter in the xy plane, extruded along z.  Image row 0
     is the top (+y)."""
     labels = _labels(image)
+    if labels.max() >= 1 << 24:
+        raise ValueError("cutout supports at most 2^24 labels")
     h, w = labels.shape
-    if np.isscalar(size):
+    if np.ndim(size) == 0:
         width = check_scalar("size", size, positive=True)
         height = width * h / w
     else:

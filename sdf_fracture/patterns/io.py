@@ -155,16 +155,24 @@ def _check_semantics(name: str, params: list[float], static: list[int], kids: li
         raise ValueError(f"{name}: needs at least two children")
     if name in ("Union", "Intersection", "Difference") and len(p) == 1 and not p[0] > 0:
         raise ValueError(f"{name}: the blend radius k must be > 0")
-    if name == "BoxCells" and np.any(p.reshape(-1, 6)[:, :3] >= p.reshape(-1, 6)[:, 3:]):
-        raise ValueError("BoxCells: every row needs lo < hi")
+    if name == "BoxCells":
+        kinds.check_box_tiling(p.reshape(-1, 6), "BoxCells")
     if name == "Sectors":
-        rows = p.reshape(-1, 4)
-        if np.any(rows[:, 0] < 0) or np.any(rows[:, 1] <= rows[:, 0]) or np.any(rows[:, 3] <= 0):
-            raise ValueError("Sectors: rows need 0 <= r_in < r_out and span > 0")
+        kinds.check_sector_tiling(p.reshape(-1, 4))
     if name == "Cutout":
-        lab = p.reshape(-1, 7)[:, 6]
-        if np.any(lab < 0) or np.any(lab != np.round(lab)):
-            raise ValueError("Cutout: labels must be non-negative integers")
+        rows = p.reshape(-1, 7)
+        lab = rows[:, 6]
+        if np.any(lab != np.round(lab)) or np.any(lab < 0) or lab.max() >= 1 << 24:
+            raise ValueError("Cutout: labels must be integers in [0, 2^24)")
+        if set(np.unique(lab).astype(np.int64)) != set(range(int(lab.max()) + 1)):
+            raise ValueError("Cutout: labels must be the integers 0..k-1, each used")
+        kinds.check_box_tiling(rows, "Cutout")
+    if name == "IntervalBox" and np.any(p[:3] >= p[3:]):
+        raise ValueError("IntervalBox: needs lo < hi")
+    if name == "Sector" and not (0 <= p[0] < p[1] and 0 < p[3] <= 2 * math.pi + 1e-9):
+        raise ValueError("Sector: needs 0 <= r_in < r_out and 0 < span <= 2 pi")
+    if name == "Cone" and p[1] < 0:
+        raise ValueError("Cone: the top radius must be >= 0")
     if name == "Voronoi":
         seeds = p.reshape(-1, 3)
         if len(np.unique(seeds, axis=0)) != len(seeds):
@@ -202,6 +210,10 @@ def from_json(data: Any) -> Node:
             isinstance(v, (int, float)) and not isinstance(v, bool) for v in params
         ):
             raise ValueError(f"{where} ({name}): params must be a list of numbers")
+        try:
+            params = [float(v) for v in params]
+        except OverflowError:
+            raise ValueError(f"{where} ({name}): params must be finite") from None
         if not all(math.isfinite(v) for v in params):
             raise ValueError(f"{where} ({name}): params must be finite")
         if not n_params_ok(len(params)):
@@ -218,15 +230,66 @@ def from_json(data: Any) -> Node:
         expected = [_S] * len(kids) if child_kinds == "sdf+" else list(child_kinds)
         if [_kind(k) for k in kids] != expected or (child_kinds == "sdf+" and not kids):
             raise ValueError(f"{where} ({name}): children must be {child_kinds}, got {[_kind(k) for k in kids]}")
-        _check_semantics(name, [float(v) for v in params], static, kids)
-        node = cls(kids, [float(v) for v in params], static)
+        _check_semantics(name, params, static, kids)
+        node = cls(kids, params, static)
+        _check_derived(name, node)
         if isinstance(node, SDF):
             node.bounds  # noqa: B018 - computes metadata, which validates the rest
         built.append(node)
     root = data.get("root")
     if not isinstance(root, int) or not 0 <= root < len(built):
         raise ValueError("'root' must be the index of a node")
+    if _program_size(built[root]) > MAX_INSTRUCTIONS:
+        raise ValueError(f"the pattern would lower to more than {MAX_INSTRUCTIONS} instructions")
     return built[root]
+
+
+MAX_INSTRUCTIONS = 200_000
+"""Largest program a loaded file may lower to (repeat nests multiply size by 8)."""
+
+
+def _program_size(root: Node) -> int:
+    """An upper bound on the instructions ``root`` lowers to, without lowering."""
+    size: dict[int, int] = {}
+    stack: list[tuple[Node, bool]] = [(root, False)]
+    while stack:
+        node, done = stack.pop()
+        if id(node) in size:
+            continue
+        if not done:
+            stack.append((node, True))
+            stack.extend((c, False) for c in node.children if id(c) not in size)
+            continue
+        copies = 1 << bin(node.static[0]).count("1") if isinstance(node, transforms.Repeat) else 1
+        total = 4 + sum(copies * size[id(c)] for c in node.children) + copies
+        size[id(node)] = min(total, 1 << 60)
+    return size[id(root)]
+
+
+def _check_derived(name: str, node: Node) -> None:
+    """Numbers a constructor derives (twist radius and Jacobian bound, repeat
+    fit, noise sums) must be what the constructor would compute."""
+    if name in ("Twist", "Bend"):
+        make = transforms.twist if name == "Twist" else transforms.bend
+        ref = make(node.children[0], node.params[0])
+        if not np.allclose(ref.params, node.params, rtol=1e-12, atol=0):
+            raise ValueError(f"{name}: radius and Lipschitz factor must be {list(ref.params[1:])}")
+    if name == "Repeat":
+        period = np.array(node.params[:3])
+        lo, hi = np.array(node.params[3:6]), np.array(node.params[6:9])
+        if np.any(lo != -hi) or np.any(hi < 0) or np.any(hi != np.round(hi)):
+            raise ValueError("Repeat: cell ranges must be -n..n with integer n >= 0")
+        count = None if np.all(hi >= transforms._INFINITE) else hi
+        ref = transforms.repeat(node.children[0], period, count)
+        if ref is not node:
+            raise ValueError("Repeat: the child must fit in one cell and the axis mask match the counts")
+    if name == "Noise":
+        try:
+            finite = math.isfinite(node.lipschitz)
+        except OverflowError:
+            finite = False
+        if not finite:
+            raise ValueError("Noise: the octave frequencies overflow")
 
 
 def save_pattern(pattern: Pattern, path: str | os.PathLike) -> Path:
@@ -260,6 +323,8 @@ def load_pattern(path: str | os.PathLike, **params: Any) -> Pattern:
             data = json.loads(path.read_text())
         except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise ValueError(f"{path.name}: malformed JSON ({exc})") from None
+        except RecursionError:
+            raise ValueError(f"{path.name}: malformed JSON (nested too deeply)") from None
         node = from_json(data)
         if not isinstance(node, Pattern):
             raise ValueError(f"{path.name}: the root node is not a pattern")

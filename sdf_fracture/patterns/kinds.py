@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from ..sdf.node import SDF, check_axis, check_scalar, check_vec3
+from ..sdf.node import SDF, check_axis, check_scalar, check_seed
 from ..sdf.primitives import Box
 from .base import Pattern
 from .cells import BIG, TWO_PI
@@ -93,6 +93,44 @@ class Sectors(Pattern):
         return Sector((), tuple(self.rows[self._check_cell(i)]))
 
 
+def check_box_tiling(rows: np.ndarray, what: str = "box cells") -> None:
+    """Raise ValueError unless the boxes (k, 6+) tile all of space: no two
+    overlap, they fill the region around every finite coordinate, and boxes
+    reaching that region's border extend to infinity."""
+    lo, hi = rows[:, :3], rows[:, 3:6]
+    if np.any(lo >= hi):
+        raise ValueError(f"{what}: every box needs lo < hi")
+    for i in range(len(rows)):  # pairwise overlap, one row against the rest
+        inter = np.minimum(hi[i], hi[i + 1 :]) - np.maximum(lo[i], lo[i + 1 :])
+        if np.any(np.all(inter > 0, axis=1)):
+            raise ValueError(f"{what}: box {i} overlaps another box")
+    finite = np.concatenate([lo.reshape(-1), hi.reshape(-1)])
+    finite = finite[np.abs(finite) < BIG / 2]
+    span = (finite.min() - 1.0, finite.max() + 1.0) if len(finite) else (-1.0, 1.0)
+    clo, chi = np.clip(lo, *span), np.clip(hi, *span)
+    volume = np.prod(np.maximum(chi - clo, 0), axis=1).sum()
+    if abs(volume - (span[1] - span[0]) ** 3) > 1e-9 * (span[1] - span[0]) ** 3:
+        raise ValueError(f"{what}: the boxes leave gaps (they must tile all of space)")
+
+
+def check_sector_tiling(rows: np.ndarray) -> None:
+    """Raise ValueError unless the annular sectors tile the plane: rings
+    chained from 0 to infinity, each ring's wedges covering 2 pi once."""
+    r_in, r_out, a0, span = rows.T
+    if np.any(r_in < 0) or np.any(r_out <= r_in) or np.any(span <= 0) or np.any(span > TWO_PI + 1e-9):
+        raise ValueError("sectors: rows need 0 <= r_in < r_out and 0 < span <= 2 pi")
+    rings = sorted({(float(a), float(b)) for a, b in zip(r_in, r_out, strict=True)})
+    if rings[0][0] != 0 or rings[-1][1] < BIG / 2 or any(p[1] != q[0] for p, q in zip(rings, rings[1:], strict=False)):
+        raise ValueError("sectors: rings must chain from radius 0 to infinity")
+    for a, b in rings:
+        mine = (r_in == a) & (r_out == b)
+        starts = np.sort(np.mod(a0[mine], TWO_PI))
+        order = np.argsort(np.mod(a0[mine], TWO_PI))
+        spans = span[mine][order]
+        if abs(spans.sum() - TWO_PI) > 1e-9 or np.any(starts[:-1] + spans[:-1] > starts[1:] + 1e-9):
+            raise ValueError(f"sectors: the wedges of ring [{a:.6g}, {b:.6g}) do not cover the circle exactly once")
+
+
 def _count(name: str, v, lo: int = 1, hi: int = 100_000) -> int:
     if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or not lo <= int(v) <= hi:
         raise ValueError(f"{name} must be an integer in [{lo}, {hi}], got {v!r}")
@@ -101,13 +139,12 @@ def _count(name: str, v, lo: int = 1, hi: int = 100_000) -> int:
 
 def box_cells(rows) -> BoxCells:
     """A pattern from explicit interval boxes (k, 6) = lo(3), hi(3); use
-    +-inf for unbounded sides.  The boxes must tile space (not checked)."""
+    +-inf for unbounded sides.  The boxes must tile all of space (checked)."""
     arr = np.asarray(rows, dtype=np.float64).reshape(-1, 6)
     if np.any(np.isnan(arr)):
         raise ValueError("box rows contain NaN")
     arr = np.clip(arr, -BIG, BIG)
-    if np.any(arr[:, :3] >= arr[:, 3:]):
-        raise ValueError("every box row needs lo < hi")
+    check_box_tiling(arr)
     return BoxCells((), tuple(arr.reshape(-1)))
 
 
@@ -131,7 +168,7 @@ def slices(
         raise ValueError(f"jitter must be < 1 so slices never cross, got {j}")
     tl = check_scalar("tilt", tilt)
     a = check_axis(axis)
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(check_seed(seed))
     cuts = (np.arange(1, n) - n / 2) * t + rng.uniform(-0.5, 0.5, n - 1) * j * t
     edges = np.concatenate([[-BIG], cuts, [BIG]])
     rows = np.tile([-BIG, -BIG, 0.0, BIG, BIG, 0.0], (n, 1))
@@ -166,7 +203,7 @@ def bricks(
     j = check_scalar("jitter", jitter, nonneg=True)
     if j >= 1:
         raise ValueError(f"jitter must be < 1 so joints never cross, got {j}")
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(check_seed(seed))
     out = []
     z_edges = np.concatenate([[-BIG], (np.arange(1, nr) - nr / 2) * h, [BIG]])
     for r in range(nr):
@@ -205,9 +242,13 @@ def radial(
     if j >= 1:
         raise ValueError(f"jitter must be < 1, got {j}")
     g = check_scalar("growth", growth, positive=True)
-    rng = np.random.default_rng(seed)
-    widths = g ** np.arange(nr)
+    rng = np.random.default_rng(check_seed(seed))
+    # ring widths grow by g; computed relative to the widest ring so nothing overflows
+    k = np.arange(nr)
+    widths = np.exp((k - (nr - 1 if g >= 1 else 0)) * np.log(g))
     widths = widths / widths.sum() * (rad - c0)
+    if not np.all(np.isfinite(widths)) or np.any(widths <= 1e-12 * rad):
+        raise ValueError(f"growth {g} over {nr} rings makes rings thinner than 1e-12 of the radius")
     edges = c0 + np.concatenate([[0.0], np.cumsum(widths)])
     edges[1:-1] += rng.uniform(-0.5, 0.5, nr - 1) * j * np.minimum(widths[:-1], widths[1:])
     edges[-1] = BIG
@@ -223,4 +264,4 @@ def radial(
     return Sectors((), tuple(np.array(rows).reshape(-1)))
 
 
-_ = (Box, check_vec3)
+_ = Box

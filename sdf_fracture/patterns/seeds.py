@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..sdf.node import SDF, Vec3, check_scalar, check_vec3
+from ..sdf.node import SDF, Vec3, check_scalar, check_seed, check_vec3
 
 
 def _n(count) -> int:
@@ -21,7 +21,7 @@ def uniform_seeds(count: int, lo: Vec3, hi: Vec3, seed: int = 0) -> np.ndarray:
     b = check_vec3("hi", hi)
     if np.any(b < a):
         raise ValueError(f"hi must be >= lo, got lo={a.tolist()} hi={b.tolist()}")
-    return np.random.default_rng(seed).uniform(a, b, (n, 3))
+    return np.random.default_rng(check_seed(seed)).uniform(a, b, (n, 3))
 
 
 def seeds_in(region: SDF, count: int, seed: int = 0, max_tries: int = 200) -> np.ndarray:
@@ -33,7 +33,7 @@ def seeds_in(region: SDF, count: int, seed: int = 0, max_tries: int = 200) -> np
     if not region.bounded:
         raise ValueError("seeds_in needs a region with finite bounds")
     lo, hi = region.bounds
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(check_seed(seed))
     out: list[np.ndarray] = []
     have = 0
     for _ in range(max_tries):
@@ -65,7 +65,7 @@ def impact_seeds(
         raise ValueError(f"inner_radius {r0} must be below radius {rad}")
     fo = check_scalar("falloff", falloff, nonneg=True)
     c = check_vec3("center", center)
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(check_seed(seed))
     # inverse CDF of r^2 * density(r), tabulated finely
     r = np.linspace(0.0, rad, 20001)
     dens = np.where(r < r0, 1.0, (r0 / np.maximum(r, r0)) ** fo) * r * r
@@ -92,5 +92,5 @@ def clustered_seeds(
     m = _n(per_cluster)
     s = check_scalar("spread", spread, nonneg=True)
     centres = uniform_seeds(k, lo, hi, seed)
-    rng = np.random.default_rng([seed, 1])
+    rng = np.random.default_rng([check_seed(seed), 1])
     return (centres[:, None, :] + rng.normal(scale=s, size=(k, m, 3))).reshape(-1, 3)

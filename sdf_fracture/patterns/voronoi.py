@@ -1,14 +1,15 @@
 """Voronoi patterns from artist-placed or generated seeds.
 
-Cell i holds the points nearest to seed i.  Queries use a uniform grid over
-the seeds with a ring search (Taichi, GLSL) or a KD-tree (numpy float64, the
+Cell i holds the points nearest to seed i.  Queries walk the Delaunay graph
+from a coarse grid's seed (Taichi, GLSL) or use a KD-tree (numpy float64, the
 reference), so the cost per point stays nearly flat from 1 to 100,000 seeds.
 ``cell(i)`` is the intersection of the half-spaces bounded by the bisector
 planes with i's Delaunay neighbours: exact inside (the cell is convex), a
 1-Lipschitz bound outside.
 
-Degenerate input: duplicate (and near-duplicate, closer than 1e-9 of the
-seeds' extent) seeds are merged with a warning, keeping the first; coplanar
+Degenerate input: duplicate (and near-duplicate, closer than 1e-6 of the
+seeds' extent, which float32 kernels could not tell apart) seeds are merged
+with a warning, keeping the first; coplanar
 and collinear seeds give prism and slab cells (neighbours from a 2-D or 1-D
 triangulation); one seed is one cell holding all of space (its wall distance
 is ``NO_WALL``).  NaN or infinite seeds raise ValueError.
@@ -46,7 +47,12 @@ class Voronoi(Pattern):
 
     def exit(self, b, p, values):
         indptr, indices = _neighbor_graph(self)
-        return b.emit("voronoi", [p], (), table=voronoi_table(self.seeds, indptr, indices))
+        table = voronoi_table(self.seeds, indptr, indices)
+        if len(table) >= 1 << 24:  # float32 kernels index the table exactly only below 2^24
+            raise ValueError(
+                f"{self.n_cells} seeds need a {len(table)}-entry table; the limit is 2^24 (about 1M seeds)"
+            )
+        return b.emit("voronoi", [p], (), table=table)
 
     def neighbors(self, i: int) -> np.ndarray:
         """Indices of the seeds whose bisector planes can bound cell ``i``
@@ -123,7 +129,8 @@ def clean_seeds(seeds, *, name: str = "seeds") -> np.ndarray:
     if np.any(bad):
         raise ValueError(f"{name} contain NaN or inf (first at index {int(np.flatnonzero(bad)[0])})")
     extent = float(np.max(arr.max(axis=0) - arr.min(axis=0)))
-    tol = max(1e-9 * extent, 1e-300)
+    # float32 kernels resolve about 6e-8 of the extent: merge well above that
+    tol = max(1e-6 * extent, 1e-300)
     pairs = cKDTree(arr).query_pairs(tol, output_type="ndarray")
     if len(pairs):
         drop = np.zeros(len(arr), bool)

@@ -73,6 +73,24 @@ def check_vec3(name: str, value: Any, *, positive: bool = False) -> np.ndarray:
     return arr
 
 
+def unit_vector(name: str, value: Any) -> np.ndarray:
+    """``value`` (a finite, non-zero 3-vector) scaled to unit length; scaled
+    by its largest component first so huge inputs do not overflow."""
+    v = check_vec3(name, value)
+    big = float(np.max(np.abs(v)))
+    if big == 0:
+        raise ValueError(f"{name} must be non-zero")
+    v = v / big
+    return v / np.linalg.norm(v)
+
+
+def check_seed(seed: Any, name: str = "seed") -> int:
+    """A random seed: a non-negative integer."""
+    if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and int(seed) >= 0:
+        return int(seed)
+    raise ValueError(f"{name} must be a non-negative integer, got {seed!r}")
+
+
 def check_axis(axis: Any) -> int:
     """Axis name ``"x"|"y"|"z"`` (or 0, 1, 2) -> index."""
     if isinstance(axis, str) and axis.lower() in AXES:
@@ -335,7 +353,10 @@ class SDF(Node):
         is an array to write into instead of allocating one."""
         lo = check_vec3("lo", lo)
         hi = check_vec3("hi", hi)
-        shp = np.broadcast_to(np.asarray(shape, dtype=np.int64), (3,))
+        raw = np.broadcast_to(np.asarray(shape), (3,))
+        if not np.issubdtype(raw.dtype, np.integer):
+            raise ValueError(f"grid shape must be integers, got {np.asarray(shape).tolist()}")
+        shp = raw.astype(np.int64)
         if np.any(shp < 1):
             raise ValueError(f"grid shape must be >= 1 in every axis, got {shp.tolist()}")
         if np.any(hi < lo):

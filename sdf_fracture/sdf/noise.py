@@ -248,7 +248,14 @@ def noise(scale: float = 1.0, octaves: int = 4, seed: int = 0, gain: float = 0.5
     lac = check_scalar("lacunarity", lacunarity)
     if lac < 1:
         raise ValueError(f"lacunarity must be >= 1, got {lac}")
-    return Noise((), (1.0 / sc, g, lac, float(seed)), (int(octaves),))
+    node = Noise((), (1.0 / sc, g, lac, float(seed)), (int(octaves),))
+    try:
+        lip = node.lipschitz
+    except OverflowError:
+        lip = np.inf
+    if not np.isfinite(lip):
+        raise ValueError(f"noise frequencies overflow: scale={sc}, lacunarity={lac}, octaves={octaves}")
+    return node
 
 
 def _noise_bounds(n: int = 32, k: int = 400) -> tuple[float, float, float]:

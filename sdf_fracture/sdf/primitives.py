@@ -19,6 +19,7 @@ from .node import (
     check_axis,
     check_scalar,
     check_vec3,
+    unit_vector,
 )
 from .program import VEC, Builder, instruction
 
@@ -318,7 +319,8 @@ instruction("torus", args=[VEC], params=[1, 1], numpy=_np_torus, taichi=ti_torus
 
 
 class Torus(SDF):
-    """Torus about z (major radius R, tube radius r).  Exact."""
+    """Torus about z (major radius R, tube radius r).  Exact for r <= R; a
+    self-intersecting spindle torus (r > R) is exact only outside."""
 
     __slots__ = ()
     op = "torus"
@@ -329,12 +331,12 @@ class Torus(SDF):
     def _metadata(self):
         big, small = self.params
         e = big + small
-        return True, 1.0, (np.array([-e, -e, -small]), np.array([e, e, small])), 1.0
+        return small <= big, 1.0, (np.array([-e, -e, -small]), np.array([e, e, small])), 1.0
 
 
 def torus(major: float, minor: float) -> SDF:
     """Torus in the XY plane about the z axis: ring radius ``major``, tube
-    radius ``minor`` (both metres).  Exact."""
+    radius ``minor`` (both metres).  Exact when ``minor <= major``."""
     big = check_scalar("major", major, positive=True)
     small = check_scalar("minor", minor, positive=True)
     return Torus((), (big, small))
@@ -383,12 +385,9 @@ class Plane(SDF):
 def plane(normal: Vec3 = (0.0, 0.0, 1.0), offset: float = 0.0) -> SDF:
     """Half-space below the plane ``normal . p = offset``; ``normal`` (any
     length, normalised here) points out of the solid.  Exact."""
-    n = check_vec3("normal", normal)
-    length = float(np.linalg.norm(n))
-    if length == 0:
-        raise ValueError("normal must be non-zero")
+    n = unit_vector("normal", normal)
     off = check_scalar("offset", offset)
-    return Plane((), (*(n / length), off))
+    return Plane((), (*n, off))
 
 
 # ---------------------------------------------------------------------------

@@ -18,6 +18,7 @@ from .node import (
     check_axis,
     check_scalar,
     check_vec3,
+    unit_vector,
 )
 from .primitives import Orient
 from .program import SCALAR, VEC, Builder, instruction
@@ -125,7 +126,8 @@ def rotation_matrix(
         n = np.linalg.norm(q)
         if n == 0:
             raise ValueError("quaternion must be non-zero")
-        w, x, y, z = q / n
+        q = q / np.max(np.abs(q))  # no overflow for huge inputs
+        w, x, y, z = q / np.linalg.norm(q)
         return np.array(
             [
                 [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
@@ -137,11 +139,7 @@ def rotation_matrix(
     if isinstance(axis, str):
         u = np.eye(3)[check_axis(axis)]
     else:
-        u = check_vec3("axis", axis)
-        n = np.linalg.norm(u)
-        if n == 0:
-            raise ValueError("rotation axis must be non-zero")
-        u = u / n
+        u = unit_vector("rotation axis", axis)
     k = np.array([[0, -u[2], u[1]], [u[2], 0, -u[0]], [-u[1], u[0], 0]])
     return np.eye(3) + math.sin(a) * k + (1 - math.cos(a)) * (k @ k)
 

@@ -14,10 +14,13 @@ GL_OK, GL_REASON = gl.gl_available()
 
 def test_every_instruction_has_its_glsl_function_in_shaders():
     import sdf_fracture.patterns  # noqa: F401 - registers the pattern instructions
+    from sdf_fracture.backends.glsl import pattern_library
 
-    lib = sf.glsl_library(patterns=True)
+    lib = sf.glsl_library() + pattern_library("x")
     for name, ins in INSTRUCTIONS.items():
-        assert re.search(rf"\b(float|vec2|vec3)\s+{ins.glsl}\s*\(", lib), f"{name}: {ins.glsl} missing from shaders/"
+        assert re.search(rf"\b(float|vec2|vec3)\s+{ins.glsl}(_x)?\s*\(", lib), (
+            f"{name}: {ins.glsl} missing from shaders/"
+        )
 
 
 def test_named_function_and_uniform_params():
@@ -54,3 +57,17 @@ def test_noise_is_bit_identical_in_glsl_hash():
     shape = sf.plane((0, 0, 1), 0).displace(n, 1.0)
     got = gl.evaluate_glsl(sf.to_glsl(shape), p) - (p[:, 2])
     np.testing.assert_allclose(got, n(p), atol=2e-5)
+
+
+@pytest.mark.skipif(not GL_OK, reason=f"no headless GL 3.3 (EGL): {GL_REASON}")
+def test_two_patterns_share_one_shader():
+    a = sf.voronoi(sf.uniform_seeds(20, (-1, -1, -1), (1, 1, 1), seed=1))
+    b = sf.radial(2, 5)
+    src = sf.glsl_library() + sf.to_glsl(a, name="pa", library=False) + sf.to_glsl(b, name="pb", library=False)
+    src += "vec2 sdf(vec3 p) { return pa(p) + 1000.0 * pb(p); }\n"
+    p = np.random.default_rng(3).uniform(-1, 1, (5000, 3))
+    out = gl.evaluate_glsl_vec(src, p, "sdf", 2)
+    ia, wa = a.evaluate(p)
+    ib, wb = b.evaluate(p)
+    ok = (wa > 1e-5) & (wb > 1e-5)
+    np.testing.assert_allclose(out[ok, 0], (ia + 1000 * ib)[ok], atol=1e-3)

@@ -21,11 +21,19 @@ def _brute(seeds, p):
 
 
 def test_duplicate_seeds_are_merged_with_a_warning():
-    s = np.array([[0, 0, 0], [1, 0, 0], [0, 0, 0], [1, 0, 1e-13], [0, 1, 0]], float)
+    s = np.array([[0, 0, 0], [1, 0, 0], [0, 0, 0], [1, 0, 1e-7], [0, 1, 0]], float)
     with pytest.warns(UserWarning, match="2 duplicate seeds merged"):
         v = sf.voronoi(s)
     assert v.n_cells == 3
     np.testing.assert_array_equal(v.seeds, s[[0, 1, 4]])
+
+
+def test_ties_between_seeds_give_zero_walls_not_nan():
+    v = sf.voronoi(np.vstack([np.eye(3), -np.eye(3)]))
+    p = np.array([[0, 0, 0], [0.5, 0.5, 0], [0.3, 0.3, 0.3]], float)
+    for backend in ("numpy", "taichi"):
+        _, bd = v.evaluate(p, backend=backend)
+        assert np.all(np.isfinite(bd)) and np.all(np.abs(bd) < 1e-6)
 
 
 def test_single_seed_is_all_of_space():
@@ -33,7 +41,7 @@ def test_single_seed_is_all_of_space():
     p = np.random.default_rng(0).uniform(-5, 5, (1000, 3))
     for backend in ("numpy", "taichi"):
         ids, bd = v.evaluate(p, backend=backend)
-        assert np.all(ids == 0) and np.all(bd >= NO_WALL * 0.99)
+        assert np.all(ids == 0) and np.all(bd == NO_WALL)
     assert np.all(v.cell(0)(p) < 0)
 
 
