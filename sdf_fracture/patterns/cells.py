@@ -320,27 +320,29 @@ def ti_voronoi(p, prm: ti.template(), off):
     bi = ti.cast(prm[rep0 + (c[0] * dims[1] + c[1]) * dims[2] + c[2]], ti.i32)
     s1 = ti.Vector([prm[s0 + 3 * bi], prm[s0 + 3 * bi + 1], prm[s0 + 3 * bi + 2]])
     best = (x - s1).norm_sqr()
+    # walk; each pass also takes the walls of the current seed, so the last
+    # pass (the one that finds no nearer neighbour) leaves the answer
+    wall = 0.0 * x[0] + BIG
     moving = 1
     while moving:
         moving = 0
         nxt = bi
+        s1 = ti.Vector([prm[s0 + 3 * bi], prm[s0 + 3 * bi + 1], prm[s0 + 3 * bi + 2]])
+        u = x - s1
+        wall = 0.0 * x[0] + BIG
         for t in range(ti.cast(prm[nb0 + bi], ti.i32), ti.cast(prm[nb0 + bi + 1], ti.i32)):
             j = ti.cast(prm[nb0 + n + 1 + t], ti.i32)
-            d2 = (x - ti.Vector([prm[s0 + 3 * j], prm[s0 + 3 * j + 1], prm[s0 + 3 * j + 2]])).norm_sqr()
+            sj = ti.Vector([prm[s0 + 3 * j], prm[s0 + 3 * j + 1], prm[s0 + 3 * j + 2]])
+            d2 = (x - sj).norm_sqr()
             if d2 < best:
                 best = d2
                 nxt = j
                 moving = 1
+            e = sj - s1
+            le = e.norm()
+            if le > 0:  # seeds are merged far above float32 resolution; guard anyway
+                wall = ti.min(wall, 0.5 * le - u.dot(e) / le)
         bi = nxt
-    s1 = ti.Vector([prm[s0 + 3 * bi], prm[s0 + 3 * bi + 1], prm[s0 + 3 * bi + 2]])
-    u = x - s1
-    wall = 0.0 * x[0] + BIG
-    for t in range(ti.cast(prm[nb0 + bi], ti.i32), ti.cast(prm[nb0 + bi + 1], ti.i32)):
-        j = ti.cast(prm[nb0 + n + 1 + t], ti.i32)
-        e = ti.Vector([prm[s0 + 3 * j], prm[s0 + 3 * j + 1], prm[s0 + 3 * j + 2]]) - s1
-        le = e.norm()
-        if le > 0:  # seeds are merged far above float32 resolution; guard anyway
-            wall = ti.min(wall, 0.5 * le - u.dot(e) / le)
     return ti.Vector([0.0 * x[0] + bi, wall])
 
 
