@@ -75,7 +75,10 @@ def main() -> None:
             if col == 0:
                 ax.set_ylabel(["z = 0.07 (xy plane)", "y = 0.07 (xz plane)"][row], fontsize=9)
         print(f"  {path.stem}: {pattern.n_cells} cells")
-    fig.suptitle("sdf_fracture pattern scripts (patterns/*.py), coloured by cell, walls from the exact boundary distance", fontsize=10)
+    fig.suptitle(
+        "sdf_fracture pattern scripts (patterns/*.py), coloured by cell, walls from the exact boundary distance",
+        fontsize=10,
+    )
     fig.tight_layout()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     tmp = args.out.with_suffix(".tmp.png")

@@ -2,8 +2,9 @@
 
 Until the fracture pipeline lands, the demo builds the embedded CSG scene and
 writes what the library already produces: the GLSL shader, a coloured slice of
-the field and a JSON report (metadata, throughput of each backend, and their
-agreement).  Outputs are written atomically: a failed run leaves nothing
+the field, a Voronoi pattern placed at an impact (as a JSON pattern file) with
+the fragments' cross-section, and a JSON report (metadata, throughput of each
+backend, and their agreement).  Outputs are written atomically: a failed run leaves nothing
 half-written.
 """
 
@@ -43,6 +44,16 @@ def slice_image(values: np.ndarray, scale: float) -> np.ndarray:
     shade = 1.0 - np.exp(-6 * np.abs(d))
     rgb = base * (bands * (0.4 + 0.6 * shade))[..., None]
     rgb = np.where((np.abs(d) < 0.004)[..., None], 1.0, rgb)
+    return (np.clip(rgb, 0, 1) * 255).astype(np.uint8)
+
+
+def fragment_image(values: np.ndarray, ids: np.ndarray, walls: np.ndarray) -> np.ndarray:
+    """Cross-section of the fragments: each cell its own colour inside the
+    object, cracks (within 4 mm of a cell wall) dark, grey outside."""
+    hue = np.mod(ids * 0.618033988749895, 1.0)
+    rgb = np.stack([0.55 + 0.4 * np.cos(2 * np.pi * (hue + k / 3)) for k in range(3)], axis=-1)
+    rgb = np.where((walls < 0.004)[..., None], 0.1, rgb)
+    rgb = np.where((values < 0)[..., None], rgb, 0.85)
     return (np.clip(rgb, 0, 1) * 255).astype(np.uint8)
 
 
@@ -88,6 +99,23 @@ def demo(out: Path, resolution: int = 512) -> dict:
         "max_abs_taichi_f32_vs_numpy_f64": float(np.abs(grid - ref).max()),
         "kernel_stats": kernel_stats(),
     }
+    # a fracture pattern placed at an impact on the top face, and the
+    # fragments' cross-section on the same slice
+    from . import impact_seeds, save_pattern, voronoi
+
+    pattern = voronoi(impact_seeds(32, 1.0, falloff=1.5, inner_radius=0.1, seed=0)).placed(
+        at=(0.3, 0.2, 0.75), normal=(0, 0, -1), rotation="random", seed=0
+    )
+    ids, walls = pattern.evaluate(pts.reshape(-1, 3), backend="taichi")
+    ids = ids.reshape(resolution, resolution)[::-1]
+    walls = walls.reshape(resolution, resolution)[::-1]
+    report["pattern_cells"] = pattern.n_cells
+    report["fragments_on_slice"] = int(len(np.unique(ids[values < 0])))
+    _atomic_write(
+        out / "fragments_z0.3.png", iio.imwrite("<bytes>", fragment_image(values, ids, walls), extension=".png")
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        _atomic_write(out / "pattern.json", save_pattern(pattern, Path(tmp) / "p.json").read_bytes())
     _atomic_write(out / "csg_scene.glsl", to_glsl(shape).encode())
     _atomic_write(out / "slice_z0.3.png", iio.imwrite("<bytes>", slice_image(values, 1.0), extension=".png"))
     _atomic_write(out / "report.json", (json.dumps(report, indent=2) + "\n").encode())
@@ -111,7 +139,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 indent=2,
             )
         )
-        print(f"wrote {args.out}/csg_scene.glsl, slice_z0.3.png, report.json")
+        print(f"wrote {args.out}/csg_scene.glsl, slice_z0.3.png, fragments_z0.3.png, pattern.json, report.json")
     return 0
 
 

@@ -14,4 +14,9 @@ def test_demo_writes_report_shader_and_image(tmp_path):
     assert "float sdf(vec3 v0)" in (tmp_path / "csg_scene.glsl").read_text()
     img = iio.imread(tmp_path / "slice_z0.3.png")
     assert img.shape == (512, 512, 3) and img.std() > 10
+    frag = iio.imread(tmp_path / "fragments_z0.3.png")
+    assert frag.shape == (512, 512, 3) and report["fragments_on_slice"] >= 3
+    import sdf_fracture as sf
+
+    assert sf.load_pattern(tmp_path / "pattern.json").n_cells == report["pattern_cells"] == 32
     assert not list(tmp_path.glob(".*.tmp"))
