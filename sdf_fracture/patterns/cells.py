@@ -63,10 +63,30 @@ def _np_box_cells(p, prm, off):
 
 @ti.func
 def ti_box_cells(p, prm: ti.template(), off):
+    # the containing box by a cheap inside test (cells tile space with shared
+    # faces, so exactly one half-open box holds p), then its exact SDF; the
+    # argmin over all boxes (the numpy reference) is the fallback
     base = ti.cast(off, ti.i32)
     n = ti.cast(prm[base], ti.i32)
     best = 0.0 * p[0] + BIG
     best_id = 0.0 * p[0]
+    found = -1
+    for i in range(n):
+        r = base + 1 + 6 * i
+        if (
+            prm[r] <= p[0] < prm[r + 3]
+            and prm[r + 1] <= p[1] < prm[r + 4]
+            and prm[r + 2] <= p[2] < prm[r + 5]
+        ):
+            found = i
+            break
+    if found >= 0:
+        r = base + 1 + 6 * found
+        best = ti_interval_box(
+            p, ti.Vector([prm[r], prm[r + 1], prm[r + 2]]), ti.Vector([prm[r + 3], prm[r + 4], prm[r + 5]])
+        )
+        best_id = 0.0 * p[0] + found
+        n = 0  # skip the fallback
     for i in range(n):
         r = base + 1 + 6 * i
         lo = ti.Vector([prm[r], prm[r + 1], prm[r + 2]])
@@ -193,10 +213,29 @@ def _np_sector_cells(p, prm, off):
 
 @ti.func
 def ti_sector_cells(p, prm: ti.template(), off):
+    # the containing sector by a cheap radius-and-angle test, then its exact
+    # SDF; the argmin over all sectors (the numpy reference) is the fallback
+    # for points that rounding leaves between two wedges
     base = ti.cast(off, ti.i32)
     n = ti.cast(prm[base], ti.i32)
     best = 0.0 * p[0] + BIG
     best_id = 0.0 * p[0]
+    rho = ti.sqrt(p[0] * p[0] + p[1] * p[1])
+    theta = ti.atan2(p[1], p[0])
+    found = -1
+    for i in range(n):
+        r = base + 1 + 4 * i
+        if prm[r] <= rho < prm[r + 1]:
+            t = theta - prm[r + 2]
+            t = t - TWO_PI * ti.floor(t / TWO_PI)
+            if prm[r + 3] >= TWO_PI - 1e-6 or t < prm[r + 3]:
+                found = i
+                break
+    if found >= 0:
+        r = base + 1 + 4 * found
+        best = ti_sector(p, prm[r], prm[r + 1], prm[r + 2], prm[r + 3])
+        best_id = 0.0 * p[0] + found
+        n = 0
     for i in range(n):
         r = base + 1 + 4 * i
         d = ti_sector(p, prm[r], prm[r + 1], prm[r + 2], prm[r + 3])
