@@ -45,8 +45,19 @@ def node_zoo() -> dict[str, SDF]:
             "shell": S.sphere(0.8).shell(0.1),
             "displace": S.sphere(0.8).displace(S.noise(0.5, octaves=3, seed=7), 0.05),
             "warp": S.box(1.0).warp(S.noise(0.7, octaves=2, seed=3), 0.08),
+            "complement": S.complement(S.capsule((0, 0, -0.5), (0, 0, 0.5), 0.4)),
+            "everything": S.everything(),
         }
     )
+    # the cell shapes of patterns are SDF nodes too
+    from .patterns import bricks, radial, voronoi
+
+    zoo["interval_box"] = bricks(3, 3, (0.6, 0.4)).cell(4)
+    zoo["interval_box_unbounded"] = bricks(3, 3, (0.6, 0.4)).cell(0)
+    zoo["sector"] = radial(2, [3, 5], radius=1.2, seed=1).cell(2)
+    zoo["sector_outer"] = radial(2, [3, 5], radius=1.2, seed=1).cell(7)
+    zoo["sector_disc"] = radial(2, [3, 5], radius=1.2, center_radius=0.3, seed=1).cell(0)
+    zoo["voronoi_cell"] = voronoi(np.random.default_rng(4).uniform(-1, 1, (30, 3))).cell(3)
     return zoo
 
 

@@ -73,11 +73,7 @@ def ti_box_cells(p, prm: ti.template(), off):
     found = -1
     for i in range(n):
         r = base + 1 + 6 * i
-        if (
-            prm[r] <= p[0] < prm[r + 3]
-            and prm[r + 1] <= p[1] < prm[r + 4]
-            and prm[r + 2] <= p[2] < prm[r + 5]
-        ):
+        if prm[r] <= p[0] < prm[r + 3] and prm[r + 1] <= p[1] < prm[r + 4] and prm[r + 2] <= p[2] < prm[r + 5]:
             found = i
             break
     if found >= 0:

@@ -500,7 +500,7 @@ def cone(radius: float, height: float, top_radius: float = 0.0, axis: str = "z")
 # ---------------------------------------------------------------------------
 # everything (all of space): the cell of a one-seed pattern
 # ---------------------------------------------------------------------------
-EVERYTHING = -1e30
+EVERYTHING = -(2.0**99)  # about -6.3e29; a power of two, so float32, float64 and GLSL agree exactly
 
 
 def _np_constant(p, c):
@@ -516,7 +516,7 @@ instruction("constant", args=[VEC], params=[1], numpy=_np_constant, taichi=ti_co
 
 
 class Everything(SDF):
-    """All of space: the constant -1e30 (no surface anywhere)."""
+    """All of space: the constant -2^99 (no surface anywhere)."""
 
     __slots__ = ()
     op = "everything"
@@ -529,7 +529,7 @@ class Everything(SDF):
 
 
 def everything() -> SDF:
-    """The shape that fills all of space (value -1e30 everywhere)."""
+    """The shape that fills all of space (value -2^99, about -6.3e29, everywhere)."""
     return Everything((), ())
 
 
