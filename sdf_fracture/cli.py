@@ -12,26 +12,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+from ._files import atomic_write
 
 
 def slice_image(values: np.ndarray, scale: float) -> np.ndarray:
@@ -111,14 +99,13 @@ def demo(out: Path, resolution: int = 512) -> dict:
     walls = walls.reshape(resolution, resolution)[::-1]
     report["pattern_cells"] = pattern.n_cells
     report["fragments_on_slice"] = int(len(np.unique(ids[values < 0])))
-    _atomic_write(
+    atomic_write(
         out / "fragments_z0.3.png", iio.imwrite("<bytes>", fragment_image(values, ids, walls), extension=".png")
     )
-    with tempfile.TemporaryDirectory() as tmp:
-        _atomic_write(out / "pattern.json", save_pattern(pattern, Path(tmp) / "p.json").read_bytes())
-    _atomic_write(out / "csg_scene.glsl", to_glsl(shape).encode())
-    _atomic_write(out / "slice_z0.3.png", iio.imwrite("<bytes>", slice_image(values, 1.0), extension=".png"))
-    _atomic_write(out / "report.json", (json.dumps(report, indent=2) + "\n").encode())
+    save_pattern(pattern, out / "pattern.json")  # atomic too
+    atomic_write(out / "csg_scene.glsl", to_glsl(shape).encode())
+    atomic_write(out / "slice_z0.3.png", iio.imwrite("<bytes>", slice_image(values, 1.0), extension=".png"))
+    atomic_write(out / "report.json", (json.dumps(report, indent=2) + "\n").encode())
     return report
 
 

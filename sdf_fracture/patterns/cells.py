@@ -47,18 +47,24 @@ instruction(
 )
 
 
-def _np_box_cells(p, prm, off):
+def _np_argmin_cells(p, prm, off, width, cell_sdf):
+    """Reference lookup of table kinds: the cell whose exact SDF is smallest
+    (the only negative one), and minus that value as the wall distance."""
     base = int(off)
     n = int(prm[base])
-    rows = prm[base + 1 : base + 1 + 6 * n].reshape(n, 6)
+    rows = prm[base + 1 : base + 1 + width * n].reshape(n, width)
     best = np.full(len(p), np.inf)
     best_id = np.zeros(len(p))
     for i in range(n):
-        d = _np_interval_box(p, rows[i, :3], rows[i, 3:])
+        d = cell_sdf(p, rows[i])
         better = d < best
         best = np.where(better, d, best)
         best_id = np.where(better, i, best_id)
     return np.stack([best_id, -best], axis=1)
+
+
+def _np_box_cells(p, prm, off):
+    return _np_argmin_cells(p, prm, off, 6, lambda q, r: _np_interval_box(q, r[:3], r[3:]))
 
 
 @ti.func
@@ -194,17 +200,7 @@ instruction("sector", args=[VEC], params=[1, 1, 1, 1], numpy=_np_sector, taichi=
 
 
 def _np_sector_cells(p, prm, off):
-    base = int(off)
-    n = int(prm[base])
-    rows = prm[base + 1 : base + 1 + 4 * n].reshape(n, 4)
-    best = np.full(len(p), np.inf)
-    best_id = np.zeros(len(p))
-    for i in range(n):
-        d = _np_sector(p, *rows[i])
-        better = d < best
-        best = np.where(better, d, best)
-        best_id = np.where(better, i, best_id)
-    return np.stack([best_id, -best], axis=1)
+    return _np_argmin_cells(p, prm, off, 4, lambda q, r: _np_sector(q, *r))
 
 
 @ti.func

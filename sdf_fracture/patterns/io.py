@@ -16,13 +16,13 @@ import importlib.util
 import json
 import math
 import os
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .._files import atomic_write
 from ..sdf import csg, modifiers, primitives, transforms
 from ..sdf.node import SDF, Field, Node
 from ..sdf.noise import MAX_SEED, Noise
@@ -296,18 +296,7 @@ def save_pattern(pattern: Pattern, path: str | os.PathLike) -> Path:
     """Write ``pattern`` to a JSON file atomically (no half-written file on failure)."""
     if not isinstance(pattern, Pattern):
         raise ValueError(f"save_pattern: expected a pattern, got {type(pattern).__name__}")
-    path = Path(path)
-    text = json.dumps(to_json(pattern))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write(path, json.dumps(to_json(pattern)).encode())
 
 
 def load_pattern(path: str | os.PathLike, **params: Any) -> Pattern:
