@@ -25,18 +25,10 @@ import time
 from pathlib import Path
 
 import numpy as np
+from common import best_of
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
-
-
-def best_of(fn, repeats):
-    out = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t0)
-    return min(out)
 
 
 def kernel_time(pattern, pts32: np.ndarray) -> float:
