@@ -17,7 +17,6 @@ and prints Markdown tables for BENCHMARKS.md.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import subprocess
 import sys
@@ -25,7 +24,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from common import best_of
+from common import best_of, loglog_plot, write_csv
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -157,36 +156,20 @@ def bench_compile(quick: bool) -> list[dict]:
     return rows
 
 
-def write_csv(path: Path, rows: list[dict]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    with tmp.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    tmp.replace(path)
-
-
 def plot_compile(rows: list[dict], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    nodes = [r["nodes"] for r in rows]
-    fig, ax = plt.subplots(figsize=(5.5, 3.6))
-    ax.loglog(nodes, [r["cold_compile_s"] for r in rows], "o-", label="cold compile (no cache)")
-    ax.loglog(nodes, [r["warm_compile_s"] for r in rows], "s-", label="warm (offline cache)")
-    ax.loglog(nodes, [max(r["param_change_s"], 1e-5) for r in rows], "^-", label="parameter change")
-    ax.loglog(nodes, [r["run_128_s"] for r in rows], "d--", label="run, 128^3 grid")
-    ax.set_xlabel("nodes in the tree")
-    ax.set_ylabel("seconds")
-    ax.set_title("Taichi backend: compile and run time")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    loglog_plot(
+        path,
+        [r["nodes"] for r in rows],
+        [
+            ([r["cold_compile_s"] for r in rows], "o-", "cold compile (no cache)"),
+            ([r["warm_compile_s"] for r in rows], "s-", "warm (offline cache)"),
+            ([max(r["param_change_s"], 1e-5) for r in rows], "^-", "parameter change"),
+            ([r["run_128_s"] for r in rows], "d--", "run, 128^3 grid"),
+        ],
+        "nodes in the tree",
+        "seconds",
+        "Taichi backend: compile and run time",
+    )
 
 
 def main() -> None:

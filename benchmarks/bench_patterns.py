@@ -19,13 +19,12 @@ farther than 1e-6.  Writes benchmarks/results/patterns.csv and patterns.png.
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
-from common import best_of
+from common import best_of, loglog_plot, write_csv
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
@@ -121,11 +120,7 @@ def main() -> None:
                 "table_build_s": float("nan"),
             }
         )
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    with (RESULTS / "patterns.csv").open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    write_csv(RESULTS / "patterns.csv", rows)
 
     def fmt(v):
         if v != v:
@@ -148,29 +143,24 @@ def main() -> None:
             f"{'-' if ratio != ratio else f'{ratio:.2f}x'} | {r['max_wall_error']:.2g} | {r['id_mismatch_share']:.1e} | "
             f"{build} |"
         )
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     vr = [r for r in rows if r["pattern"].startswith("voronoi")]
-    n = [int(r["pattern"].split()[1]) for r in vr]
-    fig, ax = plt.subplots(figsize=(5.5, 3.6))
-    for key, label in (
-        ("taichi_f32_kernel_points_per_s", "Taichi f32 kernel: ids + exact walls"),
-        ("taichi_f32_points_per_s", "Taichi f32 end to end (f64 in, conversions)"),
-        ("numpy_f64_points_per_s", "numpy f64 reference: ids + walls"),
-        ("kdtree_nearest_only_points_per_s", "scipy cKDTree: nearest id only"),
-        ("brute_numpy_points_per_s", "brute force numpy: ids + walls"),
-    ):
-        ax.loglog(n, [r[key] for r in vr], "o-", label=label)
-    ax.set_xlabel("seeds")
-    ax.set_ylabel("points per second")
-    ax.set_title("Voronoi cell_of + boundary_distance, 2 CPU cores")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(RESULTS / "patterns.png", dpi=120)
+    loglog_plot(
+        RESULTS / "patterns.png",
+        [int(r["pattern"].split()[1]) for r in vr],
+        [
+            ([r[key] for r in vr], "o-", label)
+            for key, label in (
+                ("taichi_f32_kernel_points_per_s", "Taichi f32 kernel: ids + exact walls"),
+                ("taichi_f32_points_per_s", "Taichi f32 end to end (f64 in, conversions)"),
+                ("numpy_f64_points_per_s", "numpy f64 reference: ids + walls"),
+                ("kdtree_nearest_only_points_per_s", "scipy cKDTree: nearest id only"),
+                ("brute_numpy_points_per_s", "brute force numpy: ids + walls"),
+            )
+        ],
+        "seeds",
+        "points per second",
+        "Voronoi cell_of + boundary_distance, 2 CPU cores",
+    )
     print(f"\nwrote {RESULTS}/patterns.csv and patterns.png")
 
 

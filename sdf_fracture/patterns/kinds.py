@@ -15,7 +15,6 @@ import math
 import numpy as np
 
 from ..sdf.node import SDF, check_axis, check_scalar, check_seed
-from ..sdf.primitives import Box
 from .base import Pattern
 from .cells import BIG, TWO_PI
 
@@ -263,5 +262,3 @@ def radial(
             rows.append([edges[r], edges[r + 1], a0, TWO_PI if k == 1 else span])
     return Sectors((), tuple(np.array(rows).reshape(-1)))
 
-
-_ = Box

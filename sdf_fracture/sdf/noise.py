@@ -296,5 +296,3 @@ def _noise_bounds(n: int = 32, k: int = 400) -> tuple[float, float, float]:
     change = max(float(np.abs(np.diff(grid, axis=a)).max()) for a in range(3))
     return float(amp.max()), float(best.max()), change
 
-
-_ = (np, VEC)

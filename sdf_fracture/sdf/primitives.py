@@ -6,7 +6,6 @@ the name of its GLSL form in ``shaders/sdf.glsl``.  Primitives with an axis are
 built along z and mapped onto x or y by an exact cyclic permutation.
 """
 
-import math
 from typing import Any
 
 import numpy as np
@@ -547,5 +546,3 @@ PRIMITIVES = {
     "frustum": lambda: cone(0.6, 1.0, top_radius=0.25),
 }
 """One instance of every primitive, used by the conformance suite and docs."""
-
-_ = math  # keep the import for docs that use math constants
