@@ -28,6 +28,7 @@ from .patterns import (
     voronoi,
 )
 from .runtime import current_arch, init
+from .sampling import FragmentMassProperties, MassProperties, fragment_mass_properties, mass_properties
 from .scenes import csg_scene
 from .sdf import (
     SDF,
@@ -66,6 +67,10 @@ from .sdf import (
 __version__ = "0.1.0"
 
 __all__ = [
+    "FragmentMassProperties",
+    "MassProperties",
+    "fragment_mass_properties",
+    "mass_properties",
     "NO_WALL",
     "Pattern",
     "box_cells",

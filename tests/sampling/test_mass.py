@@ -1,40 +1,195 @@
-"""Mass properties from sphere-traced rays against analytic values."""
+"""Mass properties from sphere-traced rays against analytic values, exact
+polyhedral references (manifold3d) and independent estimators."""
+
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy import integrate, optimize
 
 import sdf_fracture as sf
-from sdf_fracture.sampling import mass_properties
+from sdf_fracture.sampling import fragment_mass_properties, mass_properties
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from references import csg_scene_manifold, fragment_volumes, m3  # noqa: E402
 
 
-def test_sphere_volume_centre_and_inertia():
+def _rel(a, b):
+    return abs(a / b - 1)
+
+
+def test_sphere_volume_to_1e6_and_its_centre_and_inertia():
     c = np.array([0.1, 0.2, -0.3])
-    mp = mass_properties(sf.sphere(0.5, center=c), density=3.0, rtol=1e-5)
+    mp = mass_properties(sf.sphere(0.5, center=c), density=3.0, rtol=1e-6)
     v = 4 / 3 * np.pi * 0.5**3
-    assert mp.converged and mp.mass == pytest.approx(3.0 * mp.volume)
-    assert abs(mp.volume / v - 1) <= 1e-5 and abs(mp.volume - v) <= 5 * mp.volume_stderr + 1e-12
-    np.testing.assert_allclose(mp.center_of_mass, c, atol=1e-5)
+    assert mp.converged and mp.mass == pytest.approx(3.0 * mp.volume, rel=1e-15)
+    assert _rel(mp.volume, v) <= 1e-6
+    np.testing.assert_allclose(mp.center_of_mass, c, atol=1e-6 * 0.5)
     i = 0.4 * 3.0 * v * 0.25
-    np.testing.assert_allclose(mp.inertia, i * np.eye(3), atol=2e-5 * i)
+    np.testing.assert_allclose(mp.inertia, i * np.eye(3), atol=1e-5 * i)
 
 
-def test_error_bars_are_honest():
-    v = 4 / 3 * np.pi * 0.5**3
+def test_rotated_box_centre_and_full_inertia_tensor():
+    sides = np.array([1.0, 0.6, 0.4])
+    rot = sf.rotation_matrix(0.7, (1.0, 2.0, 0.5))
+    c = np.array([0.3, -0.2, 0.1])
+    mp = mass_properties(sf.box(tuple(sides)).rotate(matrix=rot).translate(c), density=2.0, rtol=3e-6)
+    m = 2.0 * sides.prod()
+    assert _rel(mp.volume, sides.prod()) <= 1e-5
+    i0 = m / 12 * np.diag([sides[1] ** 2 + sides[2] ** 2, sides[0] ** 2 + sides[2] ** 2, sides[0] ** 2 + sides[1] ** 2])
+    np.testing.assert_allclose(mp.center_of_mass, c, atol=1e-5 * np.cbrt(sides.prod()))
+    np.testing.assert_allclose(mp.inertia, rot @ i0 @ rot.T, atol=1e-5 * i0.max())
+
+
+def test_torus_volume_and_inertia():
+    big, small = 0.6, 0.2
+    mp = mass_properties(sf.torus(big, small), rtol=3e-6)
+    v = 2 * np.pi**2 * big * small**2
+    assert _rel(mp.volume, v) <= 1e-5
+    np.testing.assert_allclose(mp.center_of_mass, 0, atol=1e-5 * np.cbrt(v))
+    ref = v * np.diag([big**2 / 2 + 5 / 8 * small**2] * 2 + [big**2 + 3 / 4 * small**2])
+    np.testing.assert_allclose(mp.inertia, ref, atol=1e-5 * ref.max())
+
+
+def test_csg_scene_volume_to_1e5():
+    mp = mass_properties(sf.csg_scene(), rtol=1e-5)
+    assert _rel(mp.volume, sf.scenes.CSG_SCENE_VOLUME) <= 1e-5
+    # symmetric scene: centre at the origin, isotropic inertia
+    np.testing.assert_allclose(mp.center_of_mass, 0, atol=1e-5)
+    np.testing.assert_allclose(np.diag(mp.inertia), mp.inertia[0, 0], rtol=1e-4)
+
+
+@pytest.mark.skipif(m3 is None, reason="manifold3d (the exact polyhedral reference) is not installed")
+def test_csg_scene_fragments_match_exact_polyhedral_references():
+    seeds = sf.uniform_seeds(32, (-0.75,) * 3, (0.75,) * 3, seed=1)
+    fm = fragment_mass_properties(sf.csg_scene(), sf.voronoi(seeds), rtol=1e-4)
+    ref = fragment_volumes(csg_scene_manifold, seeds)
+    assert _rel(ref.sum(), sf.scenes.CSG_SCENE_VOLUME) <= 1e-7  # the reference itself
+    assert len(fm) == 32 and fm.converged
+    assert _rel(fm.total_volume, sf.scenes.CSG_SCENE_VOLUME) <= 1e-5
+    big = ref > 1e-3 * ref.sum()
+    assert big.sum() >= 20
+    assert np.max(np.abs(fm.volume[big] / ref[big] - 1)) <= 1e-4
+    # error bars on the fragments are of the right size
+    z = (fm.volume - ref)[big] / fm.volume_stderr[big]
+    assert np.mean(z**2) <= 4.0
+    # centres lie inside their cells, masses follow density
+    assert np.array_equal(sf.voronoi(seeds).cell_of(fm.center_of_mass[big]), np.flatnonzero(big))
+    np.testing.assert_allclose(fm.mass, fm.volume)
+    one = fm[int(np.flatnonzero(big)[0])]
+    assert isinstance(one, sf.MassProperties) and one.volume == fm.volume[big][0]
+
+
+def test_cells_that_miss_the_object_are_empty_not_nan():
+    seeds = np.array([[0.0, 0.0, 0.2], [0.0, 0.0, -0.2], [50.0, 0.0, 0.0]])
+    fm = fragment_mass_properties(sf.sphere(0.5), sf.voronoi(seeds), rtol=1e-3)
+    assert fm.empty.tolist() == [False, False, True]
+    assert fm.volume[2] == 0 and np.all(fm.center_of_mass[2] == 0) and np.all(fm.inertia[2] == 0)
+    assert np.all(np.isfinite(fm.center_of_mass)) and np.all(np.isfinite(fm.inertia_stderr))
+    assert _rel(fm.volume[0], fm.volume[1]) <= 1e-2
+    assert _rel(fm.total_volume, 4 / 3 * np.pi * 0.125) <= 1e-3
+
+
+@pytest.mark.parametrize(
+    "shape, volume",
+    [
+        (sf.sphere(0.5), 4 / 3 * np.pi * 0.125),
+        (sf.torus(0.6, 0.2), 2 * np.pi**2 * 0.6 * 0.04),
+    ],
+    ids=["sphere", "torus"],
+)
+def test_error_bars_are_honest_over_100_runs(shape, volume):
     inside = 0
-    runs = 40
-    for seed in range(runs):
-        mp = mass_properties(sf.sphere(0.5), rtol=1e-2, min_grid=24, seed=seed, runs=4, max_rays=24 * 24)
-        inside += abs(mp.volume - v) <= 3 * mp.volume_stderr
-    assert inside >= 0.9 * runs
+    for seed in range(100):
+        mp = mass_properties(shape, rtol=1e-3, min_rays=1024, seed=seed)
+        inside += abs(mp.volume - volume) <= 3 * mp.volume_stderr
+    assert inside >= 95
 
 
-def test_same_seed_same_result_and_bad_input():
-    a = mass_properties(sf.torus(0.6, 0.2), rtol=1e-3, seed=4)
-    b = mass_properties(sf.torus(0.6, 0.2), rtol=1e-3, seed=4)
-    assert a.volume == b.volume and np.array_equal(a.inertia, b.inertia)
+# --- stress ------------------------------------------------------------------
+def test_thin_shell():
+    r, t = 0.5, 1e-3
+    mp = mass_properties(sf.sphere(r).shell(t), rtol=3e-4)
+    v = 4 / 3 * np.pi * ((r + t / 2) ** 3 - (r - t / 2) ** 3)
+    assert _rel(mp.volume, v) <= 1e-3 and abs(mp.volume - v) <= 4 * mp.volume_stderr
+
+
+def test_smooth_union_against_axisymmetric_quadrature():
+    shape = sf.union(sf.sphere(0.4, center=(0, 0, -0.3)), sf.sphere(0.3, center=(0, 0, 0.3)), k=0.2)
+
+    def radius(z):
+        f = lambda rho: float(shape(np.array([[rho, 0.0, z]]))[0])  # noqa: E731
+        return optimize.brentq(f, 0.0, 1.0, xtol=1e-14) if f(0.0) < 0 else 0.0
+
+    zs = [p[2] for p in shape.bounds]
+    lo = optimize.brentq(lambda z: float(shape(np.array([[0, 0, z]]))[0]), zs[0], -0.5, xtol=1e-14)
+    hi = optimize.brentq(lambda z: float(shape(np.array([[0, 0, z]]))[0]), 0.5, zs[1], xtol=1e-14)
+    ref, _ = integrate.quad(lambda z: np.pi * radius(z) ** 2, lo, hi, epsabs=1e-13, epsrel=1e-11, limit=200)
+    mp = mass_properties(shape, rtol=1e-5)
+    assert _rel(mp.volume, ref) <= 3e-5
+    assert abs(mp.volume - ref) <= 4 * mp.volume_stderr + 1e-7 * ref
+
+
+def test_noise_displacement_agrees_with_float64_monte_carlo():
+    shape = sf.sphere(0.5).displace(sf.noise(scale=0.2, octaves=3, seed=3), 0.05)
+    mp = mass_properties(shape, rtol=1e-4)
+    lo, hi = shape.bounds
+    pts = np.random.default_rng(0).uniform(lo, hi, (2_000_000, 3))
+    p = float(np.mean(shape(pts) < 0))
+    box = float(np.prod(hi - lo))
+    mc, mc_err = p * box, box * np.sqrt(p * (1 - p) / len(pts))
+    assert abs(mp.volume - mc) <= 4 * np.hypot(mc_err, mp.volume_stderr)
+    # a 10x finer minimum step finds no feature the default missed
+    fine = mass_properties(shape, rtol=1e-4, min_step=1e-5)
+    assert abs(fine.volume - mp.volume) <= 4 * np.hypot(fine.volume_stderr, mp.volume_stderr)
+
+
+def test_per_axis_scale_is_a_bound_and_still_exact_in_volume():
+    a = np.array([0.5, 1.0, 0.25])
+    mp = mass_properties(sf.sphere(1.0).scale(tuple(a)), rtol=1e-5)
+    v = 4 / 3 * np.pi * a.prod()
+    assert _rel(mp.volume, v) <= 1e-5
+    ref = v / 5 * np.diag([a[1] ** 2 + a[2] ** 2, a[0] ** 2 + a[2] ** 2, a[0] ** 2 + a[1] ** 2])
+    np.testing.assert_allclose(mp.inertia, ref, atol=1e-5 * ref.max())
+
+
+@pytest.mark.parametrize("factor, offset", [(1e-3, 0.0), (1e3, 0.0), (1.0, 1e4)], ids=["1e-3", "1e3", "1e4-away"])
+def test_scale_and_distance_keep_relative_accuracy(factor, offset):
+    c = np.array([offset, -offset, 0.5 * offset])
+    shape = sf.torus(0.6, 0.2).scale(factor).translate(c)
+    mp = mass_properties(shape, rtol=1e-5)
+    v = 2 * np.pi**2 * 0.6 * 0.04 * factor**3
+    assert _rel(mp.volume, v) <= 1e-5
+    np.testing.assert_allclose(mp.center_of_mass, c, rtol=0, atol=1e-5 * factor)
+    izz = v * (0.36 + 0.75 * 0.04) * factor**2
+    assert _rel(mp.inertia[2, 2], izz) <= 2e-5
+
+
+def test_float32_kernels_agree():
+    a = mass_properties(sf.csg_scene(), rtol=1e-4, dtype="f32")
+    assert _rel(a.volume, sf.scenes.CSG_SCENE_VOLUME) <= 4e-4
+
+
+def test_same_seed_same_bits_and_bad_input():
+    seeds = sf.uniform_seeds(8, (-0.6,) * 3, (0.6,) * 3, seed=2)
+    a = fragment_mass_properties(sf.torus(0.6, 0.2), sf.voronoi(seeds), rtol=1e-3, seed=4)
+    b = fragment_mass_properties(sf.torus(0.6, 0.2), sf.voronoi(seeds), rtol=1e-3, seed=4)
+    assert np.array_equal(a.volume, b.volume) and np.array_equal(a.inertia, b.inertia)
     with pytest.raises(ValueError, match="finite bounds"):
         mass_properties(sf.plane())
     with pytest.raises(ValueError, match="density must be > 0"):
         mass_properties(sf.sphere(1), density=0)
+    with pytest.raises(ValueError, match="density"):
+        mass_properties(sf.sphere(1), density=float("nan"))
     with pytest.raises(ValueError, match="runs must be an integer >= 2"):
         mass_properties(sf.sphere(1), runs=1)
+    with pytest.raises(ValueError, match="rtol"):
+        mass_properties(sf.sphere(1), rtol=-1)
+    with pytest.raises(ValueError, match="expected a pattern"):
+        fragment_mass_properties(sf.sphere(1), sf.sphere(2))
+    with pytest.raises(ValueError, match="dtype"):
+        mass_properties(sf.sphere(1), dtype="f16")
+    with pytest.warns(UserWarning, match="rtol 1e-08 not met"):
+        mp = mass_properties(sf.sphere(1), rtol=1e-8, max_rays=4096)
+    assert not mp.converged
