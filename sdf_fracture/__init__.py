@@ -11,6 +11,7 @@ Conventions: SDF < 0 inside, > 0 outside; metres; right-handed, z up.
 
 from .backends.glsl import glsl_library, glsl_params, to_glsl
 from .backends.taichi_backend import kernel_stats
+from .meshing import mesh
 from .patterns import (
     NO_WALL,
     Pattern,
@@ -67,6 +68,7 @@ from .sdf import (
 __version__ = "0.1.0"
 
 __all__ = [
+    "mesh",
     "FragmentMassProperties",
     "MassProperties",
     "fragment_mass_properties",

@@ -261,4 +261,3 @@ def radial(
         for a0, span in zip(cuts, spans, strict=True):
             rows.append([edges[r], edges[r + 1], a0, TWO_PI if k == 1 else span])
     return Sectors((), tuple(np.array(rows).reshape(-1)))
-

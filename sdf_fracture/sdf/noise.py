@@ -295,4 +295,3 @@ def _noise_bounds(n: int = 32, k: int = 400) -> tuple[float, float, float]:
     grid = best.reshape(n, n, n)
     change = max(float(np.abs(np.diff(grid, axis=a)).max()) for a in range(3))
     return float(amp.max()), float(best.max()), change
-
