@@ -99,6 +99,26 @@ def demo(out: Path, resolution: int = 512) -> dict:
     walls = walls.reshape(resolution, resolution)[::-1]
     report["pattern_cells"] = pattern.n_cells
     report["fragments_on_slice"] = int(len(np.unique(ids[values < 0])))
+    # mass properties of the object and of its fragments, with error bars
+    from .sampling import fragment_mass_properties, mass_properties
+    from .scenes import CSG_SCENE_VOLUME
+
+    t0 = time.perf_counter()
+    whole = mass_properties(shape, density=2500.0, rtol=1e-4)
+    frags = fragment_mass_properties(shape, pattern, density=2500.0, rtol=1e-2)
+    report["mass_properties"] = {
+        "density_kg_m3": 2500.0,
+        "volume_m3": whole.volume,
+        "volume_stderr_m3": whole.volume_stderr,
+        "volume_relative_error": whole.volume / CSG_SCENE_VOLUME - 1,
+        "center_of_mass_m": whole.center_of_mass.tolist(),
+        "inertia_kg_m2": whole.inertia.tolist(),
+        "fragments": int(np.count_nonzero(~frags.empty)),
+        "fragment_volumes_m3": frags.volume.tolist(),
+        "fragment_volume_stderr_m3": frags.volume_stderr.tolist(),
+        "fragments_total_relative_error": frags.total_volume / CSG_SCENE_VOLUME - 1,
+        "seconds": time.perf_counter() - t0,
+    }
     atomic_write(
         out / "fragments_z0.3.png", iio.imwrite("<bytes>", fragment_image(values, ids, walls), extension=".png")
     )
@@ -122,6 +142,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                 {
                     k: report[k]
                     for k in ("arch", "taichi_evals_per_s", "numpy_evals_per_s", "max_abs_taichi_f32_vs_numpy_f64")
+                }
+                | {
+                    k: v
+                    for k, v in report["mass_properties"].items()
+                    if k in ("volume_m3", "volume_stderr_m3", "volume_relative_error", "fragments", "seconds")
                 },
                 indent=2,
             )

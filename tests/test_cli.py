@@ -19,4 +19,8 @@ def test_demo_writes_report_shader_and_image(tmp_path):
     import sdf_fracture as sf
 
     assert sf.load_pattern(tmp_path / "pattern.json").n_cells == report["pattern_cells"] == 32
+    mp = report["mass_properties"]
+    assert abs(mp["volume_relative_error"]) <= 4 * mp["volume_stderr_m3"] / mp["volume_m3"] + 1e-9
+    assert abs(mp["fragments_total_relative_error"]) <= 1e-2
+    assert mp["fragments"] >= 10 and len(mp["fragment_volumes_m3"]) == 32
     assert not list(tmp_path.glob(".*.tmp"))

@@ -193,3 +193,16 @@ def test_same_seed_same_bits_and_bad_input():
     with pytest.warns(UserWarning, match="rtol 1e-08 not met"):
         mp = mass_properties(sf.sphere(1), rtol=1e-8, max_rays=4096)
     assert not mp.converged
+
+
+def test_fragments_of_other_pattern_kinds():
+    # 4 slabs 0.25 thick along z through a unit cube: the middle two are exact
+    # boxes, the end ones take the rest (slabs extend to infinity)
+    fm = fragment_mass_properties(sf.box(1.0), sf.slices(4, 0.25), rtol=1e-4)
+    assert _rel(fm.total_volume, 1.0) <= 1e-4
+    np.testing.assert_allclose(np.sort(fm.volume), [0.25] * 4, rtol=3e-4)
+    # a radial glass pattern within a disc-shaped pane: shards sum to the pane
+    pane = sf.cylinder(0.8).intersection(sf.box((2.0, 2.0, 0.02)))
+    fm = fragment_mass_properties(pane, sf.radial(rings=2, sectors=6, radius=0.8, seed=1), rtol=1e-3)
+    assert _rel(fm.total_volume, np.pi * 0.64 * 0.02) <= 1e-3
+    assert np.count_nonzero(~fm.empty) >= 10
