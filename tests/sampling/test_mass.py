@@ -206,3 +206,12 @@ def test_fragments_of_other_pattern_kinds():
     fm = fragment_mass_properties(pane, sf.radial(rings=2, sectors=6, radius=0.8, seed=1), rtol=1e-3)
     assert _rel(fm.total_volume, np.pi * 0.64 * 0.02) <= 1e-3
     assert np.count_nonzero(~fm.empty) >= 10
+
+
+def test_small_feature_is_found():
+    # a 1 cm sphere beside a 0.5 m one: 8e-6 of the volume, thinner than the
+    # coarsest grids' spacing; refinement to rtol finds it
+    shape = sf.union(sf.sphere(0.5), sf.sphere(0.01, center=(0.7, 0.0, 0.0)))
+    mp = mass_properties(shape, rtol=1e-6)
+    v = 4 / 3 * np.pi * (0.5**3 + 0.01**3)
+    assert _rel(mp.volume, v) <= 2e-6
