@@ -3,7 +3,7 @@
 One *run* sends parallel rays in a random direction (a uniformly random
 rotation) on a regular grid with a random shift, across the shape's bounds.
 Along each ray the inside intervals are found by sphere tracing and refined
-by bisection far below the step size, and the moments of 1, x and x x^T over
+by regula falsi far below the step size, and the moments of 1, x and x x^T over
 an interval integrate in closed form, so volume, centre of mass and inertia
 come from the same rays.  A shifted grid is an unbiased estimate of each
 moment; ``runs`` independent runs (rotation and shift) give a mean and a
@@ -18,7 +18,7 @@ the requested accuracy needs is spent.
 
 Fragments of a pattern come from the same rays: inside an interval a ray
 walks the pattern's cells, stepping by the wall distance (exact for
-Voronoi cells, whose walls are bisector planes) and bisecting on the cell id
+Voronoi cells, whose walls are bisector planes) and solving for the wall (regula falsi on the signed wall distance)
 where it changes, and every piece adds its moments to its own cell.
 
 Accumulation is in 64-bit fixed point (integer atomics are associative), so
@@ -40,6 +40,7 @@ import taichi as ti
 from ..backends.taichi_backend import _DTYPES, compiled
 from ..patterns.base import Pattern
 from ..sdf.node import SDF, check_scalar, check_seed
+from .roots import bracketed_root, cell_sampler, sign_sampler
 
 _QUANTUM = 2.0**-50
 """Fixed-point quantum of the moment accumulators (normalised units)."""
@@ -137,59 +138,8 @@ def _kernel(shape: SDF, pattern: Pattern | None, dtype: str):
     has_pattern = pentry is not None
     g = pentry.func if has_pattern else f
 
-    @ti.func
-    def root_sign(o, d, prm: ti.template(), a, b, fa, fb, tol):
-        # bracketed crossing of f between a (value fa) and b (fb), by
-        # Illinois regula falsi kept at least tol/2 inside the bracket, with
-        # a bisection every fourth step: converges in a few evaluations
-        lo, hi, flo, fhi = a, b, fa, fb
-        inside_lo = fa < 0
-        n = 0
-        last = 0
-        while hi - lo > tol and n < 200:
-            m = 0.5 * (lo + hi)
-            if n % 4 != 3 and fhi != flo:
-                m = (lo * fhi - hi * flo) / (fhi - flo)
-                m = ti.min(ti.max(m, lo + 0.5 * tol), hi - 0.5 * tol)
-            fm = f(o + m * d, prm)
-            n += 1
-            if (fm < 0) == inside_lo:
-                lo, flo = m, fm
-                if last == -1:
-                    fhi *= 0.5
-                last = -1
-            else:
-                hi, fhi = m, fm
-                if last == 1:
-                    flo *= 0.5
-                last = 1
-        return 0.5 * (lo + hi), n
-
-    @ti.func
-    def root_cell(o, d, pprm: ti.template(), a, b, cid, wa, wb, tol):
-        # the same on the signed wall distance: + in cell cid, - outside
-        # (linear across a Voronoi wall, so one secant step lands on it)
-        lo, hi, flo, fhi = a, b, wa, -wb
-        n = 0
-        last = 0
-        while hi - lo > tol and n < 200:
-            m = 0.5 * (lo + hi)
-            if n % 4 != 3 and fhi != flo:
-                m = (lo * fhi - hi * flo) / (fhi - flo)
-                m = ti.min(ti.max(m, lo + 0.5 * tol), hi - 0.5 * tol)
-            cm = g(o + m * d, pprm)
-            n += 1
-            if cm[0] == cid:
-                lo, flo = m, cm[1]
-                if last == -1:
-                    fhi *= 0.5
-                last = -1
-            else:
-                hi, fhi = m, -cm[1]
-                if last == 1:
-                    flo *= 0.5
-                last = 1
-        return lo, hi, n
+    root_sign = bracketed_root(sign_sampler(f))
+    root_cell = bracketed_root(cell_sampler(g))
 
     @ti.func
     def add(acc: ti.template(), r, c, o, d, a, b, w):
@@ -229,7 +179,7 @@ def _kernel(shape: SDF, pattern: Pattern | None, dtype: str):
                 cn = g(o + t_next * d, pprm)
                 steps += 1
                 if cn[0] != cid:
-                    lo, hi, nb = root_cell(o, d, pprm, t, t_next, cid, wall, cn[1], tol)
+                    lo, hi, nb = root_cell(o, d, pprm, t, t_next, wall, -cn[1], cid, tol)
                     steps += nb
                     tb = 0.5 * (lo + hi)
                     c = ti.min(ti.max(ti.cast(cid, ti.i32), 0), ncells - 1)
@@ -264,10 +214,9 @@ def _kernel(shape: SDF, pattern: Pattern | None, dtype: str):
         tol = cfg[2]
         t_max = cfg[3]
         max_steps = ti.cast(cfg[4], ti.i64)
-        w = cfg[5]
-        inv_s = cfg[6]
+        inv_s = cfg[5]
         ncells = acc.shape[1]
-        n_max = ti.cast(cfg[7], ti.i32)
+        n_max = ti.cast(cfg[6], ti.i32)
         for r, i in ti.ndrange(grids.shape[0], n_max):
             mu = grids[r, 0]
             if i < mu * grids[r, 1]:
@@ -275,7 +224,7 @@ def _kernel(shape: SDF, pattern: Pattern | None, dtype: str):
                 iv = i // mu
                 o = frames[r, 0] + ti.cast(iu, F) * frames[r, 1] + ti.cast(iv, F) * frames[r, 2]
                 d = frames[r, 3]
-                wr = w * frames[r, 4][0]
+                wr = frames[r, 4][0]  # the ray's area weight
                 t = 0.0 * inv_l
                 v = f(o, prm)
                 inside = v < 0
@@ -287,7 +236,8 @@ def _kernel(shape: SDF, pattern: Pattern | None, dtype: str):
                     steps += 1
                     now = v_next < 0
                     if now != inside:
-                        tc, nb = root_sign(o, d, prm, t, t_next, v, v_next, tol)
+                        lo, hi, nb = root_sign(o, d, prm, t, t_next, v, v_next, inside, tol)
+                        tc = 0.5 * (lo + hi)
                         steps += nb
                         if now:
                             start = tc
@@ -353,8 +303,7 @@ class _Estimator:
         np_dtype = _DTYPES[self.dtype][1]
         frames = np.zeros((runs, 5, 3))
         grids = np.zeros((runs, 2), np.int32)
-        t_max = 0.0
-        ext_d = []
+        ext = np.zeros(runs)  # half extent of the bounds along each run's rays
         for r in range(runs):
             rot = _random_rotation(rng)
             u, v, d = rot[:, 0], rot[:, 1], rot[:, 2]
@@ -362,21 +311,19 @@ class _Estimator:
             h = math.sqrt(4 * eu * ev / rays)
             mu, mv = math.ceil(2 * eu / h), math.ceil(2 * ev / h)
             su, sv = rng.uniform(0.0, 1.0, 2)
-            ed = ed * (1 + 1e-6) + 1e-9 * self.scale
-            frames[r, 0] = -eu * u - ev * v - ed * d + su * h * u + sv * h * v
+            ext[r] = ed * (1 + 1e-6) + 1e-9 * self.scale
+            frames[r, 0] = -eu * u - ev * v - ext[r] * d + su * h * u + sv * h * v
             frames[r, 1] = h * u
             frames[r, 2] = h * v
             frames[r, 3] = d
             frames[r, 4, 0] = h * h / self.scale**2
             grids[r] = (mu, mv)
-            ext_d.append(ed)
         # one t_max for all runs: every ray starts outside the bounds on its side
-        t_max = 2 * max(ext_d)
-        for r in range(runs):
-            frames[r, 0] -= (max(ext_d) - ext_d[r]) * frames[r, 3]
+        t_max = 2 * ext.max()
+        frames[:, 0] -= (ext.max() - ext)[:, None] * frames[:, 3]
         n_max = int(grids.prod(axis=1).max())
         max_steps = int(2 * t_max / self.min_step) + 1024
-        cfg = np.array([self.inv_l, self.min_step, self.tol, t_max, max_steps, 1.0, 1.0 / self.scale, n_max], np_dtype)
+        cfg = np.array([self.inv_l, self.min_step, self.tol, t_max, max_steps, 1.0 / self.scale, n_max], np_dtype)
         acc = np.zeros((runs, self.n_cells, 10), np.int64)
         stats = np.zeros((runs, 2), np.int64)
         self.kernel(self.prm, self.pprm, frames.astype(np_dtype), grids, cfg, acc, stats)

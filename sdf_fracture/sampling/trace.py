@@ -3,8 +3,8 @@
 A ray marches by ``|f| / L`` (L: the shape's Lipschitz constant), which can
 never step over the surface, but never by less than ``min_step``: near a
 surface the march creeps in steps of ``min_step`` and a sign change between
-two samples brackets a crossing, which bisection then refines to ``tol``, far
-below the step size.  So rays that start inside, graze a surface or cross
+two samples brackets a crossing, which regula falsi (``roots.py``) then
+refines to ``tol``, far below the step size.  So rays that start inside, graze a surface or cross
 features thicker than ``min_step`` behave; features thinner than ``min_step``
 may be missed (make it smaller).  A ray that runs out of ``max_steps`` before
 ``t_max`` is reported as not converged instead of guessed.
@@ -22,6 +22,7 @@ import taichi as ti
 
 from ..backends.taichi_backend import _DTYPES, compiled
 from ..sdf.node import SDF, check_scalar
+from .roots import bracketed_root, sign_sampler
 
 _KERNELS: dict[tuple, Any] = {}
 
@@ -72,18 +73,7 @@ def _kernel(shape: SDF, dtype: str, max_intervals: int):
     F = _DTYPES[dtype][0]
     K = max_intervals
 
-    @ti.func
-    def crossing(o, d, prm: ti.template(), a, b, inside_a, tol):
-        # bisection on [a, b] where the sign at a is inside_a and differs at b
-        lo = a
-        hi = b
-        while hi - lo > tol:
-            mid = 0.5 * (lo + hi)
-            if (f(o + mid * d, prm) < 0) == inside_a:
-                lo = mid
-            else:
-                hi = mid
-        return 0.5 * (lo + hi)
+    crossing = bracketed_root(sign_sampler(f))
 
     @ti.kernel
     def trace(
@@ -119,8 +109,9 @@ def _kernel(shape: SDF, dtype: str, max_intervals: int):
                 steps += 1
                 now_inside = v_next < 0
                 if now_inside != inside:
-                    tc = crossing(o, d, prm, t, t_next, inside, tol)
-                    steps += ti.cast(ti.ceil(ti.log(ti.max((t_next - t) / tol, 1.0)) / ti.log(2.0)), ti.i32)
+                    lo, hi, nb = crossing(o, d, prm, t, t_next, v, v_next, inside, tol)
+                    tc = 0.5 * (lo + hi)
+                    steps += nb
                     if now_inside:
                         if count < K:
                             starts[i, count] = tc
@@ -185,7 +176,7 @@ def inside_intervals(
     """Inside intervals of ``shape`` along rays ``origins + t * directions``
     for ``0 <= t <= t_max`` (directions are normalised).
 
-    ``min_step`` defaults to 1e-4 of ``t_max``, ``tol`` (bisection width) to
+    ``min_step`` defaults to 1e-4 of ``t_max``, ``tol`` (final bracket width) to
     1e-3 of ``min_step`` (and never below float32 resolution of ``t_max`` for
     float32 kernels).  Works in the frame of the rays: pass origins near the
     shape for float32 accuracy.  ``stop_at_first`` ends each ray at its first

@@ -1,0 +1,73 @@
+"""Bracketed root finding along rays, shared by the tracing kernels.
+
+Illinois regula falsi kept at least ``tol / 2`` inside the bracket, with a
+bisection every fourth step: a crossing of an SDF needs a few evaluations
+(a linear one, such as a Voronoi wall, one secant step), and the bracket
+always shrinks to ``tol``.
+
+(No ``from __future__ import annotations`` here: Taichi reads the
+``ti.template()`` annotations at compile time.)
+"""
+
+import taichi as ti
+
+
+def bracketed_root(sample):
+    """A ``ti.func`` ``root(o, d, prm, a, b, fa, fb, key, tol) -> (lo, hi,
+    evaluations)`` narrowing ``[a, b]`` along ``o + t d`` to width ``tol``.
+
+    ``sample(p, prm, key) -> (on_a_side, value)`` says whether ``p`` is on
+    the side of ``a`` and gives a value signed like ``fa`` there and like
+    ``fb`` (the other sign) beyond the crossing."""
+
+    @ti.func
+    def root(o, d, prm: ti.template(), a, b, fa, fb, key, tol):
+        lo, hi, flo, fhi = a, b, fa, fb
+        n = 0
+        last = 0
+        while hi - lo > tol and n < 200:
+            m = 0.5 * (lo + hi)
+            if n % 4 != 3 and fhi != flo:
+                m = (lo * fhi - hi * flo) / (fhi - flo)
+                m = ti.min(ti.max(m, lo + 0.5 * tol), hi - 0.5 * tol)
+            same, fm = sample(o + m * d, prm, key)
+            n += 1
+            if same:
+                lo, flo = m, fm
+                if last == -1:
+                    fhi *= 0.5
+                last = -1
+            else:
+                hi, fhi = m, fm
+                if last == 1:
+                    flo *= 0.5
+                last = 1
+        return lo, hi, n
+
+    return root
+
+
+def sign_sampler(f):
+    """Sampler for a surface crossing of the SDF ``f``; ``key``: whether the
+    ``a`` end is inside."""
+
+    @ti.func
+    def sample(p, prm: ti.template(), key):
+        v = f(p, prm)
+        return (v < 0) == key, v
+
+    return sample
+
+
+def cell_sampler(g):
+    """Sampler for a wall of the pattern ``g`` (value: cell id, wall
+    distance); ``key``: the id of the cell at the ``a`` end.  The value is
+    the wall distance, negated outside that cell."""
+
+    @ti.func
+    def sample(p, prm: ti.template(), key):
+        c = g(p, prm)
+        same = c[0] == key
+        return same, ti.select(same, c[1], -c[1])
+
+    return sample
