@@ -18,8 +18,9 @@ the requested accuracy needs is spent.
 
 Fragments of a pattern come from the same rays: inside an interval a ray
 walks the pattern's cells, stepping by the wall distance (exact for
-Voronoi cells, whose walls are bisector planes) and solving for the wall (regula falsi on the signed wall distance)
-where it changes, and every piece adds its moments to its own cell.
+Voronoi cells, whose walls are bisector planes) and, where the id changes,
+solving for the wall by regula falsi on the signed wall distance; every
+piece adds its moments to its own cell.
 
 Accumulation is in 64-bit fixed point (integer atomics are associative), so
 results are bit-identical whatever the thread count or backend schedule.
