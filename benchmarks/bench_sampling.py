@@ -139,8 +139,26 @@ def main() -> None:
             rows.append(dict(case=name, method="voxel counting (taichi)", setting=f"n={n}^3", time_s=t,
                              error=_error(vols, ref), evaluations=n**3))  # fmt: skip
             print(rows[-1], flush=True)
+    # refined to a tolerance, as users call it (not in --quick: minutes)
+    if not quick:
+        for name, shape, pat, ref, rtol in (
+            ("csg_scene", sf.csg_scene(), None, cases[1][3], 1e-5),
+            ("csg_32_fragments", sf.csg_scene(), pattern, frag_ref, 1e-4),
+        ):
+            res, t = _timed(
+                lambda s=shape, p=pat, r=rtol: sf.fragment_mass_properties(s, p, rtol=r)
+                if p
+                else sf.mass_properties(s, rtol=r)
+            )  # fmt: skip
+            vols = res.volume if pat else np.array([res.volume])
+            total = float(vols.sum() / sf.scenes.CSG_SCENE_VOLUME - 1)
+            rows.append(dict(case=name, method="sphere-traced rays, refined", setting=f"rtol={rtol:g}", time_s=t,
+                             error=_error(vols, ref), evaluations=res.evaluations,
+                             rays_per_run=res.rays, total_volume_error=total))  # fmt: skip
+            print(rows[-1], flush=True)
     for r in rows:
-        r.setdefault("expected_error", "")
+        for key in ("expected_error", "rays_per_run", "total_volume_error"):
+            r.setdefault(key, "")
     OUT.mkdir(exist_ok=True)
     write_csv(OUT / "sampling.csv", rows)
     _summary(rows)
@@ -186,7 +204,7 @@ def _plot(rows) -> None:
 
     cases = list(dict.fromkeys(r["case"] for r in rows))
     fig, axes = plt.subplots(1, len(cases), figsize=(4.2 * len(cases), 3.6))
-    styles = {"sphere-traced rays": "o-", "Monte Carlo (taichi)": "s--", "Monte Carlo (numpy)": "s:",
+    styles = {"sphere-traced rays": "o-", "sphere-traced rays, refined": "k*", "Monte Carlo (taichi)": "s--", "Monte Carlo (numpy)": "s:",
               "voxel counting (taichi)": "^-."}  # fmt: skip
     for ax, case in zip(axes, cases, strict=True):
         for method, style in styles.items():

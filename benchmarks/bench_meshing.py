@@ -1,0 +1,120 @@
+"""Meshing the CSG scene: sparse dual contouring / surface nets against dense
+marching-cubes peers, side by side in one run.
+
+Peers: sdf-fork (batched numpy + marching cubes, ``pip install sdf-fork``; skipped
+with a note when absent) and scikit-image marching cubes on a dense grid
+evaluated by this library's Taichi kernel.  All on the DESIGN.md domain
+[-0.825, 0.825]^3 at equal resolution (cells along the side).  Columns:
+time, relative volume error against 0.98878955720, max |SDF(vertex)|, field
+evaluations per output triangle, watertightness.
+
+    python benchmarks/bench_meshing.py [--quick]
+
+writes benchmarks/results/meshing.csv and meshing.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+import sdf_fracture as sf
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import write_csv  # noqa: E402
+
+OUT = Path(__file__).resolve().parent / "results"
+LO, HI = np.array(sf.scenes.CSG_SCENE_DOMAIN[0]), np.array(sf.scenes.CSG_SCENE_DOMAIN[1])
+
+
+def _ours(n, method):
+    return sf.mesh(sf.csg_scene(), n, method, bounds=(LO, HI))
+
+
+def _skimage(n):
+    from skimage import measure
+
+    grid = sf.csg_scene().evaluate_grid(LO, HI, (n + 1,) * 3, backend="taichi")
+    h = (HI - LO) / n
+    v, f, _, _ = measure.marching_cubes(np.asarray(grid, np.float32), 0.0, spacing=tuple(h))
+    m = trimesh.Trimesh(v + LO, f, process=False)
+    m.metadata["evaluations"] = (n + 1) ** 3
+    return m
+
+
+def _sdf_fork(n):
+    import sdf
+
+    f = (sdf.sphere(1) & sdf.box(1.5)) - (
+        sdf.cylinder(0.5) | sdf.cylinder(0.5).orient(sdf.X) | sdf.cylinder(0.5).orient(sdf.Y)
+    )
+    pts = np.asarray(f.generate(samples=n**3, bounds=(tuple(LO), tuple(HI)), verbose=False))
+    m = trimesh.Trimesh(pts, np.arange(len(pts)).reshape(-1, 3))  # process=True merges the triangle soup
+    m.metadata["evaluations"] = n**3
+    return m
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="resolutions 64 and 128 only")
+    args = ap.parse_args()
+    try:
+        import sdf  # noqa: F401
+
+        have_fork = True
+    except ImportError:
+        have_fork = False
+        print("sdf-fork is not installed (pip install sdf-fork): its rows are skipped")
+    _ours(32, "dc")  # compile once
+    _skimage(32)
+    scene = sf.csg_scene()
+    runs = [("dual contouring (ours)", lambda n: _ours(n, "dc")), ("surface nets (ours)", lambda n: _ours(n, "nets")),
+            ("scikit-image MC, dense Taichi grid", _skimage)]  # fmt: skip
+    if have_fork:
+        runs.append(("sdf-fork", _sdf_fork))
+    rows = []
+    for n in [64, 128] if args.quick else [64, 128, 256]:
+        for name, fn in runs:
+            t0 = time.perf_counter()
+            m = fn(n)
+            t = time.perf_counter() - t0
+            rows.append(dict(method=name, resolution=n, time_s=t, triangles=len(m.faces),
+                             volume_error=m.volume / sf.scenes.CSG_SCENE_VOLUME - 1,
+                             max_abs_sdf=float(np.abs(scene(m.vertices)).max()),
+                             evaluations_per_triangle=m.metadata["evaluations"] / len(m.faces),
+                             watertight=bool(m.is_watertight)))  # fmt: skip
+            print(rows[-1], flush=True)
+    OUT.mkdir(exist_ok=True)
+    write_csv(OUT / "meshing.csv", rows)
+    _plot(rows)
+
+
+def _plot(rows) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    for method in dict.fromkeys(r["method"] for r in rows):
+        pts = [(r["time_s"], abs(r["volume_error"]), r["resolution"]) for r in rows if r["method"] == method]
+        ax.loglog([p[0] for p in pts], [p[1] for p in pts], "o-", label=method)
+        for t, e, n in pts:
+            ax.annotate(str(n), (t, e), fontsize=6)
+    ax.set_xlabel("time (s, 2 CPU cores)")
+    ax.set_ylabel("|relative volume error|")
+    ax.set_title("CSG scene meshing (labels: resolution)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(OUT / "meshing.png", dpi=120)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
