@@ -11,7 +11,7 @@ Conventions: SDF < 0 inside, > 0 outside; metres; right-handed, z up.
 
 from .backends.glsl import glsl_library, glsl_params, to_glsl
 from .backends.taichi_backend import kernel_stats
-from .meshing import mesh
+from .meshing import FragmentMesh, mesh, mesh_fragments
 from .patterns import (
     NO_WALL,
     Pattern,
@@ -68,7 +68,9 @@ from .sdf import (
 __version__ = "0.1.0"
 
 __all__ = [
+    "FragmentMesh",
     "mesh",
+    "mesh_fragments",
     "FragmentMassProperties",
     "MassProperties",
     "fragment_mass_properties",

@@ -1,5 +1,8 @@
-"""Meshing: sparse, surface-following dual contouring of SDFs."""
+"""Meshing: sparse, surface-following marching cubes, dual contouring and
+surface nets of SDFs (``surface.py``), all fragments of a pattern with shared
+seams (``fragments.py``) and export (``export.py``)."""
 
-from .dual import mesh
+from .fragments import FragmentMesh, mesh_fragments
+from .surface import mesh
 
-__all__ = ["mesh"]
+__all__ = ["FragmentMesh", "mesh", "mesh_fragments"]

@@ -1,0 +1,196 @@
+"""Meshing every fragment ``object ∩ cell i`` of a pattern at once.
+
+All fragments come from one sparse lattice (``sparse.py``): each lattice
+point is labelled -1 outside the object or with the pattern cell it lies in,
+and each edge between two labels gives one quad, used by both fragments it
+separates (with opposite windings).  The quad's corners are dual vertices
+placed once per lattice cell, by the quadric error of every crossing in the
+cell (object surface and cell walls alike, so the lines and corners where
+cut faces meet the surface stay sharp), so two neighbouring fragments share
+their interface exactly: the same vertices, bit for bit.  Topology is kept
+per fragment: a fragment gets one vertex per marching-cubes loop of its own
+corners in a cell, so every fragment mesh is closed and manifold.
+
+Faces carry a material (exterior: the object's surface; interior: a cut
+face), the cell across an interior face, an island (connected component)
+and per-corner UVs: planar along each flat cut face (the same mapping on
+both sides of a crack), box projection on the exterior and on curved walls.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+import trimesh
+from scipy.sparse.csgraph import connected_components
+
+from ..patterns.base import Pattern
+from ..sdf.node import SDF
+from .surface import check_resolution, lattice
+
+EXTERIOR, INTERIOR = 0, 1
+MATERIALS = ("exterior", "interior")
+
+
+@dataclass
+class FragmentMesh:
+    """The mesh of one fragment (``object ∩ cell``), world coordinates in metres.
+
+    ``mesh``: closed, manifold, outward-wound.  Per face: ``material``
+    (0 exterior, 1 interior), ``neighbor`` (the cell across an interior
+    face, -1 on the exterior), ``island`` (0 .. ``n_islands`` - 1) and
+    ``uv`` (F, 3, 2), texture coordinates of the face's corners in metres
+    divided by ``uv_scale``.
+    """
+
+    cell: int
+    mesh: trimesh.Trimesh
+    material: np.ndarray
+    neighbor: np.ndarray
+    island: np.ndarray
+    uv: np.ndarray
+    n_islands: int
+    metadata: dict = field(default_factory=dict)
+
+    def islands(self) -> list[trimesh.Trimesh]:
+        """One closed mesh per island."""
+        return [self.mesh.submesh([np.flatnonzero(self.island == i)], append=True) for i in range(self.n_islands)]
+
+    def part(self, material: str | int) -> trimesh.Trimesh:
+        """The faces of one material (``"exterior"`` or ``"interior"``) as an
+        open mesh with its own vertices and UVs (for export and rendering)."""
+        m = MATERIALS.index(material) if isinstance(material, str) else int(material)
+        idx = np.flatnonzero(self.material == m)
+        verts = self.mesh.vertices[self.mesh.faces[idx]].reshape(-1, 3)
+        out = trimesh.Trimesh(verts, np.arange(len(verts)).reshape(-1, 3), process=False)
+        out.visual = trimesh.visual.TextureVisuals(uv=self.uv[idx].reshape(-1, 2))
+        return out
+
+
+def mesh_fragments(
+    shape: SDF,
+    pattern: Pattern,
+    resolution: int = 128,
+    method: str = "dc",
+    bounds: Any = None,
+    *,
+    uv_scale: float = 1.0,
+    dtype: str = "f32",
+) -> list[FragmentMesh]:
+    """Meshes of the fragments ``shape ∩ cell i`` of ``pattern`` (see the
+    module notes), one per cell that the object touches, sorted by cell.
+
+    ``resolution``: cells along the longest side of ``bounds`` (default the
+    shape's bounds).  ``method``: ``"dc"`` (sharp cut edges) or ``"nets"``.
+    ``uv_scale``: metres per unit of UV.  Each result's ``metadata`` holds
+    the shared ``evaluations`` and ``pattern_evaluations`` and ``cell_size``.
+    """
+    if not isinstance(shape, SDF):
+        raise ValueError(f"mesh_fragments: expected an SDF shape, got {type(shape).__name__}")
+    if not isinstance(pattern, Pattern):
+        raise ValueError(f"mesh_fragments: expected a pattern (sf.voronoi(...), ...), got {type(pattern).__name__}")
+    if method not in ("dc", "nets"):
+        raise ValueError(f"mesh_fragments: method must be 'dc' or 'nets' (marching cubes cannot share seams), got {method!r}")
+    if not (isinstance(uv_scale, (int, float)) and np.isfinite(uv_scale) and uv_scale > 0):
+        raise ValueError(f"mesh_fragments: uv_scale must be a positive number of metres, got {uv_scale!r}")
+    resolution = check_resolution(resolution)
+    lat, centre = lattice(shape, pattern, resolution, bounds, dtype)
+    lat.sample(lat.cull())
+    lat.edges(normals=method == "dc")
+    vpos, vlab, faces, elab, missing = lat.dual(use_qef=method == "dc", per_loop=False)
+    if missing:
+        warnings.warn(f"mesh_fragments: {missing} lattice lookups found no samples; meshes may have holes", stacklevel=2)
+    # faces[4 e + 2 side + j]: side 0 belongs to the edge's lower label
+    side = (np.arange(len(faces)) // 2) % 2
+    e = np.arange(len(faces)) // 4
+    flab = elab[e, side]
+    other = elab[e, 1 - side]
+    ok = faces[:, 0] >= 0
+    faces, flab, other = faces[ok], flab[ok], other[ok]
+    verts = vpos.astype(np.float64) + centre
+    if not len(faces):
+        warnings.warn("mesh_fragments: the shape has no surface inside the bounds; returning no fragments", stacklevel=2)
+        return []
+    island = _islands(faces, len(verts))
+    uv = _uvs(verts, faces, flab, other, lat.h, float(uv_scale))
+    meta = dict(evaluations=lat.evaluations, pattern_evaluations=lat.pattern_evaluations, cell_size=lat.h,
+                method=method)  # fmt: skip
+    return _split(verts, vlab, faces, flab, other, island, uv, meta)
+
+
+def _islands(faces: np.ndarray, n_verts: int) -> np.ndarray:
+    """Connected component of each face (vertices are never shared between
+    fragments, so components never cross one)."""
+    rows = np.concatenate([faces[:, 0], faces[:, 1]])
+    cols = np.concatenate([faces[:, 1], faces[:, 2]])
+    graph = sp.coo_matrix((np.ones(len(rows), np.int8), (rows, cols)), shape=(n_verts, n_verts))
+    _, comp = connected_components(graph, directed=False)
+    return comp[faces[:, 0]]
+
+
+def _box_uv(p: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """Box projection: drop the dominant axis of each face normal."""
+    ax = np.argmax(np.abs(normal), axis=1)
+    u_ax = np.array([1, 2, 0])[ax]
+    v_ax = np.array([2, 0, 1])[ax]
+    u = np.take_along_axis(p, np.broadcast_to(u_ax[:, None, None], (len(p), 3, 1)), axis=2)
+    v = np.take_along_axis(p, np.broadcast_to(v_ax[:, None, None], (len(p), 3, 1)), axis=2)
+    return np.concatenate([u, v], axis=2)
+
+
+def _uvs(verts, faces, flab, other, h, scale) -> np.ndarray:
+    tri = verts[faces]  # (F, 3, 3)
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    uv = _box_uv(tri, normal)
+    interior = np.flatnonzero(other >= 0)
+    if len(interior):
+        # one planar frame per unordered pair of cells, if that wall is flat
+        a = np.minimum(flab[interior], other[interior]).astype(np.int64)
+        b = np.maximum(flab[interior], other[interior]).astype(np.int64)
+        key = a * (int(b.max()) + 1) + b
+        order = np.argsort(key, kind="stable")
+        bounds = np.flatnonzero(np.diff(key[order])) + 1
+        for group in np.split(interior[order], bounds):
+            pts = tri[group].reshape(-1, 3)
+            c = pts.mean(axis=0)
+            _, sv, vt = np.linalg.svd(pts - c, full_matrices=False)
+            if len(sv) < 3 or np.abs((pts - c) @ vt[2]).max() > 0.1 * h:
+                continue  # not flat: keep the box projection
+            axes = vt[:2]
+            # a frame that does not depend on the side: fix the signs
+            for k in range(2):
+                if axes[k][np.argmax(np.abs(axes[k]))] < 0:
+                    axes[k] = -axes[k]
+            uv[group] = np.einsum("fcj,kj->fck", tri[group] - c, axes) + c @ axes.T
+    return uv / scale
+
+
+def _split(verts, vlab, faces, flab, other, island, uv, meta) -> list[FragmentMesh]:
+    order_v = np.argsort(vlab, kind="stable")
+    rank = np.empty(len(vlab), np.int64)
+    labels_v, start_v = np.unique(vlab[order_v], return_index=True)
+    rank[order_v] = np.arange(len(vlab)) - np.repeat(start_v, np.diff(np.append(start_v, len(vlab))))
+    order_f = np.argsort(flab, kind="stable")
+    labels_f, start_f = np.unique(flab[order_f], return_index=True)
+    end_f = np.append(start_f[1:], len(order_f))
+    vstart = dict(zip(labels_v.tolist(), start_v.tolist(), strict=True))
+    vend = dict(zip(labels_v.tolist(), np.append(start_v[1:], len(vlab)).tolist(), strict=True))
+    out = []
+    for lab, s0, s1 in zip(labels_f.tolist(), start_f, end_f, strict=True):
+        fi = order_f[s0:s1]
+        vi = order_v[vstart[lab] : vend[lab]]
+        f_local = rank[faces[fi]]
+        comp = island[fi]
+        _, first = np.unique(comp, return_index=True)
+        remap = {c: i for i, c in enumerate(comp[np.sort(first)].tolist())}
+        isl = np.array([remap[c] for c in comp.tolist()], np.int64) if len(remap) > 1 else np.zeros(len(fi), np.int64)
+        m = trimesh.Trimesh(verts[vi], f_local, process=False)
+        material = np.where(other[fi] >= 0, INTERIOR, EXTERIOR).astype(np.int8)
+        m.metadata.update(meta, cell=lab)
+        out.append(FragmentMesh(int(lab), m, material, other[fi].astype(np.int64), isl, uv[fi], len(remap),
+                                dict(meta)))  # fmt: skip
+    return out

@@ -1,0 +1,721 @@
+"""Taichi kernels of the sparse mesher (see ``surface.py`` for the method).
+
+Storage follows the surface.  The lattice is cut into sub-blocks of 4^3
+lattice points; a two-level table (top blocks of 8^3 sub-blocks, then the
+sub-blocks of each kept top block) maps a sub-block to its slot, so memory
+grows with the number of kept sub-blocks, never with the volume.  A lattice
+point ``q`` lives in sub-block ``q // 4`` at local index ``q % 4``; a cell
+is named by its lower corner, so cells and points share slots.
+
+Each lattice point carries a label: -1 outside the object, otherwise 0 (one
+object) or the id of the pattern cell it lies in (fragments).  An edge
+whose ends have different labels is a crossing edge; every kernel below
+counts, then writes after a prefix sum, so outputs are exact in size and
+identical from run to run whatever the thread schedule.
+
+(No ``from __future__ import annotations`` here: Taichi reads the
+``ti.template()`` annotations at compile time.)
+"""
+
+from typing import Any
+
+import numpy as np
+import taichi as ti
+
+from ..backends.taichi_backend import _DTYPES, compiled
+from ..sampling.roots import bracketed_root, cell_sampler, sign_sampler
+from . import tables
+
+_KERNELS: dict[tuple, Any] = {}
+SUB = 4  # lattice points per sub-block side
+TOP = 8  # sub-blocks per top-block side
+QEF_MARGIN = 1.0  # how far (cells) a dual-contouring vertex may leave its cell
+NORMAL_EPS = 0.01  # finite-difference step of crossing normals (cells)
+ROOT_TOL = 1e-4  # bracket width of refined crossings (cells)
+QEF_TRUNCATE = 0.005  # quadric eigenvalues below this fraction of the largest are dropped
+
+I3 = ti.types.vector(3, ti.i32)
+
+
+def table_arrays() -> dict[str, np.ndarray]:
+    """The case tables as flat int32 arrays for the kernels."""
+    return dict(
+        loop_count=tables.DUAL_LOOP_COUNT.astype(np.int32),
+        edge_loop=tables.DUAL_EDGE_LOOP.reshape(-1).astype(np.int32),
+        connected=tables.CONNECTED.reshape(-1).astype(np.int32),
+        ambiguous=tables.AMBIGUOUS.astype(np.int32),
+        tri_count=tables.TRI_COUNT.astype(np.int32),
+        tris=tables.TRIS.reshape(-1).astype(np.int32),
+        edge_corner=tables.EDGE_CORNERS[:, 0].astype(np.int32).copy(),
+    )
+
+
+@ti.func
+def slot(q, top: ti.template(), subs: ti.template(), ntop):
+    """Index of lattice point ``q`` in the per-point arrays, -1 if its
+    sub-block is not stored."""
+    r = -1
+    if q[0] >= 0 and q[1] >= 0 and q[2] >= 0:
+        b = q // SUB
+        tb = b // TOP
+        if tb[0] < ntop[0] and tb[1] < ntop[1] and tb[2] < ntop[2]:
+            ti_ = top[tb[0], tb[1], tb[2]]
+            if ti_ >= 0:
+                lb = b - tb * TOP
+                s = subs[ti_ * TOP * TOP * TOP + (lb[0] * TOP + lb[1]) * TOP + lb[2]]
+                if s >= 0:
+                    lq = q - b * SUB
+                    r = s * 64 + (lq[0] * SUB + lq[1]) * SUB + lq[2]
+    return r
+
+@ti.func
+def corner(c):
+    return ti.Vector([c & 1, (c >> 1) & 1, (c >> 2) & 1])
+
+@ti.func
+def local(k):
+    return ti.Vector([k // 16, (k // 4) % 4, k % 4])
+
+
+def _common(dtype: str) -> dict[str, Any]:
+    """The kernels that never evaluate the field, one set per dtype."""
+    hit = _KERNELS.get(dtype)
+    if hit is not None:
+        return hit
+    F = _DTYPES[dtype][0]
+    V3 = ti.types.vector(3, F)
+    mt = tables.MAX_TRIS
+
+    @ti.func
+    def edge_here(t, k, a, blocks: ti.template(), top: ti.template(), subs: ti.template(), ntop, labs: ti.template()):
+        """Slot of the far end of the edge along ``a`` from point ``k`` of
+        block ``t`` if it is a crossing edge, else -1."""
+        q = blocks[t] * SUB + local(k)
+        r = -1
+        j = slot(q + corner(1 << a), top, subs, ntop)
+        if j >= 0:
+            la = labs[t * 64 + k]
+            lb = labs[j]
+            if la != lb and la > -2 and lb > -2:
+                r = j
+        return r
+
+    @ti.kernel
+    def count_edges(
+        blocks: ti.types.ndarray(dtype=I3, ndim=1),
+        m_kept: ti.i32,
+        top: ti.types.ndarray(dtype=ti.i32, ndim=3),
+        subs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        ntop: I3,
+        labs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        counts: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    ):
+        for t in range(m_kept):
+            c = 0
+            for k in range(64):
+                for a in ti.static(range(3)):
+                    if edge_here(t, k, a, blocks, top, subs, ntop, labs) >= 0:
+                        c += 1
+            counts[t] = c
+
+    @ti.kernel
+    def write_edges(
+        blocks: ti.types.ndarray(dtype=I3, ndim=1),
+        m_kept: ti.i32,
+        top: ti.types.ndarray(dtype=ti.i32, ndim=3),
+        subs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        ntop: I3,
+        labs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        vals: ti.types.ndarray(dtype=F, ndim=1),
+        base: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        eid: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        eq: ti.types.ndarray(dtype=I3, ndim=1),
+        eax: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        elab: ti.types.ndarray(dtype=ti.types.vector(2, ti.i32), ndim=1),
+        eval_: ti.types.ndarray(dtype=ti.types.vector(2, F), ndim=1),
+    ):
+        for t in range(m_kept):
+            e = base[t]
+            for k in range(64):
+                for a in ti.static(range(3)):
+                    j = edge_here(t, k, a, blocks, top, subs, ntop, labs)
+                    i = t * 64 + k
+                    if j >= 0:
+                        eid[i * 3 + a] = e
+                        eq[e] = blocks[t] * SUB + local(k)
+                        eax[e] = a
+                        elab[e] = ti.Vector([labs[i], labs[j]])
+                        eval_[e] = ti.Vector([vals[i], vals[j]])
+                        e += 1
+                    else:
+                        eid[i * 3 + a] = -1
+
+    @ti.kernel
+    def mark_cells(
+        eq: ti.types.ndarray(dtype=I3, ndim=1),
+        eax: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        m_kept: ti.i32,
+        top: ti.types.ndarray(dtype=ti.i32, ndim=3),
+        subs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        ntop: I3,
+        flag: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    ):
+        # flag[cell] = 1 for the four cells around every crossing edge (all
+        # other cells have no crossing edge and make nothing)
+        for e in range(eq.shape[0]):
+            a = eax[e]
+            for r in ti.static(range(4)):
+                db = ti.static((0, 1, 1, 0)[r])
+                dc = ti.static((0, 0, 1, 1)[r])
+                cq = eq[e] - db * corner(1 << ((a + 1) % 3)) - dc * corner(1 << ((a + 2) % 3))
+                s = slot(cq, top, subs, ntop)
+                if s >= 0 and s < m_kept * 64:
+                    flag[s] = 1
+
+    @ti.func
+    def cell_labels(q, top: ti.template(), subs: ti.template(), ntop, labs: ti.template()):
+        """Labels of the 8 corners of the cell at ``q`` (ok False if a corner
+        is not stored)."""
+        ls = ti.Vector([0] * 8, ti.i32)
+        ok = True
+        for c in ti.static(range(8)):
+            s = slot(q + corner(c), top, subs, ntop)
+            if s < 0:
+                ok = False
+            else:
+                ls[c] = labs[s]
+                if ls[c] == -2:
+                    ok = False
+        return ls, ok
+
+    @ti.func
+    def config_of(ls, lab):
+        cfg = 0
+        for c in ti.static(range(8)):
+            if ls[c] == lab:
+                cfg |= 1 << c
+        return cfg
+
+    @ti.func
+    def first_of(ls, c):
+        """Whether corner c's label is not seen at a lower corner."""
+        first = ls[c] >= 0
+        for c2 in range(c):
+            if ls[c2] == ls[c]:
+                first = False
+        return first
+
+    @ti.func
+    def dual_case(q, ls, lab, top: ti.template(), subs: ti.template(), ntop, labs: ti.template(),
+                  connected: ti.template(), ambiguous: ti.template()):  # fmt: skip
+        """Index into the dual tables for label ``lab`` of the cell at ``q``:
+        64 * config + the ambiguous faces that join their inside corners."""
+        cfg = config_of(ls, lab)
+        join = 0
+        amb = ambiguous[cfg]
+        if amb != 0:
+            for fi in range(6):
+                if (amb >> fi) & 1:
+                    j = connected[cfg * 6 + fi]
+                    if j == 0:
+                        nq = q + (2 * (fi % 2) - 1) * corner(1 << (fi // 2))
+                        nls, nok = cell_labels(nq, top, subs, ntop, labs)
+                        if nok:
+                            j = connected[config_of(nls, lab) * 6 + (fi ^ 1)]
+                    if j != 0:
+                        join |= 1 << fi
+        return 64 * cfg + join
+
+    @ti.kernel
+    def count_cells(
+        blocks: ti.types.ndarray(dtype=I3, ndim=1),
+        m_kept: ti.i32,
+        top: ti.types.ndarray(dtype=ti.i32, ndim=3),
+        subs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        ntop: I3,
+        labs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        mc: ti.i32,
+        loop_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        connected: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        ambiguous: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        tri_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        flag: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        counts: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    ):
+        for t, k in ti.ndrange(m_kept, 64):
+            n = 0
+            if flag[t * 64 + k]:
+                q = blocks[t] * SUB + local(k)
+                ls, ok = cell_labels(q, top, subs, ntop, labs)
+                if ok:
+                    for c in range(8):
+                        if first_of(ls, c):
+                            if mc:
+                                n += tri_count[config_of(ls, ls[c])]
+                            else:
+                                n += loop_count[dual_case(q, ls, ls[c], top, subs, ntop, labs, connected, ambiguous)]
+            counts[t * 64 + k] = n
+
+    @ti.func
+    def edge_of_cell(q, kk, top: ti.template(), subs: ti.template(), ntop, eid: ti.template(), edge_corner: ti.template()):
+        s = slot(q + corner(edge_corner[kk]), top, subs, ntop)
+        r = -1
+        if s >= 0:
+            r = eid[s * 3 + kk // 4]
+        return r
+
+    @ti.func
+    def jacobi3(A):
+        """Eigenvalues and eigenvectors (columns) of a symmetric 3x3 matrix by
+        cyclic Jacobi rotations (ti.sym_eig returned wrong vectors for
+        nearly singular float32 matrices)."""
+        V = ti.Matrix.identity(F, 3)
+        for _ in range(5):
+            for pq in ti.static(((0, 1), (0, 2), (1, 2))):
+                p = ti.static(pq[0])
+                q = ti.static(pq[1])
+                apq = A[p, q]
+                if ti.abs(apq) > 1e-30:
+                    theta = (A[q, q] - A[p, p]) / (2.0 * apq)
+                    t = 1.0 / (ti.abs(theta) + ti.sqrt(theta * theta + 1.0))
+                    if theta < 0:
+                        t = -t
+                    c = 1.0 / ti.sqrt(t * t + 1.0)
+                    s = t * c
+                    J = ti.Matrix.identity(F, 3)
+                    J[p, p] = c
+                    J[q, q] = c
+                    J[p, q] = s
+                    J[q, p] = -s
+                    A = J.transpose() @ A @ J
+                    V = V @ J
+        return ti.Vector([A[0, 0], A[1, 1], A[2, 2]]), V
+
+    @ti.func
+    def qef(q, mask, lo, h, top: ti.template(), subs: ti.template(), ntop, eid: ti.template(), edge_corner: ti.template(), xp: ti.template(), nrm: ti.template(), use_qef, missing: ti.template()):
+        """Vertex of the cell at ``q`` from its crossing edges in the 12-bit
+        ``mask``: the minimiser of the quadric error of their tangent planes
+        about their mass point (eigenvalues under 10% of the largest
+        truncated, clamped to the cell), or the mass point itself."""
+        cell_lo = lo + ti.cast(q, F) * h
+        mass = ti.Vector([0.0, 0.0, 0.0], F)
+        cnt = 0
+        ata = ti.Matrix.zero(F, 3, 3)
+        atb = ti.Vector([0.0, 0.0, 0.0], F)
+        for pass_ in range(2):
+            for kk in range(12):
+                if (mask >> kk) & 1:
+                    e = edge_of_cell(q, kk, top, subs, ntop, eid, edge_corner)
+                    if e < 0:
+                        if pass_ == 0:
+                            missing[0] += 1
+                    else:
+                        x = (xp[e] - cell_lo) / h
+                        if pass_ == 0:
+                            mass += x
+                            cnt += 1
+                        else:
+                            nv = nrm[e]
+                            ata += nv.outer_product(nv)
+                            atb += nv * nv.dot(x - mass)
+            if pass_ == 0:
+                if cnt > 0:
+                    mass /= cnt
+                else:
+                    mass = ti.Vector([0.5, 0.5, 0.5], F)
+        x = mass
+        clamped = False
+        if use_qef:
+            w, v = jacobi3(ata)
+            wmax = ti.max(w[0], w[1], w[2])
+            if wmax > 0:
+                off = ti.Vector([0.0, 0.0, 0.0], F)
+                for i in ti.static(range(3)):
+                    if w[i] > QEF_TRUNCATE * wmax:
+                        col = ti.Vector([v[0, i], v[1, i], v[2, i]])
+                        off += col * (col.dot(atb) / w[i])
+                x = mass + off
+            xc = ti.min(ti.max(x, -QEF_MARGIN), 1.0 + QEF_MARGIN)
+            clamped = (xc - x).norm() > 1e-6
+            x = xc
+        return cell_lo + x * h, clamped
+
+    @ti.func
+    def loop_mask(cfg, loop, edge_loop: ti.template()):
+        m = 0
+        for kk in range(12):
+            if edge_loop[cfg * 12 + kk] == loop:
+                m |= 1 << kk
+        return m
+
+    @ti.func
+    def cut_mask(ls, edge_corner: ti.template()):
+        m = 0
+        for kk in range(12):
+            c0 = edge_corner[kk]
+            if ls[c0] != ls[c0 | (1 << (kk // 4))]:
+                m |= 1 << kk
+        return m
+
+    @ti.kernel
+    def write_vertices(
+        blocks: ti.types.ndarray(dtype=I3, ndim=1),
+        m_kept: ti.i32,
+        top: ti.types.ndarray(dtype=ti.i32, ndim=3),
+        subs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        ntop: I3,
+        labs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        eid: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        xp: ti.types.ndarray(dtype=V3, ndim=1),
+        nrm: ti.types.ndarray(dtype=V3, ndim=1),
+        lo: V3,
+        h: F,
+        use_qef: ti.i32,
+        per_loop: ti.i32,
+        base: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        loop_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        edge_loop: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        connected: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        ambiguous: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        edge_corner: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        vpos: ti.types.ndarray(dtype=V3, ndim=1),
+        vlab: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        vclamp: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        stats: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    ):
+        # stats[0]: lookups that found no data; vclamp: vertices whose quadric
+        # point was clamped in an object-only cell (projected afterwards)
+        for t, k in ti.ndrange(m_kept, 64):
+            ci = t * 64 + k
+            v0 = base[ci]
+            if base[ci + 1] > v0:
+                q = blocks[t] * SUB + local(k)
+                ls, ok = cell_labels(q, top, subs, ntop, labs)
+                walls = False
+                for c in range(8):
+                    if ls[c] >= 0 and ls[c] != ls[0] and ls[0] >= 0:
+                        walls = True
+                    for c2 in range(c):
+                        if ls[c] >= 0 and ls[c2] >= 0 and ls[c] != ls[c2]:
+                            walls = True
+                v = v0
+                for c in range(8):
+                    if first_of(ls, c):
+                        cfg = dual_case(q, ls, ls[c], top, subs, ntop, labs, connected, ambiguous)
+                        for loop in range(loop_count[cfg]):
+                            # fragments share one position per cell (the quadric of
+                            # every crossing in it); one object gets one per loop
+                            mask = cut_mask(ls, edge_corner)
+                            if per_loop:
+                                mask = loop_mask(cfg, loop, edge_loop)
+                            pos, clamped = qef(q, mask, lo, h, top, subs, ntop, eid, edge_corner, xp, nrm, use_qef,
+                                               stats)  # fmt: skip
+                            vpos[v] = pos
+                            vlab[v] = ls[c]
+                            vclamp[v] = ti.cast(clamped and not walls, ti.i32)
+                            v += 1
+
+    @ti.func
+    def vertex_of(q, lab, kk, m_kept, top: ti.template(), subs: ti.template(), ntop, labs: ti.template(),
+                  base: ti.template(), loop_count: ti.template(), edge_loop: ti.template(), connected: ti.template(),
+                  ambiguous: ti.template()):  # fmt: skip
+        """Vertex of label ``lab`` in the cell at ``q`` on the loop through
+        its cube edge ``kk`` (-1 if the cell is not stored)."""
+        r = -1
+        s = slot(q, top, subs, ntop)
+        if s >= 0 and s < m_kept * 64:
+            ls, ok = cell_labels(q, top, subs, ntop, labs)
+            if ok:
+                v = base[s]
+                for c in range(8):
+                    if first_of(ls, c):
+                        cfg = dual_case(q, ls, ls[c], top, subs, ntop, labs, connected, ambiguous)
+                        if ls[c] == lab:
+                            r = v + edge_loop[cfg * 12 + kk]
+                        v += loop_count[cfg]
+        return r
+
+    @ti.kernel
+    def write_quads(
+        eq: ti.types.ndarray(dtype=I3, ndim=1),
+        eax: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        elab: ti.types.ndarray(dtype=ti.types.vector(2, ti.i32), ndim=1),
+        m_kept: ti.i32,
+        top: ti.types.ndarray(dtype=ti.i32, ndim=3),
+        subs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        ntop: I3,
+        labs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        base: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        loop_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        edge_loop: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        connected: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        ambiguous: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        vpos: ti.types.ndarray(dtype=V3, ndim=1),
+        faces: ti.types.ndarray(dtype=I3, ndim=1),
+        missing: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    ):
+        # faces[4 e + 2 side + j]: triangle j of the quad of edge e seen
+        # from its lower (side 0) or upper (side 1) end's fragment
+        for e in range(eq.shape[0]):
+            a = eax[e]
+            q = eq[e]
+            for side in range(2):
+                lab = elab[e][side]
+                quad = ti.Vector([-1, -1, -1, -1], ti.i32)
+                if lab >= 0:
+                    for r in range(4):
+                        db = ti.cast((r == 1) or (r == 2), ti.i32)
+                        dc = ti.cast(r >= 2, ti.i32)
+                        cq = q - db * corner(1 << ((a + 1) % 3)) - dc * corner(1 << ((a + 2) % 3))
+                        kk = 4 * a + db + 2 * dc
+                        quad[r] = vertex_of(cq, lab, kk, m_kept, top, subs, ntop, labs, base, loop_count, edge_loop,
+                                            connected, ambiguous)  # fmt: skip
+                    if quad.min() < 0:
+                        missing[0] += 1
+                        quad = ti.Vector([-1, -1, -1, -1], ti.i32)
+                    elif side == 1:
+                        quad = ti.Vector([quad[3], quad[2], quad[1], quad[0]])
+                t0 = ti.Vector([-1, -1, -1], ti.i32)
+                t1 = ti.Vector([-1, -1, -1], ti.i32)
+                if quad[0] >= 0:
+                    d02 = (vpos[quad[0]] - vpos[quad[2]]).norm()
+                    d13 = (vpos[quad[1]] - vpos[quad[3]]).norm()
+                    if d02 <= d13:
+                        t0 = ti.Vector([quad[0], quad[1], quad[2]])
+                        t1 = ti.Vector([quad[0], quad[2], quad[3]])
+                    else:
+                        t0 = ti.Vector([quad[0], quad[1], quad[3]])
+                        t1 = ti.Vector([quad[1], quad[2], quad[3]])
+                faces[4 * e + 2 * side] = t0
+                faces[4 * e + 2 * side + 1] = t1
+
+    @ti.kernel
+    def write_mc(
+        blocks: ti.types.ndarray(dtype=I3, ndim=1),
+        m_kept: ti.i32,
+        top: ti.types.ndarray(dtype=ti.i32, ndim=3),
+        subs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        ntop: I3,
+        labs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        eid: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        base: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        tri_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        tris: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        edge_corner: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        faces: ti.types.ndarray(dtype=I3, ndim=1),
+        missing: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    ):
+        for t, k in ti.ndrange(m_kept, 64):
+            ci = t * 64 + k
+            f0 = base[ci]
+            if base[ci + 1] > f0:
+                q = blocks[t] * SUB + local(k)
+                ls, ok = cell_labels(q, top, subs, ntop, labs)
+                cfg = config_of(ls, 0)
+                for j in range(tri_count[cfg]):
+                    tri = ti.Vector([0, 0, 0], ti.i32)
+                    for r in ti.static(range(3)):
+                        kk = tris[cfg * 3 * mt + 3 * j + r]
+                        tri[r] = edge_of_cell(q, kk, top, subs, ntop, eid, edge_corner)
+                    if tri.min() < 0:
+                        missing[0] += 1
+                    faces[f0 + j] = tri
+
+    out = dict(count_edges=count_edges, write_edges=write_edges, mark_cells=mark_cells, count_cells=count_cells,
+               write_vertices=write_vertices, write_quads=write_quads, write_mc=write_mc)  # fmt: skip
+    _KERNELS[dtype] = out
+    return out
+
+
+def build(shape, pattern, dtype: str) -> dict[str, Any]:
+    """Kernels for one shape structure (and pattern structure, for
+    fragments) and dtype, cached: the field-evaluating ones are compiled per
+    structure, the rest once per dtype."""
+    entry = compiled(shape, dtype)
+    pentry = compiled(pattern, dtype) if pattern is not None else None
+    key = (entry.key, entry.generation, dtype) + ((pentry.key, pentry.generation) if pentry else (None,))
+    hit = _KERNELS.get(key)
+    if hit is not None:
+        return hit
+    F = _DTYPES[dtype][0]
+    V3 = ti.types.vector(3, F)
+    f = entry.func
+    has_pattern = pentry is not None
+    g = pentry.func if has_pattern else f
+    root_cell = bracketed_root(cell_sampler(g))
+    root_sign = bracketed_root(sign_sampler(f))
+
+    @ti.func
+    def unit(a):
+        return ti.Vector([ti.cast(a == 0, F), ti.cast(a == 1, F), ti.cast(a == 2, F)])
+
+    @ti.kernel
+    def sample(
+        blocks: ti.types.ndarray(dtype=I3, ndim=1),
+        m_kept: ti.i32,
+        top: ti.types.ndarray(dtype=ti.i32, ndim=3),
+        subs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        ntop: I3,
+        vals: ti.types.ndarray(dtype=F, ndim=1),
+        labs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        lo: V3,
+        h: F,
+        prm: ti.types.ndarray(dtype=F, ndim=1),
+        pprm: ti.types.ndarray(dtype=F, ndim=1),
+    ):
+        for t, k in ti.ndrange(blocks.shape[0], 64):
+            lq = local(k)
+            b = blocks[t]
+            need = t < m_kept
+            if not need:
+                # a ghost block: only points on the faces of kept blocks below it
+                for d in ti.static(range(1, 8)):
+                    ok = True
+                    for a in ti.static(range(3)):
+                        if ti.static((d >> a) & 1 == 1):
+                            if lq[a] != 0:
+                                ok = False
+                    if ok:
+                        s = slot((b - corner(d)) * SUB, top, subs, ntop)
+                        if s >= 0 and s // 64 < m_kept:
+                            need = True
+            i = t * 64 + k
+            if need:
+                p = lo + ti.cast(b * SUB + lq, F) * h
+                v = f(p, prm)
+                vals[i] = v
+                lab = -1
+                if v < 0:
+                    lab = 0
+                    if ti.static(has_pattern):
+                        lab = ti.cast(g(p, pprm)[0], ti.i32)
+                labs[i] = lab
+            else:
+                labs[i] = -2
+
+    @ti.func
+    def tetra(c):
+        """Offset ``c`` of the tetrahedral difference stencil (1,-1,-1),
+        (-1,-1,1), (-1,1,-1), (1,1,1)."""
+        return ti.Vector([
+            ti.select(c == 0 or c == 3, 1.0, -1.0),
+            ti.select(c >= 2, 1.0, -1.0),
+            ti.select(c == 1 or c == 3, 1.0, -1.0),
+        ], F)  # fmt: skip
+
+    @ti.func
+    def wall_signed(p, pprm: ti.template(), cid):
+        r = 0.0 * p[0]
+        if ti.static(has_pattern):
+            c = g(p, pprm)
+            r = ti.select(c[0] == cid, c[1], -c[1])
+        return r
+
+    @ti.kernel
+    def edge_points(
+        eq: ti.types.ndarray(dtype=I3, ndim=1),
+        eax: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        elab: ti.types.ndarray(dtype=ti.types.vector(2, ti.i32), ndim=1),
+        eval_: ti.types.ndarray(dtype=ti.types.vector(2, F), ndim=1),
+        lo: V3,
+        h: F,
+        want_normals: ti.i32,
+        prm: ti.types.ndarray(dtype=F, ndim=1),
+        pprm: ti.types.ndarray(dtype=F, ndim=1),
+        xp: ti.types.ndarray(dtype=V3, ndim=1),
+        nrm: ti.types.ndarray(dtype=V3, ndim=1),
+        evals: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    ):
+        for e in range(eq.shape[0]):
+            d = unit(eax[e])
+            p0 = lo + ti.cast(eq[e], F) * h
+            lab = elab[e]
+            n_eval = 0
+            x = p0
+            nv = ti.Vector([0.0, 0.0, 0.0], F)
+            eps = NORMAL_EPS * h
+            surface = lab[0] < 0 or lab[1] < 0
+            if surface and want_normals:
+                # sharp features need the crossing itself: near an edge of
+                # the surface f is piecewise linear along the edge, so one
+                # secant step can miss by a good part of a cell
+                s_lo, s_hi, s_n = root_sign(p0, d, prm, 0.0 * h, h, eval_[e][0], eval_[e][1], eval_[e][0] < 0,
+                                            ROOT_TOL * h)  # fmt: skip
+                n_eval += s_n
+                x = p0 + 0.5 * (s_lo + s_hi) * d
+            if surface:
+                fa = eval_[e][0]
+                fb = eval_[e][1]
+                if not want_normals:
+                    # linear guess, one evaluation, one secant step
+                    t = ti.min(ti.max(fa / (fa - fb), 0.0), 1.0)
+                    xt = p0 + t * h * d
+                    ft = f(xt, prm)
+                    n_eval += 1
+                    t_lo, f_lo, t_hi, f_hi = t, ft, 1.0 + 0.0 * t, fb
+                    if (ft < 0) != (fa < 0):
+                        t_lo, f_lo, t_hi, f_hi = 0.0 * t, fa, t, ft
+                    t2 = t
+                    if f_lo != f_hi:
+                        t2 = t_lo + (t_hi - t_lo) * f_lo / (f_lo - f_hi)
+                    # kept off the lattice points, so no two crossings coincide
+                    t2 = ti.min(ti.max(t2, t_lo), t_hi)
+                    t2 = ti.min(ti.max(t2, 1e-3), 1.0 - 1e-3)
+                    x = p0 + t2 * h * d
+                if want_normals:
+                    # tetrahedral differences about the crossing
+                    for c in range(4):
+                        off = tetra(c)
+                        nv += off * f(x + eps * off, prm)
+                    n_eval += 4
+            else:
+                if ti.static(has_pattern):
+                    # a wall between two cells: regula falsi on the signed wall distance
+                    ca = lab[0]
+                    w2 = ti.Vector([0.0, 0.0], F)
+                    for end in range(2):
+                        w2[end] = wall_signed(p0 + ti.cast(end, F) * h * d, pprm, ca)
+                    n_eval += 2
+                    a_, b_, nb = root_cell(p0, d, pprm, 0.0 * h, h, w2[0], w2[1], ca, ROOT_TOL * h)
+                    n_eval += nb
+                    x = p0 + 0.5 * (a_ + b_) * d
+                    if want_normals:
+                        for c in range(4):
+                            off = tetra(c)
+                            nv += off * wall_signed(x + eps * off, pprm, ca)
+                        n_eval += 4
+            nn = nv.norm()
+            if nn > 0:
+                nv = nv / nn
+            xp[e] = x
+            nrm[e] = nv
+            evals[e] = n_eval
+
+    @ti.kernel
+    def project(
+        vpos: ti.types.ndarray(dtype=V3, ndim=1),
+        which: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        h: F,
+        prm: ti.types.ndarray(dtype=F, ndim=1),
+    ):
+        # a quadric point outside its cell was clamped back, possibly off the
+        # surface by up to a cell: two Newton steps onto the surface
+        for i in range(which.shape[0]):
+            pos = vpos[which[i]]
+            for _ in range(2):
+                gv = ti.Vector([0.0, 0.0, 0.0], F)
+                for c4 in range(4):
+                    off = tetra(c4)
+                    gv += off * f(pos + 0.05 * h * off, prm)
+                gv = gv / (0.2 * h)
+                fv = f(pos, prm)
+                g2 = gv.dot(gv)
+                if g2 > 0:
+                    step = fv * gv / g2
+                    if step.norm() < h:
+                        pos -= step
+            vpos[which[i]] = pos
+
+    out = dict(_common(dtype), sample=sample, edge_points=edge_points, project=project)
+    _KERNELS[key] = out
+    return out

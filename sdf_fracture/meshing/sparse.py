@@ -1,0 +1,237 @@
+"""The sparse lattice shared by object and fragment meshing.
+
+Steps (each a Taichi kernel from ``kernels.py`` but the culling, which is
+two small evaluations):
+
+1. Cull: blocks of 32 cells, then sub-blocks of 4, are kept only where
+   ``|f(centre)| <= L * half-diagonal`` (L: the shape's Lipschitz bound), so
+   no block that can hold surface is dropped.
+2. Sample every lattice point of the kept sub-blocks once, plus the points
+   on their upper faces that belong to culled neighbours ("ghosts"); a
+   point inside the object also gets its pattern cell (fragments).
+3. Crossing edges: lattice edges whose ends differ in label, each with a
+   crossing point (surface: linear guess, one evaluation and a secant step;
+   wall between two cells: regula falsi on the signed wall distance) and,
+   for dual methods, a normal by forward differences.
+4. Cells: per cell and per label present, the marching-cubes loops of that
+   label's corners (``tables.py``); dual methods place one vertex per loop,
+   marching cubes writes the loops' fan triangles.
+
+Everything happens in a frame centred on the bounds, so float32 keeps its
+precision far from the origin.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..backends.taichi_backend import _DTYPES, evaluate_taichi
+from ..patterns.base import Pattern
+from ..sdf.node import SDF
+from . import kernels
+from .kernels import SUB, TOP
+
+_TOPCELLS = SUB * TOP  # cells per top block side (32)
+
+
+def _exclusive_cumsum(counts: np.ndarray) -> np.ndarray:
+    out = np.zeros(len(counts) + 1, np.int64)
+    np.cumsum(counts, out=out[1:])
+    if out[-1] >= 2**31:
+        raise MemoryError("mesh: more than 2^31 elements; lower the resolution")
+    return out.astype(np.int32)
+
+
+@dataclass
+class Lattice:
+    """A culled, sampled lattice with its crossing edges (local frame)."""
+
+    shape: SDF  # in the local frame
+    pattern: Pattern | None
+    lo: np.ndarray  # local position of lattice point 0 (metres)
+    h: float  # cell size (metres)
+    n: np.ndarray  # cells per axis (lattice points 0..n)
+    dtype: str
+    evaluations: int = 0
+    pattern_evaluations: int = 0
+    k: dict = field(default_factory=dict)
+    arrays: dict = field(default_factory=dict)
+
+    # -- 1. culling ---------------------------------------------------------
+    def _eval(self, pts: np.ndarray) -> np.ndarray:
+        self.evaluations += len(pts)
+        if not len(pts):
+            return np.zeros(0)
+        return evaluate_taichi(self.shape, pts, self.dtype).astype(np.float64)
+
+    def _keep(self, centres: np.ndarray, half: float) -> np.ndarray:
+        """Blocks of half-diagonal ``half`` about ``centres`` that may hold the
+        object's surface or, inside the object, a wall of the pattern."""
+        r = half * 1.001 + 1e-6 * self.h
+        f = self._eval(centres)
+        keep = np.abs(f) <= self.shape.lipschitz * r
+        if self.pattern is not None:
+            cand = np.flatnonzero(~keep & (f < 0))
+            if len(cand):
+                self.pattern_evaluations += len(cand)
+                wall = evaluate_taichi(self.pattern, centres[cand], self.dtype)[:, 1].astype(np.float64)
+                keep[cand[wall <= self.pattern.lipschitz * r]] = True
+        return keep
+
+    def cull(self) -> np.ndarray:
+        """Integer coordinates (M, 3) of the sub-blocks that may hold surface
+        (or, for fragments, cell walls inside the object)."""
+        h, n, lo = self.h, self.n, self.lo
+        nb = -(-n // _TOPCELLS)
+        top = np.stack(np.meshgrid(*(np.arange(k) for k in nb), indexing="ij"), -1).reshape(-1, 3)
+        top = top[self._keep(lo + (top + 0.5) * _TOPCELLS * h, math.sqrt(3) * _TOPCELLS * h / 2)]
+        off = np.stack(np.meshgrid(*(np.arange(TOP),) * 3, indexing="ij"), -1).reshape(-1, 3)
+        subs = (top[:, None, :] * TOP + off[None]).reshape(-1, 3)
+        subs = subs[np.all(subs * SUB < n, axis=1)]
+        return subs[self._keep(lo + (subs + 0.5) * SUB * h, math.sqrt(3) * SUB * h / 2)].astype(np.int32)
+
+    # -- 2. tables and samples ----------------------------------------------
+    def sample(self, kept: np.ndarray) -> None:
+        m = len(kept)
+        nsub = self.n // SUB + 1
+        stride = np.array([nsub[1] * nsub[2], nsub[2], 1], np.int64)
+        kkeys = kept.astype(np.int64) @ stride
+        d = np.array([[i & 1, (i >> 1) & 1, (i >> 2) & 1] for i in range(1, 8)], np.int64)
+        cand = (kept[:, None, :].astype(np.int64) + d[None]).reshape(-1, 3)
+        cand = cand[np.all(cand < nsub, axis=1)]
+        ckeys = np.unique(cand @ stride)
+        ghosts_k = ckeys[~np.isin(ckeys, kkeys, assume_unique=True)]
+        ghosts = np.stack([ghosts_k // stride[0], (ghosts_k // stride[1]) % nsub[1], ghosts_k % nsub[2]], 1)
+        blocks = np.ascontiguousarray(np.concatenate([kept, ghosts.astype(np.int32)]), np.int32)
+        ntop = self.n // _TOPCELLS + 1
+        tb = blocks // TOP
+        tstride = np.array([ntop[1] * ntop[2], ntop[2], 1], np.int64)
+        tkeys, tinv = np.unique(tb.astype(np.int64) @ tstride, return_inverse=True)
+        top = np.full(tuple(int(x) for x in ntop), -1, np.int32)
+        top.reshape(-1)[tkeys] = np.arange(len(tkeys), dtype=np.int32)
+        subs = np.full(len(tkeys) * TOP**3, -1, np.int32)
+        lb = blocks - tb * TOP
+        subs[tinv * TOP**3 + (lb[:, 0] * TOP + lb[:, 1]) * TOP + lb[:, 2]] = np.arange(len(blocks), dtype=np.int32)
+        F = _DTYPES[self.dtype][1]
+        vals = np.empty(len(blocks) * 64, F)
+        labs = np.empty(len(blocks) * 64, np.int32)
+        self.k = kernels.build(self.shape, self.pattern, self.dtype)
+        self.prm = self.k_entry_params()
+        self.k["sample"](blocks, m, top, subs, ntop.astype(np.int32), vals, labs, self.lo.astype(F), F(self.h),
+                         *self.prm)  # fmt: skip
+        evaluated = labs != -2
+        self.evaluations += int(evaluated.sum())
+        if self.pattern is not None:
+            self.pattern_evaluations += int((labs >= 0).sum())
+        self.arrays.update(blocks=blocks, m=m, top=top, subs=subs, ntop=ntop.astype(np.int32), vals=vals, labs=labs)
+
+    def k_entry_params(self) -> tuple[np.ndarray, np.ndarray]:
+        from ..backends.taichi_backend import compiled
+
+        F = _DTYPES[self.dtype][1]
+        prm = compiled(self.shape, self.dtype).params(self.shape.program())
+        if self.pattern is not None:
+            pprm = compiled(self.pattern, self.dtype).params(self.pattern.program())
+        else:
+            pprm = np.zeros(1, F)
+        return prm, pprm
+
+    def _grid(self) -> tuple:
+        a = self.arrays
+        return a["blocks"], a["m"], a["top"], a["subs"], a["ntop"]
+
+    # -- 3. crossing edges --------------------------------------------------
+    def edges(self, normals: bool) -> None:
+        a = self.arrays
+        blocks, m, top, subs, ntop = self._grid()
+        counts = np.zeros(max(m, 1), np.int32)[:m]
+        self.k["count_edges"](blocks, m, top, subs, ntop, a["labs"], counts)
+        base = _exclusive_cumsum(counts)
+        e = int(base[-1])
+        F = _DTYPES[self.dtype][1]
+        eid = np.empty(m * 64 * 3, np.int32)
+        eq = np.empty((e, 3), np.int32)
+        eax = np.empty(e, np.int32)
+        elab = np.empty((e, 2), np.int32)
+        ev = np.empty((e, 2), F)
+        xp = np.empty((e, 3), F)
+        nrm = np.empty((e, 3), F)
+        evals = np.empty(e, np.int32)
+        if m:
+            self.k["write_edges"](blocks, m, top, subs, ntop, a["labs"], a["vals"], base[:-1].copy(), eid, eq, eax,
+                                  elab, ev)  # fmt: skip
+        if e:
+            self.k["edge_points"](eq, eax, elab, ev, self.lo.astype(F), F(self.h), int(normals), *self.prm, xp, nrm,
+                                  evals)  # fmt: skip
+        wall = (elab[:, 0] >= 0) & (elab[:, 1] >= 0)
+        self.evaluations += int(evals[~wall].sum())
+        self.pattern_evaluations += int(evals[wall].sum())
+        a.update(eid=eid, eq=eq, eax=eax, elab=elab, xp=xp, nrm=nrm)
+
+    # -- 4. cells -----------------------------------------------------------
+    def _flags(self) -> np.ndarray:
+        a = self.arrays
+        blocks, m, top, subs, ntop = self._grid()
+        flag = np.zeros(m * 64, np.int32)
+        if len(a["eq"]):
+            self.k["mark_cells"](a["eq"], a["eax"], m, top, subs, ntop, flag)
+        return flag
+
+    def dual(self, use_qef: bool, per_loop: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+        """Dual mesh: vertex positions (local), vertex labels, faces (4 per
+        crossing edge: two triangles for each side that has a label, -1
+        rows where none) and the count of lookups that found no data."""
+        a = self.arrays
+        blocks, m, top, subs, ntop = self._grid()
+        t = kernels.table_arrays()
+        F = _DTYPES[self.dtype][1]
+        missing = np.zeros(1, np.int32)
+        stats = np.zeros(2, np.int32)
+        counts = np.empty(m * 64, np.int32)
+        if m:
+            self.k["count_cells"](blocks, m, top, subs, ntop, a["labs"], 0, t["loop_count"], t["connected"],
+                                  t["ambiguous"], t["tri_count"],
+                                  self._flags(), counts)  # fmt: skip
+        base = _exclusive_cumsum(counts)
+        nv = int(base[-1])
+        vpos = np.empty((nv, 3), F)
+        vlab = np.empty(nv, np.int32)
+        vclamp = np.zeros(nv, np.int32)
+        e = len(a["eq"])
+        faces = np.empty((4 * e, 3), np.int32)
+        if nv:
+            self.k["write_vertices"](blocks, m, top, subs, ntop, a["labs"], a["eid"], a["xp"], a["nrm"],
+                                     self.lo.astype(F), F(self.h), int(use_qef), int(per_loop), base,
+                                     t["loop_count"], t["edge_loop"], t["connected"], t["ambiguous"], t["edge_corner"],
+                                     vpos, vlab, vclamp, stats)  # fmt: skip
+            missing[0] += stats[0]
+            which = np.flatnonzero(vclamp).astype(np.int32)
+            if len(which):
+                self.k["project"](vpos, which, F(self.h), self.prm[0])
+                self.evaluations += 10 * len(which)
+        if e:
+            self.k["write_quads"](a["eq"], a["eax"], a["elab"], m, top, subs, ntop, a["labs"], base, t["loop_count"],
+                                  t["edge_loop"], t["connected"], t["ambiguous"], vpos, faces, missing)  # fmt: skip
+        return vpos, vlab, faces, a["elab"], int(missing[0])
+
+    def marching_cubes(self) -> tuple[np.ndarray, np.ndarray, int]:
+        """Marching cubes: vertices are the crossing points (local), faces
+        index them."""
+        a = self.arrays
+        blocks, m, top, subs, ntop = self._grid()
+        t = kernels.table_arrays()
+        missing = np.zeros(1, np.int32)
+        counts = np.empty(m * 64, np.int32)
+        if m:
+            self.k["count_cells"](blocks, m, top, subs, ntop, a["labs"], 1, t["loop_count"], t["connected"],
+                                  t["ambiguous"], t["tri_count"],
+                                  self._flags(), counts)  # fmt: skip
+        base = _exclusive_cumsum(counts)
+        faces = np.empty((int(base[-1]), 3), np.int32)
+        if len(faces):
+            self.k["write_mc"](blocks, m, top, subs, ntop, a["labs"], a["eid"], base, t["tri_count"], t["tris"],
+                               t["edge_corner"], faces, missing)  # fmt: skip
+        return a["xp"], faces, int(missing[0])
