@@ -94,7 +94,9 @@ def mesh_fragments(
     if not isinstance(pattern, Pattern):
         raise ValueError(f"mesh_fragments: expected a pattern (sf.voronoi(...), ...), got {type(pattern).__name__}")
     if method not in ("dc", "nets"):
-        raise ValueError(f"mesh_fragments: method must be 'dc' or 'nets' (marching cubes cannot share seams), got {method!r}")
+        raise ValueError(
+            f"mesh_fragments: method must be 'dc' or 'nets' (marching cubes cannot share seams), got {method!r}"
+        )
     if not (isinstance(uv_scale, (int, float)) and np.isfinite(uv_scale) and uv_scale > 0):
         raise ValueError(f"mesh_fragments: uv_scale must be a positive number of metres, got {uv_scale!r}")
     resolution = check_resolution(resolution)
@@ -103,7 +105,9 @@ def mesh_fragments(
     lat.edges(normals=method == "dc")
     vpos, vlab, faces, elab, missing = lat.dual(use_qef=method == "dc", per_loop=False)
     if missing:
-        warnings.warn(f"mesh_fragments: {missing} lattice lookups found no samples; meshes may have holes", stacklevel=2)
+        warnings.warn(
+            f"mesh_fragments: {missing} lattice lookups found no samples; meshes may have holes", stacklevel=2
+        )
     # faces[4 e + 2 side + j]: side 0 belongs to the edge's lower label
     side = (np.arange(len(faces)) // 2) % 2
     e = np.arange(len(faces)) // 4
@@ -113,7 +117,9 @@ def mesh_fragments(
     faces, flab, other = faces[ok], flab[ok], other[ok]
     verts = vpos.astype(np.float64) + centre
     if not len(faces):
-        warnings.warn("mesh_fragments: the shape has no surface inside the bounds; returning no fragments", stacklevel=2)
+        warnings.warn(
+            "mesh_fragments: the shape has no surface inside the bounds; returning no fragments", stacklevel=2
+        )
         return []
     island = _islands(faces, len(verts))
     uv = _uvs(verts, faces, flab, other, lat.h, float(uv_scale))

@@ -68,9 +68,11 @@ def slot(q, top: ti.template(), subs: ti.template(), ntop):
                     r = s * 64 + (lq[0] * SUB + lq[1]) * SUB + lq[2]
     return r
 
+
 @ti.func
 def corner(c):
     return ti.Vector([c & 1, (c >> 1) & 1, (c >> 2) & 1])
+
 
 @ti.func
 def local(k):
@@ -257,7 +259,9 @@ def _common(dtype: str) -> dict[str, Any]:
             counts[t * 64 + k] = n
 
     @ti.func
-    def edge_of_cell(q, kk, top: ti.template(), subs: ti.template(), ntop, eid: ti.template(), edge_corner: ti.template()):
+    def edge_of_cell(
+        q, kk, top: ti.template(), subs: ti.template(), ntop, eid: ti.template(), edge_corner: ti.template()
+    ):
         s = slot(q + corner(edge_corner[kk]), top, subs, ntop)
         r = -1
         if s >= 0:
@@ -292,7 +296,21 @@ def _common(dtype: str) -> dict[str, Any]:
         return ti.Vector([A[0, 0], A[1, 1], A[2, 2]]), V
 
     @ti.func
-    def qef(q, mask, lo, h, top: ti.template(), subs: ti.template(), ntop, eid: ti.template(), edge_corner: ti.template(), xp: ti.template(), nrm: ti.template(), use_qef, missing: ti.template()):
+    def qef(
+        q,
+        mask,
+        lo,
+        h,
+        top: ti.template(),
+        subs: ti.template(),
+        ntop,
+        eid: ti.template(),
+        edge_corner: ti.template(),
+        xp: ti.template(),
+        nrm: ti.template(),
+        use_qef,
+        missing: ti.template(),
+    ):
         """Vertex of the cell at ``q`` from its crossing edges in the 12-bit
         ``mask``: the minimiser of the quadric error of their tangent planes
         about their mass point (eigenvalues under 10% of the largest
