@@ -42,7 +42,8 @@ class FragmentMesh:
 
     ``mesh``: closed, manifold, outward-wound.  Per face: ``material``
     (0 exterior, 1 interior), ``neighbor`` (the cell across an interior
-    face, -1 on the exterior), ``island`` (0 .. ``n_islands`` - 1) and
+    face, -1 on the exterior), ``island`` (0 .. ``n_islands`` - 1, or -1 for
+    debris below the resolution) and
     ``uv`` (F, 3, 2), texture coordinates of the face's corners in metres
     divided by ``uv_scale``.
     """
@@ -57,7 +58,7 @@ class FragmentMesh:
     metadata: dict = field(default_factory=dict)
 
     def islands(self) -> list[trimesh.Trimesh]:
-        """One closed mesh per island."""
+        """One closed mesh per island (debris left out)."""
         return [self.mesh.submesh([np.flatnonzero(self.island == i)], append=True) for i in range(self.n_islands)]
 
     def part(self, material: str | int) -> trimesh.Trimesh:
@@ -79,6 +80,7 @@ def mesh_fragments(
     bounds: Any = None,
     *,
     uv_scale: float = 1.0,
+    min_island_volume: float | None = None,
     dtype: str = "f32",
 ) -> list[FragmentMesh]:
     """Meshes of the fragments ``shape ∩ cell i`` of ``pattern`` (see the
@@ -86,8 +88,12 @@ def mesh_fragments(
 
     ``resolution``: cells along the longest side of ``bounds`` (default the
     shape's bounds).  ``method``: ``"dc"`` (sharp cut edges) or ``"nets"``.
-    ``uv_scale``: metres per unit of UV.  Each result's ``metadata`` holds
-    the shared ``evaluations`` and ``pattern_evaluations`` and ``cell_size``.
+    ``uv_scale``: metres per unit of UV.  ``min_island_volume`` (m^3,
+    default two cells, 2 h^3): smaller connected pieces are below the
+    resolution (slivers thinner than a cell) and count as debris (island -1,
+    kept in the mesh so seams stay shared; ``metadata["debris_volume"]``
+    says how much).  ``metadata`` also holds
+    the shared ``evaluations``, ``pattern_evaluations`` and ``cell_size``.
     """
     if not isinstance(shape, SDF):
         raise ValueError(f"mesh_fragments: expected an SDF shape, got {type(shape).__name__}")
@@ -99,6 +105,10 @@ def mesh_fragments(
         )
     if not (isinstance(uv_scale, (int, float)) and np.isfinite(uv_scale) and uv_scale > 0):
         raise ValueError(f"mesh_fragments: uv_scale must be a positive number of metres, got {uv_scale!r}")
+    if min_island_volume is not None and not (
+        isinstance(min_island_volume, (int, float)) and np.isfinite(min_island_volume) and min_island_volume >= 0
+    ):
+        raise ValueError(f"mesh_fragments: min_island_volume must be >= 0 (m^3), got {min_island_volume!r}")
     resolution = check_resolution(resolution)
     lat, centre = lattice(shape, pattern, resolution, bounds, dtype)
     lat.sample(lat.cull())
@@ -122,10 +132,20 @@ def mesh_fragments(
         )
         return []
     island = _islands(faces, len(verts))
+    # islands below the resolution (slivers thinner than a cell, pinched
+    # copies of a vertex) are debris: kept in the mesh, so every seam stays
+    # shared, but not counted or split off as islands
+    tri = verts[faces]
+    vol = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0
+    vol_of = np.bincount(island, vol, minlength=int(island.max()) + 1)
+    limit = 2.0 * lat.h**3 if min_island_volume is None else float(min_island_volume)
+    debris = vol_of[island] < limit
+    island = np.where(debris, -1, island)
+    debris_volume = np.bincount(flab[debris], vol[debris], minlength=int(flab.max()) + 1)
     uv = _uvs(verts, faces, flab, other, lat.h, float(uv_scale))
     meta = dict(evaluations=lat.evaluations, pattern_evaluations=lat.pattern_evaluations, cell_size=lat.h,
-                method=method)  # fmt: skip
-    return _split(verts, vlab, faces, flab, other, island, uv, meta)
+                method=method, min_island_volume=limit)  # fmt: skip
+    return _split(verts, vlab, faces, flab, other, island, uv, meta, debris_volume)
 
 
 def _islands(faces: np.ndarray, n_verts: int) -> np.ndarray:
@@ -164,7 +184,9 @@ def _uvs(verts, faces, flab, other, h, scale) -> np.ndarray:
             pts = tri[group].reshape(-1, 3)
             c = pts.mean(axis=0)
             _, sv, vt = np.linalg.svd(pts - c, full_matrices=False)
-            if len(sv) < 3 or np.abs((pts - c) @ vt[2]).max() > 0.1 * h:
+            # flat if nine in ten corners lie within 0.05 h of the fitted plane
+            # (a few vertices where several cells meet sit off it)
+            if len(sv) < 3 or np.percentile(np.abs((pts - c) @ vt[2]), 90) > 0.05 * h:
                 continue  # not flat: keep the box projection
             axes = vt[:2]
             # a frame that does not depend on the side: fix the signs
@@ -175,28 +197,32 @@ def _uvs(verts, faces, flab, other, h, scale) -> np.ndarray:
     return uv / scale
 
 
-def _split(verts, vlab, faces, flab, other, island, uv, meta) -> list[FragmentMesh]:
-    order_v = np.argsort(vlab, kind="stable")
-    rank = np.empty(len(vlab), np.int64)
+def _split(verts, vlab, faces, flab, other, island, uv, meta, debris_volume) -> list[FragmentMesh]:
+    vid = np.arange(len(vlab))
+    order_v = vid[np.argsort(vlab, kind="stable")]
     labels_v, start_v = np.unique(vlab[order_v], return_index=True)
-    rank[order_v] = np.arange(len(vlab)) - np.repeat(start_v, np.diff(np.append(start_v, len(vlab))))
+    rank = np.full(len(vlab), -1, np.int64)
+    rank[order_v] = np.arange(len(order_v)) - np.repeat(start_v, np.diff(np.append(start_v, len(order_v))))
     order_f = np.argsort(flab, kind="stable")
     labels_f, start_f = np.unique(flab[order_f], return_index=True)
     end_f = np.append(start_f[1:], len(order_f))
     vstart = dict(zip(labels_v.tolist(), start_v.tolist(), strict=True))
-    vend = dict(zip(labels_v.tolist(), np.append(start_v[1:], len(vlab)).tolist(), strict=True))
+    vend = dict(zip(labels_v.tolist(), np.append(start_v[1:], len(order_v)).tolist(), strict=True))
     out = []
     for lab, s0, s1 in zip(labels_f.tolist(), start_f, end_f, strict=True):
         fi = order_f[s0:s1]
         vi = order_v[vstart[lab] : vend[lab]]
         f_local = rank[faces[fi]]
         comp = island[fi]
-        _, first = np.unique(comp, return_index=True)
-        remap = {c: i for i, c in enumerate(comp[np.sort(first)].tolist())}
-        isl = np.array([remap[c] for c in comp.tolist()], np.int64) if len(remap) > 1 else np.zeros(len(fi), np.int64)
+        real = comp >= 0
+        _, first = np.unique(comp[real], return_index=True)
+        remap = {c: i for i, c in enumerate(comp[real][np.sort(first)].tolist())}
+        remap[-1] = -1
+        isl = np.array([remap[c] for c in comp.tolist()], np.int64)
+        n_islands = len(remap) - 1
         m = trimesh.Trimesh(verts[vi], f_local, process=False)
         material = np.where(other[fi] >= 0, INTERIOR, EXTERIOR).astype(np.int8)
-        m.metadata.update(meta, cell=lab)
-        out.append(FragmentMesh(int(lab), m, material, other[fi].astype(np.int64), isl, uv[fi], len(remap),
-                                dict(meta)))  # fmt: skip
+        info = dict(meta, cell=lab, debris_volume=float(debris_volume[lab]) if lab < len(debris_volume) else 0.0)
+        m.metadata.update(info)
+        out.append(FragmentMesh(int(lab), m, material, other[fi].astype(np.int64), isl, uv[fi], n_islands, info))
     return out
