@@ -1,12 +1,14 @@
-"""Meshing the CSG scene: sparse dual contouring / surface nets against dense
-marching-cubes peers, side by side in one run.
+"""Meshing the CSG scene: sparse marching cubes, dual contouring and surface
+nets (ours) against dense peers, side by side in one run.
 
 Peers: sdf-fork (batched numpy + marching cubes, ``pip install sdf-fork``; skipped
 with a note when absent) and scikit-image marching cubes on a dense grid
 evaluated by this library's Taichi kernel.  All on the DESIGN.md domain
 [-0.825, 0.825]^3 at equal resolution (cells along the side).  Columns:
-time, relative volume error against 0.98878955720, max |SDF(vertex)|, field
-evaluations per output triangle, watertightness.
+time (best of 2 warm runs), relative volume error against 0.98878955720,
+max |SDF(vertex)|, field evaluations per output triangle, peak memory
+(tracemalloc: numpy and Python allocations, in a separate untimed run),
+watertightness.  A last block meshes the 32 fragments of the CSG scene.
 
     python benchmarks/bench_meshing.py [--quick]
 
@@ -17,7 +19,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
+import tracemalloc
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +28,7 @@ import trimesh
 import sdf_fracture as sf
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import write_csv  # noqa: E402
+from common import best_of, write_csv  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "results"
 LO, HI = np.array(sf.scenes.CSG_SCENE_DOMAIN[0]), np.array(sf.scenes.CSG_SCENE_DOMAIN[1])
@@ -70,28 +72,56 @@ def main() -> None:
     except ImportError:
         have_fork = False
         print("sdf-fork is not installed (pip install sdf-fork): its rows are skipped")
-    _ours(32, "dc")  # compile once
+    for method in ("mc", "dc", "nets"):
+        _ours(32, method)  # compile once
     _skimage(32)
     scene = sf.csg_scene()
-    runs = [("dual contouring (ours)", lambda n: _ours(n, "dc")), ("surface nets (ours)", lambda n: _ours(n, "nets")),
-            ("scikit-image MC, dense Taichi grid", _skimage)]  # fmt: skip
+    runs = [("marching cubes (ours)", lambda n: _ours(n, "mc")), ("dual contouring (ours)", lambda n: _ours(n, "dc")),
+            ("surface nets (ours)", lambda n: _ours(n, "nets")), ("scikit-image MC, dense Taichi grid", _skimage)]  # fmt: skip
     if have_fork:
         runs.append(("sdf-fork", _sdf_fork))
     rows = []
-    for n in [64, 128] if args.quick else [64, 128, 256]:
+    for n in [64, 128] if args.quick else [64, 128, 256, 512]:
         for name, fn in runs:
-            t0 = time.perf_counter()
-            m = fn(n)
-            t = time.perf_counter() - t0
+            if name == "sdf-fork" and n > 256:
+                continue  # 2^27 samples in numpy: minutes, and the trend is clear
+            out = {}
+            t = best_of(lambda fn=fn, n=n, out=out: out.update(m=fn(n)), 2)
+            m = out["m"]
+            tracemalloc.start()
+            fn(n)
+            peak = tracemalloc.get_traced_memory()[1]
+            tracemalloc.stop()
             rows.append(dict(method=name, resolution=n, time_s=t, triangles=len(m.faces),
                              volume_error=m.volume / sf.scenes.CSG_SCENE_VOLUME - 1,
                              max_abs_sdf=float(np.abs(scene(m.vertices)).max()),
                              evaluations_per_triangle=m.metadata["evaluations"] / len(m.faces),
-                             watertight=bool(m.is_watertight)))  # fmt: skip
+                             peak_mib=peak / 2**20, watertight=bool(m.is_watertight)))  # fmt: skip
             print(rows[-1], flush=True)
     OUT.mkdir(exist_ok=True)
     write_csv(OUT / "meshing.csv", rows)
     _plot(rows)
+    _fragments(args.quick)
+
+
+def _fragments(quick: bool) -> None:
+    """All 32 fragments of the CSG scene, shared seams: time and volume."""
+    shape = sf.csg_scene()
+    lo, hi = shape.bounds
+    pattern = sf.voronoi(sf.uniform_seeds(32, lo, hi, seed=1))
+    sf.mesh_fragments(shape, pattern, 32)
+    rows = []
+    for n in [64, 128] if quick else [64, 128, 256]:
+        out = {}
+        t = best_of(lambda n=n, out=out: out.update(f=sf.mesh_fragments(shape, pattern, n)), 2)
+        frs = out["f"]
+        total = sum(f.mesh.volume for f in frs)
+        rows.append(dict(resolution=n, time_s=t, fragments=len(frs), triangles=sum(len(f.mesh.faces) for f in frs),
+                         total_volume_error=total / sf.scenes.CSG_SCENE_VOLUME - 1,
+                         all_watertight=all(f.mesh.is_watertight for f in frs),
+                         islands=sum(f.n_islands for f in frs)))  # fmt: skip
+        print(rows[-1], flush=True)
+    write_csv(OUT / "meshing_fragments.csv", rows)
 
 
 def _plot(rows) -> None:

@@ -64,11 +64,15 @@ class FragmentMesh:
     def part(self, material: str | int) -> trimesh.Trimesh:
         """The faces of one material (``"exterior"`` or ``"interior"``) as an
         open mesh with its own vertices and UVs (for export and rendering)."""
+        if material not in (*MATERIALS, 0, 1):
+            raise ValueError(f"material must be one of {MATERIALS}, got {material!r}")
         m = MATERIALS.index(material) if isinstance(material, str) else int(material)
         idx = np.flatnonzero(self.material == m)
-        verts = self.mesh.vertices[self.mesh.faces[idx]].reshape(-1, 3)
-        out = trimesh.Trimesh(verts, np.arange(len(verts)).reshape(-1, 3), process=False)
-        out.visual = trimesh.visual.TextureVisuals(uv=self.uv[idx].reshape(-1, 2))
+        # one vertex per distinct (position, uv) corner
+        corners = np.concatenate([self.mesh.vertices[self.mesh.faces[idx]], self.uv[idx]], axis=2).reshape(-1, 5)
+        uniq, inverse = np.unique(corners, axis=0, return_inverse=True)
+        out = trimesh.Trimesh(uniq[:, :3], inverse.reshape(-1, 3), process=False)
+        out.visual = trimesh.visual.TextureVisuals(uv=uniq[:, 3:])
         return out
 
 

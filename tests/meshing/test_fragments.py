@@ -117,7 +117,7 @@ def test_cut_faces_get_one_planar_uv_frame_per_crack(csg):
     ratio = np.linalg.norm(uv[:, 0] - uv[:, 1], axis=1) / np.linalg.norm(tri[:, 0] - tri[:, 1], axis=1)
     assert np.median(np.abs(ratio - 1)) <= 1e-6 and ratio.max() <= 1 + 1e-9  # a projection never stretches
     part = fr.part("interior")
-    assert len(part.faces) == int((fr.material == 1).sum()) and part.visual.uv.shape == (3 * len(part.faces), 2)
+    assert len(part.faces) == int((fr.material == 1).sum()) and part.visual.uv.shape == (len(part.vertices), 2)
 
 
 @needs_manifold

@@ -1,0 +1,302 @@
+"""Rigid-body animation of fragments in pybullet.
+
+Each fragment is a body whose frame sits at its centre of mass along its
+principal axes, so pybullet's diagonal inertia is exact.  Its collision
+shape is its convex hull, inset by the collision margin (pybullet pads every
+hull by about a millimetre: fragments that touch exactly would start 2 mm
+interpenetrated and be pushed apart faster than free fall, DESIGN.md); a
+fragment whose hull is more than ``concave_tolerance`` larger than itself is
+split into convex parts by V-HACD first.
+
+The impact gives the detached fragments an impulse: its magnitude comes from
+the energy (|J| = sqrt(2 m E) over their mass m), shared by mass times a
+falloff with distance from the impact, aimed along the impact direction
+inside a random cone, with an optional spin; velocities are set exactly, so
+the total momentum equals the impulse.  Glued neighbours (partial fracture)
+are held by fixed constraints that break when the force through them
+exceeds ``bond_strength`` (N/m^2) times their contact area; bodies at rest
+sleep.  Same inputs, same trajectory.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+import tempfile
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pybullet as pb
+import trimesh
+from scipy.spatial import ConvexHull, HalfspaceIntersection
+from scipy.spatial.transform import Rotation
+
+from ..sdf.node import check_scalar, check_seed
+from .pipeline import Fracture, Fragment
+
+MARGIN = 0.001  # pybullet's default collision margin for convex hulls (m)
+
+
+@dataclass
+class Simulation:
+    """Poses per frame: ``positions[f, i]`` (m) and ``quaternions[f, i]``
+    (x, y, z, w) map fragment ``i``'s rest-pose vertices ``v`` to
+    ``R(q) v + t`` at frame ``f``; ``times`` (s).  ``events`` lists bond
+    breaks (frame, a, b, force in N)."""
+
+    positions: np.ndarray
+    quaternions: np.ndarray
+    times: np.ndarray
+    fps: float
+    events: list[dict] = field(default_factory=list)
+    stats: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.times)
+
+    def transforms(self, frame: int) -> np.ndarray:
+        """(n, 4, 4) rigid transforms of every fragment at ``frame``."""
+        n = self.positions.shape[1]
+        out = np.tile(np.eye(4), (n, 1, 1))
+        out[:, :3, :3] = Rotation.from_quat(self.quaternions[frame]).as_matrix()
+        out[:, :3, 3] = self.positions[frame]
+        return out
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the poses to ``path`` (.npz) atomically."""
+        from .._files import atomic_write
+
+        buf = io.BytesIO()
+        np.savez_compressed(buf, positions=self.positions, quaternions=self.quaternions, times=self.times,
+                            fps=np.array(self.fps))  # fmt: skip
+        atomic_write(path, buf.getvalue())
+
+
+def inset_hull(points: np.ndarray, margin: float) -> np.ndarray:
+    """Vertices of the convex hull of ``points`` with every face moved
+    ``margin`` inward (the hull itself if it is too thin for that)."""
+    hull = ConvexHull(points)
+    eq = hull.equations.copy()
+    centre = points[hull.vertices].mean(axis=0)
+    depth = -(eq[:, :3] @ centre + eq[:, 3]).min()  # distance from the centre to the nearest face
+    if depth <= 2 * margin:
+        return points[hull.vertices]
+    eq[:, 3] += margin
+    return HalfspaceIntersection(eq, centre).intersections
+
+
+def _principal(fr: Fragment) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    mp = fr.mass_properties
+    w, v = np.linalg.eigh(mp.inertia)
+    if np.linalg.det(v) < 0:
+        v[:, 0] = -v[:, 0]
+    floor = 1e-9 * max(float(w.max()), 1e-30)
+    return mp.center_of_mass, v, np.maximum(w, floor)
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Silence C-level prints (V-HACD reports its progress on stdout)."""
+    import sys
+
+    sys.stdout.flush()
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+
+
+def _parts(mesh: trimesh.Trimesh, tolerance: float, client: int) -> list[np.ndarray]:
+    """Vertex sets of convex parts: the hull, or V-HACD's parts for a
+    fragment clearly concave."""
+    if mesh.convex_hull.volume <= (1.0 + tolerance) * max(mesh.volume, 1e-30):
+        return [mesh.vertices]
+    with tempfile.TemporaryDirectory() as tmp:
+        src, dst, logf = (os.path.join(tmp, n) for n in ("in.obj", "out.obj", "log.txt"))
+        mesh.export(src)
+        with _quiet_stdout():
+            pb.vhacd(src, dst, logf, resolution=50000, physicsClientId=client)
+        parts = trimesh.load(dst, force="scene", process=False)
+        geoms = [g for g in parts.geometry.values() if len(g.vertices) >= 4]
+    return [g.vertices for g in geoms] or [mesh.vertices]
+
+
+def simulate(
+    fracture: Fracture,
+    seconds: float = 2.0,
+    fps: float = 60.0,
+    *,
+    substeps: int = 4,
+    impulse_scale: float = 1.0,
+    cone_deg: float = 15.0,
+    spin: float = 0.0,
+    falloff: float | None = None,
+    gravity_scale: float = 1.0,
+    ground: float | None = None,
+    bond_strength: float = 2e5,
+    friction: float = 0.6,
+    restitution: float = 0.1,
+    concave_tolerance: float = 0.15,
+    sleep: bool = True,
+    seed: int = 0,
+) -> Simulation:
+    """Animate the fragments of ``fracture`` for ``seconds`` at ``fps`` frames
+    per second (see the module notes).
+
+    ``impulse_scale``: multiplies the impulse from the impact's energy (0: no
+    push).  ``cone_deg``: half-angle of the random spread of directions.
+    ``spin`` (rad/s per m/s): angular velocity about the axis of the hit.
+    ``falloff`` (m): the impulse share decays as exp(-d / falloff) with the
+    distance d from the impact (None: no decay).  ``ground``: height of the
+    ground plane (m; default the object's lowest point; ``float('nan')`` for
+    none).  ``bond_strength``: glue strength in N per m^2 of contact.
+    """
+    seconds = check_scalar("seconds", seconds, positive=True)
+    fps = check_scalar("fps", fps, positive=True)
+    for name, v in (("impulse_scale", impulse_scale), ("gravity_scale", gravity_scale)):
+        check_scalar(name, v, nonneg=True)
+    check_scalar("bond_strength", bond_strength, positive=True)
+    seed = check_seed(seed)
+    if not isinstance(substeps, int) or substeps < 1:
+        raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
+    frs = fracture.fragments
+    if not frs:
+        raise ValueError("simulate: the fracture has no fragments")
+    rng = np.random.default_rng(seed)
+    client = pb.connect(pb.DIRECT)
+    try:
+        return _run(fracture, frs, client, rng, seconds, fps, substeps, impulse_scale, cone_deg, spin, falloff,
+                    gravity_scale, ground, bond_strength, friction, restitution, concave_tolerance, sleep)  # fmt: skip
+    finally:
+        pb.disconnect(client)
+
+
+def _run(fracture, frs, client, rng, seconds, fps, substeps, impulse_scale, cone_deg, spin, falloff, gravity_scale,
+         ground, bond_strength, friction, restitution, concave_tolerance, sleep) -> Simulation:  # fmt: skip
+    dt = 1.0 / (fps * substeps)
+    pb.setTimeStep(dt, physicsClientId=client)
+    pb.setGravity(0, 0, -9.81 * gravity_scale, physicsClientId=client)
+    pb.setPhysicsEngineParameter(deterministicOverlappingPairs=1, physicsClientId=client)
+    lo, _ = fracture.shape.bounds
+    z0 = float(lo[2]) if ground is None else float(ground)
+    if np.isfinite(z0):
+        plane = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=client)
+        floor = pb.createMultiBody(0, plane, basePosition=[0, 0, z0], physicsClientId=client)
+        pb.changeDynamics(floor, -1, lateralFriction=friction, restitution=restitution, physicsClientId=client)
+    bodies, rest = [], []
+    for fr in frs:
+        com, axes, diag = _principal(fr)
+        quat = Rotation.from_matrix(axes).as_quat()
+        shapes = []
+        for verts in _parts(fr.mesh, concave_tolerance, client):
+            local = (verts - com) @ axes
+            inset = inset_hull(local, MARGIN) if len(local) >= 4 else local
+            shapes.append(pb.createCollisionShape(pb.GEOM_MESH, vertices=inset.tolist(), physicsClientId=client))
+        if len(shapes) == 1:
+            body = pb.createMultiBody(fr.mass, shapes[0], basePosition=com.tolist(), baseOrientation=quat.tolist(),
+                                      physicsClientId=client)  # fmt: skip
+        else:
+            # a compound: massless-joint links would be heavier; attach the parts to one base
+            n = len(shapes) - 1
+            body = pb.createMultiBody(fr.mass, shapes[0], basePosition=com.tolist(), baseOrientation=quat.tolist(),
+                                      linkMasses=[0.0] * n, linkCollisionShapeIndices=shapes[1:],
+                                      linkVisualShapeIndices=[-1] * n, linkPositions=[[0, 0, 0]] * n,
+                                      linkOrientations=[[0, 0, 0, 1]] * n, linkInertialFramePositions=[[0, 0, 0]] * n,
+                                      linkInertialFrameOrientations=[[0, 0, 0, 1]] * n, linkParentIndices=[0] * n,
+                                      linkJointTypes=[pb.JOINT_FIXED] * n, linkJointAxis=[[0, 0, 1]] * n,
+                                      physicsClientId=client)  # fmt: skip
+        pb.changeDynamics(body, -1, localInertiaDiagonal=diag.tolist(), lateralFriction=friction,
+                          restitution=restitution, linearDamping=0.0, angularDamping=0.0, physicsClientId=client)  # fmt: skip
+        if not sleep:
+            pb.changeDynamics(body, -1, activationState=pb.ACTIVATION_STATE_DISABLE_SLEEPING, physicsClientId=client)
+        bodies.append(body)
+        rest.append((com, axes))
+    # glue between bonded, glued neighbours; no contacts inside a bonded pair
+    constraints = {}
+    for b in fracture.bonds:
+        fa, fb = frs[b.a], frs[b.b]
+        pb.setCollisionFilterPair(bodies[b.a], bodies[b.b], -1, -1, 0, physicsClientId=client)
+        if fa.detached or fb.detached:
+            continue
+        pa, qa = pb.getBasePositionAndOrientation(bodies[b.a], physicsClientId=client)
+        pbb, qb = pb.getBasePositionAndOrientation(bodies[b.b], physicsClientId=client)
+        mid = 0.5 * (np.array(pa) + np.array(pbb))
+        ra = Rotation.from_quat(qa)
+        rb = Rotation.from_quat(qb)
+        cid = pb.createConstraint(bodies[b.a], -1, bodies[b.b], -1, pb.JOINT_FIXED, [0, 0, 0],
+                                  parentFramePosition=ra.inv().apply(mid - np.array(pa)).tolist(),
+                                  childFramePosition=rb.inv().apply(mid - np.array(pbb)).tolist(),
+                                  parentFrameOrientation=ra.inv().as_quat().tolist(),
+                                  childFrameOrientation=rb.inv().as_quat().tolist(), physicsClientId=client)  # fmt: skip
+        pb.changeConstraint(cid, maxForce=1e12, physicsClientId=client)
+        constraints[(b.a, b.b)] = (cid, bond_strength * b.area)
+    impulses = _impulses(fracture, frs, rng, impulse_scale, cone_deg, falloff)
+    for i, (j, point) in impulses.items():
+        fr = frs[i]
+        v = j / fr.mass
+        com, axes = rest[i]
+        _, _, diag = _principal(fr)
+        torque = np.cross(point - com, j)
+        w = axes @ ((axes.T @ torque) / diag)
+        if spin:
+            w = w + spin * np.linalg.norm(v) * (j / max(np.linalg.norm(j), 1e-30))
+        pb.resetBaseVelocity(bodies[i], v.tolist(), w.tolist(), physicsClientId=client)
+    n_frames = int(round(seconds * fps)) + 1
+    pos = np.zeros((n_frames, len(frs), 3))
+    quat = np.zeros((n_frames, len(frs), 4))
+    events = []
+    for f in range(n_frames):
+        if f:
+            for _ in range(substeps):
+                pb.stepSimulation(physicsClientId=client)
+                for key, (cid, limit) in list(constraints.items()):
+                    force = np.linalg.norm(pb.getConstraintState(cid, physicsClientId=client)[:3])
+                    if force > limit:
+                        pb.removeConstraint(cid, physicsClientId=client)
+                        del constraints[key]
+                        events.append(dict(frame=f, a=key[0], b=key[1], force_n=float(force)))
+        for i, body in enumerate(bodies):
+            p, q = pb.getBasePositionAndOrientation(body, physicsClientId=client)
+            com, axes = rest[i]
+            r = Rotation.from_quat(q).as_matrix() @ axes.T  # rest pose -> now
+            pos[f, i] = np.array(p) - r @ com
+            quat[f, i] = Rotation.from_matrix(r).as_quat()
+    stats = dict(bodies=len(bodies), bonds_left=len(constraints), bonds_broken=len(events),
+                 impulse_ns=float(np.linalg.norm(sum((j for j, _ in impulses.values()), np.zeros(3)))))  # fmt: skip
+    return Simulation(pos, quat, np.arange(n_frames) / fps, fps, events, stats)
+
+
+def _impulses(fracture, frs, rng, scale, cone_deg, falloff) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """Impulse (N s) and the point it acts at (the fragment's centre: the hit
+    pushes, ``spin`` turns), per detached fragment."""
+    imp = fracture.impact
+    if imp is None or scale == 0:
+        return {}
+    det = [fr for fr in frs if fr.detached]
+    if not det:
+        return {}
+    p = imp.point_array
+    d = imp.direction_array
+    mass = np.array([fr.mass for fr in det])
+    dist = np.array([np.linalg.norm(fr.center_of_mass - p) for fr in det])
+    weight = mass * (np.exp(-dist / falloff) if falloff else 1.0)
+    total = scale * np.sqrt(2.0 * mass.sum() * imp.energy)
+    out = {}
+    cone = np.deg2rad(cone_deg)
+    for fr, w in zip(det, weight / weight.sum(), strict=True):
+        # a direction inside the cone about the impact direction
+        a = rng.normal(size=3)
+        a -= (a @ d) * d
+        a /= max(np.linalg.norm(a), 1e-12)
+        theta = cone * np.sqrt(rng.uniform())
+        u = np.cos(theta) * d + np.sin(theta) * a
+        out[fr.index] = (total * w * u, fr.center_of_mass)
+    return out

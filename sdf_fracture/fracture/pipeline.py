@@ -1,0 +1,380 @@
+"""The fracture pipeline: an object, a pattern and an impact become fragments.
+
+Nothing is computed before it is asked for, and each result is cached:
+
+1. ``sf.fracture(...)`` places the pattern (epicenter at the impact point,
+   its z axis along the impact direction, optionally spun at random) and
+   culls the cells that cannot touch the object: for Voronoi patterns every
+   seed whose distance to the object's bounding box exceeds the box's
+   covering radius (the farthest any point of the box is from its nearest
+   seed) is dropped, which leaves the partition inside the box unchanged.
+   Only a few numpy operations; no field evaluation.
+2. ``.cells``: per-cell mass properties by sphere tracing
+   (:func:`sf.fragment_mass_properties`); cells the rays find empty are
+   culled too.  Enough for rendering (each cell's SDF is ``object ∩ cell``).
+3. ``.fragments``: the cells' meshes from one shared lattice
+   (:func:`sf.mesh_fragments`), split into islands; one :class:`Fragment`
+   per island, with its mass properties, mesh and SDF.
+4. ``.bonds``: neighbouring fragments and their contact areas (m^2), from
+   the shared seams.
+
+Partial fracture: with ``partial_radius``, only fragments whose centre of
+mass lies within that distance of the impact point detach; the others stay
+glued (``Fragment.detached`` False) and ``glued_clusters()`` gives the
+connected groups of glued fragments.  ``refracture`` breaks one fragment
+again with a new pattern and impact (``depth`` counts the generations).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import warnings
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+import trimesh
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from ..meshing.fragments import FragmentMesh, mesh_fragments
+from ..patterns.base import Pattern, Placed
+from ..patterns.voronoi import Voronoi, voronoi
+from ..sampling.mass import FragmentMassProperties, MassProperties, fragment_mass_properties
+from ..sdf.node import SDF, check_scalar, check_seed
+from .impact import Impact
+
+log = logging.getLogger("sdf_fracture.fracture")
+
+
+@dataclass
+class Fragment:
+    """One connected piece: island ``island`` of ``object ∩ cell``.
+
+    ``mass_properties``: volume (m^3), mass (kg), centre of mass (m) and
+    inertia about it (kg m^2), from sphere tracing (split between islands by
+    their mesh volumes where a cell holds several).  ``mesh``: closed,
+    outward triangle mesh in world coordinates with per-face materials.
+    ``sdf``: the cell's SDF ``object ∩ cell`` (an island shares it with the
+    other islands of its cell).  ``detached``: False for fragments glued to
+    the unbroken rest in a partial fracture.
+    """
+
+    index: int
+    cell: int
+    island: int
+    sdf: SDF
+    mass_properties: MassProperties
+    mesh: trimesh.Trimesh
+    material: np.ndarray
+    neighbor: np.ndarray
+    uv: np.ndarray
+    detached: bool = True
+    depth: int = 0
+
+    @property
+    def volume(self) -> float:
+        return self.mass_properties.volume
+
+    @property
+    def mass(self) -> float:
+        return self.mass_properties.mass
+
+    @property
+    def center_of_mass(self) -> np.ndarray:
+        return self.mass_properties.center_of_mass
+
+    def __repr__(self) -> str:
+        return (
+            f"Fragment(index={self.index}, cell={self.cell}, island={self.island}, volume={self.volume:.4g} m^3, "
+            f"mass={self.mass:.4g} kg, detached={self.detached})"
+        )
+
+
+@dataclass
+class Bond:
+    """Glue between fragments ``a`` and ``b`` (indices) over ``area`` m^2 of
+    shared cut face."""
+
+    a: int
+    b: int
+    area: float
+
+
+def _mass_of(v: float, c: np.ndarray, inertia: np.ndarray, density: float, like: MassProperties) -> MassProperties:
+    return MassProperties(
+        volume=v, volume_stderr=like.volume_stderr * v / max(like.volume, 1e-300), mass=density * v,
+        center_of_mass=c, center_of_mass_stderr=like.center_of_mass_stderr, inertia=inertia,
+        inertia_stderr=like.inertia_stderr * v / max(like.volume, 1e-300), density=density, rays=like.rays,
+        runs=like.runs, converged=like.converged, evaluations=0,
+    )  # fmt: skip
+
+
+def voronoi_seeds(pattern: Pattern) -> tuple[np.ndarray, Any] | None:
+    """World seeds of a Voronoi pattern, placed or not, and a function that
+    rebuilds the same placement around other seeds; None for other kinds."""
+    if isinstance(pattern, Voronoi):
+        return pattern.seeds, lambda seeds: voronoi(seeds)
+    if isinstance(pattern, Placed) and isinstance(pattern.children[0], Voronoi):
+        prm = np.asarray(pattern.params, float)
+        t, rt, s = prm[:3], prm[3:12].reshape(3, 3), prm[12]
+        local = pattern.children[0].seeds
+        world = t + s * local @ rt  # p = t + s R q, with R^T stored
+
+        def rebuild(seeds_world: np.ndarray) -> Pattern:
+            q = ((seeds_world - t) @ rt.T) / s
+            return Placed((voronoi(q),), pattern.params)
+
+        return world, rebuild
+    return None
+
+
+def cull_cells(pattern: Pattern, lo: np.ndarray, hi: np.ndarray) -> tuple[Pattern, np.ndarray]:
+    """The pattern reduced to the cells that can meet the box ``[lo, hi]``,
+    and the original id of each kept cell.  Exact for Voronoi patterns (the
+    partition inside the box is unchanged); other kinds are returned whole."""
+    found = voronoi_seeds(pattern)
+    if found is None or pattern.n_cells < 2:
+        return pattern, np.arange(pattern.n_cells)
+    seeds, rebuild = found
+    tree = cKDTree(seeds)
+    k = 12
+    axes = [np.linspace(a, b, k) for a, b in zip(lo, hi, strict=True)]
+    probe = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    spacing = (hi - lo) / (k - 1)
+    # the nearest-seed distance is 1-Lipschitz: the probes bound it everywhere
+    cover = float(tree.query(probe)[0].max() + 0.5 * np.linalg.norm(spacing))
+    gap = np.linalg.norm(np.maximum(np.maximum(lo - seeds, seeds - hi), 0.0), axis=1)
+    keep = np.flatnonzero(gap <= cover)
+    if len(keep) == len(seeds):
+        return pattern, keep
+    if len(keep) == 0:
+        raise ValueError("fracture: no cell of the pattern touches the object")
+    return rebuild(seeds[keep]), keep
+
+
+class Fracture:
+    """The result of :func:`fracture` (see the module notes); every stage is
+    computed on first access and cached."""
+
+    def __init__(
+        self,
+        shape: SDF,
+        pattern: Pattern,
+        cell_ids: np.ndarray,
+        impact: Impact | None,
+        partial_radius: float | None,
+        resolution: int,
+        density: float,
+        rtol: float,
+        seed: int,
+        depth: int,
+        culled_broad_phase: int,
+        n_cells_total: int,
+    ):
+        self.shape = shape
+        self.pattern = pattern
+        self.cell_ids = cell_ids
+        self.impact = impact
+        self.partial_radius = partial_radius
+        self.resolution = resolution
+        self.density = density
+        self.rtol = rtol
+        self.seed = seed
+        self.depth = depth
+        self.n_cells_total = n_cells_total
+        self.culled_broad_phase = culled_broad_phase
+        self.timings: dict[str, float] = {}
+
+    # -- cells: mass properties, no meshing ---------------------------------
+    @cached_property
+    def cells(self) -> FragmentMassProperties:
+        """Mass properties of every kept cell (index: position in
+        ``cell_ids``); empty cells have zero volume."""
+        t0 = time.perf_counter()
+        out = fragment_mass_properties(self.shape, self.pattern, density=self.density, rtol=self.rtol, seed=self.seed)
+        self.timings["mass_properties_s"] = time.perf_counter() - t0
+        log.info("fracture: mass properties of %d cells in %.2f s", len(self.cell_ids), self.timings["mass_properties_s"])
+        return out
+
+    @property
+    def culled(self) -> dict[str, int]:
+        """How many cells were dropped before any work (``broad_phase``) and
+        how many more the rays found empty (``empty``; computes ``cells``)."""
+        return dict(total=self.n_cells_total, broad_phase=self.culled_broad_phase,
+                    empty=int(np.sum(self.cells.empty)))  # fmt: skip
+
+    def cell_sdf(self, i: int) -> SDF:
+        """SDF of ``object ∩ cell`` for kept cell ``i``."""
+        return self.shape & self.pattern.cell(int(i))
+
+    # -- fragments: meshes and islands --------------------------------------
+    @cached_property
+    def _meshes(self) -> list[FragmentMesh]:
+        t0 = time.perf_counter()
+        out = mesh_fragments(self.shape, self.pattern, self.resolution)
+        self.timings["meshing_s"] = time.perf_counter() - t0
+        return out
+
+    @cached_property
+    def fragments(self) -> list[Fragment]:
+        """One :class:`Fragment` per island of every non-empty cell."""
+        cells = self.cells
+        out: list[Fragment] = []
+        for fm in self._meshes:
+            c = fm.cell
+            if cells.empty[c]:
+                continue
+            cell_props = cells[c]
+            islands = fm.islands() if fm.n_islands > 1 else [fm.mesh]
+            faces_of = [np.flatnonzero(fm.island == k) for k in range(len(islands))] if fm.n_islands > 1 else [
+                np.arange(len(fm.mesh.faces))]  # fmt: skip
+            vols = np.array([max(m.volume, 0.0) for m in islands])
+            for k, m in enumerate(islands):
+                if len(islands) == 1:
+                    props = cell_props
+                else:
+                    share = vols[k] / vols.sum()
+                    mp = m.mass_properties if m.volume > 0 else None
+                    c_k = mp["center_mass"] if mp is not None else m.centroid
+                    inertia = (mp["inertia"] * self.density) if mp is not None else np.zeros((3, 3))
+                    props = _mass_of(cell_props.volume * share, np.asarray(c_k), np.asarray(inertia), self.density,
+                                     cell_props)  # fmt: skip
+                f = faces_of[k]
+                out.append(Fragment(len(out), int(self.cell_ids[c]), k, self.cell_sdf(c), props, m,
+                                    fm.material[f], fm.neighbor[f], fm.uv[f], depth=self.depth))  # fmt: skip
+        if self.impact is not None and self.partial_radius is not None:
+            p = self.impact.point_array
+            for fr in out:
+                fr.detached = bool(np.linalg.norm(fr.center_of_mass - p) <= self.partial_radius)
+        if not out:
+            warnings.warn("fracture: no fragment has any volume", stacklevel=2)
+        return out
+
+    @cached_property
+    def bonds(self) -> list[Bond]:
+        """Neighbouring fragments and the area (m^2) of the cut face they share."""
+        frs = self.fragments
+        kept_of = {int(cid): i for i, cid in enumerate(self.cell_ids)}
+        # which fragment owns each seam triangle, keyed by its corners
+        owner: dict[tuple[int, bytes], int] = {}
+        for fr in frs:
+            for fi in np.flatnonzero(fr.neighbor >= 0):
+                key = b"".join(sorted(fr.mesh.vertices[fr.mesh.faces[fi]].tobytes()[j * 24 : (j + 1) * 24]
+                                      for j in range(3)))  # fmt: skip
+                owner[(kept_of[fr.cell], key)] = fr.index
+        area: dict[tuple[int, int], float] = {}
+        for fr in frs:
+            inner = np.flatnonzero(fr.neighbor >= 0)
+            areas = fr.mesh.area_faces[inner]
+            for fi, a in zip(inner.tolist(), areas.tolist(), strict=True):
+                key = b"".join(sorted(fr.mesh.vertices[fr.mesh.faces[fi]].tobytes()[j * 24 : (j + 1) * 24]
+                                      for j in range(3)))  # fmt: skip
+                other = owner.get((int(fr.neighbor[fi]), key))
+                if other is not None and other > fr.index:
+                    area[(fr.index, other)] = area.get((fr.index, other), 0.0) + a
+        return [Bond(a, b, s) for (a, b), s in sorted(area.items())]
+
+    def glued_clusters(self) -> list[list[int]]:
+        """Connected groups (fragment indices) of glued fragments; empty when
+        everything detached."""
+        glued = [fr.index for fr in self.fragments if not fr.detached]
+        if not glued:
+            return []
+        pos = {g: i for i, g in enumerate(glued)}
+        rows, cols = [], []
+        for b in self.bonds:
+            if b.a in pos and b.b in pos:
+                rows.append(pos[b.a])
+                cols.append(pos[b.b])
+        graph = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(glued), len(glued)))
+        n, lab = connected_components(graph, directed=False)
+        return [[glued[i] for i in np.flatnonzero(lab == k)] for k in range(n)]
+
+    def refracture(self, fragment: Fragment | int, pattern: Pattern, impact: Impact | None = None,
+                   **kwargs: Any) -> Fracture:  # fmt: skip
+        """Break ``fragment`` again (its cell's SDF) with ``pattern`` placed at
+        ``impact``; keyword arguments as for :func:`fracture`."""
+        fr = self.fragments[fragment] if isinstance(fragment, (int, np.integer)) else fragment
+        kwargs.setdefault("resolution", self.resolution)
+        kwargs.setdefault("density", self.density)
+        kwargs.setdefault("rtol", self.rtol)
+        kwargs.setdefault("seed", self.seed + 1)
+        return fracture(fr.sdf, pattern, impact, _depth=self.depth + 1, **kwargs)
+
+    def summary(self) -> dict[str, Any]:
+        """A JSON-ready summary: counts, volumes, masses, islands, bonds, timings."""
+        frs = self.fragments
+        return dict(
+            cells=self.culled, fragments=len(frs), depth=self.depth,
+            total_volume_m3=float(sum(f.volume for f in frs)), total_mass_kg=float(sum(f.mass for f in frs)),
+            detached=int(sum(f.detached for f in frs)), bonds=len(self.bonds),
+            fragment_list=[dict(index=f.index, cell=f.cell, island=f.island, volume_m3=f.volume, mass_kg=f.mass,
+                                center_of_mass_m=f.center_of_mass.tolist(), triangles=len(f.mesh.faces),
+                                detached=f.detached) for f in frs],
+            bond_list=[dict(a=b.a, b=b.b, area_m2=b.area) for b in self.bonds],
+            timings_s=dict(self.timings),
+        )  # fmt: skip
+
+    def __repr__(self) -> str:
+        return (
+            f"Fracture({len(self.cell_ids)} of {self.n_cells_total} cells kept by the broad phase, "
+            f"depth={self.depth})"
+        )
+
+
+def fracture(
+    shape: SDF,
+    pattern: Pattern,
+    impact: Impact | None = None,
+    partial_radius: float | None = None,
+    resolution: int = 96,
+    *,
+    density: float = 1000.0,
+    rtol: float = 1e-4,
+    seed: int = 0,
+    _depth: int = 0,
+) -> Fracture:
+    """Break ``shape`` with ``pattern`` (see the module notes).
+
+    ``impact``: where it is hit (the pattern's epicenter goes there); None
+    uses the pattern where it stands.  ``partial_radius`` (metres): only
+    fragments whose centre lies this close to the impact detach.
+    ``resolution``: meshing cells along the object's longest side.
+    ``density`` (kg/m^3, > 0), ``rtol``: relative accuracy of the volumes
+    (sphere tracing), ``seed``: randomness (ray grids, pattern rotation).
+    """
+    if not isinstance(shape, SDF):
+        raise ValueError(f"fracture: expected an SDF shape, got {type(shape).__name__}")
+    if not isinstance(pattern, Pattern):
+        raise ValueError(f"fracture: expected a pattern (sf.voronoi(...), ...), got {type(pattern).__name__}")
+    if impact is not None and not isinstance(impact, Impact):
+        raise ValueError(f"fracture: impact must be an sf.Impact, got {type(impact).__name__}")
+    if not shape.bounded:
+        raise ValueError("fracture: the shape is unbounded; intersect it with a bounded shape first")
+    density = check_scalar("density", density, positive=True)
+    seed = check_seed(seed)
+    if partial_radius is not None:
+        partial_radius = check_scalar("partial_radius", partial_radius, positive=True)
+        if impact is None:
+            raise ValueError("fracture: partial_radius needs an impact to measure from")
+    if not isinstance(resolution, (int, np.integer)) or not 8 <= resolution <= 4096:
+        raise ValueError(f"fracture: resolution must be an integer in [8, 4096], got {resolution!r}")
+    lo, hi = shape.bounds
+    if impact is not None:
+        size = float(np.linalg.norm(hi - lo))
+        d = float(shape(impact.point_array[None])[0])
+        if d > 0.05 * size:
+            raise ValueError(f"fracture: the impact point is outside the object ({d:.3g} m from its surface)")
+        pattern = pattern.placed(at=impact.point, normal=impact.direction, rotation=impact.rotation, seed=seed)
+    n_total = pattern.n_cells
+    reduced, keep = cull_cells(pattern, lo, hi)
+    log.info("fracture: broad phase kept %d of %d cells", len(keep), n_total)
+    return Fracture(shape, reduced, keep, impact, partial_radius, int(resolution), density, float(rtol), seed, _depth,
+                    n_total - len(keep), n_total)  # fmt: skip
+
+
+__all__ = ["Bond", "Fracture", "Fragment", "Impact", "cull_cells", "fracture"]

@@ -1,0 +1,106 @@
+"""Export meshes and fragments through trimesh: OBJ (+ MTL), PLY, GLB.
+
+Fragments keep their material groups: in OBJ and GLB each fragment becomes
+two objects, ``fragment_NNNN_exterior`` and ``fragment_NNNN_interior``, with
+the materials ``exterior`` and ``interior`` and their UVs; in PLY (which has
+no materials) all fragments go into one mesh whose faces carry the
+attributes ``material`` (0 exterior, 1 interior) and ``fragment`` (the cell).
+Files are written atomically: a failed export leaves nothing half-written.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import trimesh
+from trimesh.visual.material import PBRMaterial
+
+from .._files import atomic_write
+from .fragments import MATERIALS, FragmentMesh
+
+FORMATS = (".obj", ".ply", ".glb")
+# base colours (RGBA 0-255) of the two materials; renderers and artists replace them
+COLOURS = {"exterior": [200, 200, 205, 255], "interior": [190, 95, 70, 255]}
+
+
+def _materials() -> dict[str, PBRMaterial]:
+    return {name: PBRMaterial(name=name, baseColorFactor=COLOURS[name], roughnessFactor=0.8) for name in MATERIALS}
+
+
+def _scene(items: list[FragmentMesh]) -> trimesh.Scene:
+    mats = _materials()
+    scene = trimesh.Scene()
+    for fr in items:
+        for name in MATERIALS:
+            if not np.any(fr.material == MATERIALS.index(name)):
+                continue
+            part = fr.part(name)
+            part.visual = trimesh.visual.TextureVisuals(uv=part.visual.uv, material=mats[name])
+            label = f"fragment_{fr.cell:04d}_{name}"
+            scene.add_geometry(part, geom_name=label, node_name=label)
+    return scene
+
+
+def _combined(items: list[FragmentMesh]) -> trimesh.Trimesh:
+    verts, faces, material, fragment = [], [], [], []
+    offset = 0
+    for fr in items:
+        verts.append(fr.mesh.vertices)
+        faces.append(fr.mesh.faces + offset)
+        offset += len(fr.mesh.vertices)
+        material.append(fr.material.astype(np.uint8))
+        fragment.append(np.full(len(fr.mesh.faces), fr.cell, np.int32))
+    out = trimesh.Trimesh(np.concatenate(verts), np.concatenate(faces), process=False)
+    out.face_attributes["material"] = np.concatenate(material)
+    out.face_attributes["fragment"] = np.concatenate(fragment)
+    return out
+
+
+def export(
+    meshes: trimesh.Trimesh | FragmentMesh | Sequence[FragmentMesh],
+    path: str | os.PathLike,
+) -> list[Path]:
+    """Write ``meshes`` (one mesh, one fragment or a list of fragments) to
+    ``path``, its format taken from the suffix (``.obj``, ``.ply``,
+    ``.glb``).  Returns the files written (an OBJ brings its ``.mtl``)."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in FORMATS:
+        raise ValueError(f"export: unknown format {path.suffix!r}; expected one of {FORMATS}")
+    if isinstance(meshes, FragmentMesh):
+        items: list[FragmentMesh] | None = [meshes]
+    elif isinstance(meshes, trimesh.Trimesh):
+        items = None
+    else:
+        items = list(meshes)
+        if not items or not all(isinstance(m, FragmentMesh) for m in items):
+            raise ValueError("export: expected a trimesh.Trimesh, a FragmentMesh or a non-empty list of FragmentMesh")
+    if items is None and not len(meshes.faces):
+        raise ValueError("export: the mesh is empty")
+    if suffix == ".ply":
+        data = (meshes if items is None else _combined(items)).export(file_type="ply")
+        return [atomic_write(path, data)]
+    if items is None:
+        single = meshes.copy()
+        single.visual = trimesh.visual.TextureVisuals(material=_materials()["exterior"])
+        scene = trimesh.Scene()
+        scene.add_geometry(single, geom_name="mesh", node_name="mesh")
+    else:
+        scene = _scene(items)
+    if suffix == ".glb":
+        return [atomic_write(path, scene.export(file_type="glb"))]
+    mtl = path.with_suffix(".mtl").name
+    text, extra = trimesh.exchange.obj.export_obj(scene, include_texture=True, return_texture=True, mtl_name=mtl)
+    written = []
+    try:
+        for name, data in extra.items():
+            written.append(atomic_write(path.parent / name, data))
+        written.append(atomic_write(path, text.encode()))
+    except BaseException:
+        for p in written:
+            p.unlink(missing_ok=True)
+        raise
+    return written
