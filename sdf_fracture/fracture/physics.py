@@ -114,11 +114,28 @@ def _quiet_stdout():
         os.close(devnull)
 
 
-def _parts(mesh: trimesh.Trimesh, tolerance: float, client: int) -> list[np.ndarray]:
-    """Vertex sets of convex parts: the hull, or V-HACD's parts for a
-    fragment clearly concave."""
+def project(sdf, points: np.ndarray, steps: int = 3) -> np.ndarray:
+    """``points`` moved onto the zero set of ``sdf`` by Newton steps along
+    its numpy gradient (a mesh vertex a fraction of a cell off the surface
+    would make a hull poke through the ground or a neighbour)."""
+    p = np.array(points, float)
+    eps = 1e-6 * max(float(np.ptp(p, axis=0).max()), 1e-9)
+    k = np.eye(3) * eps
+    for _ in range(steps):
+        f = sdf(p)
+        g = np.stack([(sdf(p + k[i]) - sdf(p - k[i])) / (2 * eps) for i in range(3)], 1)
+        g2 = np.einsum("ij,ij->i", g, g)
+        ok = g2 > 1e-12
+        p[ok] -= (f[ok] / g2[ok])[:, None] * g[ok]
+    return p
+
+
+def _parts(mesh: trimesh.Trimesh, tolerance: float, client: int, sdf=None) -> list[np.ndarray]:
+    """Vertex sets of convex parts: the hull (its vertices projected onto
+    ``sdf``), or V-HACD's parts for a fragment clearly concave."""
     if mesh.convex_hull.volume <= (1.0 + tolerance) * max(mesh.volume, 1e-30):
-        return [mesh.vertices]
+        hull = mesh.convex_hull.vertices
+        return [project(sdf, hull) if sdf is not None else hull]
     with tempfile.TemporaryDirectory() as tmp:
         src, dst, logf = (os.path.join(tmp, n) for n in ("in.obj", "out.obj", "log.txt"))
         mesh.export(src)
@@ -196,7 +213,7 @@ def _run(fracture, frs, client, rng, seconds, fps, substeps, impulse_scale, cone
         com, axes, diag = _principal(fr)
         quat = Rotation.from_matrix(axes).as_quat()
         shapes = []
-        for verts in _parts(fr.mesh, concave_tolerance, client):
+        for verts in _parts(fr.mesh, concave_tolerance, client, fr.sdf if len(fr_islands(fr, frs)) == 1 else None):
             local = (verts - com) @ axes
             inset = inset_hull(local, MARGIN) if len(local) >= 4 else local
             shapes.append(pb.createCollisionShape(pb.GEOM_MESH, vertices=inset.tolist(), physicsClientId=client))
@@ -219,13 +236,13 @@ def _run(fracture, frs, client, rng, seconds, fps, substeps, impulse_scale, cone
             pb.changeDynamics(body, -1, activationState=pb.ACTIVATION_STATE_DISABLE_SLEEPING, physicsClientId=client)
         bodies.append(body)
         rest.append((com, axes))
-    # glue between bonded, glued neighbours; no contacts inside a bonded pair
+    # glue between bonded, glued neighbours (which do not collide)
     constraints = {}
     for b in fracture.bonds:
         fa, fb = frs[b.a], frs[b.b]
-        pb.setCollisionFilterPair(bodies[b.a], bodies[b.b], -1, -1, 0, physicsClientId=client)
         if fa.detached or fb.detached:
             continue
+        pb.setCollisionFilterPair(bodies[b.a], bodies[b.b], -1, -1, 0, physicsClientId=client)
         pa, qa = pb.getBasePositionAndOrientation(bodies[b.a], physicsClientId=client)
         pbb, qb = pb.getBasePositionAndOrientation(bodies[b.b], physicsClientId=client)
         mid = 0.5 * (np.array(pa) + np.array(pbb))
@@ -272,6 +289,11 @@ def _run(fracture, frs, client, rng, seconds, fps, substeps, impulse_scale, cone
     stats = dict(bodies=len(bodies), bonds_left=len(constraints), bonds_broken=len(events),
                  impulse_ns=float(np.linalg.norm(sum((j for j, _ in impulses.values()), np.zeros(3)))))  # fmt: skip
     return Simulation(pos, quat, np.arange(n_frames) / fps, fps, events, stats)
+
+
+def fr_islands(fr: Fragment, frs: list[Fragment]) -> list[Fragment]:
+    """The fragments sharing ``fr``'s cell (its SDF covers all of them)."""
+    return [f for f in frs if f.cell == fr.cell and f.depth == fr.depth]
 
 
 def _impulses(fracture, frs, rng, scale, cone_deg, falloff) -> dict[int, tuple[np.ndarray, np.ndarray]]:

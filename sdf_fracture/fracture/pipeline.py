@@ -7,7 +7,8 @@ Nothing is computed before it is asked for, and each result is cached:
    culls the cells that cannot touch the object: for Voronoi patterns every
    seed whose distance to the object's bounding box exceeds the box's
    covering radius (the farthest any point of the box is from its nearest
-   seed) is dropped, which leaves the partition inside the box unchanged.
+   seed), or whose half-space against one of the seeds nearest the box misses
+   the box, is dropped; this leaves the partition inside the box unchanged.
    Only a few numpy operations; no field evaluation.
 2. ``.cells``: per-cell mass properties by sphere tracing
    (:func:`sf.fragment_mass_properties`); cells the rays find empty are
@@ -149,6 +150,18 @@ def cull_cells(pattern: Pattern, lo: np.ndarray, hi: np.ndarray) -> tuple[Patter
     cover = float(tree.query(probe)[0].max() + 0.5 * np.linalg.norm(spacing))
     gap = np.linalg.norm(np.maximum(np.maximum(lo - seeds, seeds - hi), 0.0), axis=1)
     keep = np.flatnonzero(gap <= cover)
+    # and only if, against each of a few witness seeds near the box, some
+    # corner of the box is closer to it than to the witness (the half-space
+    # of points nearer seed i must meet the box)
+    corners = np.array([[(lo, hi)[(i >> k) & 1][k] for k in range(3)] for i in range(8)])
+    witnesses = tree.query((lo + hi) / 2, k=min(8, len(seeds)))[1]
+    for w in np.atleast_1d(witnesses):
+        sw = seeds[w]
+        si = seeds[keep]
+        # |x - si|^2 <= |x - sw|^2  <=>  2 x.(sw - si) <= |sw|^2 - |si|^2
+        lhs = 2.0 * corners @ (sw - si).T  # (8, k)
+        rhs = sw @ sw - np.einsum("ij,ij->i", si, si)
+        keep = keep[np.any(lhs <= rhs[None] + 1e-12 * (1 + np.abs(rhs[None])), axis=0)]
     if len(keep) == len(seeds):
         return pattern, keep
     if len(keep) == 0:
@@ -197,7 +210,9 @@ class Fracture:
         t0 = time.perf_counter()
         out = fragment_mass_properties(self.shape, self.pattern, density=self.density, rtol=self.rtol, seed=self.seed)
         self.timings["mass_properties_s"] = time.perf_counter() - t0
-        log.info("fracture: mass properties of %d cells in %.2f s", len(self.cell_ids), self.timings["mass_properties_s"])
+        log.info(
+            "fracture: mass properties of %d cells in %.2f s", len(self.cell_ids), self.timings["mass_properties_s"]
+        )
         return out
 
     @property
@@ -321,8 +336,7 @@ class Fracture:
 
     def __repr__(self) -> str:
         return (
-            f"Fracture({len(self.cell_ids)} of {self.n_cells_total} cells kept by the broad phase, "
-            f"depth={self.depth})"
+            f"Fracture({len(self.cell_ids)} of {self.n_cells_total} cells kept by the broad phase, depth={self.depth})"
         )
 
 

@@ -1,0 +1,123 @@
+"""The fracture pipeline: culling, fragments against exact polyhedra,
+islands, bonds, partial fracture, refracture, bad input."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import sdf_fracture as sf
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from references import csg_scene_manifold, fragment_volumes, m3, voronoi_cell_manifold  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def csg():
+    shape = sf.csg_scene()
+    lo, hi = shape.bounds
+    seeds = sf.uniform_seeds(32, lo, hi, seed=1)
+    return shape, seeds, sf.fracture(shape, sf.voronoi(seeds), resolution=128, rtol=3e-4)
+
+
+@pytest.mark.skipif(m3 is None, reason="manifold3d is not installed (pip install manifold3d)")
+def test_fragments_match_exact_polyhedra(csg):
+    shape, seeds, frac = csg
+    ref = fragment_volumes(csg_scene_manifold, seeds)
+    solid = csg_scene_manifold(256)
+    total = ref.sum()
+    by_cell: dict[int, list] = {}
+    for fr in frac.fragments:
+        by_cell.setdefault(fr.cell, []).append(fr)
+    for i in range(len(seeds)):
+        frs = by_cell.get(i, [])
+        vol = sum(f.volume for f in frs)
+        if ref[i] == 0:
+            assert not frs
+            continue
+        # volumes come from sphere tracing at rtol 3e-4 (tested to 1e-4 in
+        # tests/sampling); 4 sigma, islands of a cell sharing its volume
+        if ref[i] >= 1e-3 * total:
+            assert abs(vol / ref[i] - 1) <= 4 * 3e-4, i
+        if ref[i] >= 1e-4 * total:
+            assert len(frs) == len((solid ^ voronoi_cell_manifold(seeds, i)).decompose()), i
+    assert abs(sum(f.volume for f in frac.fragments) / sf.scenes.CSG_SCENE_VOLUME - 1) <= 1e-5
+
+
+def test_fragments_do_not_overlap(csg):
+    shape, seeds, frac = csg
+    rng = np.random.default_rng(0)
+    lo, hi = shape.bounds
+    pts = rng.uniform(lo, hi, size=(20000, 3))
+    inside = shape(pts) < 0
+    # every inside point belongs to exactly one fragment's SDF
+    count = np.zeros(len(pts), int)
+    for fr in {f.cell: f for f in frac.fragments}.values():
+        count += fr.sdf(pts) < 0
+    assert np.all(count[inside] == 1) and np.all(count[~inside] == 0)
+
+
+def test_bonds_join_neighbours_with_their_contact_area(csg):
+    _, _, frac = csg
+    bonds = frac.bonds
+    assert len(bonds) > 40
+    assert all(b.a < b.b and b.area > 0 for b in bonds)
+    # a bond's area matches the interior faces on both sides
+    b = max(bonds, key=lambda b: b.area)
+    fa, fb = frac.fragments[b.a], frac.fragments[b.b]
+    area_a = fa.mesh.area_faces[fa.neighbor == fb.cell].sum()
+    area_b = fb.mesh.area_faces[fb.neighbor == fa.cell].sum()
+    assert area_a == pytest.approx(area_b, rel=1e-9) and b.area <= area_a * (1 + 1e-9)
+
+
+def test_broad_phase_culls_far_cells_without_changing_the_partition():
+    shape = sf.sphere(0.2, center=(0.3, 0.3, 0.3))
+    seeds = sf.uniform_seeds(2000, (-1, -1, -1), (1, 1, 1), seed=5)
+    pattern = sf.voronoi(seeds)
+    frac = sf.fracture(shape, pattern, resolution=32, rtol=1e-3)
+    assert frac.culled_broad_phase > 1500
+    lo, hi = shape.bounds
+    pts = np.random.default_rng(1).uniform(lo, hi, size=(5000, 3))
+    full, _ = pattern.evaluate(pts)
+    reduced, _ = frac.pattern.evaluate(pts)
+    assert np.array_equal(frac.cell_ids[reduced], full)
+
+
+def test_partial_fracture_detaches_near_the_impact_and_refractures():
+    slab = sf.box((1.0, 1.0, 0.1))
+    seeds = sf.uniform_seeds(24, (-0.5, -0.5, -0.05), (0.5, 0.5, 0.05), seed=2)
+    impact = sf.Impact((0.2, 0.0, 0.05), (0, 0, -1), 5.0, rotation=None)
+    frac = sf.fracture(slab, sf.voronoi(seeds - np.array([0.2, 0.0, 0.05])), impact, partial_radius=0.3,
+                       resolution=48, rtol=1e-3)  # fmt: skip
+    near = [f for f in frac.fragments if f.detached]
+    far = [f for f in frac.fragments if not f.detached]
+    assert near and far
+    assert all(np.linalg.norm(f.center_of_mass - impact.point_array) <= 0.3 for f in near)
+    clusters = frac.glued_clusters()
+    assert sum(len(c) for c in clusters) == len(far)
+    again = frac.refracture(near[0], sf.voronoi(sf.uniform_seeds(6, *near[0].sdf.bounds, seed=3)))
+    assert again.depth == 1
+    assert sum(f.volume for f in again.fragments) == pytest.approx(near[0].volume, rel=2e-3)
+
+
+def test_bad_input():
+    shape = sf.sphere(0.5)
+    pattern = sf.voronoi(sf.uniform_seeds(4, (-0.5,) * 3, (0.5,) * 3, seed=0))
+    with pytest.raises(ValueError, match="outside the object"):
+        sf.fracture(shape, pattern, sf.Impact((3.0, 0, 0)))
+    with pytest.raises(ValueError, match="energy"):
+        sf.Impact((0, 0, 0), energy=0)
+    with pytest.raises(ValueError, match="energy"):
+        sf.Impact((0, 0, 0), energy=-1)
+    with pytest.raises(ValueError, match="point"):
+        sf.Impact((np.nan, 0, 0))
+    with pytest.raises(ValueError, match="density"):
+        sf.fracture(shape, pattern, density=0)
+    with pytest.raises(ValueError, match="partial_radius"):
+        sf.fracture(shape, pattern, partial_radius=0.2)
+    with pytest.raises(ValueError, match="pattern"):
+        sf.fracture(shape, shape)
+    # patterns fill space: a far-away pattern leaves the object whole, in one cell
+    whole = sf.fracture(shape, sf.voronoi([[10.0, 10, 10], [11.0, 10, 10]]), resolution=16, rtol=1e-3)
+    assert len(whole.fragments) == 1 and whole.culled["broad_phase"] == 1
