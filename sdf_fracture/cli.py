@@ -119,6 +119,29 @@ def demo(out: Path, resolution: int = 512) -> dict:
         "fragments_total_relative_error": frags.total_volume / CSG_SCENE_VOLUME - 1,
         "seconds": time.perf_counter() - t0,
     }
+    # the main job: fracture at an impact on the top face, simulate, export
+    from .fracture import Impact, export_animation, fracture, simulate
+
+    t0 = time.perf_counter()
+    impact = Impact((0.55, 0.2, 0.75), (0.0, 0.0, -1.0), energy=150.0, rotation="random")
+    frac = fracture(shape, voronoi(impact_seeds(32, 1.0, falloff=1.5, inner_radius=0.1, seed=0)), impact,
+                    resolution=64, density=2500.0, rtol=1e-3, seed=0)  # fmt: skip
+    sim = simulate(frac, 2.0, 30.0, seed=0)
+    export_animation(frac, sim, out / "fracture.glb")
+    sim.save(out / "poses.npz")
+    summary = frac.summary()
+    report["fracture"] = {
+        "impact": {"point_m": list(impact.point), "direction": list(impact.direction), "energy_j": impact.energy},
+        "cells": summary["cells"],
+        "fragments": summary["fragments"],
+        "bonds": summary["bonds"],
+        "total_volume_m3": summary["total_volume_m3"],
+        "total_volume_relative_error": summary["total_volume_m3"] / CSG_SCENE_VOLUME - 1,
+        "frames": sim.n_frames,
+        "simulation": sim.stats,
+        "timings_s": summary["timings_s"],
+        "seconds": time.perf_counter() - t0,
+    }
     atomic_write(
         out / "fragments_z0.3.png", iio.imwrite("<bytes>", fragment_image(values, ids, walls), extension=".png")
     )
@@ -129,12 +152,102 @@ def demo(out: Path, resolution: int = 512) -> dict:
     return report
 
 
+def _load_script(path: Path, name: str):
+    import importlib.util
+
+    if not path.is_file():
+        raise FileNotFoundError(f"no such file: {path}")
+    spec = importlib.util.spec_from_file_location(f"sdf_fracture_user_{path.stem}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    obj = getattr(module, name, None)
+    if obj is None:
+        raise ValueError(f"{path} defines no {name!r}")
+    return obj() if callable(obj) else obj
+
+
+def load_scene(spec: str):
+    """The CSG scene for ``"csg"``, else ``shape`` (or ``shape()``) of a script."""
+    from . import SDF, csg_scene
+
+    shape = csg_scene() if spec == "csg" else _load_script(Path(spec), "shape")
+    if not isinstance(shape, SDF):
+        raise ValueError(f"{spec}: shape is not an SDF")
+    return shape
+
+
+def load_pattern_spec(spec: str):
+    """A saved pattern (.json) or ``pattern()`` of a script."""
+    from . import Pattern, load_pattern
+
+    path = Path(spec)
+    pattern = load_pattern(path) if path.suffix == ".json" else _load_script(path, "pattern")
+    if not isinstance(pattern, Pattern):
+        raise ValueError(f"{spec}: pattern is not a Pattern")
+    return pattern
+
+
+def run_fracture(args: argparse.Namespace) -> dict:
+    """The ``fracture`` and ``simulate`` commands; every file is written
+    atomically, and nothing is written before the work has succeeded."""
+    from .fracture import Impact, export_animation, fracture, simulate
+    from .meshing import export_meshes
+
+    shape = load_scene(args.scene)
+    pattern = load_pattern_spec(args.pattern)
+    impact = Impact(tuple(args.impact), tuple(args.direction), args.energy) if args.impact else None
+    frac = fracture(shape, pattern, impact, args.partial_radius, args.resolution, density=args.density,
+                    seed=args.seed)  # fmt: skip
+    summary = frac.summary()
+    if args.command == "simulate":
+        t0 = time.perf_counter()
+        sim = simulate(frac, args.seconds, args.fps, seed=args.seed)
+        summary["timings_s"]["simulation_s"] = time.perf_counter() - t0
+        summary["frames"] = sim.n_frames
+        summary["simulation"] = sim.stats
+        args.out.mkdir(parents=True, exist_ok=True)
+        export_animation(frac, sim, args.out / "animation.glb")
+        sim.save(args.out / "poses.npz")
+    else:
+        from .meshing.fragments import FragmentMesh
+
+        meshes = [FragmentMesh(f.index, f.mesh, f.material, f.neighbor, np.zeros(len(f.mesh.faces), np.int64), f.uv, 1)
+                  for f in frac.fragments]  # fmt: skip
+        export_meshes(meshes, args.out / "fragments.glb")
+    atomic_write(args.out / "summary.json", (json.dumps(summary, indent=2) + "\n").encode())
+    return summary
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="sdf-fracture", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     p_demo = sub.add_parser("demo", help="run the embedded demo and write its outputs")
     p_demo.add_argument("--out", type=Path, default=Path("out"), help="output folder (default: out)")
+    for name, text in (("fracture", "break a scene with a pattern; write fragment meshes and a JSON summary"),
+                       ("simulate", "break a scene and animate the fragments; write an animated GLB and poses")):  # fmt: skip
+        p = sub.add_parser(name, help=text)
+        p.add_argument("scene", help="'csg' (the DESIGN.md scene) or a .py file defining shape() or shape")
+        p.add_argument("--pattern", required=True, help="a pattern .json (sf.save_pattern) or a .py defining pattern()")
+        p.add_argument("--out", type=Path, required=True, help="output folder")
+        p.add_argument("--impact", type=float, nargs=3, metavar=("X", "Y", "Z"), help="impact point (m)")
+        p.add_argument("--direction", type=float, nargs=3, default=(0.0, 0.0, -1.0), metavar=("DX", "DY", "DZ"))
+        p.add_argument("--energy", type=float, default=50.0, help="impact energy (J, default 50)")
+        p.add_argument("--partial-radius", type=float, help="only fragments this close to the impact detach (m)")
+        p.add_argument("--resolution", type=int, default=96, help="meshing cells along the longest side")
+        p.add_argument("--density", type=float, default=1000.0, help="kg/m^3 (default 1000)")
+        p.add_argument("--seed", type=int, default=0)
+        if name == "simulate":
+            p.add_argument("--seconds", type=float, default=2.0)
+            p.add_argument("--fps", type=float, default=30.0)
     args = parser.parse_args(argv)
+    if args.command in ("fracture", "simulate"):
+        try:
+            summary = run_fracture(args)
+        except (ValueError, FileNotFoundError) as exc:
+            print(f"sdf-fracture {args.command}: error: {exc}", file=sys.stderr)
+            return 2
+        print(json.dumps({k: v for k, v in summary.items() if not k.endswith("_list")}, indent=2))
+        return 0
     if args.command == "demo":
         report = demo(args.out)
         print(
@@ -151,7 +264,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                 indent=2,
             )
         )
-        print(f"wrote {args.out}/csg_scene.glsl, slice_z0.3.png, fragments_z0.3.png, pattern.json, report.json")
+        fr = report["fracture"]
+        print(f"fractured into {fr['fragments']} fragments ({fr['cells']['broad_phase']} cells culled), "
+              f"simulated {fr['frames']} frames in {fr['seconds']:.1f} s")  # fmt: skip
+        print(f"wrote {args.out}/fracture.glb, poses.npz, csg_scene.glsl, slice_z0.3.png, fragments_z0.3.png, "
+              "pattern.json, report.json")  # fmt: skip
     return 0
 
 

@@ -24,3 +24,38 @@ def test_demo_writes_report_shader_and_image(tmp_path):
     assert abs(mp["fragments_total_relative_error"]) <= 1e-2
     assert mp["fragments"] >= 10 and len(mp["fragment_volumes_m3"]) == 32
     assert not list(tmp_path.glob(".*.tmp"))
+    fr = report["fracture"]
+    assert fr["fragments"] >= 10 and abs(fr["total_volume_relative_error"]) <= 5e-3
+    assert fr["frames"] == 61 and (tmp_path / "fracture.glb").stat().st_size > 0
+    import numpy as np
+
+    assert np.load(tmp_path / "poses.npz")["positions"].shape == (61, fr["fragments"], 3)
+
+
+def test_fracture_and_simulate_commands(tmp_path):
+    import sdf_fracture as sf
+
+    sf.save_pattern(sf.voronoi(sf.uniform_seeds(8, (-0.75,) * 3, (0.75,) * 3, seed=3)), tmp_path / "p.json")
+    out = tmp_path / "frac"
+    assert (
+        main(["fracture", "csg", "--pattern", str(tmp_path / "p.json"), "--out", str(out), "--resolution", "32"]) == 0
+    )
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["fragments"] >= 6 and len(summary["bond_list"]) == summary["bonds"] > 0
+    assert (out / "fragments.glb").exists()
+    script = tmp_path / "scene.py"
+    script.write_text("import sdf_fracture as sf\n\ndef shape():\n    return sf.box((1.0, 1.0, 0.2))\n")
+    sim = tmp_path / "sim"
+    args = ["simulate", str(script), "--pattern", "patterns/brick_wall.py", "--out", str(sim), "--resolution", "24",
+            "--impact", "0", "0", "0.1", "--seconds", "0.2", "--fps", "20"]  # fmt: skip
+    assert main(args) == 0
+    assert json.loads((sim / "summary.json").read_text())["frames"] == 5 and (sim / "animation.glb").exists()
+
+
+def test_commands_fail_cleanly(tmp_path, capsys):
+    out = tmp_path / "bad"
+    assert main(["fracture", "csg", "--pattern", str(tmp_path / "missing.json"), "--out", str(out)]) == 2
+    assert "error" in capsys.readouterr().err
+    assert main(["fracture", "csg", "--pattern", "patterns/brick_wall.py", "--out", str(out), "--impact", "9", "9",
+                 "9"]) == 2  # fmt: skip
+    assert not out.exists() or not any(out.iterdir())
