@@ -11,7 +11,18 @@ Conventions: SDF < 0 inside, > 0 outside; metres; right-handed, z up.
 
 from .backends.glsl import glsl_library, glsl_params, to_glsl
 from .backends.taichi_backend import kernel_stats
-from .fracture import Bond, Fracture, Fragment, Impact, Simulation, export_animation, fracture, simulate
+from .fracture import (
+    Bond,
+    Fracture,
+    FractureEvent,
+    FractureService,
+    Fragment,
+    Impact,
+    Simulation,
+    export_animation,
+    fracture,
+    simulate,
+)
 from .meshing import FragmentMesh, export_meshes, mesh, mesh_fragments
 from .patterns import (
     NO_WALL,
@@ -71,6 +82,8 @@ __version__ = "0.1.0"
 __all__ = [
     "Bond",
     "Fracture",
+    "FractureEvent",
+    "FractureService",
     "Fragment",
     "Impact",
     "Simulation",

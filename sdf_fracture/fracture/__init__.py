@@ -1,11 +1,13 @@
 """Fracture: impacts place patterns on objects (``impact.py``), the lazy
 pipeline from cells to fragments and bonds (``pipeline.py``), pybullet
-animation (``physics.py``) and animated glTF export (``animation.py``)."""
+animation (``physics.py``), animated glTF export (``animation.py``) and a
+non-blocking service for real-time loops (``service.py``)."""
 
 from .animation import export_animation
 from .impact import Impact
 from .physics import Simulation, simulate
 from .pipeline import Bond, Fracture, Fragment, cull_cells, fracture
+from .service import FractureEvent, FractureService
 
-__all__ = ["Bond", "Fracture", "Fragment", "Impact", "Simulation", "cull_cells", "export_animation", "fracture",
-           "simulate"]  # fmt: skip
+__all__ = ["Bond", "Fracture", "FractureEvent", "FractureService", "Fragment", "Impact", "Simulation", "cull_cells",
+           "export_animation", "fracture", "simulate"]  # fmt: skip

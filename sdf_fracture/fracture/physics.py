@@ -146,6 +146,15 @@ def _parts(mesh: trimesh.Trimesh, tolerance: float, client: int, sdf=None) -> li
     return [g.vertices for g in geoms] or [mesh.vertices]
 
 
+def collision_parts(frs: list[Fragment], tolerance: float = 0.15) -> list[list[np.ndarray]]:
+    """Convex collision parts (world vertex sets) of every fragment."""
+    client = pb.connect(pb.DIRECT)
+    try:
+        return [_parts(fr.mesh, tolerance, client, fr.sdf if len(fr_islands(fr, frs)) == 1 else None) for fr in frs]
+    finally:
+        pb.disconnect(client)
+
+
 def simulate(
     fracture: Fracture,
     seconds: float = 2.0,
@@ -209,11 +218,15 @@ def _run(fracture, frs, client, rng, seconds, fps, substeps, impulse_scale, cone
         floor = pb.createMultiBody(0, plane, basePosition=[0, 0, z0], physicsClientId=client)
         pb.changeDynamics(floor, -1, lateralFriction=friction, restitution=restitution, physicsClientId=client)
     bodies, rest = [], []
+    if concave_tolerance == 0.15:
+        parts = fracture.collision_parts  # cached (a service computes them in its worker)
+    else:
+        parts = collision_parts(frs, concave_tolerance)
     for fr in frs:
         com, axes, diag = _principal(fr)
         quat = Rotation.from_matrix(axes).as_quat()
         shapes = []
-        for verts in _parts(fr.mesh, concave_tolerance, client, fr.sdf if len(fr_islands(fr, frs)) == 1 else None):
+        for verts in parts[fr.index]:
             local = (verts - com) @ axes
             inset = inset_hull(local, MARGIN) if len(local) >= 4 else local
             shapes.append(pb.createCollisionShape(pb.GEOM_MESH, vertices=inset.tolist(), physicsClientId=client))

@@ -293,6 +293,17 @@ class Fracture:
                     area[(fr.index, other)] = area.get((fr.index, other), 0.0) + a
         return [Bond(a, b, s) for (a, b), s in sorted(area.items())]
 
+    @cached_property
+    def collision_parts(self) -> list[list[np.ndarray]]:
+        """Per fragment, the vertex sets (world, m) of its convex collision
+        parts: its hull, or V-HACD's parts where it is clearly concave."""
+        from .physics import collision_parts
+
+        t0 = time.perf_counter()
+        out = collision_parts(self.fragments)
+        self.timings["hulls_s"] = time.perf_counter() - t0
+        return out
+
     def glued_clusters(self) -> list[list[int]]:
         """Connected groups (fragment indices) of glued fragments; empty when
         everything detached."""

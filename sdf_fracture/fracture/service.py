@@ -1,0 +1,113 @@
+"""A fracture service for real-time loops.
+
+Requests return futures at once; one worker process owns all Taichi work
+(DESIGN.md: kernels must compile on the thread that initialised Taichi, and
+a worker thread would also share the interpreter lock with the caller's
+frame loop).  The worker computes the fragments, their bonds and their
+convex collision parts, so the caller only has to create bodies.
+
+Finished requests are handed to the caller's thread by :meth:`poll`, which
+never blocks: call it once per frame; it fires the ``on_fracture``
+callbacks (for particles and sound) with a :class:`FractureEvent`.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import time
+from collections.abc import Callable
+from concurrent.futures import Future, ProcessPoolExecutor
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..patterns.base import Pattern
+from ..sdf.node import SDF
+from .impact import Impact
+from .pipeline import Fracture, Fragment, fracture
+
+
+@dataclass
+class FractureEvent:
+    """A finished fracture: where (``point``, m), how hard (``energy``, J),
+    the new ``fragments`` and how long the worker took (``seconds``)."""
+
+    request: int
+    point: np.ndarray | None
+    energy: float
+    fragments: list[Fragment]
+    fracture: Fracture
+    seconds: float
+
+
+def _init_worker(arch: str) -> None:
+    from ..runtime import init
+
+    init(arch)
+
+
+def _job(shape: SDF, pattern: Pattern, impact: Impact | None, kwargs: dict[str, Any]) -> tuple[Fracture, float]:
+    t0 = time.perf_counter()
+    frac = fracture(shape, pattern, impact, **kwargs)
+    _ = frac.fragments, frac.bonds, frac.collision_parts
+    return frac, time.perf_counter() - t0
+
+
+class FractureService:
+    """Fracture requests computed off the caller's thread (see the module
+    notes).  ``arch``: Taichi backend of the worker (``"cpu"``, ``"cuda"``,
+    ``"vulkan"``, ...).  Use as a context manager, or call :meth:`close`."""
+
+    def __init__(self, arch: str = "cpu"):
+        ctx = multiprocessing.get_context("spawn")
+        self._pool = ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_init_worker, initargs=(arch,))
+        self._pending: list[tuple[int, Future, Impact | None]] = []
+        self._callbacks: list[Callable[[FractureEvent], None]] = []
+        self._next = 0
+
+    def on_fracture(self, callback: Callable[[FractureEvent], None]) -> Callable[[FractureEvent], None]:
+        """Register ``callback(event)``, called from :meth:`poll` (usable as a
+        decorator)."""
+        self._callbacks.append(callback)
+        return callback
+
+    def submit(self, shape: SDF, pattern: Pattern, impact: Impact | None = None, **kwargs: Any) -> Future:
+        """Queue a fracture (arguments as for :func:`sf.fracture`); returns a
+        future of ``(Fracture, seconds)`` at once."""
+        if not isinstance(shape, SDF) or not isinstance(pattern, Pattern):
+            raise ValueError("submit: expected an SDF shape and a pattern")
+        fut = self._pool.submit(_job, shape, pattern, impact, kwargs)
+        self._pending.append((self._next, fut, impact))
+        self._next += 1
+        return fut
+
+    @property
+    def busy(self) -> bool:
+        return any(not f.done() for _, f, _ in self._pending)
+
+    def poll(self) -> list[FractureEvent]:
+        """Events of the requests finished since the last call (never
+        blocks); fires the callbacks.  A failed request raises its error here."""
+        events, still = [], []
+        for req, fut, impact in self._pending:
+            if not fut.done():
+                still.append((req, fut, impact))
+                continue
+            frac, seconds = fut.result()
+            events.append(FractureEvent(req, None if impact is None else impact.point_array,
+                                        0.0 if impact is None else impact.energy, frac.fragments, frac, seconds))  # fmt: skip
+        self._pending = still
+        for ev in events:
+            for cb in self._callbacks:
+                cb(ev)
+        return events
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+    def __enter__(self) -> FractureService:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
