@@ -8,7 +8,9 @@ evaluated by this library's Taichi kernel.  All on the DESIGN.md domain
 time (best of 2 warm runs), relative volume error against 0.98878955720,
 max |SDF(vertex)|, field evaluations per output triangle, peak memory
 (tracemalloc: numpy and Python allocations, in a separate untimed run),
-watertightness.  A last block meshes the 32 fragments of the CSG scene.
+watertightness.  Then the 32 fragments of the CSG scene, and Voronoi
+fragments of a box against the exact polytopes (manifold3d; trimesh's
+distance queries need rtree).
 
     python benchmarks/bench_meshing.py [--quick]
 
@@ -102,6 +104,34 @@ def main() -> None:
     write_csv(OUT / "meshing.csv", rows)
     _plot(rows)
     _fragments(args.quick)
+    _polytopes()
+
+
+def _polytopes() -> None:
+    """Dual-contoured Voronoi fragments of a box against the exact polytopes
+    (manifold3d): relative volume error and Hausdorff distance in cells."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    import manifold3d as m3
+    from references import voronoi_cell_manifold
+
+    size = np.array([1.0, 0.7, 0.5])
+    seeds = sf.uniform_seeds(8, -size / 2, size / 2, seed=3)
+    box = m3.Manifold.cube(tuple(size), True)
+    rows = []
+    for n in (32, 64):
+        frs = sf.mesh_fragments(sf.box(size), sf.voronoi(seeds), n, bounds=(-size / 2 - 0.05, size / 2 + 0.05))
+        h = frs[0].metadata["cell_size"]
+        for fr in frs:
+            em = (voronoi_cell_manifold(seeds, fr.cell, 2.0) ^ box).to_mesh()
+            exact = trimesh.Trimesh(em.vert_properties[:, :3], em.tri_verts)
+            d1 = np.abs(trimesh.proximity.signed_distance(exact, fr.mesh.vertices)).max()
+            d2 = np.abs(trimesh.proximity.signed_distance(fr.mesh, exact.sample(5000, seed=0))).max()
+            rows.append(dict(resolution=n, cell=fr.cell, volume_error=fr.mesh.volume / exact.volume - 1,
+                             hausdorff_cells=max(d1, d2) / h))  # fmt: skip
+        worst = [r for r in rows if r["resolution"] == n]
+        print(f"box polytopes at {n}: worst |volume error| {max(abs(r['volume_error']) for r in worst):.2e}, "
+              f"worst Hausdorff {max(r['hausdorff_cells'] for r in worst):.3f} h", flush=True)  # fmt: skip
+    write_csv(OUT / "meshing_polytopes.csv", rows)
 
 
 def _fragments(quick: bool) -> None:

@@ -14,6 +14,7 @@ callbacks (for particles and sound) with a :class:`FractureEvent`.
 from __future__ import annotations
 
 import multiprocessing
+import os
 import time
 from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -41,10 +42,10 @@ class FractureEvent:
     seconds: float
 
 
-def _init_worker(arch: str) -> None:
+def _init_worker(arch: str, threads: int) -> None:
     from ..runtime import init
 
-    init(arch)
+    init(arch, cpu_max_num_threads=threads)
 
 
 def _job(shape: SDF, pattern: Pattern, impact: Impact | None, kwargs: dict[str, Any]) -> tuple[Fracture, float]:
@@ -57,11 +58,18 @@ def _job(shape: SDF, pattern: Pattern, impact: Impact | None, kwargs: dict[str, 
 class FractureService:
     """Fracture requests computed off the caller's thread (see the module
     notes).  ``arch``: Taichi backend of the worker (``"cpu"``, ``"cuda"``,
-    ``"vulkan"``, ...).  Use as a context manager, or call :meth:`close`."""
+    ``"vulkan"``, ...).  ``threads``: CPU threads the worker may use
+    (default: all cores but one, which is left to the caller's loop).  Use
+    as a context manager, or call :meth:`close`."""
 
-    def __init__(self, arch: str = "cpu"):
+    def __init__(self, arch: str = "cpu", threads: int | None = None):
+        if threads is None:
+            threads = max(1, (os.cpu_count() or 2) - 1)
+        if not isinstance(threads, int) or threads < 1:
+            raise ValueError(f"threads must be a positive integer, got {threads!r}")
         ctx = multiprocessing.get_context("spawn")
-        self._pool = ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_init_worker, initargs=(arch,))
+        self._pool = ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_init_worker,
+                                         initargs=(arch, threads))  # fmt: skip
         self._pending: list[tuple[int, Future, Impact | None]] = []
         self._callbacks: list[Callable[[FractureEvent], None]] = []
         self._next = 0

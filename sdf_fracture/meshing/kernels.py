@@ -30,7 +30,7 @@ _KERNELS: dict[tuple, Any] = {}
 SUB = 4  # lattice points per sub-block side
 TOP = 8  # sub-blocks per top-block side
 QEF_MARGIN = 1.0  # how far (cells) a dual-contouring vertex may leave its cell
-NORMAL_EPS = 0.01  # finite-difference step of crossing normals (cells)
+NORMAL_EPS = 0.001  # finite-difference step of crossing normals (cells)
 ROOT_TOL = 1e-4  # bracket width of refined crossings (cells)
 QEF_TRUNCATE = 0.005  # quadric eigenvalues below this fraction of the largest are dropped
 

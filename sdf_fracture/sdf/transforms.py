@@ -146,7 +146,8 @@ def rotation_matrix(
 
 def _abs_times(m: np.ndarray, v: np.ndarray) -> np.ndarray:
     """|m| @ v with 0 * inf = 0 (interval extents of a rotated box)."""
-    prod = np.where(m == 0, 0.0, np.abs(m) * v[None, :])
+    with np.errstate(invalid="ignore"):  # the 0 * inf products are replaced by 0 just below
+        prod = np.where(m == 0, 0.0, np.abs(m) * v[None, :])
     return prod.sum(axis=1)
 
 

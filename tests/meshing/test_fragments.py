@@ -130,7 +130,7 @@ def test_box_fragments_are_exact_polytopes():
     for fr in frs:
         _closed(fr.mesh)
         exact = (voronoi_cell_manifold(seeds, fr.cell, 2.0) ^ box).volume()
-        assert abs(fr.mesh.volume / exact - 1) <= 1e-5  # measured <= 8.1e-6
+        assert abs(fr.mesh.volume / exact - 1) <= 1e-5  # measured <= 6.1e-6
         # flat cut faces stay flat: vertices on the exact planes
         d = np.abs((sf.box(size) & sf.voronoi(seeds).cell(fr.cell))(fr.mesh.vertices))
         assert np.median(d) <= 1e-3 * fr.metadata["cell_size"]
