@@ -52,6 +52,10 @@ def _job(shape: SDF, pattern: Pattern, impact: Impact | None, kwargs: dict[str, 
     t0 = time.perf_counter()
     frac = fracture(shape, pattern, impact, **kwargs)
     _ = frac.fragments, frac.bonds, frac.collision_parts
+    for fr in frac.fragments:
+        # trimesh's caches (adjacency, areas, ...) would triple what crosses
+        # the pipe and is unpickled while the caller's loop waits
+        fr.mesh._cache.clear()
     return frac, time.perf_counter() - t0
 
 

@@ -44,8 +44,8 @@ class FragmentMesh:
     (0 exterior, 1 interior), ``neighbor`` (the cell across an interior
     face, -1 on the exterior), ``island`` (0 .. ``n_islands`` - 1, or -1 for
     debris below the resolution) and
-    ``uv`` (F, 3, 2), texture coordinates of the face's corners in metres
-    divided by ``uv_scale``.
+    ``uv`` (F, 3, 2) float32, texture coordinates of the face's corners in
+    metres divided by ``uv_scale``.
     """
 
     cell: int
@@ -198,7 +198,7 @@ def _uvs(verts, faces, flab, other, h, scale) -> np.ndarray:
                 if axes[k][np.argmax(np.abs(axes[k]))] < 0:
                     axes[k] = -axes[k]
             uv[group] = np.einsum("fcj,kj->fck", tri[group] - c, axes) + c @ axes.T
-    return uv / scale
+    return (uv / scale).astype(np.float32)
 
 
 def _split(verts, vlab, faces, flab, other, island, uv, meta, debris_volume) -> list[FragmentMesh]:

@@ -30,7 +30,7 @@ _KERNELS: dict[tuple, Any] = {}
 SUB = 4  # lattice points per sub-block side
 TOP = 8  # sub-blocks per top-block side
 QEF_MARGIN = 1.0  # how far (cells) a dual-contouring vertex may leave its cell
-NORMAL_EPS = 0.001  # finite-difference step of crossing normals (cells)
+NORMAL_EPS = 0.003  # finite-difference step of crossing normals (cells)
 ROOT_TOL = 1e-4  # bracket width of refined crossings (cells)
 QEF_TRUNCATE = 0.005  # quadric eigenvalues below this fraction of the largest are dropped
 
@@ -498,7 +498,8 @@ def _common(dtype: str) -> dict[str, Any]:
                 if quad[0] >= 0:
                     d02 = (vpos[quad[0]] - vpos[quad[2]]).norm()
                     d13 = (vpos[quad[1]] - vpos[quad[3]]).norm()
-                    if d02 <= d13:
+                    # ties split on the same diagonal from both sides (side 1 is reversed)
+                    if d02 < d13 or (d02 == d13 and side == 0):
                         t0 = ti.Vector([quad[0], quad[1], quad[2]])
                         t1 = ti.Vector([quad[0], quad[2], quad[3]])
                     else:

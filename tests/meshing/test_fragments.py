@@ -115,7 +115,8 @@ def test_cut_faces_get_one_planar_uv_frame_per_crack(csg):
     tri = fr.mesh.vertices[fr.mesh.faces[fr.neighbor == j]]
     uv = fr.uv[fr.neighbor == j]
     ratio = np.linalg.norm(uv[:, 0] - uv[:, 1], axis=1) / np.linalg.norm(tri[:, 0] - tri[:, 1], axis=1)
-    assert np.median(np.abs(ratio - 1)) <= 1e-6 and ratio.max() <= 1 + 1e-9  # a projection never stretches
+    # a projection never stretches (UVs are float32)
+    assert np.median(np.abs(ratio - 1)) <= 1e-4 and ratio.max() <= 1 + 1e-4
     part = fr.part("interior")
     assert len(part.faces) == int((fr.material == 1).sum()) and part.visual.uv.shape == (len(part.vertices), 2)
 
@@ -130,7 +131,7 @@ def test_box_fragments_are_exact_polytopes():
     for fr in frs:
         _closed(fr.mesh)
         exact = (voronoi_cell_manifold(seeds, fr.cell, 2.0) ^ box).volume()
-        assert abs(fr.mesh.volume / exact - 1) <= 1e-5  # measured <= 6.1e-6
+        assert abs(fr.mesh.volume / exact - 1) <= 1e-5  # measured <= 6.7e-6
         # flat cut faces stay flat: vertices on the exact planes
         d = np.abs((sf.box(size) & sf.voronoi(seeds).cell(fr.cell))(fr.mesh.vertices))
         assert np.median(d) <= 1e-3 * fr.metadata["cell_size"]

@@ -62,7 +62,7 @@ def test_dual_contouring_keeps_box_corners_sharp_and_stays_manifold():
     h = m.metadata["cell_size"]
     corners = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.35, 0.35) for z in (-0.25, 0.25)]) @ rot.T
     nearest = np.min(np.linalg.norm(m.vertices[None] - corners[:, None], axis=2), axis=1)
-    assert nearest.max() <= 1e-3 * h  # measured 1e-4 h
+    assert nearest.max() <= 1e-3 * h  # measured 5e-4 h
     assert abs(m.volume / 0.35 - 1) <= 1e-5  # measured 1.0e-6 at 64
     # marching cubes and surface nets round the corners
     for method in ("mc", "nets"):
