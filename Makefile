@@ -17,3 +17,7 @@ lint:
 
 bench: install
 	$(PY) benchmarks/bench_core.py
+	$(PY) benchmarks/bench_patterns.py
+	$(PY) benchmarks/bench_sampling.py
+	$(PY) benchmarks/bench_meshing.py
+	$(PY) benchmarks/bench_fracture.py
