@@ -1,11 +1,11 @@
-"""Command line: ``sdf-fracture demo [--out DIR]``.
+"""Command line: ``sdf-fracture demo|fracture|simulate``.
 
-Until the fracture pipeline lands, the demo builds the embedded CSG scene and
-writes what the library already produces: the GLSL shader, a coloured slice of
-the field, a Voronoi pattern placed at an impact (as a JSON pattern file) with
-the fragments' cross-section, and a JSON report (metadata, throughput of each
-backend, and their agreement).  Outputs are written atomically: a failed run leaves nothing
-half-written.
+``demo [--out DIR]`` breaks the embedded CSG scene at an impact, simulates the
+fragments in pybullet and writes an animated GLB, the poses, the GLSL shader,
+slices of the field and of the pattern, and a JSON report.  ``fracture SCENE
+--pattern P --out DIR`` writes the fragment meshes (GLB) and a JSON summary;
+``simulate`` also animates them.  Outputs are written atomically: a failed run
+leaves nothing half-written.
 """
 
 from __future__ import annotations
@@ -193,15 +193,22 @@ def run_fracture(args: argparse.Namespace) -> dict:
     from .fracture import Impact, export_animation, fracture, simulate
     from .meshing import export_meshes
 
+    if args.out.exists() and not args.out.is_dir():
+        raise ValueError(f"--out {args.out} exists and is not a folder")
+    if args.command == "simulate":
+        for name in ("seconds", "fps"):
+            v = getattr(args, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"--{name} must be a positive number, got {v}")
     shape = load_scene(args.scene)
     pattern = load_pattern_spec(args.pattern)
     impact = Impact(tuple(args.impact), tuple(args.direction), args.energy) if args.impact else None
     frac = fracture(shape, pattern, impact, args.partial_radius, args.resolution, density=args.density,
-                    seed=args.seed)  # fmt: skip
-    summary = frac.summary()
+                    rtol=args.rtol, seed=args.seed)  # fmt: skip
     if args.command == "simulate":
         t0 = time.perf_counter()
         sim = simulate(frac, args.seconds, args.fps, seed=args.seed)
+        summary = frac.summary()
         summary["timings_s"]["simulation_s"] = time.perf_counter() - t0
         summary["frames"] = sim.n_frames
         summary["simulation"] = sim.stats
@@ -209,6 +216,7 @@ def run_fracture(args: argparse.Namespace) -> dict:
         export_animation(frac, sim, args.out / "animation.glb")
         sim.save(args.out / "poses.npz")
     else:
+        summary = frac.summary()
         from .meshing.fragments import FragmentMesh
 
         meshes = [FragmentMesh(f.index, f.mesh, f.material, f.neighbor, np.zeros(len(f.mesh.faces), np.int64), f.uv, 1)
@@ -235,6 +243,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         p.add_argument("--partial-radius", type=float, help="only fragments this close to the impact detach (m)")
         p.add_argument("--resolution", type=int, default=96, help="meshing cells along the longest side")
         p.add_argument("--density", type=float, default=1000.0, help="kg/m^3 (default 1000)")
+        p.add_argument("--rtol", type=float, default=1e-3, help="relative accuracy of the volumes (default 1e-3)")
         p.add_argument("--seed", type=int, default=0)
         if name == "simulate":
             p.add_argument("--seconds", type=float, default=2.0)
@@ -243,7 +252,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command in ("fracture", "simulate"):
         try:
             summary = run_fracture(args)
-        except (ValueError, FileNotFoundError) as exc:
+        except (ValueError, OSError) as exc:
             print(f"sdf-fracture {args.command}: error: {exc}", file=sys.stderr)
             return 2
         print(json.dumps({k: v for k, v in summary.items() if not k.endswith("_list")}, indent=2))

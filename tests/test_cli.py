@@ -59,3 +59,8 @@ def test_commands_fail_cleanly(tmp_path, capsys):
     assert main(["fracture", "csg", "--pattern", "patterns/brick_wall.py", "--out", str(out), "--impact", "9", "9",
                  "9"]) == 2  # fmt: skip
     assert not out.exists() or not any(out.iterdir())
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    assert main(["fracture", "csg", "--pattern", "patterns/brick_wall.py", "--out", str(afile)]) == 2
+    assert main(["simulate", "csg", "--pattern", "patterns/brick_wall.py", "--out", str(out), "--fps", "0"]) == 2
+    assert "fps" in capsys.readouterr().err

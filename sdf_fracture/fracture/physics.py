@@ -180,15 +180,24 @@ def simulate(
     ``impulse_scale``: multiplies the impulse from the impact's energy (0: no
     push).  ``cone_deg``: half-angle of the random spread of directions.
     ``spin`` (rad/s per m/s): angular velocity about the axis of the hit.
-    ``falloff`` (m): the impulse share decays as exp(-d / falloff) with the
-    distance d from the impact (None: no decay).  ``ground``: height of the
+    ``falloff`` (m, > 0): the impulse share decays as exp(-d / falloff) with
+    the distance d from the impact (None: no decay).  ``ground``: height of the
     ground plane (m; default the object's lowest point; ``float('nan')`` for
     none).  ``bond_strength``: glue strength in N per m^2 of contact.
     """
     seconds = check_scalar("seconds", seconds, positive=True)
     fps = check_scalar("fps", fps, positive=True)
-    for name, v in (("impulse_scale", impulse_scale), ("gravity_scale", gravity_scale)):
+    for name, v in (("impulse_scale", impulse_scale), ("gravity_scale", gravity_scale), ("friction", friction),
+                    ("restitution", restitution), ("concave_tolerance", concave_tolerance)):  # fmt: skip
         check_scalar(name, v, nonneg=True)
+    cone = check_scalar("cone_deg", cone_deg, nonneg=True)
+    if cone > 90:
+        raise ValueError(f"cone_deg must be within [0, 90] degrees, got {cone_deg!r}")
+    check_scalar("spin", spin)
+    if falloff is not None:
+        check_scalar("falloff", falloff, positive=True)
+    if ground is not None and not np.isnan(ground):
+        check_scalar("ground", ground)
     check_scalar("bond_strength", bond_strength, positive=True)
     seed = check_seed(seed)
     if not isinstance(substeps, int) or substeps < 1:
@@ -322,7 +331,7 @@ def _impulses(fracture, frs, rng, scale, cone_deg, falloff) -> dict[int, tuple[n
     d = imp.direction_array
     mass = np.array([fr.mass for fr in det])
     dist = np.array([np.linalg.norm(fr.center_of_mass - p) for fr in det])
-    weight = mass * (np.exp(-dist / falloff) if falloff else 1.0)
+    weight = mass * (np.exp(-dist / falloff) if falloff is not None else 1.0)
     total = scale * np.sqrt(2.0 * mass.sum() * imp.energy)
     out = {}
     cone = np.deg2rad(cone_deg)

@@ -201,6 +201,7 @@ class Fracture:
         self.n_cells_total = n_cells_total
         self.culled_broad_phase = culled_broad_phase
         self.timings: dict[str, float] = {}
+        self.unmeshed: dict[str, float] = {}
 
     # -- cells: mass properties, no meshing ---------------------------------
     @cached_property
@@ -265,6 +266,15 @@ class Fracture:
             p = self.impact.point_array
             for fr in out:
                 fr.detached = bool(np.linalg.norm(fr.center_of_mass - p) <= self.partial_radius)
+        meshed = {fm.cell for fm in self._meshes}
+        lost = [c for c in np.flatnonzero(~cells.empty) if int(c) not in meshed]
+        self.unmeshed = dict(cells=len(lost), volume_m3=float(cells.volume[lost].sum()) if lost else 0.0)
+        if lost:
+            warnings.warn(
+                f"fracture: {len(lost)} cells holding {self.unmeshed['volume_m3']:.3g} m^3 are thinner than the meshing "
+                f"resolution ({self.resolution}) and have no fragment; raise the resolution to keep them",
+                stacklevel=2,
+            )
         if not out:
             warnings.warn("fracture: no fragment has any volume", stacklevel=2)
         return out
@@ -335,7 +345,7 @@ class Fracture:
         """A JSON-ready summary: counts, volumes, masses, islands, bonds, timings."""
         frs = self.fragments
         return dict(
-            cells=self.culled, fragments=len(frs), depth=self.depth,
+            cells=self.culled, fragments=len(frs), unmeshed=dict(self.unmeshed), depth=self.depth,
             total_volume_m3=float(sum(f.volume for f in frs)), total_mass_kg=float(sum(f.mass for f in frs)),
             detached=int(sum(f.detached for f in frs)), bonds=len(self.bonds),
             fragment_list=[dict(index=f.index, cell=f.cell, island=f.island, volume_m3=f.volume, mass_kg=f.mass,
@@ -381,6 +391,9 @@ def fracture(
     if not shape.bounded:
         raise ValueError("fracture: the shape is unbounded; intersect it with a bounded shape first")
     density = check_scalar("density", density, positive=True)
+    rtol = check_scalar("rtol", rtol, positive=True)
+    if rtol >= 1:
+        raise ValueError(f"fracture: rtol must be below 1, got {rtol!r}")
     seed = check_seed(seed)
     if partial_radius is not None:
         partial_radius = check_scalar("partial_radius", partial_radius, positive=True)

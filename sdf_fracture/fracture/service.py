@@ -100,11 +100,16 @@ class FractureService:
 
     def poll(self) -> list[FractureEvent]:
         """Events of the requests finished since the last call (never
-        blocks); fires the callbacks.  A failed request raises its error here."""
-        events, still = [], []
+        blocks); fires the callbacks.  A failed request is dropped and its
+        error raised here, once, after the successful ones are delivered."""
+        events, still, errors = [], [], []
         for req, fut, impact in self._pending:
             if not fut.done():
                 still.append((req, fut, impact))
+                continue
+            exc = fut.exception()
+            if exc is not None:
+                errors.append(exc)
                 continue
             frac, seconds = fut.result()
             events.append(FractureEvent(req, None if impact is None else impact.point_array,
@@ -113,6 +118,9 @@ class FractureService:
         for ev in events:
             for cb in self._callbacks:
                 cb(ev)
+        if errors:
+            # the finished requests were delivered first; a failure is raised once
+            raise errors[0]
         return events
 
     def close(self) -> None:

@@ -88,7 +88,8 @@ def mesh_fragments(
     dtype: str = "f32",
 ) -> list[FragmentMesh]:
     """Meshes of the fragments ``shape ∩ cell i`` of ``pattern`` (see the
-    module notes), one per cell that the object touches, sorted by cell.
+    module notes), one per cell whose piece the lattice sees (a piece thinner
+    than a lattice cell can be missed), sorted by cell.
 
     ``resolution``: cells along the longest side of ``bounds`` (default the
     shape's bounds).  ``method``: ``"dc"`` (sharp cut edges) or ``"nets"``.
@@ -132,7 +133,8 @@ def mesh_fragments(
     verts = vpos.astype(np.float64) + centre
     if not len(faces):
         warnings.warn(
-            "mesh_fragments: the shape has no surface inside the bounds; returning no fragments", stacklevel=2
+            "mesh_fragments: no surface found inside the bounds at this resolution; returning no fragments",
+            stacklevel=2,
         )
         return []
     island = _islands(faces, len(verts))

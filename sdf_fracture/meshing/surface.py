@@ -113,5 +113,6 @@ def mesh(
     out = trimesh.Trimesh(verts.astype(np.float64) + centre, faces.astype(np.int64), process=False)
     out.metadata.update(evaluations=lat.evaluations, cell_size=lat.h, method=method)
     if not len(faces):
-        warnings.warn("mesh: the shape has no surface inside the bounds; returning an empty mesh", stacklevel=2)
+        warnings.warn("mesh: no surface found inside the bounds at this resolution; returning an empty mesh",
+                      stacklevel=2)  # fmt: skip
     return out

@@ -92,3 +92,9 @@ def test_bad_input(slab):
         sf.simulate(slab, 1, fps=-1)
     with pytest.raises(ValueError, match="bond_strength"):
         sf.simulate(slab, 1, bond_strength=0)
+    with pytest.raises(ValueError, match="cone_deg"):
+        sf.simulate(slab, 1, cone_deg=float("nan"))
+    with pytest.raises(ValueError, match="falloff"):
+        sf.simulate(slab, 1, falloff=0)
+    with pytest.raises(ValueError, match="friction"):
+        sf.simulate(slab, 1, friction=-1)

@@ -101,6 +101,18 @@ def test_partial_fracture_detaches_near_the_impact_and_refractures():
     assert sum(f.volume for f in again.fragments) == pytest.approx(near[0].volume, rel=2e-3)
 
 
+def test_cells_too_thin_to_mesh_are_reported():
+    # a sliver cell: the middle of three seeds 2 mm apart owns a 2 mm slab; h = 62 mm
+    shape = sf.box((1.0, 1.0, 1.0))
+    seeds = [[-0.2, 0.0, 0.0], [0.300, 0.0, 0.0], [0.302, 0.0, 0.0], [0.304, 0.0, 0.0]]
+    frac = sf.fracture(shape, sf.voronoi(seeds), resolution=16, rtol=1e-3)
+    with pytest.warns(UserWarning, match="thinner than the meshing resolution"):
+        frs = frac.fragments
+    assert frac.unmeshed["cells"] >= 1 and frac.unmeshed["volume_m3"] > 0
+    total = sum(f.volume for f in frs) + frac.unmeshed["volume_m3"]
+    assert total == pytest.approx(1.0, rel=1e-3)
+
+
 def test_bad_input():
     shape = sf.sphere(0.5)
     pattern = sf.voronoi(sf.uniform_seeds(4, (-0.5,) * 3, (0.5,) * 3, seed=0))
@@ -114,6 +126,8 @@ def test_bad_input():
         sf.Impact((np.nan, 0, 0))
     with pytest.raises(ValueError, match="density"):
         sf.fracture(shape, pattern, density=0)
+    with pytest.raises(ValueError, match="rtol"):
+        sf.fracture(shape, pattern, rtol=-1)
     with pytest.raises(ValueError, match="partial_radius"):
         sf.fracture(shape, pattern, partial_radius=0.2)
     with pytest.raises(ValueError, match="pattern"):

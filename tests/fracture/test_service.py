@@ -3,6 +3,7 @@
 import time
 
 import numpy as np
+import pytest
 
 import sdf_fracture as sf
 
@@ -32,3 +33,20 @@ def test_service_returns_futures_and_fires_callbacks():
     assert len(frac.collision_parts) == len(frac.fragments)
     sim = sf.simulate(frac, 0.1, 30)
     assert sim.n_frames == 4
+
+
+def test_a_failed_request_is_raised_once_and_does_not_block_the_others():
+    shape = sf.sphere(0.5)
+    pattern = sf.voronoi(sf.uniform_seeds(4, (-0.5,) * 3, (0.5,) * 3, seed=1))
+    events = []
+    with sf.FractureService(threads=1) as service:
+        service.on_fracture(events.append)
+        good = service.submit(shape, pattern, resolution=16, rtol=1e-2)
+        bad = service.submit(shape, pattern, sf.Impact((3.0, 3.0, 3.0)), resolution=16, rtol=1e-2)
+        good.result(timeout=300)
+        bad.exception(timeout=300)
+        with pytest.raises(ValueError, match="outside the object"):
+            service.poll()
+        # the good one was delivered before the error was raised, and nothing is left
+        assert len(events) == 1 and events[0].request == 0
+        assert service.poll() == [] and not service.busy
