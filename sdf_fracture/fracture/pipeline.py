@@ -269,11 +269,11 @@ class Fracture:
         meshed = {fm.cell for fm in self._meshes}
         lost = [c for c in np.flatnonzero(~cells.empty) if int(c) not in meshed]
         self.unmeshed = dict(cells=len(lost), volume_m3=float(cells.volume[lost].sum()) if lost else 0.0)
-        if lost:
+        if lost and self.unmeshed["volume_m3"] > 1e-6 * float(cells.volume.sum()):
             warnings.warn(
                 f"fracture: {len(lost)} cells holding {self.unmeshed['volume_m3']:.3g} m^3 are thinner than the meshing "
                 f"resolution ({self.resolution}) and have no fragment; raise the resolution to keep them",
-                stacklevel=2,
+                stacklevel=3,
             )
         if not out:
             warnings.warn("fracture: no fragment has any volume", stacklevel=2)
