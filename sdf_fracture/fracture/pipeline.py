@@ -369,7 +369,7 @@ def fracture(
     resolution: int = 96,
     *,
     density: float = 1000.0,
-    rtol: float = 1e-4,
+    rtol: float = 1e-3,
     seed: int = 0,
     _depth: int = 0,
 ) -> Fracture:
@@ -380,7 +380,9 @@ def fracture(
     fragments whose centre lies this close to the impact detach.
     ``resolution``: meshing cells along the object's longest side.
     ``density`` (kg/m^3, > 0), ``rtol``: relative accuracy of the volumes
-    (sphere tracing), ``seed``: randomness (ray grids, pattern rotation).
+    (sphere tracing; 1e-3 is ample for rigid bodies and takes seconds, 1e-4
+    can take minutes on slivers), ``seed``: randomness (ray grids, pattern
+    rotation).
     """
     if not isinstance(shape, SDF):
         raise ValueError(f"fracture: expected an SDF shape, got {type(shape).__name__}")
