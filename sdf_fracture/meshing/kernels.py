@@ -79,6 +79,16 @@ def local(k):
     return ti.Vector([k // 16, (k // 4) % 4, k % 4])
 
 
+@ti.func
+def ring_cell(q, a, r):
+    """Lower corner of cell ``r`` (0..3, counter-clockwise seen from +a)
+    around the lattice edge along axis ``a`` from point ``q``, and the index
+    of that edge among the cell's 12."""
+    db = ti.cast((r == 1) or (r == 2), ti.i32)
+    dc = ti.cast(r >= 2, ti.i32)
+    return q - db * corner(1 << ((a + 1) % 3)) - dc * corner(1 << ((a + 2) % 3)), 4 * a + db + 2 * dc
+
+
 def _common(dtype: str) -> dict[str, Any]:
     """The kernels that never evaluate the field, one set per dtype."""
     hit = _KERNELS.get(dtype)
@@ -166,10 +176,8 @@ def _common(dtype: str) -> dict[str, Any]:
         # other cells have no crossing edge and make nothing)
         for e in range(eq.shape[0]):
             a = eax[e]
-            for r in ti.static(range(4)):
-                db = ti.static((0, 1, 1, 0)[r])
-                dc = ti.static((0, 0, 1, 1)[r])
-                cq = eq[e] - db * corner(1 << ((a + 1) % 3)) - dc * corner(1 << ((a + 2) % 3))
+            for r in range(4):
+                cq, _ = ring_cell(eq[e], a, r)
                 s = slot(cq, top, subs, ntop)
                 if s >= 0 and s < m_kept * 64:
                     flag[s] = 1
@@ -482,10 +490,7 @@ def _common(dtype: str) -> dict[str, Any]:
                 quad = ti.Vector([-1, -1, -1, -1], ti.i32)
                 if lab >= 0:
                     for r in range(4):
-                        db = ti.cast((r == 1) or (r == 2), ti.i32)
-                        dc = ti.cast(r >= 2, ti.i32)
-                        cq = q - db * corner(1 << ((a + 1) % 3)) - dc * corner(1 << ((a + 2) % 3))
-                        kk = 4 * a + db + 2 * dc
+                        cq, kk = ring_cell(q, a, r)
                         quad[r] = vertex_of(cq, lab, kk, m_kept, top, subs, ntop, labs, base, loop_count, edge_loop,
                                             connected, ambiguous)  # fmt: skip
                     if quad.min() < 0:

@@ -172,13 +172,20 @@ class Lattice:
         a.update(eid=eid, eq=eq, eax=eax, elab=elab, xp=xp, nrm=nrm)
 
     # -- 4. cells -----------------------------------------------------------
-    def _flags(self) -> np.ndarray:
+    def _cell_base(self, mc: bool) -> np.ndarray:
+        """Exclusive prefix sum over the kept cells of what each makes:
+        triangles (marching cubes) or vertices (dual methods).  Only cells
+        around a crossing edge are visited."""
         a = self.arrays
         blocks, m, top, subs, ntop = self._grid()
-        flag = np.zeros(m * 64, np.int32)
-        if len(a["eq"]):
+        t = kernels.table_arrays()
+        counts = np.zeros(m * 64, np.int32)
+        if m and len(a["eq"]):
+            flag = np.zeros(m * 64, np.int32)
             self.k["mark_cells"](a["eq"], a["eax"], m, top, subs, ntop, flag)
-        return flag
+            self.k["count_cells"](blocks, m, top, subs, ntop, a["labs"], int(mc), t["loop_count"], t["connected"],
+                                  t["ambiguous"], t["tri_count"], flag, counts)  # fmt: skip
+        return _exclusive_cumsum(counts)
 
     def dual(self, use_qef: bool, per_loop: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
         """Dual mesh: vertex positions (local), vertex labels, faces (4 per
@@ -190,12 +197,7 @@ class Lattice:
         F = _DTYPES[self.dtype][1]
         missing = np.zeros(1, np.int32)
         stats = np.zeros(2, np.int32)
-        counts = np.empty(m * 64, np.int32)
-        if m:
-            self.k["count_cells"](blocks, m, top, subs, ntop, a["labs"], 0, t["loop_count"], t["connected"],
-                                  t["ambiguous"], t["tri_count"],
-                                  self._flags(), counts)  # fmt: skip
-        base = _exclusive_cumsum(counts)
+        base = self._cell_base(mc=False)
         nv = int(base[-1])
         vpos = np.empty((nv, 3), F)
         vlab = np.empty(nv, np.int32)
@@ -224,12 +226,7 @@ class Lattice:
         blocks, m, top, subs, ntop = self._grid()
         t = kernels.table_arrays()
         missing = np.zeros(1, np.int32)
-        counts = np.empty(m * 64, np.int32)
-        if m:
-            self.k["count_cells"](blocks, m, top, subs, ntop, a["labs"], 1, t["loop_count"], t["connected"],
-                                  t["ambiguous"], t["tri_count"],
-                                  self._flags(), counts)  # fmt: skip
-        base = _exclusive_cumsum(counts)
+        base = self._cell_base(mc=True)
         faces = np.empty((int(base[-1]), 3), np.int32)
         if len(faces):
             self.k["write_mc"](blocks, m, top, subs, ntop, a["labs"], a["eid"], base, t["tri_count"], t["tris"],
