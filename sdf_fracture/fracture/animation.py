@@ -18,7 +18,7 @@ import trimesh
 
 from .._files import atomic_write
 from ..meshing.export import _materials
-from ..meshing.fragments import MATERIALS
+from ..meshing.fragments import MATERIALS, material_part
 from .physics import Simulation
 from .pipeline import Fracture
 
@@ -32,14 +32,10 @@ def _fragment_scene(fracture: Fracture) -> tuple[trimesh.Scene, list[str]]:
         names.append(name)
         parts = []
         for m, label in enumerate(MATERIALS):
-            idx = np.flatnonzero(fr.material == m)
-            if not len(idx):
-                continue
-            corners = np.concatenate([fr.mesh.vertices[fr.mesh.faces[idx]], fr.uv[idx]], axis=2).reshape(-1, 5)
-            uniq, inv = np.unique(corners, axis=0, return_inverse=True)
-            part = trimesh.Trimesh(uniq[:, :3], inv.reshape(-1, 3), process=False)
-            part.visual = trimesh.visual.TextureVisuals(uv=uniq[:, 3:], material=mats[label])
-            parts.append(part)
+            if np.any(fr.material == m):
+                part = material_part(fr.mesh, fr.material, fr.uv, label)
+                part.visual = trimesh.visual.TextureVisuals(uv=part.visual.uv, material=mats[label])
+                parts.append(part)
         # one node per fragment; its parts are geometry of that node
         scene.add_geometry(parts[0], node_name=name, geom_name=name)
         for k, extra in enumerate(parts[1:]):

@@ -24,6 +24,7 @@ import contextlib
 import io
 import os
 import tempfile
+from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -37,6 +38,7 @@ from ..sdf.node import check_scalar, check_seed
 from .pipeline import Fracture, Fragment
 
 MARGIN = 0.001  # pybullet's default collision margin for convex hulls (m)
+CONCAVE_TOLERANCE = 0.15  # a hull this much larger than its fragment calls for V-HACD
 
 
 @dataclass
@@ -146,11 +148,14 @@ def _parts(mesh: trimesh.Trimesh, tolerance: float, client: int, sdf=None) -> li
     return [g.vertices for g in geoms] or [mesh.vertices]
 
 
-def collision_parts(frs: list[Fragment], tolerance: float = 0.15) -> list[list[np.ndarray]]:
-    """Convex collision parts (world vertex sets) of every fragment."""
+def collision_parts(frs: list[Fragment], tolerance: float = CONCAVE_TOLERANCE) -> list[list[np.ndarray]]:
+    """Convex collision parts (world vertex sets) of every fragment.  Hull
+    vertices are projected onto the fragment's SDF, which describes the
+    fragment alone only when its cell holds one island."""
+    per_cell = Counter((fr.cell, fr.depth) for fr in frs)
     client = pb.connect(pb.DIRECT)
     try:
-        return [_parts(fr.mesh, tolerance, client, fr.sdf if len(fr_islands(fr, frs)) == 1 else None) for fr in frs]
+        return [_parts(fr.mesh, tolerance, client, fr.sdf if per_cell[fr.cell, fr.depth] == 1 else None) for fr in frs]
     finally:
         pb.disconnect(client)
 
@@ -170,7 +175,7 @@ def simulate(
     bond_strength: float = 2e5,
     friction: float = 0.6,
     restitution: float = 0.1,
-    concave_tolerance: float = 0.15,
+    concave_tolerance: float = CONCAVE_TOLERANCE,
     sleep: bool = True,
     seed: int = 0,
 ) -> Simulation:
@@ -227,10 +232,7 @@ def _run(fracture, frs, client, rng, seconds, fps, substeps, impulse_scale, cone
         floor = pb.createMultiBody(0, plane, basePosition=[0, 0, z0], physicsClientId=client)
         pb.changeDynamics(floor, -1, lateralFriction=friction, restitution=restitution, physicsClientId=client)
     bodies, rest = [], []
-    if concave_tolerance == 0.15:
-        parts = fracture.collision_parts  # cached (a service computes them in its worker)
-    else:
-        parts = collision_parts(frs, concave_tolerance)
+    parts = fracture.convex_parts(concave_tolerance)  # cached (a service computes them in its worker)
     for fr in frs:
         com, axes, diag = _principal(fr)
         quat = Rotation.from_matrix(axes).as_quat()
@@ -257,7 +259,7 @@ def _run(fracture, frs, client, rng, seconds, fps, substeps, impulse_scale, cone
         if not sleep:
             pb.changeDynamics(body, -1, activationState=pb.ACTIVATION_STATE_DISABLE_SLEEPING, physicsClientId=client)
         bodies.append(body)
-        rest.append((com, axes))
+        rest.append((com, axes, diag))
     # glue between bonded, glued neighbours (which do not collide)
     constraints = {}
     for b in fracture.bonds:
@@ -281,8 +283,7 @@ def _run(fracture, frs, client, rng, seconds, fps, substeps, impulse_scale, cone
     for i, (j, point) in impulses.items():
         fr = frs[i]
         v = j / fr.mass
-        com, axes = rest[i]
-        _, _, diag = _principal(fr)
+        com, axes, diag = rest[i]
         torque = np.cross(point - com, j)
         w = axes @ ((axes.T @ torque) / diag)
         if spin:
@@ -304,18 +305,13 @@ def _run(fracture, frs, client, rng, seconds, fps, substeps, impulse_scale, cone
                         events.append(dict(frame=f, a=key[0], b=key[1], force_n=float(force)))
         for i, body in enumerate(bodies):
             p, q = pb.getBasePositionAndOrientation(body, physicsClientId=client)
-            com, axes = rest[i]
+            com, axes, _ = rest[i]
             r = Rotation.from_quat(q).as_matrix() @ axes.T  # rest pose -> now
             pos[f, i] = np.array(p) - r @ com
             quat[f, i] = Rotation.from_matrix(r).as_quat()
     stats = dict(bodies=len(bodies), bonds_left=len(constraints), bonds_broken=len(events),
                  impulse_ns=float(np.linalg.norm(sum((j for j, _ in impulses.values()), np.zeros(3)))))  # fmt: skip
     return Simulation(pos, quat, np.arange(n_frames) / fps, fps, events, stats)
-
-
-def fr_islands(fr: Fragment, frs: list[Fragment]) -> list[Fragment]:
-    """The fragments sharing ``fr``'s cell (its SDF covers all of them)."""
-    return [f for f in frs if f.cell == fr.cell and f.depth == fr.depth]
 
 
 def _impulses(fracture, frs, rng, scale, cone_deg, falloff) -> dict[int, tuple[np.ndarray, np.ndarray]]:

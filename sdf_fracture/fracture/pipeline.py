@@ -185,7 +185,6 @@ class Fracture:
         rtol: float,
         seed: int,
         depth: int,
-        culled_broad_phase: int,
         n_cells_total: int,
     ):
         self.shape = shape
@@ -199,9 +198,14 @@ class Fracture:
         self.seed = seed
         self.depth = depth
         self.n_cells_total = n_cells_total
-        self.culled_broad_phase = culled_broad_phase
         self.timings: dict[str, float] = {}
         self.unmeshed: dict[str, float] = {}
+        self._parts: dict[float, list[list[np.ndarray]]] = {}
+
+    @property
+    def culled_broad_phase(self) -> int:
+        """Cells dropped by the broad phase, before any work."""
+        return self.n_cells_total - len(self.cell_ids)
 
     # -- cells: mass properties, no meshing ---------------------------------
     @cached_property
@@ -284,35 +288,41 @@ class Fracture:
         """Neighbouring fragments and the area (m^2) of the cut face they share."""
         frs = self.fragments
         kept_of = {int(cid): i for i, cid in enumerate(self.cell_ids)}
-        # which fragment owns each seam triangle, keyed by its corners
-        owner: dict[tuple[int, bytes], int] = {}
-        for fr in frs:
-            for fi in np.flatnonzero(fr.neighbor >= 0):
-                key = b"".join(sorted(fr.mesh.vertices[fr.mesh.faces[fi]].tobytes()[j * 24 : (j + 1) * 24]
-                                      for j in range(3)))  # fmt: skip
-                owner[(kept_of[fr.cell], key)] = fr.index
+
+        def keys(fr: Fragment, faces: np.ndarray) -> list[bytes]:
+            # a seam triangle by its corners, in any order (both sides hold the same floats)
+            tri = fr.mesh.vertices[fr.mesh.faces[faces]]
+            return [b"".join(sorted(c.tobytes() for c in t)) for t in tri]
+
+        seams = [(fr, np.flatnonzero(fr.neighbor >= 0)) for fr in frs]
+        seam_keys = [keys(fr, inner) for fr, inner in seams]
+        owner = {(kept_of[fr.cell], k): fr.index for (fr, _), ks in zip(seams, seam_keys, strict=True) for k in ks}
         area: dict[tuple[int, int], float] = {}
-        for fr in frs:
-            inner = np.flatnonzero(fr.neighbor >= 0)
-            areas = fr.mesh.area_faces[inner]
-            for fi, a in zip(inner.tolist(), areas.tolist(), strict=True):
-                key = b"".join(sorted(fr.mesh.vertices[fr.mesh.faces[fi]].tobytes()[j * 24 : (j + 1) * 24]
-                                      for j in range(3)))  # fmt: skip
-                other = owner.get((int(fr.neighbor[fi]), key))
+        for (fr, inner), ks in zip(seams, seam_keys, strict=True):
+            for fi, k, a in zip(inner.tolist(), ks, fr.mesh.area_faces[inner].tolist(), strict=True):
+                other = owner.get((int(fr.neighbor[fi]), k))
                 if other is not None and other > fr.index:
                     area[(fr.index, other)] = area.get((fr.index, other), 0.0) + a
         return [Bond(a, b, s) for (a, b), s in sorted(area.items())]
 
-    @cached_property
-    def collision_parts(self) -> list[list[np.ndarray]]:
+    def convex_parts(self, tolerance: float | None = None) -> list[list[np.ndarray]]:
         """Per fragment, the vertex sets (world, m) of its convex collision
-        parts: its hull, or V-HACD's parts where it is clearly concave."""
-        from .physics import collision_parts
+        parts: its hull, or V-HACD's parts where the hull is more than
+        ``tolerance`` (default ``physics.CONCAVE_TOLERANCE``) larger than the
+        fragment.  Cached per tolerance."""
+        from .physics import CONCAVE_TOLERANCE, collision_parts
 
-        t0 = time.perf_counter()
-        out = collision_parts(self.fragments)
-        self.timings["hulls_s"] = time.perf_counter() - t0
-        return out
+        tol = CONCAVE_TOLERANCE if tolerance is None else float(tolerance)
+        if tol not in self._parts:
+            t0 = time.perf_counter()
+            self._parts[tol] = collision_parts(self.fragments, tol)
+            self.timings["hulls_s"] = time.perf_counter() - t0
+        return self._parts[tol]
+
+    @property
+    def collision_parts(self) -> list[list[np.ndarray]]:
+        """:meth:`convex_parts` at the default tolerance."""
+        return self.convex_parts()
 
     def glued_clusters(self) -> list[list[int]]:
         """Connected groups (fragment indices) of glued fragments; empty when
@@ -414,7 +424,7 @@ def fracture(
     reduced, keep = cull_cells(pattern, lo, hi)
     log.info("fracture: broad phase kept %d of %d cells", len(keep), n_total)
     return Fracture(shape, reduced, keep, impact, partial_radius, int(resolution), density, float(rtol), seed, _depth,
-                    n_total - len(keep), n_total)  # fmt: skip
+                    n_total)  # fmt: skip
 
 
 __all__ = ["Bond", "Fracture", "Fragment", "Impact", "cull_cells", "fracture"]

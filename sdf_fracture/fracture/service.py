@@ -51,7 +51,7 @@ def _init_worker(arch: str, threads: int) -> None:
 def _job(shape: SDF, pattern: Pattern, impact: Impact | None, kwargs: dict[str, Any]) -> tuple[Fracture, float]:
     t0 = time.perf_counter()
     frac = fracture(shape, pattern, impact, **kwargs)
-    _ = frac.fragments, frac.bonds, frac.collision_parts
+    _ = frac.fragments, frac.bonds, frac.convex_parts()
     for fr in frac.fragments:
         # trimesh's caches (adjacency, areas, ...) would triple what crosses
         # the pipe and is unpickled while the caller's loop waits

@@ -64,16 +64,23 @@ class FragmentMesh:
     def part(self, material: str | int) -> trimesh.Trimesh:
         """The faces of one material (``"exterior"`` or ``"interior"``) as an
         open mesh with its own vertices and UVs (for export and rendering)."""
-        if material not in (*MATERIALS, 0, 1):
-            raise ValueError(f"material must be one of {MATERIALS}, got {material!r}")
-        m = MATERIALS.index(material) if isinstance(material, str) else int(material)
-        idx = np.flatnonzero(self.material == m)
-        # one vertex per distinct (position, uv) corner
-        corners = np.concatenate([self.mesh.vertices[self.mesh.faces[idx]], self.uv[idx]], axis=2).reshape(-1, 5)
-        uniq, inverse = np.unique(corners, axis=0, return_inverse=True)
-        out = trimesh.Trimesh(uniq[:, :3], inverse.reshape(-1, 3), process=False)
-        out.visual = trimesh.visual.TextureVisuals(uv=uniq[:, 3:])
-        return out
+        return material_part(self.mesh, self.material, self.uv, material)
+
+
+def material_part(
+    mesh: trimesh.Trimesh, face_material: np.ndarray, uv: np.ndarray, material: str | int
+) -> trimesh.Trimesh:
+    """The faces of ``mesh`` whose ``face_material`` is ``material``, with one
+    vertex per distinct (position, uv) corner and the UVs as visuals."""
+    if material not in (*MATERIALS, 0, 1):
+        raise ValueError(f"material must be one of {MATERIALS}, got {material!r}")
+    m = MATERIALS.index(material) if isinstance(material, str) else int(material)
+    idx = np.flatnonzero(face_material == m)
+    corners = np.concatenate([mesh.vertices[mesh.faces[idx]], uv[idx]], axis=2).reshape(-1, 5)
+    uniq, inverse = np.unique(corners, axis=0, return_inverse=True)
+    out = trimesh.Trimesh(uniq[:, :3], inverse.reshape(-1, 3), process=False)
+    out.visual = trimesh.visual.TextureVisuals(uv=uniq[:, 3:])
+    return out
 
 
 def mesh_fragments(
