@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..backends.taichi_backend import _DTYPES, evaluate_taichi
+from ..backends.taichi_backend import _DTYPES, compiled, evaluate_taichi
 from ..patterns.base import Pattern
 from ..sdf.node import SDF
 from . import kernels
@@ -119,7 +119,7 @@ class Lattice:
         vals = np.empty(len(blocks) * 64, F)
         labs = np.empty(len(blocks) * 64, np.int32)
         self.k = kernels.build(self.shape, self.pattern, self.dtype)
-        self.prm = self.k_entry_params()
+        self.prm = self._params()
         self.k["sample"](blocks, m, top, subs, ntop.astype(np.int32), vals, labs, self.lo.astype(F), F(self.h),
                          *self.prm)  # fmt: skip
         evaluated = labs != -2
@@ -128,9 +128,8 @@ class Lattice:
             self.pattern_evaluations += int((labs >= 0).sum())
         self.arrays.update(blocks=blocks, m=m, top=top, subs=subs, ntop=ntop.astype(np.int32), vals=vals, labs=labs)
 
-    def k_entry_params(self) -> tuple[np.ndarray, np.ndarray]:
-        from ..backends.taichi_backend import compiled
-
+    def _params(self) -> tuple[np.ndarray, np.ndarray]:
+        """Parameter arrays of the shape and the pattern (a dummy without one)."""
         F = _DTYPES[self.dtype][1]
         prm = compiled(self.shape, self.dtype).params(self.shape.program())
         if self.pattern is not None:
