@@ -48,6 +48,7 @@ __all__ = [
     "evaluate_glsl_vec",
     "gl_available",
     "gl_context",
+    "render_fragment_shader",
     "validate_glsl",
 ]
 
@@ -433,3 +434,35 @@ def _evaluate_chunk(
                 obj.release()
     values = np.frombuffer(raw, dtype=np.float32).reshape(height * width, out_components)
     return values[:n, :components].astype(np.float64)
+
+
+def render_fragment_shader(fragment: str, size: tuple[int, int], *, time: float = 0.0) -> np.ndarray:
+    """Draw a complete fragment shader (its own ``#version``; uniforms
+    ``iResolution`` and ``iTime`` are set when declared) over a ``size`` =
+    (width, height) float framebuffer -> (h, w, 4) float32, row 0 at the top.
+
+    Raises ValueError when the shader does not compile, GLUnavailable
+    without a context."""
+    ctx = gl_context()
+    program, vao = _program(ctx, fragment)
+    w, h = (int(v) for v in size)
+    if w < 1 or h < 1:
+        raise ValueError(f"size must be positive, got {size!r}")
+    if "iResolution" in program:
+        program["iResolution"].value = (float(w), float(h), 1.0)
+    if "iTime" in program:
+        program["iTime"].value = float(time)
+    target = fbo = None
+    try:
+        target = ctx.texture((w, h), 4, dtype="f4", alignment=4)
+        fbo = ctx.framebuffer(color_attachments=[target])
+        fbo.use()
+        fbo.viewport = (0, 0, w, h)
+        ctx.disable(ctx.BLEND | ctx.DEPTH_TEST | ctx.CULL_FACE)
+        vao.render(mode=ctx.TRIANGLES, vertices=3)
+        raw = fbo.read(viewport=(0, 0, w, h), components=4, dtype="f4", alignment=4)
+    finally:
+        for obj in (fbo, target):
+            if obj is not None:
+                obj.release()
+    return np.flipud(np.frombuffer(raw, dtype=np.float32).reshape(h, w, 4)).copy()

@@ -13,6 +13,7 @@ import re
 import sys
 from functools import cache
 from pathlib import Path
+from typing import Any
 
 from ..sdf.node import Node
 from ..sdf.program import CELL, INSTRUCTIONS, SCALAR, VEC, Program
@@ -98,8 +99,15 @@ def _function(program: Program, name: str, params: str) -> str:
     return "\n".join(lines)
 
 
-def to_glsl(shape: Node, name: str = "sdf", *, params: str = "inline", library: bool = True) -> str:
+def to_glsl(shape: Node, name: str = "sdf", *, params: str = "inline", library: bool = True, shadertoy: bool = False,
+            camera: Any = None, **render_options: Any) -> str:  # fmt: skip
     """GLSL source defining ``float <name>(vec3 p)`` for ``shape``.
+
+    With ``shadertoy=True``, ``shape`` may also be a Fracture or a render
+    Scene, and the result is a complete Shadertoy fragment shader (camera,
+    sphere tracer, the shading of :func:`sf.render`; ``camera`` and
+    ``render_options`` as there): paste it into Shadertoy, or wrap it with
+    ``sdf_fracture.render.shader.complete`` for GL 3.3 / WebGL2.
 
     Parameters
     ----------
@@ -118,6 +126,14 @@ def to_glsl(shape: Node, name: str = "sdf", *, params: str = "inline", library: 
     A pattern compiles to ``vec2 <name>(vec3 p)`` returning (cell id, wall
     distance).
     """
+    if shadertoy:
+        from ..render.shader import shadertoy as _shadertoy
+
+        return _shadertoy(shape, camera, **render_options)
+    if camera is not None or render_options:
+        raise ValueError("camera and render options apply with shadertoy=True")
+    if not isinstance(shape, Node):
+        raise ValueError(f"to_glsl: a {type(shape).__name__} compiles only to a full shader: pass shadertoy=True")
     if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", name) or name.startswith("gl_") or "__" in name:
         raise ValueError(f"{name!r} is not a valid GLSL function name")
     if params not in ("inline", "uniform"):

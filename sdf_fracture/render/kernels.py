@@ -1,0 +1,296 @@
+"""The Taichi sphere-tracing kernel (one per object and pattern structure).
+
+Every pixel runs one state machine -- primary march, normal taps, ambient
+occlusion taps, soft-shadow march -- around a single call of the scene
+distance, so the object's and the pattern's code are inlined once and the
+kernel compiles about as fast as one evaluation kernel (each phase calling
+the scene itself would inline it four times).  Numbers come in ndarrays, so
+moving pieces or the camera never recompiles.  The GLSL twin
+(``shaders/render.glsl``) runs the same steps in the same order.
+
+No ``from __future__ import annotations`` here: Taichi reads the annotations.
+"""
+
+from typing import Any
+
+import taichi as ti
+
+from ..backends.taichi_backend import _DTYPES, compiled
+from . import look
+
+_KERNELS: dict[tuple, Any] = {}
+
+# cfg layout (shared with tracer.py)
+C_EYE, C_FWD, C_RIGHT, C_UP = 0, 3, 6, 9
+C_TAN, C_ASPECT, C_W, C_H, C_SIZE, C_GZ, C_GROUND, C_SHADOWS, C_AO = 12, 13, 14, 15, 16, 17, 18, 19, 20
+C_LO, C_HI, C_SUN, C_INV_LF, C_INV_LP, C_NODES, C_SPP = 21, 24, 27, 30, 31, 32, 33
+CFG_SIZE = 34
+BIG = 1e30
+
+
+def kernel(shape, pattern, dtype: str = "f32"):
+    """The render kernel for ``shape`` (and ``pattern`` when some piece is
+    clipped by the pattern function)."""
+    obj = compiled(shape, dtype)
+    pat = compiled(pattern, dtype) if pattern is not None else None
+    key = (obj.key, None if pat is None else pat.key, dtype, obj.generation)
+    hit = _KERNELS.get(key)
+    if hit is not None:
+        return obj, pat, hit
+    F = _DTYPES[dtype][0]
+    f_obj = obj.func
+    has_pat = pat is not None
+    f_pat = pat.func if has_pat else obj.func
+    V3 = ti.types.vector(3, F)
+    sun_col = V3(look.SUN_COLOR)
+    zenith, horizon, sky_amb = V3(look.SKY_ZENITH), V3(look.SKY_HORIZON), V3(look.SKY_AMBIENT)
+    interior_col, ground_a, ground_b = V3(look.INTERIOR), V3(look.GROUND_A), V3(look.GROUND_B)
+
+    @ti.func
+    def box_dist(p, lo, hi):
+        q = ti.max(lo - p, p - hi)
+        return ti.max(q, 0.0).norm()
+
+    @ti.func
+    def vec(a: ti.template(), k, i):
+        return ti.Vector([a[k, i], a[k, i + 1], a[k, i + 2]])
+
+    @ti.func
+    def piece(k, p, best, pc: ti.template(), pl: ti.template(), prm_o: ti.template(), prm_p: ti.template(), inv_lf,
+              inv_lp):  # fmt: skip
+        rel = p - vec(pc, k, 9)
+        q = ti.Vector([vec(pc, k, 0).dot(rel), vec(pc, k, 3).dot(rel), vec(pc, k, 6).dot(rel)])
+        d = box_dist(q, vec(pc, k, 12), vec(pc, k, 15))
+        interior = 0
+        if d < best:
+            fo = f_obj(q, prm_o) * inv_lf
+            wall = -BIG + 0.0 * fo
+            first = ti.cast(pc[k, 21], ti.i32)
+            for j in range(first, first + ti.cast(pc[k, 22], ti.i32)):
+                wall = ti.max(wall, pl[j, 0] * q[0] + pl[j, 1] * q[1] + pl[j, 2] * q[2] - pl[j, 3])
+            if ti.static(has_pat):
+                cell = pc[k, 23]
+                if cell >= 0:
+                    cv = f_pat(q, prm_p)
+                    ct = cv[1] * inv_lp
+                    if ti.abs(cv[0] - cell) < 0.5:
+                        ct = -ct
+                    wall = ti.max(wall, ct)
+            d = ti.max(d, ti.max(fo, wall))
+            if wall > fo:
+                interior = 1
+        return d, interior
+
+    @ti.func
+    def scene(p, only, pc: ti.template(), pl: ti.template(), nd: ti.template(), prm_o: ti.template(),
+              prm_p: ti.template(), inv_lf, inv_lp, n_nodes):  # fmt: skip
+        best = BIG + 0.0 * p[0]
+        best_id = -1
+        best_in = 0
+        n = 0
+        done = False
+        while not done:
+            k = -1
+            if only >= 0:
+                k = only
+                done = True
+            elif n >= n_nodes:
+                done = True
+            elif box_dist(p, vec(nd, n, 0), vec(nd, n, 3)) < best:
+                k = ti.cast(nd[n, 7], ti.i32)
+                n += 1
+            else:
+                n = ti.cast(nd[n, 6], ti.i32)
+            if k >= 0:
+                d, inter = piece(k, p, best, pc, pl, prm_o, prm_p, inv_lf, inv_lp)
+                if d < best:
+                    best = d
+                    best_id = k
+                    best_in = inter
+        return best, best_id, best_in
+
+    @ti.func
+    def vec1(a: ti.template(), i):
+        return ti.Vector([a[i], a[i + 1], a[i + 2]])
+
+    @ti.func
+    def ray_box(o, rd, lo, hi):
+        """Entry and exit t of the ray o + t rd through the box (t0 > t1: missed)."""
+        inv = 1.0 / ti.select(ti.abs(rd) < 1e-12, ti.Vector([1e-12, 1e-12, 1e-12]), rd)
+        ta = (lo - o) * inv
+        tb = (hi - o) * inv
+        t0 = ti.max(ti.max(ti.min(ta[0], tb[0]), ti.min(ta[1], tb[1])), ti.min(ta[2], tb[2]))
+        t1 = ti.min(ti.min(ti.max(ta[0], tb[0]), ti.max(ta[1], tb[1])), ti.max(ta[2], tb[2]))
+        return t0, t1
+
+    @ti.func
+    def sky(rd):
+        return horizon + (zenith - horizon) * ti.min(ti.max(rd[2] * 1.5, 0.0), 1.0)
+
+    @ti.kernel
+    def render(img: ti.types.ndarray(dtype=ti.types.vector(3, F), ndim=2),
+               pc: ti.types.ndarray(dtype=F, ndim=2), pl: ti.types.ndarray(dtype=F, ndim=2),
+               nd: ti.types.ndarray(dtype=F, ndim=2), prm_o: ti.types.ndarray(dtype=F, ndim=1),
+               prm_p: ti.types.ndarray(dtype=F, ndim=1), cfg: ti.types.ndarray(dtype=F, ndim=1)):  # fmt: skip
+        w = ti.cast(cfg[C_W], ti.i32)
+        h = ti.cast(cfg[C_H], ti.i32)
+        for idx in range(w * h):
+            py = idx // w
+            px = idx % w
+            eye = vec1(cfg, C_EYE)
+            fwd, right, up = vec1(cfg, C_FWD), vec1(cfg, C_RIGHT), vec1(cfg, C_UP)
+            tan_half, size, gz = cfg[C_TAN], cfg[C_SIZE], cfg[C_GZ]
+            ground_on, shadows_on, ao_on = cfg[C_GROUND] > 0, cfg[C_SHADOWS] > 0, cfg[C_AO] > 0
+            slo, shi, sun = vec1(cfg, C_LO), vec1(cfg, C_HI), vec1(cfg, C_SUN)
+            inv_lf, inv_lp = cfg[C_INV_LF], cfg[C_INV_LP]
+            n_nodes = ti.cast(cfg[C_NODES], ti.i32)
+            spp = ti.cast(cfg[C_SPP], ti.i32)
+            pix = 2.0 * tan_half / h
+            acc = ti.Vector([0.0, 0.0, 0.0]) * cfg[0]
+            for s in range(spp):
+                ox = 0.5 + s * 0.7548776662
+                oy = 0.5 + s * 0.5698402910
+                ox -= ti.floor(ox)
+                oy -= ti.floor(oy)
+                u = (2.0 * (px + ox) / w - 1.0) * tan_half * cfg[C_ASPECT]
+                v = (1.0 - 2.0 * (py + oy) / h) * tan_half
+                rd = (fwd + u * right + v * up).normalized()
+                t0, t1 = ray_box(eye, rd, slo, shi)
+                tg = BIG + 0.0 * t0
+                if ground_on and rd[2] < -1e-6:
+                    tg = (gz - eye[2]) / rd[2]
+                    if tg < 0.0:
+                        tg = BIG
+                t = ti.max(t0, 0.0)
+                tlim = ti.min(t1, tg)
+                phase = 0
+                if not (t0 < t1 and t1 > 0.0 and n_nodes > 0):
+                    phase = 5  # straight to ground or sky
+                steps = 0
+                refine = 0
+                d0 = 0.0 * t0
+                k = 0
+                hp = eye
+                hid = -1
+                hin = 0
+                nrm = ti.Vector([0.0, 0.0, 1.0]) * cfg[0] + ti.Vector([0.0, 0.0, 1.0])
+                nacc = ti.Vector([0.0, 0.0, 0.0]) * cfg[0]
+                en = 0.0 * t0
+                occ = 0.0 * t0
+                sca = 1.0 + 0.0 * t0
+                ao = 1.0 + 0.0 * t0
+                res = 1.0 + 0.0 * t0
+                st = 0.01 * size
+                s_end = -1.0 + 0.0 * t0
+                while phase != 4:
+                    p = hp
+                    only = -1
+                    # tetrahedral normal taps (1,-1,-1), (-1,-1,1), (-1,1,-1), (1,1,1)
+                    tet = ti.Vector([1.0, -1.0, -1.0])
+                    if k == 1:
+                        tet = ti.Vector([-1.0, -1.0, 1.0])
+                    elif k == 2:
+                        tet = ti.Vector([-1.0, 1.0, -1.0])
+                    elif k == 3:
+                        tet = ti.Vector([1.0, 1.0, 1.0])
+                    if phase == 0:
+                        p = eye + t * rd
+                    elif phase == 1:
+                        p = hp + en * tet
+                        only = hid
+                    elif phase == 2:
+                        p = hp + nrm * (size * look.AO_STEP * (k + 0.35))
+                    elif phase == 3:
+                        p = hp + nrm * (2.0 * en) + sun * st
+                    if phase < 4:
+                        d, did, din = scene(p, only, pc, pl, nd, prm_o, prm_p, inv_lf, inv_lp, n_nodes)
+                        if phase == 0:
+                            steps += 1
+                            eps = ti.max(0.5 * pix * t, 1e-5 * size)
+                            if d < eps and (d < 0.05 * eps or refine >= 4):
+                                hp = p
+                                d0 = ti.max(d, 0.0)
+                                hid = did
+                                hin = din
+                                en = ti.max(0.5 * pix * t, 2e-5 * size)
+                                phase = 1
+                                k = 0
+                            else:
+                                if d < eps:  # close: a few more steps put the hit on the surface
+                                    refine += 1
+                                t += d
+                                if t > tlim or steps >= look.MAX_STEPS:
+                                    phase = 5
+                        elif phase == 1:
+                            nacc += tet * d
+                            k += 1
+                            if k == 4:
+                                nrm = nacc.normalized()
+                                phase = 2
+                                k = 0
+                        elif phase == 2:
+                            dd = d
+                            if ground_on:
+                                dd = ti.min(dd, p[2] - gz)
+                            occ += (size * look.AO_STEP * (k + 0.35) + d0 - dd) * sca
+                            sca *= 0.8
+                            k += 1
+                            if k == 5:
+                                ao = ti.min(ti.max(1.0 - look.AO_STRENGTH * occ / (size * look.AO_STEP * 5.0), 0.0),
+                                            1.0)  # fmt: skip
+                                phase = 3
+                                k = 0
+                        elif phase == 3:
+                            res = ti.min(res, look.SHADOW_K * d / st)
+                            st += ti.min(ti.max(d, 0.004 * size), 0.08 * size)
+                            k += 1
+                            if res < 0.002 or st > s_end or k >= look.SHADOW_STEPS:
+                                phase = 4
+                    if phase == 5:  # the march ended without a hit
+                        phase = 4
+                        if tg < BIG:
+                            hp = eye + tg * rd
+                            hid = -2
+                            nrm = ti.Vector([0.0, 0.0, 1.0])
+                            en = ti.max(0.5 * pix * tg, 2e-5 * size)
+                            phase = 2
+                            k = 0
+                    if phase == 2 and k == 0:
+                        # taps farther from every piece than they rise see only the ground: ao = 1 exactly
+                        if not ao_on or box_dist(hp, slo, shi) > 2.0 * size * look.AO_STEP * 4.35 + d0:
+                            phase = 3
+                    if phase == 3 and s_end < 0.0:
+                        # march the shadow ray only where it is inside the scene's box
+                        so = hp + nrm * (2.0 * en)
+                        s0, s_end = ray_box(so, sun, slo, shi)
+                        s_end = ti.min(s_end, 1.5 * size)
+                        st = ti.max(st, s0)
+                        if not shadows_on or st > s_end:
+                            phase = 4
+                col = sky(rd)
+                if hid != -1:
+                    sha = ti.max(ti.min(res, 1.0), 0.0)
+                    base = interior_col
+                    spec = 0.0 * sha
+                    if hid == -2:
+                        tile = look.GROUND_TILE * size
+                        cx = ti.floor(hp[0] / tile) + ti.floor(hp[1] / tile)
+                        base = ground_a
+                        if cx - 2.0 * ti.floor(cx * 0.5) > 0.5:
+                            base = ground_b
+                    elif hin == 0:
+                        base = vec(pc, hid, 18)
+                        refl = sun - 2.0 * sun.dot(nrm) * nrm
+                        spec = look.SPECULAR * ti.pow(ti.max(refl.dot(rd), 0.0), look.SHININESS)
+                    dif = ti.max(nrm.dot(sun), 0.0) * sha
+                    amb = (0.55 + 0.45 * nrm[2]) * ao
+                    col = base * (sun_col * dif + sky_amb * amb) + spec * sha
+                    if hid == -2:
+                        fog = 1.0 - ti.exp(-(tg / (look.FOG * size)) ** 2)
+                        col = col + (sky(rd) - col) * fog
+                acc += col
+            c = acc / spp
+            img[py, px] = ti.pow(ti.min(ti.max(c, 0.0), 1.0), look.GAMMA)
+
+    _KERNELS[key] = render
+    return obj, pat, render

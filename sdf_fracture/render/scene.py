@@ -1,0 +1,356 @@
+"""What the renderer draws: pieces (an object, or object ∩ cell) at rigid poses.
+
+A piece is the object clipped to a convex set of half-spaces (the cell's
+walls) or, for cells that are not convex polytopes (warped, radial, ...), to
+its cell of the pattern function, at a rigid transform.  Its distance bound in
+its local (rest) frame ``q = R^T (p - t)`` is
+
+    max(box(q), f(q) / L_f, walls(q), cell(q) / L_p)
+
+where ``box`` is the exact distance to the piece's local bounding box (zero
+inside), ``walls(q) = max_k n_k . q - o_k`` over its half-spaces and
+``cell(q)`` is minus the wall distance inside its own cell, plus the wall
+distance outside it (leaving the own cell means crossing one of its walls, so
+this is a bound).  Each term is 1-Lipschitz and below the distance to its set,
+so the max is a valid step for sphere tracing, exact inside.
+
+The scene's distance is the minimum over pieces.  Pieces sit in a bounding
+volume hierarchy over their world boxes, stored depth first with skip
+pointers so that kernels and shaders walk it without a stack; a subtree is
+skipped when its box is farther than the best distance so far.  Since each
+piece's value is at least its box distance, the result does not depend on the
+order of the walk: it is exactly the minimum, but only pieces near the query
+point are evaluated (cost grows with the pieces a ray can meet).
+
+Halfspace extraction recognises planes, boxes, hard intersections and rigid
+or uniformly scaled transforms of them (Voronoi, slices, bricks, box cells);
+redundant walls (the all-pairs neighbours of small Voronoi patterns) are
+dropped by intersecting the cell with the piece's box.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.optimize import linprog
+from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
+
+from ..patterns.base import Pattern
+from ..patterns.kinds import IntervalBox
+from ..sdf.csg import Intersection
+from ..sdf.node import SDF
+from ..sdf.primitives import Everything, Plane
+from ..sdf.transforms import Rotate, Scale, Translate
+
+PIECE_WIDTH = 24
+"""Floats per piece row: R^T rows (9), t (3), local box lo (3) and hi (3),
+tint (3), first half-space, half-space count, cell id (-1: none)."""
+
+EXTERIOR = (0.72, 0.68, 0.63)
+"""Tint of a plain shape (linear RGB)."""
+
+
+def convex_halfspaces(node: SDF) -> np.ndarray | None:
+    """Half-spaces ``n . p <= o`` (rows ``(n, o)``, unit n) whose
+    intersection is the region ``node < 0``, or None when ``node`` is not
+    recognised as a convex polytope (see the module notes)."""
+    if isinstance(node, Plane):
+        return np.array([node.params], dtype=np.float64)
+    if isinstance(node, Everything):
+        return np.zeros((0, 4))
+    if isinstance(node, IntervalBox):
+        lo, hi = np.array(node.params[:3]), np.array(node.params[3:])
+        rows = []
+        for a in range(3):
+            e = np.eye(3)[a]
+            if np.isfinite(hi[a]) and hi[a] < 1e29:
+                rows.append((*e, hi[a]))
+            if np.isfinite(lo[a]) and lo[a] > -1e29:
+                rows.append((*(-e), -lo[a]))
+        return np.array(rows, dtype=np.float64).reshape(-1, 4)
+    if isinstance(node, Intersection) and not node.params:
+        parts = [convex_halfspaces(c) for c in node.children]
+        return None if any(p is None for p in parts) else np.concatenate(parts)
+    if isinstance(node, Translate):
+        inner = convex_halfspaces(node.children[0])
+        if inner is None:
+            return None
+        t = np.array(node.params)
+        return np.column_stack([inner[:, :3], inner[:, 3] + inner[:, :3] @ t])
+    if isinstance(node, Rotate):
+        inner = convex_halfspaces(node.children[0])
+        if inner is None:
+            return None
+        return np.column_stack([inner[:, :3] @ node.matrix.T, inner[:, 3]])
+    if isinstance(node, Scale):
+        s = np.array(node.params)
+        inner = convex_halfspaces(node.children[0])
+        if inner is None or not np.all(s == s[0]):
+            return None
+        return np.column_stack([inner[:, :3], inner[:, 3] * s[0]])
+    return None
+
+
+def clip_polytope(planes: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """The polytope ``planes`` ∩ box ``lo..hi``: ``(vertices, active)`` where
+    ``active`` flags the planes that carry a face of it, or None when it is
+    empty or thinner than 1e-9 of the box."""
+    scale = float(np.linalg.norm(hi - lo))
+    box = np.concatenate([np.column_stack([np.eye(3), hi]), np.column_stack([-np.eye(3), -lo])])
+    allp = np.concatenate([planes, box])
+    a = allp[:, :3]
+    # Chebyshev centre: maximise r subject to n.x + r |n| <= o
+    res = linprog(np.r_[0, 0, 0, -1.0], A_ub=np.column_stack([a, np.linalg.norm(a, axis=1)]), b_ub=allp[:, 3],
+                  bounds=[(None, None)] * 3 + [(0, None)], method="highs")  # fmt: skip
+    if res.status != 0 or res.x[3] <= 1e-9 * scale:
+        return None
+    try:
+        hs = HalfspaceIntersection(np.column_stack([a, -allp[:, 3]]), res.x[:3])
+    except QhullError:
+        return None
+    v = hs.intersections
+    v = v[np.all(np.isfinite(v), axis=1)]
+    if len(v) < 4:
+        return None
+    gap = planes[:, 3][None, :] - v @ planes[:, :3].T
+    active = np.any(np.abs(gap) <= 1e-7 * scale, axis=0)
+    return v, active
+
+
+def _tint(i: int) -> np.ndarray:
+    """A light, saturated colour per index (golden-ratio hues, linear RGB)."""
+    hue = (i * 0.618033988749895 + 0.12) % 1.0
+    rgb = 0.5 + 0.5 * np.cos(2 * np.pi * (hue + np.array([0.0, 1 / 3, 2 / 3])))
+    return (0.25 + 0.6 * rgb) ** 1.6
+
+
+def _world_boxes(rot: np.ndarray, t: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    centre, half = (lo + hi) / 2, (hi - lo) / 2
+    c = np.einsum("nij,nj->ni", rot, centre) + t
+    e = np.einsum("nij,nj->ni", np.abs(rot), half)
+    return c - e, c + e
+
+
+def build_bvh(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Depth-first BVH over boxes ``lo[i]..hi[i]`` (median splits along the
+    longest axis of the centres): rows ``lo(3), hi(3), skip, leaf`` where
+    ``skip`` is the next node after the subtree and ``leaf`` the box index
+    (-1 for inner nodes)."""
+    n = len(lo)
+    rows: list[list[float]] = []
+
+    def build(idx: np.ndarray) -> int:
+        row = len(rows)
+        rows.append([*lo[idx].min(axis=0), *hi[idx].max(axis=0), 0.0, -1.0])
+        if len(idx) == 1:
+            rows[row][7] = float(idx[0])
+        else:
+            c = (lo[idx] + hi[idx]) / 2
+            axis = int(np.argmax(c.max(axis=0) - c.min(axis=0)))
+            srt = idx[np.argsort(c[:, axis], kind="stable")]
+            half = len(srt) // 2
+            build(srt[:half])
+            build(srt[half:])
+        rows[row][6] = float(len(rows))
+        return row
+
+    if n:  # median splits: the recursion is about log2(n) deep
+        build(np.arange(n))
+    return np.array(rows, dtype=np.float64).reshape(-1, 8)
+
+
+@dataclass
+class Scene:
+    """Pieces at poses, ready for a kernel or a shader.
+
+    ``shape``: the object (local frame of every piece); ``pattern``: the
+    pattern whose cells clip pieces that are not convex polytopes (None when
+    all are); ``pieces``: (n, 24) rows (see ``PIECE_WIDTH``); ``planes``:
+    (m, 4) half-spaces in piece frames; ``bvh``: rows from
+    :func:`build_bvh`; ``lo``/``hi``: world box of all pieces; ``ground``:
+    height of the ground plane (m) or None.
+    """
+
+    shape: SDF
+    pattern: Pattern | None
+    pieces: np.ndarray
+    planes: np.ndarray
+    bvh: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    ground: float | None
+    labels: list[str] = field(default_factory=list)
+
+    @property
+    def n_pieces(self) -> int:
+        return len(self.pieces)
+
+    @property
+    def size(self) -> float:
+        """Diagonal of the world box (m): the scale of shading distances."""
+        return float(np.linalg.norm(self.hi - self.lo)) if self.n_pieces else 1.0
+
+    def posed(self, transforms: np.ndarray) -> Scene:
+        """The same pieces at new rigid transforms (n, 4, 4) (world from rest)."""
+        tr = np.asarray(transforms, dtype=np.float64)
+        if tr.shape != (self.n_pieces, 4, 4) or not np.all(np.isfinite(tr)):
+            raise ValueError(f"transforms must be finite and of shape ({self.n_pieces}, 4, 4), got {tr.shape}")
+        pieces = self.pieces.copy()
+        pieces[:, 0:9] = np.transpose(tr[:, :3, :3], (0, 2, 1)).reshape(-1, 9)
+        pieces[:, 9:12] = tr[:, :3, 3]
+        return _finish(self.shape, self.pattern, pieces, self.planes, self.ground, self.labels)
+
+
+def _finish(shape, pattern, pieces, planes, ground, labels) -> Scene:
+    rot = np.transpose(pieces[:, 0:9].reshape(-1, 3, 3), (0, 2, 1))
+    wlo, whi = _world_boxes(rot, pieces[:, 9:12], pieces[:, 12:15], pieces[:, 15:18])
+    bvh = build_bvh(wlo, whi)
+    lo = wlo.min(axis=0) if len(wlo) else np.zeros(3)
+    hi = whi.max(axis=0) if len(whi) else np.zeros(3)
+    if ground is not None and len(wlo):
+        lo = np.minimum(lo, [lo[0], lo[1], ground])
+    uses_pattern = pattern is not None and bool(np.any(pieces[:, 23] >= 0))
+    return Scene(shape, pattern if uses_pattern else None, pieces, np.asarray(planes, np.float64).reshape(-1, 4),
+                 bvh, lo, hi, ground, list(labels))  # fmt: skip
+
+
+def _row(rot_t: np.ndarray, t: np.ndarray, lo: np.ndarray, hi: np.ndarray, tint, first: int, count: int,
+         cell: int) -> np.ndarray:  # fmt: skip
+    return np.concatenate([rot_t.reshape(-1), t, lo, hi, tint, [first, count, cell]]).astype(np.float64)
+
+
+def shape_scene(shape: SDF, *, bounds=None, ground: float | None | str = "auto") -> Scene:
+    """One piece: ``shape`` at rest (its bounds, or ``bounds``, must be finite)."""
+    if not isinstance(shape, SDF):
+        raise ValueError(f"expected an SDF shape, got {type(shape).__name__}")
+    lo, hi = shape.bounds if bounds is None else (np.asarray(bounds[0], float), np.asarray(bounds[1], float))
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise ValueError("shape is unbounded: pass bounds=(lo, hi) to render it")
+    pad = 1e-3 * float(np.linalg.norm(hi - lo))
+    row = _row(np.eye(3), np.zeros(3), lo - pad, hi + pad, EXTERIOR, 0, 0, -1)
+    g = float(lo[2]) if ground == "auto" else ground
+    return _finish(shape, None, row[None], np.zeros((0, 4)), g, ["shape"])
+
+
+def _clip_rows(fr_pattern: Pattern, c: int, lo: np.ndarray, hi: np.ndarray):
+    """Half-spaces and a tight box of cell ``c`` within ``lo..hi``; None
+    planes: the cell is generic (evaluate the pattern)."""
+    planes = convex_halfspaces(fr_pattern.cell(c))
+    if planes is None:
+        clo, chi = fr_pattern.cell(c).bounds
+        return None, np.maximum(lo, clo), np.minimum(hi, chi)
+    if len(planes) == 0:
+        return planes, lo, hi
+    got = clip_polytope(planes, lo, hi)
+    if got is None:
+        return "empty", lo, hi
+    v, active = got
+    return planes[active], np.maximum(v.min(axis=0), lo), np.minimum(v.max(axis=0), hi)
+
+
+def fracture_scene(frac: Any, *, transforms=None, explode: float = 0.0, fragments: bool | None = None,
+                   ground: float | None | str = "auto") -> Scene:  # fmt: skip
+    """The pieces of a :class:`~sdf_fracture.Fracture`.
+
+    ``fragments``: draw its fragments (islands; meshes them if they are not
+    yet) rather than its kept cells; default: fragments when they are already
+    computed or ``transforms`` are given, else cells, so a render-only use
+    never meshes.  ``transforms`` (n, 4, 4): poses of the fragments (e.g.
+    ``Simulation.transforms(frame)``).  ``explode``: push pieces away from
+    the object's centre by this fraction of their offset from it (rest
+    pose only).
+    """
+    shape, pattern = frac.shape, frac.pattern
+    olo, ohi = (np.asarray(v, float) for v in shape.bounds)
+    if not (np.all(np.isfinite(olo)) and np.all(np.isfinite(ohi))):
+        raise ValueError("the fractured shape is unbounded: cannot render it")
+    if fragments is None:
+        fragments = transforms is not None or "fragments" in frac.__dict__
+    if explode < 0 or not math.isfinite(explode):
+        raise ValueError(f"explode must be a finite number >= 0, got {explode}")
+    extent = float(np.max(ohi - olo))
+    rows, planes, labels = [], [], []
+    kept_of = {int(cid): k for k, cid in enumerate(frac.cell_ids)}
+    cache: dict[int, Any] = {}
+
+    def clip(c: int):
+        if c not in cache:
+            cache[c] = _clip_rows(pattern, c, olo, ohi)
+        return cache[c]
+
+    def add(c: int, lo, hi, extra: np.ndarray | None, tint_index: int, label: str) -> None:
+        cp, clo, chi = clip(c)
+        if isinstance(cp, str):
+            return
+        lo, hi = np.maximum(lo, clo), np.minimum(hi, chi)
+        if np.any(hi <= lo):
+            return
+        own = np.zeros((0, 4)) if cp is None else cp
+        ps = own if extra is None else np.concatenate([own, extra])
+        first = sum(len(p) for p in planes)
+        planes.append(ps)
+        rows.append(_row(np.eye(3), np.zeros(3), lo, hi, _tint(tint_index), first, len(ps), c if cp is None else -1))
+        labels.append(label)
+
+    if fragments:
+        frs = frac.fragments
+        h = extent / frac.resolution
+        per_cell: dict[int, int] = {}
+        for fr in frs:
+            per_cell[fr.cell] = per_cell.get(fr.cell, 0) + 1
+        for fr in frs:
+            c = kept_of[fr.cell]
+            v = np.asarray(fr.mesh.vertices)
+            lo, hi = v.min(axis=0) - 1.5 * h, v.max(axis=0) + 1.5 * h
+            extra = None
+            if per_cell[fr.cell] > 1 and len(v) >= 4:  # separate islands of one cell by their hulls
+                try:
+                    eq = ConvexHull(v).equations  # n . x + d <= 0 inside
+                    extra = np.column_stack([eq[:, :3], -eq[:, 3] + h])
+                except QhullError:
+                    extra = None
+            add(c, lo, hi, extra, fr.index, f"fragment {fr.index} (cell {fr.cell}, island {fr.island})")
+        if len(rows) != len(frs):
+            raise ValueError("a fragment lies outside its cell's polytope: cannot pose the fragments")
+    else:
+        for c, cid in enumerate(frac.cell_ids):
+            add(c, olo, ohi, None, c, f"cell {int(cid)}")
+    if not rows:
+        warnings.warn("render: no piece of the fracture touches the object", stacklevel=3)
+        pieces = np.zeros((0, PIECE_WIDTH))
+    else:
+        pieces = np.array(rows)
+    allp = np.concatenate(planes) if planes else np.zeros((0, 4))
+    g = float(olo[2]) if ground == "auto" else ground
+    if transforms is None and explode > 0 and len(pieces):
+        # away from the bottom centre, so that nothing sinks below the ground
+        centre = np.array([(olo[0] + ohi[0]) / 2, (olo[1] + ohi[1]) / 2, olo[2]])
+        mid = (pieces[:, 12:15] + pieces[:, 15:18]) / 2
+        pieces[:, 9:12] = explode * (mid - centre)
+    scene = _finish(shape, pattern, pieces, allp, g, labels)
+    if transforms is not None:
+        scene = scene.posed(transforms)
+    return scene
+
+
+def scene_of(scene: Any, **kwargs: Any) -> Scene:
+    """A :class:`Scene` from a Scene, an SDF shape or a Fracture (keyword
+    arguments as for :func:`shape_scene` / :func:`fracture_scene`)."""
+    from ..fracture.pipeline import Fracture
+
+    if isinstance(scene, Scene):
+        if kwargs.get("transforms") is not None:
+            return scene.posed(kwargs["transforms"])
+        return scene
+    if isinstance(scene, Fracture):
+        return fracture_scene(scene, **kwargs)
+    if isinstance(scene, SDF):
+        extra = set(kwargs) - {"bounds", "ground"}
+        if extra:
+            raise ValueError(f"options {sorted(extra)} apply to fractures, not to a plain shape")
+        return shape_scene(scene, **kwargs)
+    raise ValueError(f"cannot render a {type(scene).__name__}: expected an SDF, a Fracture or a Scene")

@@ -1,0 +1,147 @@
+"""``sf.render``: sphere-traced images of shapes, fractures and simulation
+frames, straight from their SDFs (no meshing).
+
+Per pixel: a primary march through the scene's bounding volume hierarchy
+(see :mod:`.scene`), a tetrahedral normal on the piece that was hit, five
+ambient-occlusion taps, a soft-shadow march towards the sun, and a checker
+ground plane.  Cut faces (where a cell wall, not the object's surface, is
+the active term of the piece's distance) get the matte interior material;
+the outer surface gets the piece's tint with a specular highlight.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from ..sdf.node import check_scalar
+from . import kernels as K
+from . import look
+from .camera import Camera
+from .scene import Scene, scene_of
+
+_SIZE_LIMIT = 8192
+
+
+def _check_size(size: Any) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in size)
+    except (TypeError, ValueError):
+        raise ValueError(f"size must be (width, height) in pixels, got {size!r}") from None
+    if not (0 < w <= _SIZE_LIMIT and 0 < h <= _SIZE_LIMIT) or (w, h) != tuple(size):
+        raise ValueError(f"size must be two integers in 1..{_SIZE_LIMIT}, got {size!r}")
+    return w, h
+
+
+class Renderer:
+    """A reusable renderer for one image size: keeps its buffers, and
+    (through the kernel cache) one compiled kernel per scene structure, so
+    new poses, cameras or parameters never recompile.
+
+    ``dtype``: ``"f32"`` (default) or ``"f64"`` kernels.
+    """
+
+    def __init__(self, size: tuple[int, int] = (640, 480), *, dtype: str = "f32"):
+        self.size = _check_size(size)
+        self.dtype = dtype
+        w, h = self.size
+        self._np = np.float32 if dtype == "f32" else np.float64
+        self._img = np.zeros((h, w, 3), self._np)
+
+    def config(self, scene: Scene, camera: Camera, *, shadows: bool, ao: bool, ground: bool, spp: int) -> np.ndarray:
+        """The kernel's configuration vector (see ``kernels.py`` for the layout)."""
+        w, h = self.size
+        f, r, u = camera.basis()
+        cfg = np.zeros(K.CFG_SIZE)
+        cfg[K.C_EYE:K.C_EYE + 3] = camera.eye
+        cfg[K.C_FWD:K.C_FWD + 3], cfg[K.C_RIGHT:K.C_RIGHT + 3], cfg[K.C_UP:K.C_UP + 3] = f, r, u
+        cfg[K.C_TAN] = math.tan(math.radians(camera.fov) / 2)
+        cfg[K.C_ASPECT] = w / h
+        cfg[K.C_W], cfg[K.C_H] = w, h
+        cfg[K.C_SIZE] = scene.size
+        on_ground = ground and scene.ground is not None
+        cfg[K.C_GZ] = scene.ground if scene.ground is not None else 0.0
+        cfg[K.C_GROUND] = 1.0 if on_ground else 0.0
+        cfg[K.C_SHADOWS], cfg[K.C_AO] = float(shadows), float(ao)
+        pad = 1e-4 * scene.size
+        cfg[K.C_LO:K.C_LO + 3], cfg[K.C_HI:K.C_HI + 3] = scene.lo - pad, scene.hi + pad
+        cfg[K.C_SUN:K.C_SUN + 3] = np.array(look.SUN) / np.linalg.norm(look.SUN)
+        cfg[K.C_INV_LF] = 1.0 / scene.shape.lipschitz
+        cfg[K.C_INV_LP] = 1.0 / scene.pattern.lipschitz if scene.pattern is not None else 1.0
+        cfg[K.C_NODES] = len(scene.bvh)
+        cfg[K.C_SPP] = spp
+        return cfg
+
+    def render(self, scene: Scene, camera: Camera | None = None, *, shadows: bool = True, ao: bool = True,
+               ground: bool = True, spp: int = 1, linear: bool = False) -> np.ndarray:  # fmt: skip
+        """Render ``scene`` -> (h, w, 3) uint8 sRGB-ish (gamma 2.2) image,
+        row 0 at the top; ``linear=True`` returns the float image before
+        8-bit rounding (still gamma encoded).  ``spp``: samples per pixel
+        (a fixed R2 sequence: deterministic)."""
+        if not isinstance(scene, Scene):
+            raise ValueError(f"expected a Scene (see sf.render for shapes and fractures), got {type(scene).__name__}")
+        if not isinstance(spp, int) or not 1 <= spp <= 64:
+            raise ValueError(f"spp must be an integer in 1..64, got {spp!r}")
+        camera = camera or default_camera(scene)
+        if not isinstance(camera, Camera):
+            raise ValueError(f"camera must be an sf.Camera, got {type(camera).__name__}")
+        obj, pat, kern = K.kernel(scene.shape, scene.pattern, self.dtype)
+        t = self._np
+        pieces = np.ascontiguousarray(scene.pieces if scene.n_pieces else np.zeros((1, 24)), t)
+        planes = np.ascontiguousarray(scene.planes if len(scene.planes) else np.zeros((1, 4)), t)
+        nodes = np.ascontiguousarray(scene.bvh if len(scene.bvh) else np.zeros((1, 8)), t)
+        prm_p = pat.params(scene.pattern.program()) if pat is not None else np.zeros(1, t)
+        cfg = self.config(scene, camera, shadows=shadows, ao=ao, ground=ground, spp=spp).astype(t)
+        kern(self._img, pieces, planes, nodes, obj.params(scene.shape.program()), prm_p, cfg)
+        if linear:
+            return self._img.copy()
+        return np.round(self._img * 255.0).astype(np.uint8)
+
+
+def default_camera(scene: Scene, **kwargs: Any) -> Camera:
+    """:meth:`Camera.framing` of the scene's box."""
+    if scene.n_pieces == 0:
+        return Camera((3.0, -3.0, 2.0))
+    return Camera.framing(scene.lo, scene.hi, **kwargs)
+
+
+_RENDERERS: dict[tuple, Renderer] = {}
+
+
+def render(scene: Any, camera: Camera | None = None, size: tuple[int, int] = (640, 480), *,
+           simulation: Any = None, frame: int | None = None, explode: float = 0.0, fragments: bool | None = None,
+           bounds: Any = None, shadows: bool = True, ao: bool = True, ground: bool = True, spp: int = 1,
+           dtype: str = "f32") -> np.ndarray:  # fmt: skip
+    """Sphere-traced image (h, w, 3) uint8 of ``scene``: an SDF shape, a
+    :class:`~sdf_fracture.Fracture` or a :class:`Scene`.
+
+    ``simulation`` and ``frame``: draw the fracture's fragments at that
+    frame's poses (``Simulation.transforms``).  ``explode`` (>= 0): spread a
+    fracture's pieces apart at rest.  ``fragments``: draw islands (meshes the
+    fracture if needed) rather than cells; by default only when they are
+    already computed, so render-only use never meshes.  ``bounds``: for an
+    unbounded shape.  ``camera``: default :meth:`Camera.framing` of the
+    scene.  ``size``: (width, height) pixels.
+    """
+    kwargs: dict[str, Any] = {}
+    if simulation is not None or frame is not None:
+        if simulation is None or frame is None:
+            raise ValueError("pass both simulation and frame to render a simulation frame")
+        n = simulation.n_frames
+        if not isinstance(frame, (int, np.integer)) or not -n <= frame < n:
+            raise ValueError(f"frame must be an integer in [0, {n}), got {frame!r}")
+        kwargs["transforms"] = simulation.transforms(int(frame))
+    if explode:
+        kwargs["explode"] = check_scalar("explode", explode, nonneg=True)
+    if fragments is not None:
+        kwargs["fragments"] = fragments
+    if bounds is not None:
+        kwargs["bounds"] = bounds
+    sc = scene_of(scene, **kwargs)
+    key = (_check_size(size), dtype)
+    r = _RENDERERS.get(key)
+    if r is None:
+        r = _RENDERERS[key] = Renderer(size, dtype=dtype)
+    return r.render(sc, camera, shadows=shadows, ao=ao, ground=ground, spp=spp)
