@@ -160,6 +160,185 @@ def collision_parts(frs: list[Fragment], tolerance: float = CONCAVE_TOLERANCE) -
         pb.disconnect(client)
 
 
+def _check_options(fps, substeps, impulse_scale, cone_deg, spin, falloff, gravity_scale, ground, bond_strength,
+                   friction, restitution, concave_tolerance, seed) -> int:  # fmt: skip
+    check_scalar("fps", fps, positive=True)
+    for name, v in (("impulse_scale", impulse_scale), ("gravity_scale", gravity_scale), ("friction", friction),
+                    ("restitution", restitution), ("concave_tolerance", concave_tolerance)):  # fmt: skip
+        check_scalar(name, v, nonneg=True)
+    cone = check_scalar("cone_deg", cone_deg, nonneg=True)
+    if cone > 90:
+        raise ValueError(f"cone_deg must be within [0, 90] degrees, got {cone_deg!r}")
+    check_scalar("spin", spin)
+    if falloff is not None:
+        check_scalar("falloff", falloff, positive=True)
+    if ground is not None and not np.isnan(ground):
+        check_scalar("ground", ground)
+    check_scalar("bond_strength", bond_strength, positive=True)
+    if not isinstance(substeps, int) or substeps < 1:
+        raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
+    return check_seed(seed)
+
+
+class PhysicsWorld:
+    """A live pybullet world holding the fragments of ``fracture`` (options
+    as for :func:`simulate`): call :meth:`step` once per frame of ``1 / fps``
+    seconds and read :meth:`transforms`.  For real-time loops; close it (or
+    use it as a context manager) to free the pybullet client."""
+
+    def __init__(self, fracture: Fracture, fps: float = 60.0, *, substeps: int = 4, impulse_scale: float = 1.0,
+                 cone_deg: float = 15.0, spin: float = 0.0, falloff: float | None = None, gravity_scale: float = 1.0,
+                 ground: float | None = None, bond_strength: float = 2e5, friction: float = 0.6,
+                 restitution: float = 0.1, concave_tolerance: float = CONCAVE_TOLERANCE, sleep: bool = True,
+                 seed: int = 0):  # fmt: skip
+        seed = _check_options(fps, substeps, impulse_scale, cone_deg, spin, falloff, gravity_scale, ground,
+                              bond_strength, friction, restitution, concave_tolerance, seed)  # fmt: skip
+        frs = fracture.fragments
+        if not frs:
+            raise ValueError("simulate: the fracture has no fragments")
+        self.fracture, self.fragments = fracture, frs
+        self.fps, self.substeps = float(fps), substeps
+        self.frame = 0
+        self.events: list[dict] = []
+        self._client = pb.connect(pb.DIRECT)
+        try:
+            self._build(np.random.default_rng(seed), impulse_scale, cone_deg, spin, falloff, gravity_scale, ground,
+                        bond_strength, friction, restitution, concave_tolerance, sleep)  # fmt: skip
+        except BaseException:
+            self.close()
+            raise
+
+    def _build(self, rng, impulse_scale, cone_deg, spin, falloff, gravity_scale, ground, bond_strength, friction,
+               restitution, concave_tolerance, sleep) -> None:  # fmt: skip
+        fracture, frs, client = self.fracture, self.fragments, self._client
+        pb.setTimeStep(1.0 / (self.fps * self.substeps), physicsClientId=client)
+        pb.setGravity(0, 0, -9.81 * gravity_scale, physicsClientId=client)
+        pb.setPhysicsEngineParameter(deterministicOverlappingPairs=1, physicsClientId=client)
+        lo, _ = fracture.shape.bounds
+        z0 = float(lo[2]) if ground is None else float(ground)
+        self.ground = z0 if np.isfinite(z0) else None
+        if np.isfinite(z0):
+            plane = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=client)
+            floor = pb.createMultiBody(0, plane, basePosition=[0, 0, z0], physicsClientId=client)
+            pb.changeDynamics(floor, -1, lateralFriction=friction, restitution=restitution, physicsClientId=client)
+        bodies, rest = [], []
+        parts = fracture.convex_parts(concave_tolerance)  # cached (a service computes them in its worker)
+        for fr in frs:
+            com, axes, diag = _principal(fr)
+            quat = Rotation.from_matrix(axes).as_quat()
+            shapes = []
+            for verts in parts[fr.index]:
+                local = (verts - com) @ axes
+                inset = inset_hull(local, MARGIN) if len(local) >= 4 else local
+                shapes.append(pb.createCollisionShape(pb.GEOM_MESH, vertices=inset.tolist(), physicsClientId=client))
+            if len(shapes) == 1:
+                body = pb.createMultiBody(fr.mass, shapes[0], basePosition=com.tolist(), baseOrientation=quat.tolist(),
+                                          physicsClientId=client)  # fmt: skip
+            else:
+                # a compound: massless-joint links would be heavier; attach the parts to one base
+                n = len(shapes) - 1
+                body = pb.createMultiBody(fr.mass, shapes[0], basePosition=com.tolist(),
+                                          baseOrientation=quat.tolist(), linkMasses=[0.0] * n,
+                                          linkCollisionShapeIndices=shapes[1:], linkVisualShapeIndices=[-1] * n,
+                                          linkPositions=[[0, 0, 0]] * n, linkOrientations=[[0, 0, 0, 1]] * n,
+                                          linkInertialFramePositions=[[0, 0, 0]] * n,
+                                          linkInertialFrameOrientations=[[0, 0, 0, 1]] * n,
+                                          linkParentIndices=[0] * n, linkJointTypes=[pb.JOINT_FIXED] * n,
+                                          linkJointAxis=[[0, 0, 1]] * n, physicsClientId=client)  # fmt: skip
+            pb.changeDynamics(body, -1, localInertiaDiagonal=diag.tolist(), lateralFriction=friction,
+                              restitution=restitution, linearDamping=0.0, angularDamping=0.0,
+                              physicsClientId=client)  # fmt: skip
+            if not sleep:
+                pb.changeDynamics(body, -1, activationState=pb.ACTIVATION_STATE_DISABLE_SLEEPING,
+                                  physicsClientId=client)  # fmt: skip
+            bodies.append(body)
+            rest.append((com, axes, diag))
+        # glue between bonded, glued neighbours (which do not collide)
+        constraints = {}
+        for b in fracture.bonds:
+            fa, fb = frs[b.a], frs[b.b]
+            if fa.detached or fb.detached:
+                continue
+            pb.setCollisionFilterPair(bodies[b.a], bodies[b.b], -1, -1, 0, physicsClientId=client)
+            pa, qa = pb.getBasePositionAndOrientation(bodies[b.a], physicsClientId=client)
+            pbb, qb = pb.getBasePositionAndOrientation(bodies[b.b], physicsClientId=client)
+            mid = 0.5 * (np.array(pa) + np.array(pbb))
+            ra = Rotation.from_quat(qa)
+            rb = Rotation.from_quat(qb)
+            cid = pb.createConstraint(bodies[b.a], -1, bodies[b.b], -1, pb.JOINT_FIXED, [0, 0, 0],
+                                      parentFramePosition=ra.inv().apply(mid - np.array(pa)).tolist(),
+                                      childFramePosition=rb.inv().apply(mid - np.array(pbb)).tolist(),
+                                      parentFrameOrientation=ra.inv().as_quat().tolist(),
+                                      childFrameOrientation=rb.inv().as_quat().tolist(),
+                                      physicsClientId=client)  # fmt: skip
+            pb.changeConstraint(cid, maxForce=1e12, physicsClientId=client)
+            constraints[(b.a, b.b)] = (cid, bond_strength * b.area)
+        impulses = _impulses(fracture, frs, rng, impulse_scale, cone_deg, falloff)
+        for i, (j, point) in impulses.items():
+            fr = frs[i]
+            v = j / fr.mass
+            com, axes, diag = rest[i]
+            torque = np.cross(point - com, j)
+            w = axes @ ((axes.T @ torque) / diag)
+            if spin:
+                w = w + spin * np.linalg.norm(v) * (j / max(np.linalg.norm(j), 1e-30))
+            pb.resetBaseVelocity(bodies[i], v.tolist(), w.tolist(), physicsClientId=client)
+        self._bodies, self._rest, self._constraints = bodies, rest, constraints
+        self._impulse = float(np.linalg.norm(sum((j for j, _ in impulses.values()), np.zeros(3))))
+
+    def step(self) -> None:
+        """Advance one frame (``substeps`` pybullet steps), breaking overloaded glue."""
+        client = self._client
+        if client is None:
+            raise RuntimeError("the physics world is closed")
+        self.frame += 1
+        for _ in range(self.substeps):
+            pb.stepSimulation(physicsClientId=client)
+            for key, (cid, limit) in list(self._constraints.items()):
+                force = np.linalg.norm(pb.getConstraintState(cid, physicsClientId=client)[:3])
+                if force > limit:
+                    pb.removeConstraint(cid, physicsClientId=client)
+                    del self._constraints[key]
+                    self.events.append(dict(frame=self.frame, a=key[0], b=key[1], force_n=float(force)))
+
+    def poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (n, 3) and quaternions (n, 4; x, y, z, w) mapping every
+        fragment's rest-pose vertices ``v`` to ``R(q) v + t`` now."""
+        n = len(self._bodies)
+        pos, quat = np.zeros((n, 3)), np.zeros((n, 4))
+        for i, body in enumerate(self._bodies):
+            p, q = pb.getBasePositionAndOrientation(body, physicsClientId=self._client)
+            com, axes, _ = self._rest[i]
+            r = Rotation.from_quat(q).as_matrix() @ axes.T  # rest pose -> now
+            pos[i] = np.array(p) - r @ com
+            quat[i] = Rotation.from_matrix(r).as_quat()
+        return pos, quat
+
+    def transforms(self) -> np.ndarray:
+        """(n, 4, 4) rigid transforms of every fragment now (world from rest)."""
+        pos, quat = self.poses()
+        out = np.tile(np.eye(4), (len(pos), 1, 1))
+        out[:, :3, :3] = Rotation.from_quat(quat).as_matrix()
+        out[:, :3, 3] = pos
+        return out
+
+    @property
+    def stats(self) -> dict[str, Any]:
+        return dict(bodies=len(self._bodies), bonds_left=len(self._constraints), bonds_broken=len(self.events),
+                    impulse_ns=self._impulse)  # fmt: skip
+
+    def close(self) -> None:
+        if self._client is not None:
+            pb.disconnect(self._client)
+            self._client = None
+
+    def __enter__(self) -> PhysicsWorld:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
 def simulate(
     fracture: Fracture,
     seconds: float = 2.0,
@@ -180,7 +359,7 @@ def simulate(
     seed: int = 0,
 ) -> Simulation:
     """Animate the fragments of ``fracture`` for ``seconds`` at ``fps`` frames
-    per second (see the module notes).
+    per second (see the module notes; :class:`PhysicsWorld` steps live).
 
     ``impulse_scale``: multiplies the impulse from the impact's energy (0: no
     push).  ``cone_deg``: half-angle of the random spread of directions.
@@ -191,127 +370,18 @@ def simulate(
     none).  ``bond_strength``: glue strength in N per m^2 of contact.
     """
     seconds = check_scalar("seconds", seconds, positive=True)
-    fps = check_scalar("fps", fps, positive=True)
-    for name, v in (("impulse_scale", impulse_scale), ("gravity_scale", gravity_scale), ("friction", friction),
-                    ("restitution", restitution), ("concave_tolerance", concave_tolerance)):  # fmt: skip
-        check_scalar(name, v, nonneg=True)
-    cone = check_scalar("cone_deg", cone_deg, nonneg=True)
-    if cone > 90:
-        raise ValueError(f"cone_deg must be within [0, 90] degrees, got {cone_deg!r}")
-    check_scalar("spin", spin)
-    if falloff is not None:
-        check_scalar("falloff", falloff, positive=True)
-    if ground is not None and not np.isnan(ground):
-        check_scalar("ground", ground)
-    check_scalar("bond_strength", bond_strength, positive=True)
-    seed = check_seed(seed)
-    if not isinstance(substeps, int) or substeps < 1:
-        raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
-    frs = fracture.fragments
-    if not frs:
-        raise ValueError("simulate: the fracture has no fragments")
-    rng = np.random.default_rng(seed)
-    client = pb.connect(pb.DIRECT)
-    try:
-        return _run(fracture, frs, client, rng, seconds, fps, substeps, impulse_scale, cone_deg, spin, falloff,
-                    gravity_scale, ground, bond_strength, friction, restitution, concave_tolerance, sleep)  # fmt: skip
-    finally:
-        pb.disconnect(client)
-
-
-def _run(fracture, frs, client, rng, seconds, fps, substeps, impulse_scale, cone_deg, spin, falloff, gravity_scale,
-         ground, bond_strength, friction, restitution, concave_tolerance, sleep) -> Simulation:  # fmt: skip
-    dt = 1.0 / (fps * substeps)
-    pb.setTimeStep(dt, physicsClientId=client)
-    pb.setGravity(0, 0, -9.81 * gravity_scale, physicsClientId=client)
-    pb.setPhysicsEngineParameter(deterministicOverlappingPairs=1, physicsClientId=client)
-    lo, _ = fracture.shape.bounds
-    z0 = float(lo[2]) if ground is None else float(ground)
-    if np.isfinite(z0):
-        plane = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=client)
-        floor = pb.createMultiBody(0, plane, basePosition=[0, 0, z0], physicsClientId=client)
-        pb.changeDynamics(floor, -1, lateralFriction=friction, restitution=restitution, physicsClientId=client)
-    bodies, rest = [], []
-    parts = fracture.convex_parts(concave_tolerance)  # cached (a service computes them in its worker)
-    for fr in frs:
-        com, axes, diag = _principal(fr)
-        quat = Rotation.from_matrix(axes).as_quat()
-        shapes = []
-        for verts in parts[fr.index]:
-            local = (verts - com) @ axes
-            inset = inset_hull(local, MARGIN) if len(local) >= 4 else local
-            shapes.append(pb.createCollisionShape(pb.GEOM_MESH, vertices=inset.tolist(), physicsClientId=client))
-        if len(shapes) == 1:
-            body = pb.createMultiBody(fr.mass, shapes[0], basePosition=com.tolist(), baseOrientation=quat.tolist(),
-                                      physicsClientId=client)  # fmt: skip
-        else:
-            # a compound: massless-joint links would be heavier; attach the parts to one base
-            n = len(shapes) - 1
-            body = pb.createMultiBody(fr.mass, shapes[0], basePosition=com.tolist(), baseOrientation=quat.tolist(),
-                                      linkMasses=[0.0] * n, linkCollisionShapeIndices=shapes[1:],
-                                      linkVisualShapeIndices=[-1] * n, linkPositions=[[0, 0, 0]] * n,
-                                      linkOrientations=[[0, 0, 0, 1]] * n, linkInertialFramePositions=[[0, 0, 0]] * n,
-                                      linkInertialFrameOrientations=[[0, 0, 0, 1]] * n, linkParentIndices=[0] * n,
-                                      linkJointTypes=[pb.JOINT_FIXED] * n, linkJointAxis=[[0, 0, 1]] * n,
-                                      physicsClientId=client)  # fmt: skip
-        pb.changeDynamics(body, -1, localInertiaDiagonal=diag.tolist(), lateralFriction=friction,
-                          restitution=restitution, linearDamping=0.0, angularDamping=0.0, physicsClientId=client)  # fmt: skip
-        if not sleep:
-            pb.changeDynamics(body, -1, activationState=pb.ACTIVATION_STATE_DISABLE_SLEEPING, physicsClientId=client)
-        bodies.append(body)
-        rest.append((com, axes, diag))
-    # glue between bonded, glued neighbours (which do not collide)
-    constraints = {}
-    for b in fracture.bonds:
-        fa, fb = frs[b.a], frs[b.b]
-        if fa.detached or fb.detached:
-            continue
-        pb.setCollisionFilterPair(bodies[b.a], bodies[b.b], -1, -1, 0, physicsClientId=client)
-        pa, qa = pb.getBasePositionAndOrientation(bodies[b.a], physicsClientId=client)
-        pbb, qb = pb.getBasePositionAndOrientation(bodies[b.b], physicsClientId=client)
-        mid = 0.5 * (np.array(pa) + np.array(pbb))
-        ra = Rotation.from_quat(qa)
-        rb = Rotation.from_quat(qb)
-        cid = pb.createConstraint(bodies[b.a], -1, bodies[b.b], -1, pb.JOINT_FIXED, [0, 0, 0],
-                                  parentFramePosition=ra.inv().apply(mid - np.array(pa)).tolist(),
-                                  childFramePosition=rb.inv().apply(mid - np.array(pbb)).tolist(),
-                                  parentFrameOrientation=ra.inv().as_quat().tolist(),
-                                  childFrameOrientation=rb.inv().as_quat().tolist(), physicsClientId=client)  # fmt: skip
-        pb.changeConstraint(cid, maxForce=1e12, physicsClientId=client)
-        constraints[(b.a, b.b)] = (cid, bond_strength * b.area)
-    impulses = _impulses(fracture, frs, rng, impulse_scale, cone_deg, falloff)
-    for i, (j, point) in impulses.items():
-        fr = frs[i]
-        v = j / fr.mass
-        com, axes, diag = rest[i]
-        torque = np.cross(point - com, j)
-        w = axes @ ((axes.T @ torque) / diag)
-        if spin:
-            w = w + spin * np.linalg.norm(v) * (j / max(np.linalg.norm(j), 1e-30))
-        pb.resetBaseVelocity(bodies[i], v.tolist(), w.tolist(), physicsClientId=client)
-    n_frames = int(round(seconds * fps)) + 1
-    pos = np.zeros((n_frames, len(frs), 3))
-    quat = np.zeros((n_frames, len(frs), 4))
-    events = []
-    for f in range(n_frames):
-        if f:
-            for _ in range(substeps):
-                pb.stepSimulation(physicsClientId=client)
-                for key, (cid, limit) in list(constraints.items()):
-                    force = np.linalg.norm(pb.getConstraintState(cid, physicsClientId=client)[:3])
-                    if force > limit:
-                        pb.removeConstraint(cid, physicsClientId=client)
-                        del constraints[key]
-                        events.append(dict(frame=f, a=key[0], b=key[1], force_n=float(force)))
-        for i, body in enumerate(bodies):
-            p, q = pb.getBasePositionAndOrientation(body, physicsClientId=client)
-            com, axes, _ = rest[i]
-            r = Rotation.from_quat(q).as_matrix() @ axes.T  # rest pose -> now
-            pos[f, i] = np.array(p) - r @ com
-            quat[f, i] = Rotation.from_matrix(r).as_quat()
-    stats = dict(bodies=len(bodies), bonds_left=len(constraints), bonds_broken=len(events),
-                 impulse_ns=float(np.linalg.norm(sum((j for j, _ in impulses.values()), np.zeros(3)))))  # fmt: skip
-    return Simulation(pos, quat, np.arange(n_frames) / fps, fps, events, stats)
+    with PhysicsWorld(fracture, fps, substeps=substeps, impulse_scale=impulse_scale, cone_deg=cone_deg, spin=spin,
+                      falloff=falloff, gravity_scale=gravity_scale, ground=ground, bond_strength=bond_strength,
+                      friction=friction, restitution=restitution, concave_tolerance=concave_tolerance, sleep=sleep,
+                      seed=seed) as world:  # fmt: skip
+        n_frames = int(round(seconds * fps)) + 1
+        pos = np.zeros((n_frames, len(world.fragments), 3))
+        quat = np.zeros((n_frames, len(world.fragments), 4))
+        for f in range(n_frames):
+            if f:
+                world.step()
+            pos[f], quat[f] = world.poses()
+        return Simulation(pos, quat, np.arange(n_frames) / fps, fps, list(world.events), world.stats)
 
 
 def _impulses(fracture, frs, rng, scale, cone_deg, falloff) -> dict[int, tuple[np.ndarray, np.ndarray]]:
