@@ -129,6 +129,20 @@ def demo(out: Path, resolution: int = 512) -> dict:
     sim = simulate(frac, 2.0, 30.0, seed=0)
     export_animation(frac, sim, out / "fracture.glb")
     sim.save(out / "poses.npz")
+    # sphere-traced views of the break, straight from the fragments' SDFs
+    from .render import Camera, Renderer
+    from .render.scene import fracture_scene
+
+    t_render = time.perf_counter()
+    rest = fracture_scene(frac, fragments=True)
+    lo, hi = rest.lo - [0.9, 0.9, 0.0], rest.hi + [0.9, 0.9, 0.0]
+    cam = Camera.framing(lo, hi, azimuth=-60.0, elevation=24.0, margin=0.8)
+    renderer = Renderer((320, 240))
+    frames = [renderer.render(rest.posed(sim.transforms(int(f))), cam)
+              for f in np.linspace(0, sim.n_frames - 1, 16).round()]  # fmt: skip
+    atomic_write(out / "render.png", iio.imwrite("<bytes>", frames[-1], extension=".png"))
+    atomic_write(out / "break.gif", iio.imwrite("<bytes>", np.stack(frames), extension=".gif", duration=100, loop=0))
+    render_s = time.perf_counter() - t_render
     summary = frac.summary()
     report["fracture"] = {
         "impact": {"point_m": list(impact.point), "direction": list(impact.direction), "energy_j": impact.energy},
@@ -139,7 +153,7 @@ def demo(out: Path, resolution: int = 512) -> dict:
         "total_volume_relative_error": summary["total_volume_m3"] / CSG_SCENE_VOLUME - 1,
         "frames": sim.n_frames,
         "simulation": sim.stats,
-        "timings_s": summary["timings_s"],
+        "timings_s": summary["timings_s"] | {"render_16_frames_s": render_s},
         "seconds": time.perf_counter() - t0,
     }
     atomic_write(
@@ -230,7 +244,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="sdf-fracture", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     p_demo = sub.add_parser("demo", help="run the embedded demo and write its outputs")
-    p_demo.add_argument("--out", type=Path, default=Path("out"), help="output folder (default: out)")
+    p_demo.add_argument("--out", type=Path, default=None,
+                        help="output folder (default: out); with --offscreen, the PNG to write")  # fmt: skip
+    p_demo.add_argument("--realtime", action="store_true",
+                        help="open a window: click the object to shoot it (Taichi GGUI, needs Vulkan)")  # fmt: skip
+    p_demo.add_argument("--offscreen", action="store_true",
+                        help="with --realtime: no window, one scripted click, write the last frame to --out")  # fmt: skip
+    p_demo.add_argument("--frames", type=int, default=60, help="frames after the fragments appear (--offscreen)")
+    p_demo.add_argument("--size", type=int, nargs=2, default=(480, 360), metavar=("W", "H"))
+    p_demo.add_argument("--arch", default="cpu", help="Taichi backend: cpu, cuda, vulkan, gpu (default cpu)")
+    p_demo.add_argument("--stats", type=Path, help="with --realtime: write per-frame times (JSON) here")
+    p_gal = sub.add_parser("gallery", help="render the gallery (patterns, break animation, live shader) into a folder")
+    p_gal.add_argument("--out", type=Path, default=Path("gallery"), help="output folder (default: gallery)")
+    p_gal.add_argument("--size", type=int, nargs=2, default=(480, 360), metavar=("W", "H"))
+    p_gal.add_argument("--frames", type=int, default=60, help="frames of the break animation (default 60)")
+    p_gal.add_argument("--spp", type=int, default=2, help="samples per pixel of the stills (default 2)")
     for name, text in (("fracture", "break a scene with a pattern; write fragment meshes and a JSON summary"),
                        ("simulate", "break a scene and animate the fragments; write an animated GLB and poses")):  # fmt: skip
         p = sub.add_parser(name, help=text)
@@ -257,7 +285,33 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 2
         print(json.dumps({k: v for k, v in summary.items() if not k.endswith("_list")}, indent=2))
         return 0
+    if args.command == "gallery":
+        from .render.gallery import build_gallery
+
+        try:
+            path = build_gallery(args.out, size=tuple(args.size), frames=args.frames, spp=args.spp)
+        except (ValueError, OSError) as exc:
+            print(f"sdf-fracture gallery: error: {exc}", file=sys.stderr)
+            return 2
+        print(f"wrote {path}")
+        return 0
+    if args.command == "demo" and (args.realtime or args.offscreen):
+        from .render.realtime import run_realtime
+
+        if args.offscreen and args.out is None:
+            print("sdf-fracture demo: error: --offscreen needs --out FILE.png", file=sys.stderr)
+            return 2
+        try:
+            summary = run_realtime(size=tuple(args.size), arch=args.arch, offscreen=args.offscreen,
+                                   frames=args.frames, out=args.out if args.offscreen else None,
+                                   stats=args.stats)  # fmt: skip
+        except (ValueError, RuntimeError, OSError) as exc:
+            print(f"sdf-fracture demo: error: {exc}", file=sys.stderr)
+            return 2
+        print(json.dumps(summary, indent=2, default=float))
+        return 0
     if args.command == "demo":
+        args.out = args.out or Path("out")
         report = demo(args.out)
         print(
             json.dumps(
@@ -276,8 +330,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         fr = report["fracture"]
         print(f"fractured into {fr['fragments']} fragments ({fr['cells']['broad_phase']} cells culled), "
               f"simulated {fr['frames']} frames in {fr['seconds']:.1f} s")  # fmt: skip
-        print(f"wrote {args.out}/fracture.glb, poses.npz, csg_scene.glsl, slice_z0.3.png, fragments_z0.3.png, "
-              "pattern.json, report.json")  # fmt: skip
+        print(f"wrote {args.out}/fracture.glb, poses.npz, render.png, break.gif, csg_scene.glsl, slice_z0.3.png, "
+              "fragments_z0.3.png, pattern.json, report.json")  # fmt: skip
     return 0
 
 

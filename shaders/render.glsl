@@ -18,6 +18,11 @@ float sf_box_dist(vec3 p, vec3 lo, vec3 hi) {
     return length(max(q, 0.0));
 }
 
+float sf_box_sdf(vec3 p, vec3 lo, vec3 hi) {
+    vec3 q = max(lo - p, p - hi);
+    return length(max(q, 0.0)) + min(max(q.x, max(q.y, q.z)), 0.0);
+}
+
 vec3 sf_vec(int base) {
     return vec3(SF_PIECES[base], SF_PIECES[base + 1], SF_PIECES[base + 2]);
 }
@@ -27,7 +32,7 @@ vec2 sf_piece(int k, vec3 p, float best) {
     int b = 24 * k;
     vec3 rel = p - sf_vec(b + 9);
     vec3 q = vec3(dot(sf_vec(b), rel), dot(sf_vec(b + 3), rel), dot(sf_vec(b + 6), rel));
-    float d = sf_box_dist(q, sf_vec(b + 12), sf_vec(b + 15));
+    float d = sf_box_sdf(q, sf_vec(b + 12), sf_vec(b + 15));
     float interior = 0.0;
     if (d < best) {
         float fo = sf_object(q) * SF_INV_LF;
@@ -106,14 +111,9 @@ vec3 sf_tet(int k) {
     return vec3(1.0, -1.0, -1.0);
 }
 
-// colour (gamma encoded) of the pixel whose centre is fragCoord (origin bottom left)
-vec3 sf_render(vec2 fragCoord, vec2 res_px) {
-    float w = res_px.x, h = res_px.y;
-    float pix = 2.0 * SF_TAN / h;
-    float u = (2.0 * fragCoord.x / w - 1.0) * SF_TAN * (w / h);
-    float v = (2.0 * fragCoord.y / h - 1.0) * SF_TAN;
+// linear colour seen along the unit ray eye + t rd (pix: angular size of a pixel)
+vec3 sf_sample(vec3 rd, float pix) {
     vec3 eye = SF_EYE;
-    vec3 rd = normalize(SF_FWD + u * SF_RIGHT + v * SF_UP);
     float size = SF_SIZE, gz = SF_GZ;
     vec2 tt = sf_ray_box(eye, rd, SF_LO, SF_HI);
     float t0 = tt.x, t1 = tt.y;
@@ -134,12 +134,12 @@ vec3 sf_render(vec2 fragCoord, vec2 res_px) {
             vec3 p = eye + t * rd;
             vec3 s = sf_scene(p, -1);
             float eps = max(0.5 * pix * t, 1e-5 * size);
-            if (s.x < eps && (s.x < 0.05 * eps || refine >= 4)) {
+            if (s.x < eps && (s.x < 0.05 * eps || refine >= 8)) {
                 hp = p;
                 d0 = max(s.x, 0.0);
                 hid = int(s.y);
                 hin = s.z;
-                en = max(0.5 * pix * t, 2e-5 * size);
+                en = max(0.05 * pix * t, 2e-5 * size);
                 hit = true;
                 break;
             }
@@ -156,7 +156,7 @@ vec3 sf_render(vec2 fragCoord, vec2 res_px) {
         hp = eye + tg * rd;
         hid = -2;
         nrm = vec3(0.0, 0.0, 1.0);
-        en = max(0.5 * pix * tg, 2e-5 * size);
+        en = max(0.05 * pix * tg, 2e-5 * size);
     }
     if (hid != -1) {
         // taps farther from every piece than they rise see only the ground: ao = 1 exactly
@@ -170,7 +170,7 @@ vec3 sf_render(vec2 fragCoord, vec2 res_px) {
                 occ += (hk + d0 - dd) * sca;
                 sca *= 0.8;
             }
-            ao = min(max(1.0 - SF_AO_STRENGTH * occ / (size * SF_AO_STEP * 5.0), 0.0), 1.0);
+            ao = min(max(1.0 - SF_AO_STRENGTH * occ / (size * SF_AO_STEP * 5.0), SF_AO_FLOOR), 1.0);
         }
         if (SF_SHADOWS) {
             // march the shadow ray only where it is inside the scene's box
@@ -210,5 +210,24 @@ vec3 sf_render(vec2 fragCoord, vec2 res_px) {
             col = col + (sf_sky(rd) - col) * fog;
         }
     }
-    return pow(min(max(col, 0.0), 1.0), vec3(SF_GAMMA));
+    return col;
+}
+
+// colour (gamma encoded) of the pixel whose centre is fragCoord (origin bottom
+// left): SF_SPP samples at the renderer's R2 offsets (row 0 at the top there)
+vec3 sf_render(vec2 fragCoord, vec2 res_px) {
+    float w = res_px.x, h = res_px.y;
+    float pix = 2.0 * SF_TAN / h;
+    float px = fragCoord.x - 0.5, py = h - fragCoord.y - 0.5;
+    vec3 acc = vec3(0.0);
+    for (int s = 0; s < SF_SPP; s++) {
+        float ox = 0.5 + float(s) * 0.7548776662;
+        float oy = 0.5 + float(s) * 0.5698402910;
+        ox -= floor(ox);
+        oy -= floor(oy);
+        float u = (2.0 * (px + ox) / w - 1.0) * SF_TAN * (w / h);
+        float v = (1.0 - 2.0 * (py + oy) / h) * SF_TAN;
+        acc += sf_sample(normalize(SF_FWD + u * SF_RIGHT + v * SF_UP), pix);
+    }
+    return pow(min(max(acc / float(SF_SPP), 0.0), 1.0), vec3(SF_GAMMA));
 }

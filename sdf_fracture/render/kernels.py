@@ -52,6 +52,12 @@ def kernel(shape, pattern, dtype: str = "f32"):
         return ti.max(q, 0.0).norm()
 
     @ti.func
+    def box_sdf(p, lo, hi):
+        """Signed distance to the box (negative inside)."""
+        q = ti.max(lo - p, p - hi)
+        return ti.max(q, 0.0).norm() + ti.min(ti.max(q[0], ti.max(q[1], q[2])), 0.0)
+
+    @ti.func
     def vec(a: ti.template(), k, i):
         return ti.Vector([a[k, i], a[k, i + 1], a[k, i + 2]])
 
@@ -60,9 +66,11 @@ def kernel(shape, pattern, dtype: str = "f32"):
               inv_lp):  # fmt: skip
         rel = p - vec(pc, k, 9)
         q = ti.Vector([vec(pc, k, 0).dot(rel), vec(pc, k, 3).dot(rel), vec(pc, k, 6).dot(rel)])
-        d = box_dist(q, vec(pc, k, 12), vec(pc, k, 15))
+        d = box_sdf(q, vec(pc, k, 12), vec(pc, k, 15))
         interior = 0
+        evaluated = 0
         if d < best:
+            evaluated = 1
             fo = f_obj(q, prm_o) * inv_lf
             wall = -BIG + 0.0 * fo
             first = ti.cast(pc[k, 21], ti.i32)
@@ -79,7 +87,7 @@ def kernel(shape, pattern, dtype: str = "f32"):
             d = ti.max(d, ti.max(fo, wall))
             if wall > fo:
                 interior = 1
-        return d, interior
+        return d, interior, evaluated
 
     @ti.func
     def scene(p, only, pc: ti.template(), pl: ti.template(), nd: ti.template(), prm_o: ti.template(),
@@ -87,6 +95,7 @@ def kernel(shape, pattern, dtype: str = "f32"):
         best = BIG + 0.0 * p[0]
         best_id = -1
         best_in = 0
+        evals = 0
         n = 0
         done = False
         while not done:
@@ -102,12 +111,13 @@ def kernel(shape, pattern, dtype: str = "f32"):
             else:
                 n = ti.cast(nd[n, 6], ti.i32)
             if k >= 0:
-                d, inter = piece(k, p, best, pc, pl, prm_o, prm_p, inv_lf, inv_lp)
+                d, inter, ev = piece(k, p, best, pc, pl, prm_o, prm_p, inv_lf, inv_lp)
+                evals += ev
                 if d < best:
                     best = d
                     best_id = k
                     best_in = inter
-        return best, best_id, best_in
+        return best, best_id, best_in, evals
 
     @ti.func
     def vec1(a: ti.template(), i):
@@ -129,6 +139,7 @@ def kernel(shape, pattern, dtype: str = "f32"):
 
     @ti.kernel
     def render(img: ti.types.ndarray(dtype=ti.types.vector(3, F), ndim=2),
+               aux: ti.types.ndarray(dtype=ti.types.vector(4, F), ndim=2),
                pc: ti.types.ndarray(dtype=F, ndim=2), pl: ti.types.ndarray(dtype=F, ndim=2),
                nd: ti.types.ndarray(dtype=F, ndim=2), prm_o: ti.types.ndarray(dtype=F, ndim=1),
                prm_p: ti.types.ndarray(dtype=F, ndim=1), cfg: ti.types.ndarray(dtype=F, ndim=1)):  # fmt: skip
@@ -167,6 +178,7 @@ def kernel(shape, pattern, dtype: str = "f32"):
                 if not (t0 < t1 and t1 > 0.0 and n_nodes > 0):
                     phase = 5  # straight to ground or sky
                 steps = 0
+                n_evals = 0
                 refine = 0
                 d0 = 0.0 * t0
                 k = 0
@@ -203,16 +215,17 @@ def kernel(shape, pattern, dtype: str = "f32"):
                     elif phase == 3:
                         p = hp + nrm * (2.0 * en) + sun * st
                     if phase < 4:
-                        d, did, din = scene(p, only, pc, pl, nd, prm_o, prm_p, inv_lf, inv_lp, n_nodes)
+                        d, did, din, ne = scene(p, only, pc, pl, nd, prm_o, prm_p, inv_lf, inv_lp, n_nodes)
+                        n_evals += ne
                         if phase == 0:
                             steps += 1
                             eps = ti.max(0.5 * pix * t, 1e-5 * size)
-                            if d < eps and (d < 0.05 * eps or refine >= 4):
+                            if d < eps and (d < 0.05 * eps or refine >= 8):
                                 hp = p
                                 d0 = ti.max(d, 0.0)
                                 hid = did
                                 hin = din
-                                en = ti.max(0.5 * pix * t, 2e-5 * size)
+                                en = ti.max(0.05 * pix * t, 2e-5 * size)
                                 phase = 1
                                 k = 0
                             else:
@@ -236,7 +249,7 @@ def kernel(shape, pattern, dtype: str = "f32"):
                             sca *= 0.8
                             k += 1
                             if k == 5:
-                                ao = ti.min(ti.max(1.0 - look.AO_STRENGTH * occ / (size * look.AO_STEP * 5.0), 0.0),
+                                ao = ti.min(ti.max(1.0 - look.AO_STRENGTH * occ / (size * look.AO_STEP * 5.0), look.AO_FLOOR),
                                             1.0)  # fmt: skip
                                 phase = 3
                                 k = 0
@@ -252,7 +265,7 @@ def kernel(shape, pattern, dtype: str = "f32"):
                             hp = eye + tg * rd
                             hid = -2
                             nrm = ti.Vector([0.0, 0.0, 1.0])
-                            en = ti.max(0.5 * pix * tg, 2e-5 * size)
+                            en = ti.max(0.05 * pix * tg, 2e-5 * size)
                             phase = 2
                             k = 0
                     if phase == 2 and k == 0:
@@ -289,8 +302,27 @@ def kernel(shape, pattern, dtype: str = "f32"):
                         fog = 1.0 - ti.exp(-(tg / (look.FOG * size)) ** 2)
                         col = col + (sky(rd) - col) * fog
                 acc += col
+                if s == 0:
+                    th = BIG + 0.0 * t0
+                    if hid >= 0:
+                        th = t
+                    elif hid == -2:
+                        th = tg
+                    aux[py, px] = ti.Vector([th, hid, hin, n_evals])
             c = acc / spp
             img[py, px] = ti.pow(ti.min(ti.max(c, 0.0), 1.0), look.GAMMA)
 
+    @ti.kernel
+    def distance(pts: ti.types.ndarray(dtype=ti.types.vector(3, F), ndim=1),
+                 out: ti.types.ndarray(dtype=ti.types.vector(4, F), ndim=1),
+                 pc: ti.types.ndarray(dtype=F, ndim=2), pl: ti.types.ndarray(dtype=F, ndim=2),
+                 nd: ti.types.ndarray(dtype=F, ndim=2), prm_o: ti.types.ndarray(dtype=F, ndim=1),
+                 prm_p: ti.types.ndarray(dtype=F, ndim=1), cfg: ti.types.ndarray(dtype=F, ndim=1)):  # fmt: skip
+        for i in range(pts.shape[0]):
+            d, k, inter, ev = scene(pts[i], -1, pc, pl, nd, prm_o, prm_p, cfg[C_INV_LF], cfg[C_INV_LP],
+                                    ti.cast(cfg[C_NODES], ti.i32))  # fmt: skip
+            out[i] = ti.Vector([d, k, inter, ev])
+
+    render.scene_distance = distance  # the scene function at points (tests, picking)
     _KERNELS[key] = render
     return obj, pat, render

@@ -23,7 +23,9 @@ SHADOW_K = 12.0
 """Penumbra sharpness of the soft shadows (larger: harder)."""
 AO_STEP = 0.012
 """AO tap spacing along the normal, in units of the scene size (5 taps)."""
-AO_STRENGTH = 2.2
+AO_STRENGTH = 1.8
+AO_FLOOR = 0.3
+"""Ambient light never drops below this share (creases stay readable)."""
 FOG = 5.0
 """Ground fades into the sky over this many scene sizes."""
 MAX_STEPS = 160

@@ -7,8 +7,8 @@ its local (rest) frame ``q = R^T (p - t)`` is
 
     max(box(q), f(q) / L_f, walls(q), cell(q) / L_p)
 
-where ``box`` is the exact distance to the piece's local bounding box (zero
-inside), ``walls(q) = max_k n_k . q - o_k`` over its half-spaces and
+where ``box`` is the exact signed distance to the piece's local bounding box
+(negative inside, so the bound is negative inside the piece), ``walls(q) = max_k n_k . q - o_k`` over its half-spaces and
 ``cell(q)`` is minus the wall distance inside its own cell, plus the wall
 distance outside it (leaving the own cell means crossing one of its walls, so
 this is a bound).  Each term is 1-Lipschitz and below the distance to its set,
@@ -19,7 +19,8 @@ volume hierarchy over their world boxes, stored depth first with skip
 pointers so that kernels and shaders walk it without a stack; a subtree is
 skipped when its box is farther than the best distance so far.  Since each
 piece's value is at least its box distance, the result does not depend on the
-order of the walk: it is exactly the minimum, but only pieces near the query
+order of the walk (outside the pieces, where the march needs it): it is
+exactly the minimum, but only pieces near the query
 point are evaluated (cost grows with the pieces a ray can meet).
 
 Halfspace extraction recognises planes, boxes, hard intersections and rigid
@@ -32,12 +33,13 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from scipy.optimize import linprog
-from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
+from scipy.spatial import HalfspaceIntersection, QhullError
 
 from ..patterns.base import Pattern
 from ..patterns.kinds import IntervalBox
@@ -52,6 +54,20 @@ tint (3), first half-space, half-space count, cell id (-1: none)."""
 
 EXTERIOR = (0.72, 0.68, 0.63)
 """Tint of a plain shape (linear RGB)."""
+
+
+def _dop_directions() -> np.ndarray:
+    axes = [(1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 1, 0), (1, -1, 0), (1, 0, 1), (1, 0, -1), (0, 1, 1), (0, 1, -1),
+            (1, 1, 1), (1, 1, -1), (1, -1, 1), (1, -1, -1)]  # fmt: skip
+    a = np.array(axes, dtype=np.float64)
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    return np.concatenate([a, -a])
+
+
+DOP_DIRECTIONS = _dop_directions()
+"""Normals of the 26-sided discrete oriented polytope that clips each island
+of a cell holding several (padded by a meshing cell, so it never cuts the
+island itself; bits of a sibling island inside it would show)."""
 
 
 def convex_halfspaces(node: SDF) -> np.ndarray | None:
@@ -184,6 +200,8 @@ class Scene:
     hi: np.ndarray
     ground: float | None
     labels: list[str] = field(default_factory=list)
+    sources: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int64))
+    """(n, 2): per piece, the fracture's kept-cell index and fragment index (-1: none)."""
 
     @property
     def n_pieces(self) -> int:
@@ -194,6 +212,37 @@ class Scene:
         """Diagonal of the world box (m): the scale of shading distances."""
         return float(np.linalg.norm(self.hi - self.lo)) if self.n_pieces else 1.0
 
+    def distance(self, points: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The scene's distance bound at world ``points`` (n, 3), in numpy
+        float64 over every piece (no BVH: the reference the kernels are
+        tested against): ``(distance, piece, interior)``, piece -1 where
+        there is none."""
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        best = np.full(len(p), np.inf)
+        best_id = np.full(len(p), -1, np.int64)
+        best_in = np.zeros(len(p), bool)
+        inv_lf = 1.0 / self.shape.lipschitz
+        for k, row in enumerate(self.pieces):
+            q = (p - row[9:12]) @ row[0:9].reshape(3, 3).T
+            gap = np.maximum(row[12:15] - q, q - row[15:18])
+            box = np.linalg.norm(np.maximum(gap, 0.0), axis=1) + np.minimum(gap.max(axis=1), 0.0)
+            fo = self.shape(q) * inv_lf
+            first, count, cell = int(row[21]), int(row[22]), row[23]
+            wall = np.full(len(p), -np.inf)
+            if count:
+                pl = self.planes[first : first + count]
+                wall = (q @ pl[:, :3].T - pl[:, 3]).max(axis=1)
+            if cell >= 0 and self.pattern is not None:
+                ids, walls = self.pattern.evaluate(q)
+                ct = walls / self.pattern.lipschitz
+                wall = np.maximum(wall, np.where(ids == cell, -ct, ct))
+            d = np.maximum(box, np.maximum(fo, wall))
+            better = d < best
+            best = np.where(better, d, best)
+            best_id = np.where(better, k, best_id)
+            best_in = np.where(better, wall > fo, best_in)
+        return best, best_id, best_in
+
     def posed(self, transforms: np.ndarray) -> Scene:
         """The same pieces at new rigid transforms (n, 4, 4) (world from rest)."""
         tr = np.asarray(transforms, dtype=np.float64)
@@ -202,10 +251,10 @@ class Scene:
         pieces = self.pieces.copy()
         pieces[:, 0:9] = np.transpose(tr[:, :3, :3], (0, 2, 1)).reshape(-1, 9)
         pieces[:, 9:12] = tr[:, :3, 3]
-        return _finish(self.shape, self.pattern, pieces, self.planes, self.ground, self.labels)
+        return _finish(self.shape, self.pattern, pieces, self.planes, self.ground, self.labels, self.sources)
 
 
-def _finish(shape, pattern, pieces, planes, ground, labels) -> Scene:
+def _finish(shape, pattern, pieces, planes, ground, labels, sources) -> Scene:
     rot = np.transpose(pieces[:, 0:9].reshape(-1, 3, 3), (0, 2, 1))
     wlo, whi = _world_boxes(rot, pieces[:, 9:12], pieces[:, 12:15], pieces[:, 15:18])
     bvh = build_bvh(wlo, whi)
@@ -215,7 +264,7 @@ def _finish(shape, pattern, pieces, planes, ground, labels) -> Scene:
         lo = np.minimum(lo, [lo[0], lo[1], ground])
     uses_pattern = pattern is not None and bool(np.any(pieces[:, 23] >= 0))
     return Scene(shape, pattern if uses_pattern else None, pieces, np.asarray(planes, np.float64).reshape(-1, 4),
-                 bvh, lo, hi, ground, list(labels))  # fmt: skip
+                 bvh, lo, hi, ground, list(labels), np.asarray(sources, np.int64).reshape(-1, 2))  # fmt: skip
 
 
 def _row(rot_t: np.ndarray, t: np.ndarray, lo: np.ndarray, hi: np.ndarray, tint, first: int, count: int,
@@ -233,16 +282,50 @@ def shape_scene(shape: SDF, *, bounds=None, ground: float | None | str = "auto")
     pad = 1e-3 * float(np.linalg.norm(hi - lo))
     row = _row(np.eye(3), np.zeros(3), lo - pad, hi + pad, EXTERIOR, 0, 0, -1)
     g = float(lo[2]) if ground == "auto" else ground
-    return _finish(shape, None, row[None], np.zeros((0, 4)), g, ["shape"])
+    return _finish(shape, None, row[None], np.zeros((0, 4)), g, ["shape"], [[-1, -1]])
 
 
-def _clip_rows(fr_pattern: Pattern, c: int, lo: np.ndarray, hi: np.ndarray):
+SAMPLES = 96
+"""Grid points along the object's longest side used to box cells that are
+not polytopes (warped, radial, cutout): a cell's box is the box of its
+samples inside the object, padded by 1.5 grid steps, so parts of a cell
+thinner than about a grid step (1/96 of the object) may be clipped, and a
+cell with no sample is not drawn."""
+
+
+def sampled_cell_boxes(shape: SDF, pattern: Pattern, lo: np.ndarray, hi: np.ndarray,
+                       samples: int = SAMPLES) -> dict[int, tuple[np.ndarray, np.ndarray]]:  # fmt: skip
+    """Boxes ``{cell: (lo, hi)}`` of the cells' parts inside ``shape``
+    within ``lo..hi``, from the pattern and the object sampled on a grid
+    (Taichi; see :data:`SAMPLES`)."""
+    step = float(np.max(hi - lo)) / samples
+    n = np.maximum(np.ceil((hi - lo) / step).astype(int) + 1, 2)
+    axes = [np.linspace(lo[a], hi[a], n[a]) for a in range(3)]
+    pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    inside = shape.evaluate(pts, backend="taichi") <= 0.87 * step * shape.lipschitz
+    pts = pts[inside]
+    if not len(pts):
+        return {}
+    ids, _ = pattern.evaluate(pts, backend="taichi")
+    order = np.argsort(ids, kind="stable")
+    ids, pts = ids[order], pts[order]
+    cuts = np.flatnonzero(np.diff(ids)) + 1
+    out = {}
+    for chunk_ids, chunk in zip(np.split(ids, cuts), np.split(pts, cuts), strict=True):
+        out[int(chunk_ids[0])] = (np.maximum(chunk.min(axis=0) - 1.5 * step, lo),
+                                  np.minimum(chunk.max(axis=0) + 1.5 * step, hi))  # fmt: skip
+    return out
+
+
+def _clip_rows(fr_pattern: Pattern, c: int, lo: np.ndarray, hi: np.ndarray, sampled: Callable[[], dict]):
     """Half-spaces and a tight box of cell ``c`` within ``lo..hi``; None
-    planes: the cell is generic (evaluate the pattern)."""
+    planes: the cell is generic (evaluate the pattern), "empty": nothing to draw."""
     planes = convex_halfspaces(fr_pattern.cell(c))
     if planes is None:
-        clo, chi = fr_pattern.cell(c).bounds
-        return None, np.maximum(lo, clo), np.minimum(hi, chi)
+        box = sampled().get(c)
+        if box is None:
+            return "empty", lo, hi
+        return None, box[0], box[1]
     if len(planes) == 0:
         return planes, lo, hi
     got = clip_polytope(planes, lo, hi)
@@ -273,16 +356,22 @@ def fracture_scene(frac: Any, *, transforms=None, explode: float = 0.0, fragment
     if explode < 0 or not math.isfinite(explode):
         raise ValueError(f"explode must be a finite number >= 0, got {explode}")
     extent = float(np.max(ohi - olo))
-    rows, planes, labels = [], [], []
+    rows, planes, labels, sources = [], [], [], []
     kept_of = {int(cid): k for k, cid in enumerate(frac.cell_ids)}
     cache: dict[int, Any] = {}
+    boxes: list[dict] = []
+
+    def sampled() -> dict:
+        if not boxes:
+            boxes.append(sampled_cell_boxes(shape, pattern, olo, ohi))
+        return boxes[0]
 
     def clip(c: int):
         if c not in cache:
-            cache[c] = _clip_rows(pattern, c, olo, ohi)
+            cache[c] = _clip_rows(pattern, c, olo, ohi, sampled)
         return cache[c]
 
-    def add(c: int, lo, hi, extra: np.ndarray | None, tint_index: int, label: str) -> None:
+    def add(c: int, lo, hi, extra: np.ndarray | None, tint_index: int, label: str, fragment: int) -> None:
         cp, clo, chi = clip(c)
         if isinstance(cp, str):
             return
@@ -295,6 +384,7 @@ def fracture_scene(frac: Any, *, transforms=None, explode: float = 0.0, fragment
         planes.append(ps)
         rows.append(_row(np.eye(3), np.zeros(3), lo, hi, _tint(tint_index), first, len(ps), c if cp is None else -1))
         labels.append(label)
+        sources.append((c, fragment))
 
     if fragments:
         frs = frac.fragments
@@ -307,18 +397,14 @@ def fracture_scene(frac: Any, *, transforms=None, explode: float = 0.0, fragment
             v = np.asarray(fr.mesh.vertices)
             lo, hi = v.min(axis=0) - 1.5 * h, v.max(axis=0) + 1.5 * h
             extra = None
-            if per_cell[fr.cell] > 1 and len(v) >= 4:  # separate islands of one cell by their hulls
-                try:
-                    eq = ConvexHull(v).equations  # n . x + d <= 0 inside
-                    extra = np.column_stack([eq[:, :3], -eq[:, 3] + h])
-                except QhullError:
-                    extra = None
-            add(c, lo, hi, extra, fr.index, f"fragment {fr.index} (cell {fr.cell}, island {fr.island})")
+            if per_cell[fr.cell] > 1 and len(v):  # separate islands of one cell by their 26-DOPs
+                extra = np.column_stack([DOP_DIRECTIONS, (v @ DOP_DIRECTIONS.T).max(axis=0) + h])
+            add(c, lo, hi, extra, fr.index, f"fragment {fr.index} (cell {fr.cell}, island {fr.island})", fr.index)
         if len(rows) != len(frs):
             raise ValueError("a fragment lies outside its cell's polytope: cannot pose the fragments")
     else:
         for c, cid in enumerate(frac.cell_ids):
-            add(c, olo, ohi, None, c, f"cell {int(cid)}")
+            add(c, olo, ohi, None, c, f"cell {int(cid)}", -1)
     if not rows:
         warnings.warn("render: no piece of the fracture touches the object", stacklevel=3)
         pieces = np.zeros((0, PIECE_WIDTH))
@@ -331,7 +417,7 @@ def fracture_scene(frac: Any, *, transforms=None, explode: float = 0.0, fragment
         centre = np.array([(olo[0] + ohi[0]) / 2, (olo[1] + ohi[1]) / 2, olo[2]])
         mid = (pieces[:, 12:15] + pieces[:, 15:18]) / 2
         pieces[:, 9:12] = explode * (mid - centre)
-    scene = _finish(shape, pattern, pieces, allp, g, labels)
+    scene = _finish(shape, pattern, pieces, allp, g, labels, sources)
     if transforms is not None:
         scene = scene.posed(transforms)
     return scene

@@ -49,6 +49,7 @@ class Renderer:
         w, h = self.size
         self._np = np.float32 if dtype == "f32" else np.float64
         self._img = np.zeros((h, w, 3), self._np)
+        self._aux = np.zeros((h, w, 4), self._np)
 
     def config(self, scene: Scene, camera: Camera, *, shadows: bool, ao: bool, ground: bool, spp: int) -> np.ndarray:
         """The kernel's configuration vector (see ``kernels.py`` for the layout)."""
@@ -94,10 +95,41 @@ class Renderer:
         nodes = np.ascontiguousarray(scene.bvh if len(scene.bvh) else np.zeros((1, 8)), t)
         prm_p = pat.params(scene.pattern.program()) if pat is not None else np.zeros(1, t)
         cfg = self.config(scene, camera, shadows=shadows, ao=ao, ground=ground, spp=spp).astype(t)
-        kern(self._img, pieces, planes, nodes, obj.params(scene.shape.program()), prm_p, cfg)
+        kern(self._img, self._aux, pieces, planes, nodes, obj.params(scene.shape.program()), prm_p, cfg)
         if linear:
             return self._img.copy()
         return np.round(self._img * 255.0).astype(np.uint8)
+
+    def distance(self, scene: Scene, points: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The kernels' scene distance at world ``points`` (n, 3), through the
+        BVH: ``(distance, piece, interior, evaluations)`` (compare
+        :meth:`Scene.distance`, the numpy reference)."""
+        obj, pat, kern = K.kernel(scene.shape, scene.pattern, self.dtype)
+        t = self._np
+        pts = np.ascontiguousarray(np.asarray(points, np.float64).reshape(-1, 3), t)
+        out = np.zeros((len(pts), 4), t)
+        if len(pts):
+            pieces = np.ascontiguousarray(scene.pieces if scene.n_pieces else np.zeros((1, 24)), t)
+            planes = np.ascontiguousarray(scene.planes if len(scene.planes) else np.zeros((1, 4)), t)
+            nodes = np.ascontiguousarray(scene.bvh if len(scene.bvh) else np.zeros((1, 8)), t)
+            prm_p = pat.params(scene.pattern.program()) if pat is not None else np.zeros(1, t)
+            cfg = self.config(scene, default_camera(scene), shadows=False, ao=False, ground=False, spp=1).astype(t)
+            kern.scene_distance(pts, out, pieces, planes, nodes, obj.params(scene.shape.program()), prm_p, cfg)
+        o = out.astype(np.float64)
+        return o[:, 0], o[:, 1].astype(np.int64), o[:, 2] > 0.5, o[:, 3].astype(np.int64)
+
+    @property
+    def buffers(self) -> dict[str, np.ndarray]:
+        """Per-pixel outputs of the last render (first sample): ``depth``
+        (ray distance in m to the hit piece or the ground, inf for sky),
+        ``piece`` (index into the scene's pieces; -2 ground, -1 sky),
+        ``interior`` (True on cut faces) and ``evaluations`` (pieces whose
+        distance the pixel evaluated, over all its rays: the cost measure of
+        the per-ray culling)."""
+        a = self._aux.astype(np.float64)
+        depth = np.where(a[..., 0] >= K.BIG / 2, np.inf, a[..., 0])
+        return dict(depth=depth, piece=a[..., 1].astype(np.int64), interior=a[..., 2] > 0.5,
+                    evaluations=a[..., 3].astype(np.int64))  # fmt: skip
 
 
 def default_camera(scene: Scene, **kwargs: Any) -> Camera:

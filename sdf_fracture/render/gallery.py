@@ -1,0 +1,185 @@
+"""The gallery: every pattern script on a standard object, a break
+animation, the benchmark plots and a live WebGL2 view, on one static page.
+
+``build_gallery(out)`` writes ``out/patterns/*.png`` (each script of
+``patterns/`` applied where it stands to the object it was written for,
+pieces pushed apart to show the cells), ``out/break.mp4`` and
+``out/break.gif`` (the CSG scene hit, simulated in pybullet and sphere
+traced frame by frame), ``out/bench/*.png`` (copies of
+``benchmarks/results``), ``out/scene.glsl`` (the Shadertoy export of one
+scene) and ``out/index.html`` showing them all, with that shader running
+live.  Every file is written atomically.
+"""
+
+from __future__ import annotations
+
+import io
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .._files import atomic_write
+from ..sdf import box, capped_cylinder, noise, sphere
+from ..sdf.node import SDF
+from .camera import Camera
+
+ROOT = Path(__file__).resolve().parents[2]
+"""The checkout (patterns/, benchmarks/ and gallery/ live beside the package)."""
+
+
+def standard_objects() -> dict[str, SDF]:
+    """The objects the pattern scripts are shown on (metres, z up)."""
+    from ..scenes import csg_scene
+
+    return {
+        "csg": csg_scene(),
+        "pane": box((1.8, 1.8, 0.04)),
+        "wall": box((2.4, 0.3, 1.6)),
+        "log": capped_cylinder(0.32, 2.0, axis="x"),
+        "rock": sphere(0.85).displace(noise(0.6, octaves=3, seed=3), 0.09),
+    }
+
+
+@dataclass(frozen=True)
+class Showcase:
+    """A pattern script on its object: ``explode`` spreads the pieces;
+    ``azimuth``/``elevation`` (degrees) frame the camera."""
+
+    script: str
+    shape: str
+    explode: float = 0.25
+    azimuth: float = -55.0
+    elevation: float = 28.0
+
+
+SHOWCASES = (
+    Showcase("rock.py", "rock"),
+    Showcase("glass_pane.py", "pane", 0.35, -60.0, 55.0),
+    Showcase("brick_wall.py", "wall", 0.12, -70.0, 15.0),
+    Showcase("wood_slices.py", "log", 0.3, -35.0, 30.0),
+    Showcase("shatter_cutout.py", "pane", 0.3, -60.0, 55.0),
+    Showcase("noisy_impact.py", "csg"),
+    Showcase("clustered_rubble.py", "csg", 0.3),
+)
+
+
+def showcase_fracture(case: Showcase, patterns_dir: Path | None = None, resolution: int = 48) -> Any:
+    """The Fracture of ``case`` (lazy: rendering it never meshes)."""
+    from ..fracture.pipeline import fracture
+    from ..patterns.io import load_pattern
+
+    path = (patterns_dir or ROOT / "patterns") / case.script
+    return fracture(standard_objects()[case.shape], load_pattern(path), resolution=resolution)
+
+
+def showcase_camera(case: Showcase, scene: Any) -> Camera:
+    return Camera.framing(scene.lo, scene.hi, azimuth=case.azimuth, elevation=case.elevation)
+
+
+def _png(img: np.ndarray) -> bytes:
+    import imageio.v3 as iio
+
+    return iio.imwrite("<bytes>", img, extension=".png")
+
+
+def break_animation(size: tuple[int, int], frames: int, *, spp: int = 1, seconds: float = 2.0,
+                    progress: Callable[[str], None] | None = None) -> list[np.ndarray]:  # fmt: skip
+    """Frames of the CSG scene hit from above: fractured, simulated in
+    pybullet for ``seconds`` and sphere traced at ``frames`` evenly spaced
+    instants (fixed camera)."""
+    from ..fracture.impact import Impact
+    from ..fracture.physics import simulate
+    from ..fracture.pipeline import fracture
+    from ..patterns.seeds import impact_seeds
+    from ..patterns.voronoi import voronoi
+    from ..scenes import csg_scene
+    from .scene import fracture_scene
+    from .tracer import Renderer
+
+    shape = csg_scene()
+    seeds = impact_seeds(32, 1.0, falloff=1.5, inner_radius=0.1, seed=0)
+    frac = fracture(shape, voronoi(seeds), Impact((0.55, 0.2, 0.75), (0, 0, -1), 150.0), resolution=48, rtol=3e-3)
+    sim = simulate(frac, seconds=seconds, fps=30)
+    rest = fracture_scene(frac, fragments=True)
+    lo, hi = rest.lo.copy(), rest.hi.copy()
+    lo[:2] -= 0.9
+    hi[:2] += 0.9
+    cam = Camera.framing(lo, hi, azimuth=-60.0, elevation=24.0, margin=0.8)
+    r = Renderer(size)
+    out = []
+    for k, f in enumerate(np.linspace(0, sim.n_frames - 1, frames).round().astype(int)):
+        out.append(r.render(rest.posed(sim.transforms(int(f))), cam, spp=spp))
+        if progress:
+            progress(f"break frame {k + 1}/{frames}")
+    return out
+
+
+def build_gallery(out: str | Path = "gallery", *, size: tuple[int, int] = (480, 360), frames: int = 60, spp: int = 2,
+                  patterns_dir: str | Path | None = None, showcases: tuple[Showcase, ...] = SHOWCASES,
+                  progress: Callable[[str], None] | None = print) -> Path:  # fmt: skip
+    """Render the gallery into ``out`` (see the module notes) and return the
+    path of its ``index.html``.  ``frames``: animation length (>= 2);
+    ``spp``: samples per pixel of the stills."""
+    import imageio.v3 as iio
+
+    from .page import write_index
+    from .scene import scene_of
+    from .shader import shadertoy
+    from .tracer import Renderer
+
+    if not isinstance(frames, int) or frames < 2:
+        raise ValueError(f"frames must be an integer >= 2, got {frames!r}")
+    out = Path(out)
+    pdir = Path(patterns_dir) if patterns_dir is not None else ROOT / "patterns"
+    say = progress or (lambda _msg: None)
+    t0 = time.perf_counter()
+    renderer = Renderer(size)
+    sections: list[dict[str, Any]] = []
+    items = []
+    for case in showcases:
+        frac = showcase_fracture(case, pdir)
+        scene = scene_of(frac, explode=case.explode)
+        img = renderer.render(scene, showcase_camera(case, scene), spp=spp)
+        name = f"patterns/{Path(case.script).stem}.png"
+        atomic_write(out / name, _png(img))
+        items.append(dict(src=name, caption=f"{case.script} on {case.shape}: {scene.n_pieces} pieces"))
+        say(f"gallery: {name} ({time.perf_counter() - t0:.1f} s)")
+    sections.append(dict(title="Pattern scripts (patterns/) on standard objects", items=items))
+
+    anim = break_animation(size, frames, progress=say)
+    gif = io.BytesIO()
+    iio.imwrite(gif, np.stack(anim), extension=".gif", duration=1000 / 15, loop=0)
+    atomic_write(out / "break.gif", gif.getvalue())
+    anim_items = [dict(src="break.gif", caption="The CSG scene hit from above: pybullet, sphere traced per frame")]
+    try:
+        mp4 = iio.imwrite("<bytes>", np.stack(anim), extension=".mp4", fps=15, codec="libx264",
+                          macro_block_size=8)  # fmt: skip
+        atomic_write(out / "break.mp4", mp4)
+        anim_items.append(dict(src="break.mp4", caption="The same break as MP4 (H.264)"))
+    except Exception as exc:  # noqa: BLE001 - no ffmpeg: the GIF stands alone
+        say(f"gallery: no MP4 ({type(exc).__name__}: {exc}); install imageio-ffmpeg")
+    sections.append(dict(title="Break animation", items=anim_items))
+    say(f"gallery: animation ({time.perf_counter() - t0:.1f} s)")
+
+    bench = sorted((ROOT / "benchmarks" / "results").glob("*.png"))
+    if bench:
+        for p in bench:
+            atomic_write(out / "bench" / p.name, p.read_bytes())
+        sections.append(dict(title="Benchmarks (benchmarks/, run time against error)",
+                             items=[dict(src=f"bench/{p.name}", caption=p.stem) for p in bench]))  # fmt: skip
+
+    live = showcases[-1] if showcases else SHOWCASES[-1]
+    frac = showcase_fracture(live, pdir)
+    scene = scene_of(frac, explode=live.explode)
+    src = shadertoy(scene, showcase_camera(live, scene))
+    atomic_write(out / "scene.glsl", src.encode())
+    path = write_index(out, sections, shader=src,
+                            shader_caption=f"{live.script} on {live.shape}, generated GLSL (scene.glsl), running in "
+                                           "your browser: the same shading as the stills")  # fmt: skip
+    say(f"gallery: {path} ({time.perf_counter() - t0:.1f} s)")
+    return path
+
