@@ -1,16 +1,19 @@
 PY ?= python3
 OUT ?= out
 
-.PHONY: install demo test lint bench
+.PHONY: install demo test lint bench gallery
 
 install:
-	$(PY) -m pip install -q -e ".[test,bench]"
+	$(PY) -m pip install -q -e ".[test,bench,gallery]"
 
 demo: install
 	$(PY) -m sdf_fracture.cli demo --out $(OUT)
 
 test: install
 	$(PY) -m pytest -q -rs tests
+
+gallery: install
+	$(PY) -m sdf_fracture.cli gallery --out gallery
 
 lint:
 	$(PY) -m ruff check sdf_fracture tests benchmarks gallery patterns
@@ -21,3 +24,4 @@ bench: install
 	$(PY) benchmarks/bench_sampling.py
 	$(PY) benchmarks/bench_meshing.py
 	$(PY) benchmarks/bench_fracture.py
+	$(PY) benchmarks/bench_render.py

@@ -12,6 +12,9 @@
 // Every step below matches the Taichi kernel, in the same order.
 
 const float SF_BIG = 1e30;
+// a ray's candidate pieces (sf_collect): per invocation, like the Taichi kernel's scratch rows
+int sf_cand[SF_MAX_CANDIDATES];
+float sf_cout[SF_MAX_CANDIDATES];
 
 float sf_box_dist(vec3 p, vec3 lo, vec3 hi) {
     vec3 q = max(lo - p, p - hi);
@@ -58,9 +61,12 @@ vec2 sf_piece(int k, vec3 p, float best) {
     return vec2(d, interior);
 }
 
-// scene distance at p (only >= 0: that piece alone); returns (d, piece, interior)
-vec3 sf_scene(vec3 p, int only) {
-    float best = SF_BIG;
+// scene distance at p (only >= 0: that piece alone); returns (d, piece, interior).
+// ub: an upper bound of the answer (the last value plus the distance moved: the bound is
+// 1-Lipschitz), so subtrees farther than it are skipped from the start
+// nc >= 0: only the nc pieces listed by sf_collect whose boxes the ray has not left at tc
+vec3 sf_scene(vec3 p, int only, float ub, int nc, float tc) {
+    float best = ub;
     float best_id = -1.0;
     float best_in = 0.0;
     int n = 0;
@@ -70,6 +76,13 @@ vec3 sf_scene(vec3 p, int only) {
         if (only >= 0) {
             k = only;
             done = true;
+        } else if (nc >= 0) {
+            if (n >= nc) {
+                done = true;
+            } else {
+                if (sf_cout[n] >= tc) k = sf_cand[n];
+                n += 1;
+            }
         } else if (n >= SF_N_NODES) {
             done = true;
         } else if (sf_box_dist(p, vec3(SF_NODES[8 * n], SF_NODES[8 * n + 1], SF_NODES[8 * n + 2]),
@@ -100,6 +113,31 @@ vec2 sf_ray_box(vec3 o, vec3 rd, vec3 lo, vec3 hi) {
                 min(min(max(ta.x, tb.x), max(ta.y, tb.y)), max(ta.z, tb.z)));
 }
 
+// the pieces whose world boxes, grown by grow, the ray o + t rd crosses for t_lo <= t <= t_hi
+// (BVH order) with the t where it leaves each; returns their count, -1 past SF_MAX_CANDIDATES
+int sf_collect(vec3 o, vec3 rd, float t_lo, float t_hi, float grow) {
+    int count = 0;
+    int n = 0;
+    while (n < SF_N_NODES) {
+        vec2 ab = sf_ray_box(o, rd, vec3(SF_NODES[8 * n], SF_NODES[8 * n + 1], SF_NODES[8 * n + 2]) - grow,
+                             vec3(SF_NODES[8 * n + 3], SF_NODES[8 * n + 4], SF_NODES[8 * n + 5]) + grow);
+        if (max(ab.x, t_lo) <= min(ab.y, t_hi)) {
+            int leaf = int(SF_NODES[8 * n + 7]);
+            if (leaf >= 0) {
+                if (count < SF_MAX_CANDIDATES) {
+                    sf_cand[count] = leaf;
+                    sf_cout[count] = min(ab.y, t_hi);
+                }
+                count += 1;
+            }
+            n += 1;
+        } else {
+            n = int(SF_NODES[8 * n + 6]);
+        }
+    }
+    return count > SF_MAX_CANDIDATES ? -1 : count;
+}
+
 vec3 sf_sky(vec3 rd) {
     return SF_SKY_HORIZON + (SF_SKY_ZENITH - SF_SKY_HORIZON) * min(max(rd.z * 1.5, 0.0), 1.0);
 }
@@ -115,6 +153,7 @@ vec3 sf_tet(int k) {
 vec3 sf_sample(vec3 rd, float pix) {
     vec3 eye = SF_EYE;
     float size = SF_SIZE, gz = SF_GZ;
+    float margin = 1e-4 * size;
     vec2 tt = sf_ray_box(eye, rd, SF_LO, SF_HI);
     float t0 = tt.x, t1 = tt.y;
     float tg = SF_BIG;
@@ -128,11 +167,14 @@ vec3 sf_sample(vec3 rd, float pix) {
     int hid = -1;
     float hin = 0.0, en = 0.0, d0 = 0.0, ao = 1.0, res = 1.0;
     bool hit = false;
-    if (t0 < t1 && t1 > 0.0 && SF_N_NODES > 0) {
+    int nc = 0;
+    if (t0 < t1 && t1 > 0.0 && SF_N_NODES > 0) nc = sf_collect(eye, rd, t, tlim, 0.0);
+    if (t0 < t1 && t1 > 0.0 && SF_N_NODES > 0 && nc != 0) {
         int refine = 0;
+        float ub = SF_BIG;
         for (int steps = 1; steps <= SF_MAX_STEPS; steps++) {
             vec3 p = eye + t * rd;
-            vec3 s = sf_scene(p, -1);
+            vec3 s = sf_scene(p, -1, ub, nc, t);
             float eps = max(0.5 * pix * t, 1e-5 * size);
             if (s.x < eps && (s.x < 0.05 * eps || refine >= 8)) {
                 hp = p;
@@ -145,12 +187,13 @@ vec3 sf_sample(vec3 rd, float pix) {
             }
             if (s.x < eps) refine += 1;
             t += s.x;
+            ub = 2.0 * s.x + margin;
             if (t > tlim) break;
         }
     }
     if (hit) {
         vec3 nacc = vec3(0.0);
-        for (int k = 0; k < 4; k++) nacc += sf_tet(k) * sf_scene(hp + en * sf_tet(k), hid).x;
+        for (int k = 0; k < 4; k++) nacc += sf_tet(k) * sf_scene(hp + en * sf_tet(k), hid, SF_BIG, -1, 0.0).x;
         nrm = normalize(nacc);
     } else if (tg < SF_BIG) {
         hp = eye + tg * rd;
@@ -161,27 +204,38 @@ vec3 sf_sample(vec3 rd, float pix) {
     if (hid != -1) {
         // taps farther from every piece than they rise see only the ground: ao = 1 exactly
         if (SF_AO && !(sf_box_dist(hp, SF_LO, SF_HI) > 2.0 * size * SF_AO_STEP * 4.35 + d0)) {
+            // the pieces that can come nearer to a tap than its height
+            float top = size * SF_AO_STEP * 4.35;
+            int na = sf_collect(hp, nrm, 0.0, top, d0 + top + margin);
             float occ = 0.0, sca = 1.0;
             for (int k = 0; k < 5; k++) {
                 float hk = size * SF_AO_STEP * (float(k) + 0.35);
                 vec3 p = hp + nrm * hk;
-                float dd = sf_scene(p, -1).x;
+                float dd = sf_scene(p, -1, d0 + hk + margin, na, -SF_BIG).x;
                 if (SF_GROUND) dd = min(dd, p.z - gz);
                 occ += (hk + d0 - dd) * sca;
                 sca *= 0.8;
             }
             ao = min(max(1.0 - SF_AO_STRENGTH * occ / (size * SF_AO_STEP * 5.0), SF_AO_FLOOR), 1.0);
         }
-        if (SF_SHADOWS) {
+        // only surfaces facing the sun need their shadow ray
+        if (SF_SHADOWS && dot(nrm, SF_SUN) > 0.0) {
             // march the shadow ray only where it is inside the scene's box
             vec3 so = hp + nrm * (2.0 * en);
             vec2 ss = sf_ray_box(so, SF_SUN, SF_LO, SF_HI);
             float s_end = min(ss.y, 1.5 * size);
             float st = max(0.01 * size, ss.x);
-            for (int k = 1; k <= SF_SHADOW_STEPS && st <= s_end; k++) {
-                float d = sf_scene(so + SF_SUN * st, -1).x;
+            float ub = SF_BIG;
+            // pieces near enough to the shadow ray to darken it (the penumbra reaches st / SHADOW_K
+            // from it; its faint outer part is cut at SF_PENUMBRA x the scene size)
+            int ns = 0;
+            if (st <= s_end) ns = sf_collect(so, SF_SUN, st, s_end, min(s_end / SF_SHADOW_K, SF_PENUMBRA * size));
+            for (int k = 1; k <= SF_SHADOW_STEPS && st <= s_end && ns != 0; k++) {
+                float d = sf_scene(so + SF_SUN * st, -1, ub, ns, st).x;
                 res = min(res, SF_SHADOW_K * d / st);
-                st += min(max(d, 0.004 * size), 0.08 * size);
+                float step = min(max(d, SF_SHADOW_MIN_STEP * size), 0.08 * size);
+                st += step;
+                ub = d + step + margin;
                 if (res < 0.002 || st > s_end) break;
             }
         }
@@ -198,8 +252,10 @@ vec3 sf_sample(vec3 rd, float pix) {
             if (cx - 2.0 * floor(cx * 0.5) > 0.5) base = SF_GROUND_B;
         } else if (hin == 0.0) {
             base = sf_vec(24 * hid + 18);
-            vec3 refl = SF_SUN - 2.0 * dot(SF_SUN, nrm) * nrm;
-            spec = SF_SPECULAR * pow(max(dot(refl, rd), 0.0), SF_SHININESS);
+            if (dot(nrm, SF_SUN) > 0.0) {
+                vec3 refl = SF_SUN - 2.0 * dot(SF_SUN, nrm) * nrm;
+                spec = SF_SPECULAR * pow(max(dot(refl, rd), 0.0), SF_SHININESS);
+            }
         }
         float dif = max(dot(nrm, SF_SUN), 0.0) * sha;
         float amb = (0.55 + 0.45 * nrm.z) * ao;

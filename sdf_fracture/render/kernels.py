@@ -26,6 +26,8 @@ C_TAN, C_ASPECT, C_W, C_H, C_SIZE, C_GZ, C_GROUND, C_SHADOWS, C_AO = 12, 13, 14,
 C_LO, C_HI, C_SUN, C_INV_LF, C_INV_LP, C_NODES, C_SPP = 21, 24, 27, 30, 31, 32, 33
 CFG_SIZE = 34
 BIG = 1e30
+MAX_CANDIDATES = 32
+"""Pieces a primary ray may list (more: it walks the BVH at every step)."""
 
 
 def kernel(shape, pattern, dtype: str = "f32"):
@@ -90,9 +92,14 @@ def kernel(shape, pattern, dtype: str = "f32"):
         return d, interior, evaluated
 
     @ti.func
-    def scene(p, only, pc: ti.template(), pl: ti.template(), nd: ti.template(), prm_o: ti.template(),
-              prm_p: ti.template(), inv_lf, inv_lp, n_nodes):  # fmt: skip
-        best = BIG + 0.0 * p[0]
+    def scene(p, only, ub, pc: ti.template(), pl: ti.template(), nd: ti.template(), prm_o: ti.template(),
+              prm_p: ti.template(), inv_lf, inv_lp, n_nodes, cand: ti.template(), cout: ti.template(), row,
+              ncand, t):  # fmt: skip
+        # ub: an upper bound of the answer (1-Lipschitz: the last value plus the distance moved), so
+        # subtrees farther than it are skipped from the start; a result of ub means "nothing nearer".
+        # ncand >= 0: only the pieces listed in cand[row, :ncand] whose boxes the ray has not yet
+        # left at t (cout[row, j]): the primary ray's candidates, instead of the BVH
+        best = ub + 0.0 * p[0]
         best_id = -1
         best_in = 0
         evals = 0
@@ -103,6 +110,13 @@ def kernel(shape, pattern, dtype: str = "f32"):
             if only >= 0:
                 k = only
                 done = True
+            elif ncand >= 0:
+                if n >= ncand:
+                    done = True
+                else:
+                    if cout[row, n] >= t:
+                        k = cand[row, n]
+                    n += 1
             elif n >= n_nodes:
                 done = True
             elif box_dist(p, vec(nd, n, 0), vec(nd, n, 3)) < best:
@@ -134,12 +148,36 @@ def kernel(shape, pattern, dtype: str = "f32"):
         return t0, t1
 
     @ti.func
+    def collect(o, rd, t_lo, t_hi, grow, nd: ti.template(), n_nodes, cand: ti.template(), cout: ti.template(), row):
+        """List in cand[row] the pieces whose world boxes, grown by ``grow``, the ray o + t rd
+        crosses for t_lo <= t <= t_hi (BVH order), with the t where it leaves each; returns
+        their count, or -1 when more than MAX_CANDIDATES (then the BVH is walked per step)."""
+        count = 0
+        n = 0
+        while n < n_nodes:
+            a, b = ray_box(o, rd, vec(nd, n, 0) - grow, vec(nd, n, 3) + grow)
+            if ti.max(a, t_lo) <= ti.min(b, t_hi):
+                leaf = ti.cast(nd[n, 7], ti.i32)
+                if leaf >= 0:
+                    if count < MAX_CANDIDATES:
+                        cand[row, count] = leaf
+                        cout[row, count] = ti.min(b, t_hi)
+                    count += 1
+                n += 1
+            else:
+                n = ti.cast(nd[n, 6], ti.i32)
+        if count > MAX_CANDIDATES:
+            count = -1
+        return count
+
+    @ti.func
     def sky(rd):
         return horizon + (zenith - horizon) * ti.min(ti.max(rd[2] * 1.5, 0.0), 1.0)
 
     @ti.kernel
     def render(img: ti.types.ndarray(dtype=ti.types.vector(3, F), ndim=2),
                aux: ti.types.ndarray(dtype=ti.types.vector(4, F), ndim=2),
+               cand: ti.types.ndarray(dtype=ti.i32, ndim=2), cout: ti.types.ndarray(dtype=F, ndim=2),
                pc: ti.types.ndarray(dtype=F, ndim=2), pl: ti.types.ndarray(dtype=F, ndim=2),
                nd: ti.types.ndarray(dtype=F, ndim=2), prm_o: ti.types.ndarray(dtype=F, ndim=1),
                prm_p: ti.types.ndarray(dtype=F, ndim=1), cfg: ti.types.ndarray(dtype=F, ndim=1)):  # fmt: skip
@@ -177,6 +215,13 @@ def kernel(shape, pattern, dtype: str = "f32"):
                 phase = 0
                 if not (t0 < t1 and t1 > 0.0 and n_nodes > 0):
                     phase = 5  # straight to ground or sky
+                # the pieces whose boxes the ray crosses before tlim, in BVH order: the primary
+                # march evaluates only these (more than MAX_CANDIDATES: the whole BVH per step)
+                ncand = 0
+                if phase == 0:
+                    ncand = collect(eye, rd, t, tlim, 0.0, nd, n_nodes, cand, cout, idx)
+                    if ncand == 0:
+                        phase = 5
                 steps = 0
                 n_evals = 0
                 refine = 0
@@ -193,10 +238,16 @@ def kernel(shape, pattern, dtype: str = "f32"):
                 ao = 1.0 + 0.0 * t0
                 res = 1.0 + 0.0 * t0
                 st = 0.01 * size
+                margin = 1e-4 * size
+                ub = BIG + 0.0 * t0
                 s_end = -1.0 + 0.0 * t0
                 while phase != 4:
                     p = hp
                     only = -1
+                    if phase == 1:
+                        ub = BIG
+                    elif phase == 2:
+                        ub = d0 + size * look.AO_STEP * (k + 0.35) + margin
                     # tetrahedral normal taps (1,-1,-1), (-1,-1,1), (-1,1,-1), (1,1,1)
                     tet = ti.Vector([1.0, -1.0, -1.0])
                     if k == 1:
@@ -215,7 +266,18 @@ def kernel(shape, pattern, dtype: str = "f32"):
                     elif phase == 3:
                         p = hp + nrm * (2.0 * en) + sun * st
                     if phase < 4:
-                        d, did, din, ne = scene(p, only, pc, pl, nd, prm_o, prm_p, inv_lf, inv_lp, n_nodes)
+                        nc = -1
+                        tc = t
+                        if phase == 0:
+                            nc = ncand
+                        elif phase == 2:
+                            nc = ncand
+                            tc = -BIG
+                        elif phase == 3:
+                            nc = ncand
+                            tc = st
+                        d, did, din, ne = scene(p, only, ub, pc, pl, nd, prm_o, prm_p, inv_lf, inv_lp, n_nodes,
+                                                cand, cout, idx, nc, tc)  # fmt: skip
                         n_evals += ne
                         if phase == 0:
                             steps += 1
@@ -232,6 +294,7 @@ def kernel(shape, pattern, dtype: str = "f32"):
                                 if d < eps:  # close: a few more steps put the hit on the surface
                                     refine += 1
                                 t += d
+                                ub = 2.0 * d + margin
                                 if t > tlim or steps >= look.MAX_STEPS:
                                     phase = 5
                         elif phase == 1:
@@ -255,7 +318,9 @@ def kernel(shape, pattern, dtype: str = "f32"):
                                 k = 0
                         elif phase == 3:
                             res = ti.min(res, look.SHADOW_K * d / st)
-                            st += ti.min(ti.max(d, 0.004 * size), 0.08 * size)
+                            step = ti.min(ti.max(d, look.SHADOW_MIN_STEP * size), 0.08 * size)
+                            st += step
+                            ub = d + step + margin
                             k += 1
                             if res < 0.002 or st > s_end or k >= look.SHADOW_STEPS:
                                 phase = 4
@@ -272,14 +337,28 @@ def kernel(shape, pattern, dtype: str = "f32"):
                         # taps farther from every piece than they rise see only the ground: ao = 1 exactly
                         if not ao_on or box_dist(hp, slo, shi) > 2.0 * size * look.AO_STEP * 4.35 + d0:
                             phase = 3
+                        else:
+                            # the pieces that can come nearer to a tap than its height
+                            top = size * look.AO_STEP * 4.35
+                            ncand = collect(hp, nrm, 0.0, top, d0 + top + margin, nd, n_nodes, cand, cout, idx)
                     if phase == 3 and s_end < 0.0:
-                        # march the shadow ray only where it is inside the scene's box
+                        # march the shadow ray only where it is inside the scene's box, and only
+                        # for surfaces facing the sun (the others get no sunlight anyway)
                         so = hp + nrm * (2.0 * en)
                         s0, s_end = ray_box(so, sun, slo, shi)
                         s_end = ti.min(s_end, 1.5 * size)
                         st = ti.max(st, s0)
-                        if not shadows_on or st > s_end:
+                        ub = BIG
+                        if not shadows_on or st > s_end or nrm.dot(sun) <= 0.0:
                             phase = 4
+                        else:
+                            # pieces near enough to the shadow ray to darken it (the penumbra
+                            # reaches st / SHADOW_K from it; its faint outer part is cut at
+                            # PENUMBRA x the scene size)
+                            grow = ti.min(s_end / look.SHADOW_K, look.PENUMBRA * size)
+                            ncand = collect(so, sun, st, s_end, grow, nd, n_nodes, cand, cout, idx)
+                            if ncand == 0:
+                                phase = 4
                 col = sky(rd)
                 if hid != -1:
                     sha = ti.max(ti.min(res, 1.0), 0.0)
@@ -293,8 +372,9 @@ def kernel(shape, pattern, dtype: str = "f32"):
                             base = ground_b
                     elif hin == 0:
                         base = vec(pc, hid, 18)
-                        refl = sun - 2.0 * sun.dot(nrm) * nrm
-                        spec = look.SPECULAR * ti.pow(ti.max(refl.dot(rd), 0.0), look.SHININESS)
+                        if nrm.dot(sun) > 0.0:
+                            refl = sun - 2.0 * sun.dot(nrm) * nrm
+                            spec = look.SPECULAR * ti.pow(ti.max(refl.dot(rd), 0.0), look.SHININESS)
                     dif = ti.max(nrm.dot(sun), 0.0) * sha
                     amb = (0.55 + 0.45 * nrm[2]) * ao
                     col = base * (sun_col * dif + sky_amb * amb) + spec * sha
@@ -315,12 +395,13 @@ def kernel(shape, pattern, dtype: str = "f32"):
     @ti.kernel
     def distance(pts: ti.types.ndarray(dtype=ti.types.vector(3, F), ndim=1),
                  out: ti.types.ndarray(dtype=ti.types.vector(4, F), ndim=1),
+                 cand: ti.types.ndarray(dtype=ti.i32, ndim=2), cout: ti.types.ndarray(dtype=F, ndim=2),
                  pc: ti.types.ndarray(dtype=F, ndim=2), pl: ti.types.ndarray(dtype=F, ndim=2),
                  nd: ti.types.ndarray(dtype=F, ndim=2), prm_o: ti.types.ndarray(dtype=F, ndim=1),
                  prm_p: ti.types.ndarray(dtype=F, ndim=1), cfg: ti.types.ndarray(dtype=F, ndim=1)):  # fmt: skip
         for i in range(pts.shape[0]):
-            d, k, inter, ev = scene(pts[i], -1, pc, pl, nd, prm_o, prm_p, cfg[C_INV_LF], cfg[C_INV_LP],
-                                    ti.cast(cfg[C_NODES], ti.i32))  # fmt: skip
+            d, k, inter, ev = scene(pts[i], -1, BIG, pc, pl, nd, prm_o, prm_p, cfg[C_INV_LF], cfg[C_INV_LP],
+                                    ti.cast(cfg[C_NODES], ti.i32), cand, cout, 0, -1, 0.0)  # fmt: skip
             out[i] = ti.Vector([d, k, inter, ev])
 
     render.scene_distance = distance  # the scene function at points (tests, picking)

@@ -29,5 +29,9 @@ AO_FLOOR = 0.3
 FOG = 5.0
 """Ground fades into the sky over this many scene sizes."""
 MAX_STEPS = 160
-SHADOW_STEPS = 64
+SHADOW_STEPS = 48
+SHADOW_MIN_STEP = 0.006
+"""Smallest soft-shadow step, in units of the scene size."""
+PENUMBRA = 0.03
+"""Widest penumbra drawn, in units of the scene size: shadow rays consider pieces this close."""
 GAMMA = 1.0 / 2.2

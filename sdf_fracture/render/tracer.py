@@ -50,6 +50,8 @@ class Renderer:
         self._np = np.float32 if dtype == "f32" else np.float64
         self._img = np.zeros((h, w, 3), self._np)
         self._aux = np.zeros((h, w, 4), self._np)
+        self._cand = np.zeros((w * h, K.MAX_CANDIDATES), np.int32)
+        self._cout = np.zeros((w * h, K.MAX_CANDIDATES), self._np)
 
     def config(self, scene: Scene, camera: Camera, *, shadows: bool, ao: bool, ground: bool, spp: int) -> np.ndarray:
         """The kernel's configuration vector (see ``kernels.py`` for the layout)."""
@@ -95,7 +97,8 @@ class Renderer:
         nodes = np.ascontiguousarray(scene.bvh if len(scene.bvh) else np.zeros((1, 8)), t)
         prm_p = pat.params(scene.pattern.program()) if pat is not None else np.zeros(1, t)
         cfg = self.config(scene, camera, shadows=shadows, ao=ao, ground=ground, spp=spp).astype(t)
-        kern(self._img, self._aux, pieces, planes, nodes, obj.params(scene.shape.program()), prm_p, cfg)
+        kern(self._img, self._aux, self._cand, self._cout, pieces, planes, nodes, obj.params(scene.shape.program()),
+             prm_p, cfg)  # fmt: skip
         if linear:
             return self._img.copy()
         return np.round(self._img * 255.0).astype(np.uint8)
@@ -114,7 +117,8 @@ class Renderer:
             nodes = np.ascontiguousarray(scene.bvh if len(scene.bvh) else np.zeros((1, 8)), t)
             prm_p = pat.params(scene.pattern.program()) if pat is not None else np.zeros(1, t)
             cfg = self.config(scene, default_camera(scene), shadows=False, ao=False, ground=False, spp=1).astype(t)
-            kern.scene_distance(pts, out, pieces, planes, nodes, obj.params(scene.shape.program()), prm_p, cfg)
+            kern.scene_distance(pts, out, self._cand[:1], self._cout[:1], pieces, planes, nodes,
+                                obj.params(scene.shape.program()), prm_p, cfg)  # fmt: skip
         o = out.astype(np.float64)
         return o[:, 0], o[:, 1].astype(np.int64), o[:, 2] > 0.5, o[:, 3].astype(np.int64)
 

@@ -1,0 +1,46 @@
+"""The gallery: a small build loads in headless Chromium with no console
+errors, every image present and the live WebGL2 canvas drawn."""
+
+import numpy as np
+import pytest
+
+from sdf_fracture.render import browser, gallery
+
+
+@pytest.fixture(scope="module")
+def small_gallery(tmp_path_factory):
+    out = tmp_path_factory.mktemp("gallery")
+    cases = tuple(c for c in gallery.SHOWCASES if c.script in ("brick_wall.py", "clustered_rubble.py"))
+    index = gallery.build_gallery(out, size=(96, 72), frames=3, spp=1, showcases=cases, progress=None)
+    return out, index
+
+
+def test_gallery_files_are_written(small_gallery):
+    out, index = small_gallery
+    assert index == out / "index.html"
+    for name in ("patterns/brick_wall.png", "patterns/clustered_rubble.png", "break.gif", "scene.glsl"):
+        assert (out / name).is_file(), name
+    html = index.read_text()
+    assert "mainImage" in html and "patterns/brick_wall.png" in html
+    assert not list(out.rglob("*.tmp*"))  # atomic writes leave nothing behind
+
+
+def test_gallery_page_loads_cleanly_in_chromium(small_gallery, tmp_path):
+    if browser.find_chromium() is None:
+        pytest.skip("no chromium on PATH (apt-get install chromium)")
+    out, index = small_gallery
+    shot = tmp_path / "page.png"
+    report = browser.check_page(index, screenshot=shot, timeout=120.0)
+    assert report.console_errors == []
+    loaded, total = report.images
+    assert total >= 3 and loaded == total
+    assert report.canvas == "rendered"
+    assert report.canvas_std > 0.02  # the live shader drew a scene, not a flat colour
+    import imageio.v3 as iio
+
+    assert np.asarray(iio.imread(shot)).std() > 5
+
+
+def test_bad_gallery_arguments():
+    with pytest.raises(ValueError, match="frames"):
+        gallery.build_gallery("unused", frames=1)
