@@ -37,6 +37,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from common import best_of, write_csv  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results"
+GL_PEER_MAX_PIECES = 64
 
 
 def _psnr(a: np.ndarray, b: np.ndarray) -> float:
@@ -70,7 +71,10 @@ def frames(size: tuple[int, int], repeats: int) -> tuple[list[dict], list[dict]]
         row = dict(pieces=sc.n_pieces, width=size[0], height=size[1], taichi_s=t, taichi_fps=1 / t,
                    first_frame_s=first, evaluations_per_pixel=evals, glsl_llvmpipe_s=float("nan"),
                    ratio_llvmpipe_over_taichi=float("nan"), psnr_glsl_vs_taichi_db=float("nan"))  # fmt: skip
-        if gl_ok:
+        if gl_ok and sc.n_pieces > GL_PEER_MAX_PIECES:
+            print(f"no GLSL peer at {sc.n_pieces} pieces: llvmpipe compiled the 256-piece constant tables for over "
+                  "5 minutes without finishing (this machine, once); Shadertoy-style const arrays suit fewer pieces")  # fmt: skip
+        elif gl_ok:
             src = complete(shadertoy(sc, cam))
             theirs = gl.render_fragment_shader(src, size)  # compile
             tg = best_of(lambda src=src: gl.render_fragment_shader(src, size), repeats)
