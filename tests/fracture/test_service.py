@@ -17,18 +17,19 @@ def test_service_returns_futures_and_fires_callbacks():
         t0 = time.perf_counter()
         fut = service.submit(shape, pattern, sf.Impact((0.0, 0.0, 0.1), energy=5.0), resolution=24, rtol=1e-3)
         assert time.perf_counter() - t0 < 0.5  # returns at once
-        polls = []
+        polls = []  # the polls that found nothing ready (the one that delivers also unpickles the result)
         while not events:
             t = time.perf_counter()
-            service.poll()
-            polls.append(time.perf_counter() - t)
+            got = service.poll()
+            if not got:
+                polls.append(time.perf_counter() - t)
             time.sleep(0.01)
             assert time.perf_counter() - t0 < 300
         frac, seconds = fut.result()
     (ev,) = events
     assert len(ev.fragments) == len(frac.fragments) >= 4 and seconds > 0
     assert np.allclose(ev.point, (0.0, 0.0, 0.1)) and ev.energy == 5.0
-    assert max(polls) < 0.1  # polling never waits for the worker
+    assert len(polls) > 5 and max(polls) < 0.1  # polling never waits for the worker
     # the result simulates straight away: its collision parts came from the worker
     assert len(frac.collision_parts) == len(frac.fragments)
     sim = sf.simulate(frac, 0.1, 30)

@@ -35,7 +35,7 @@ def _psnr(a: np.ndarray, b: np.ndarray) -> float:
     return float("inf") if mse == 0 else 10 * np.log10(255.0**2 / mse)
 
 
-def _compare(scene, camera=None, floor=30.0):
+def _compare(scene, camera=None):
     camera = camera or default_camera(scene)
     src = complete(shadertoy(scene, camera))
     gl.validate_glsl(src)
@@ -44,7 +44,7 @@ def _compare(scene, camera=None, floor=30.0):
     ours = sf.Renderer(SIZE).render(scene, camera)
     theirs = np.round(np.clip(gl.render_fragment_shader(src, SIZE)[..., :3], 0, 1) * 255).astype(np.uint8)
     psnr = _psnr(ours, theirs)
-    assert psnr >= floor, f"PSNR {psnr:.1f} dB"
+    assert psnr >= 30.0, f"PSNR {psnr:.1f} dB"
     assert ours.std() > 5  # not a blank frame on both sides
     return psnr
 
@@ -76,10 +76,7 @@ def test_every_pattern_script_matches(case):
     _validator()
     frac = gallery.showcase_fracture(case)
     scene = scene_of(frac, explode=case.explode)
-    # the image cutout's walls are pixel staircases, steps far below a pixel: the two float
-    # pipelines pick different hits there (aliasing, not a different scene), 28.2 dB measured
-    floor = 27.0 if case.script == "shatter_cutout.py" else 30.0
-    _compare(scene, gallery.showcase_camera(case, scene), floor)
+    _compare(scene, gallery.showcase_camera(case, scene))
 
 
 def test_to_glsl_emits_the_full_shader():
