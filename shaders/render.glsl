@@ -38,7 +38,7 @@ vec2 sf_piece(int k, vec3 p, float best) {
     float d = sf_box_sdf(q, sf_vec(b + 12), sf_vec(b + 15));
     float interior = 0.0;
     if (d < best) {
-        float fo = sf_object(q) * SF_INV_LF;
+        // the cheap terms first: the object (and the pattern) only when they could matter
         float wall = -SF_BIG;
         int first = int(SF_PIECES[b + 21]);
         int count = int(SF_PIECES[b + 22]);
@@ -46,17 +46,22 @@ vec2 sf_piece(int k, vec3 p, float best) {
             wall = max(wall, SF_PLANES[4 * j] * q.x + SF_PLANES[4 * j + 1] * q.y + SF_PLANES[4 * j + 2] * q.z
                              - SF_PLANES[4 * j + 3]);
         }
+        if (max(d, wall) < best) {
+            float fo = sf_object(q) * SF_INV_LF;
 #ifdef SF_HAS_PATTERN
-        float cell = SF_PIECES[b + 23];
-        if (cell >= 0.0) {
-            vec2 cv = sf_pattern(q);
-            float ct = cv.y * SF_INV_LP;
-            if (abs(cv.x - cell) < 0.5) ct = -ct;
-            wall = max(wall, ct);
-        }
+            float cell = SF_PIECES[b + 23];
+            if (cell >= 0.0) {
+                vec2 cv = sf_pattern(q);
+                float ct = cv.y * SF_INV_LP;
+                if (abs(cv.x - cell) < 0.5) ct = -ct;
+                wall = max(wall, ct);
+            }
 #endif
-        d = max(d, max(fo, wall));
-        if (wall > fo) interior = 1.0;
+            d = max(d, max(fo, wall));
+            if (wall > fo) interior = 1.0;
+        } else {
+            d = max(d, wall);
+        }
     }
     return vec2(d, interior);
 }

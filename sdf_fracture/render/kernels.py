@@ -72,23 +72,27 @@ def kernel(shape, pattern, dtype: str = "f32"):
         interior = 0
         evaluated = 0
         if d < best:
-            evaluated = 1
-            fo = f_obj(q, prm_o) * inv_lf
-            wall = -BIG + 0.0 * fo
+            # the cheap terms first: the object (and the pattern) only when they could matter
+            wall = -BIG + 0.0 * d
             first = ti.cast(pc[k, 21], ti.i32)
             for j in range(first, first + ti.cast(pc[k, 22], ti.i32)):
                 wall = ti.max(wall, pl[j, 0] * q[0] + pl[j, 1] * q[1] + pl[j, 2] * q[2] - pl[j, 3])
-            if ti.static(has_pat):
-                cell = pc[k, 23]
-                if cell >= 0:
-                    cv = f_pat(q, prm_p)
-                    ct = cv[1] * inv_lp
-                    if ti.abs(cv[0] - cell) < 0.5:
-                        ct = -ct
-                    wall = ti.max(wall, ct)
-            d = ti.max(d, ti.max(fo, wall))
-            if wall > fo:
-                interior = 1
+            if ti.max(d, wall) < best:
+                evaluated = 1
+                fo = f_obj(q, prm_o) * inv_lf
+                if ti.static(has_pat):
+                    cell = pc[k, 23]
+                    if cell >= 0:
+                        cv = f_pat(q, prm_p)
+                        ct = cv[1] * inv_lp
+                        if ti.abs(cv[0] - cell) < 0.5:
+                            ct = -ct
+                        wall = ti.max(wall, ct)
+                d = ti.max(d, ti.max(fo, wall))
+                if wall > fo:
+                    interior = 1
+            else:
+                d = ti.max(d, wall)
         return d, interior, evaluated
 
     @ti.func

@@ -47,7 +47,12 @@ def shadertoy(scene: Any, camera: Camera | None = None, *, shadows: bool = True,
     """Shadertoy-form GLSL (no ``#version``, defines ``mainImage``) that
     renders ``scene`` (an SDF, a Fracture or a :class:`Scene`; options as for
     :func:`sf.render`) from ``camera`` like :func:`sf.render` does, with
-    ``spp`` samples per pixel at the same offsets."""
+    ``spp`` samples per pixel at the same offsets.
+
+    Known issue: on Mesa llvmpipe 22.3 (LLVM 15) the samples after the first
+    came out different from the first even with identical offsets (5% of
+    the pixels of a 48-piece rock), so there ``spp > 1`` does not match
+    :func:`sf.render`; ``spp=1`` matches it (tested)."""
     if not isinstance(spp, int) or not 1 <= spp <= 64:
         raise ValueError(f"spp must be an integer in 1..64, got {spp!r}")
     sc = scene if isinstance(scene, Scene) else scene_of(scene, **scene_options)
