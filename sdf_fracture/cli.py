@@ -1,4 +1,4 @@
-"""Command line: ``sdf-fracture demo|fracture|simulate``.
+"""Command line: ``sdf-fracture demo|fracture|simulate|gallery``.
 
 ``demo [--out DIR]`` breaks the embedded CSG scene at an impact, simulates the
 fragments in pybullet and writes an animated GLB, the poses, the GLSL shader,
@@ -130,13 +130,13 @@ def demo(out: Path, resolution: int = 512) -> dict:
     export_animation(frac, sim, out / "fracture.glb")
     sim.save(out / "poses.npz")
     # sphere-traced views of the break, straight from the fragments' SDFs
-    from .render import Camera, Renderer
+    from .render import Renderer
     from .render.scene import fracture_scene
+    from .render.tracer import scene_and_camera
 
     t_render = time.perf_counter()
     rest = fracture_scene(frac, fragments=True)
-    lo, hi = rest.lo - [0.9, 0.9, 0.0], rest.hi + [0.9, 0.9, 0.0]
-    cam = Camera.framing(lo, hi, azimuth=-60.0, elevation=24.0, margin=0.8)
+    _, cam = scene_and_camera(frac, simulation=sim, frame=0)  # one camera that sees every frame
     renderer = Renderer((320, 240))
     frames = [renderer.render(rest.posed(sim.transforms(int(f))), cam)
               for f in np.linspace(0, sim.n_frames - 1, 16).round()]  # fmt: skip
@@ -249,7 +249,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p_demo.add_argument("--realtime", action="store_true",
                         help="open a window: click the object to shoot it (Taichi GGUI, needs Vulkan)")  # fmt: skip
     p_demo.add_argument("--offscreen", action="store_true",
-                        help="with --realtime: no window, one scripted click, write the last frame to --out")  # fmt: skip
+                        help="the real-time demo without a window: one scripted click, the last frame to --out")  # fmt: skip
     p_demo.add_argument("--frames", type=int, default=60, help="frames after the fragments appear (--offscreen)")
     p_demo.add_argument("--size", type=int, nargs=2, default=(480, 360), metavar=("W", "H"))
     p_demo.add_argument("--arch", default="cpu", help="Taichi backend: cpu, cuda, vulkan, gpu (default cpu)")

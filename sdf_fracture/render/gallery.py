@@ -98,17 +98,15 @@ def break_animation(size: tuple[int, int], frames: int, *, spp: int = 1, seconds
     from ..patterns.voronoi import voronoi
     from ..scenes import csg_scene
     from .scene import fracture_scene
-    from .tracer import Renderer
+    from .tracer import Renderer, scene_and_camera
 
     shape = csg_scene()
     seeds = impact_seeds(32, 1.0, falloff=1.5, inner_radius=0.1, seed=0)
     frac = fracture(shape, voronoi(seeds), Impact((0.55, 0.2, 0.75), (0, 0, -1), 150.0), resolution=48, rtol=3e-3)
     sim = simulate(frac, seconds=seconds, fps=30)
     rest = fracture_scene(frac, fragments=True)
-    lo, hi = rest.lo.copy(), rest.hi.copy()
-    lo[:2] -= 0.9
-    hi[:2] += 0.9
-    cam = Camera.framing(lo, hi, azimuth=-60.0, elevation=24.0, margin=0.8)
+    _, framed = scene_and_camera(frac, simulation=sim, frame=0)  # sees every frame
+    cam = Camera(framed.eye, framed.target, fov=framed.fov)
     r = Renderer(size)
     out = []
     for k, f in enumerate(np.linspace(0, sim.n_frames - 1, frames).round().astype(int)):

@@ -303,7 +303,8 @@ def _open_window(size: tuple[int, int], offscreen: bool) -> Any:
     if not offscreen and sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
                                                                    or os.environ.get("WAYLAND_DISPLAY")):  # fmt: skip
         # GGUI would print "cannot initialize GLFW" and exit the process
-        raise RuntimeError("no display (DISPLAY / WAYLAND_DISPLAY unset): run the demo with offscreen=True")
+        raise RuntimeError("no display (DISPLAY / WAYLAND_DISPLAY unset): run the demo offscreen "
+                           "(offscreen=True; sdf-fracture demo --offscreen --out FILE.png)")
     try:
         return ti.ui.Window("sdf_fracture", size, show_window=not offscreen, vsync=False)
     except Exception as exc:  # Taichi raises plain RuntimeErrors from its C++ core

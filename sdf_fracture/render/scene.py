@@ -209,8 +209,13 @@ class Scene:
 
     @property
     def size(self) -> float:
-        """Diagonal of the world box (m): the scale of shading distances."""
-        return float(np.linalg.norm(self.hi - self.lo)) if self.n_pieces else 1.0
+        """The scale of shading distances (AO taps, shadow steps, checker
+        tiles; m): the diagonal of the object's bounds, so it stays the same
+        for every pose of its pieces (frames of an animation match)."""
+        lo, hi = self.shape.bounds
+        if self.n_pieces == 0 or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            return float(np.linalg.norm(self.hi - self.lo)) if self.n_pieces else 1.0
+        return float(np.linalg.norm(hi - lo))
 
     def distance(self, points: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The scene's distance bound at world ``points`` (n, 3), in numpy

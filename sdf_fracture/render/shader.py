@@ -20,8 +20,8 @@ from ..backends.glsl import _literal, shader_dir, to_glsl
 from . import kernels as K
 from . import look
 from .camera import Camera
-from .scene import Scene, scene_of
-from .tracer import default_camera
+from .scene import Scene
+from .tracer import default_camera, scene_and_camera
 
 
 @cache
@@ -55,7 +55,12 @@ def shadertoy(scene: Any, camera: Camera | None = None, *, shadows: bool = True,
     :func:`sf.render`; ``spp=1`` matches it (tested)."""
     if not isinstance(spp, int) or not 1 <= spp <= 64:
         raise ValueError(f"spp must be an integer in 1..64, got {spp!r}")
-    sc = scene if isinstance(scene, Scene) else scene_of(scene, **scene_options)
+    if isinstance(scene, Scene):
+        if scene_options:
+            raise ValueError(f"options {sorted(scene_options)} apply to shapes and fractures, not to a Scene")
+        sc = scene
+    else:
+        sc, camera = scene_and_camera(scene, camera, **scene_options)
     camera = camera or default_camera(sc)
     f, r, u = camera.basis()
     sun = np.array(look.SUN) / np.linalg.norm(look.SUN)

@@ -44,6 +44,8 @@ class Renderer:
     """
 
     def __init__(self, size: tuple[int, int] = (640, 480), *, dtype: str = "f32"):
+        if dtype not in ("f32", "f64"):
+            raise ValueError(f"dtype must be 'f32' or 'f64', got {dtype!r}")
         self.size = _check_size(size)
         self.dtype = dtype
         w, h = self.size
@@ -151,7 +153,8 @@ def render(scene: Any, camera: Camera | None = None, size: tuple[int, int] = (64
            bounds: Any = None, shadows: bool = True, ao: bool = True, ground: bool = True, spp: int = 1,
            dtype: str = "f32") -> np.ndarray:  # fmt: skip
     """Sphere-traced image (h, w, 3) uint8 of ``scene``: an SDF shape, a
-    :class:`~sdf_fracture.Fracture` or a :class:`Scene`.
+    :class:`~sdf_fracture.Fracture` or a :class:`Scene`
+    (``imageio.v3.imwrite("x.png", img)`` saves it).
 
     ``simulation`` and ``frame``: draw the fracture's fragments at that
     frame's poses (``Simulation.transforms``).  ``explode`` (>= 0): spread a
@@ -159,15 +162,44 @@ def render(scene: Any, camera: Camera | None = None, size: tuple[int, int] = (64
     fracture if needed) rather than cells; by default only when they are
     already computed, so render-only use never meshes.  ``bounds``: for an
     unbounded shape.  ``camera``: default :meth:`Camera.framing` of the
-    scene.  ``size``: (width, height) pixels.
+    scene (of all the simulation's frames for a simulation frame; pass one
+    Camera to every frame of an animation).  ``size``: (width, height)
+    pixels.  ``shadows``, ``ao``, ``ground``: soft shadows, ambient
+    occlusion, the checker ground plane at the object's lowest point.
+    ``spp``: samples per pixel, 1..64 (a fixed pattern: deterministic).
+    ``dtype``: "f32" or "f64" kernels.
     """
+    sc, camera = scene_and_camera(scene, camera, simulation=simulation, frame=frame, explode=explode,
+                                  fragments=fragments, bounds=bounds)  # fmt: skip
+    key = (_check_size(size), dtype)
+    r = _RENDERERS.get(key)
+    if r is None:
+        r = _RENDERERS[key] = Renderer(size, dtype=dtype)
+    return r.render(sc, camera, shadows=shadows, ao=ao, ground=ground, spp=spp)
+
+
+def scene_and_camera(scene: Any, camera: Camera | None = None, *, simulation: Any = None, frame: int | None = None,
+                     explode: float = 0.0, fragments: bool | None = None,
+                     bounds: Any = None) -> tuple[Scene, Camera]:  # fmt: skip
+    """The :class:`Scene` and camera that :func:`render` draws (options as
+    there).  For a simulation frame the default camera frames every frame
+    of the simulation, so a loop over frames holds still."""
     kwargs: dict[str, Any] = {}
     if simulation is not None or frame is not None:
         if simulation is None or frame is None:
             raise ValueError("pass both simulation and frame to render a simulation frame")
         n = simulation.n_frames
-        if not isinstance(frame, (int, np.integer)) or not -n <= frame < n:
+        if not isinstance(frame, (int, np.integer)) or not 0 <= frame < n:
             raise ValueError(f"frame must be an integer in [0, {n}), got {frame!r}")
+        if explode:
+            raise ValueError("explode spreads a fracture at rest; a simulation frame has its own poses")
+        if fragments is False:
+            raise ValueError("a simulation moves fragments: fragments=False cannot show its frames")
+        n_frag = len(scene.fragments) if hasattr(scene, "fragments") else None
+        bodies = simulation.positions.shape[1]
+        if n_frag is not None and n_frag != bodies:
+            raise ValueError(f"this simulation has {bodies} bodies but the fracture has {n_frag} fragments: "
+                             "pass the fracture it was simulated from")  # fmt: skip
         kwargs["transforms"] = simulation.transforms(int(frame))
     if explode:
         kwargs["explode"] = check_scalar("explode", explode, nonneg=True)
@@ -176,8 +208,17 @@ def render(scene: Any, camera: Camera | None = None, size: tuple[int, int] = (64
     if bounds is not None:
         kwargs["bounds"] = bounds
     sc = scene_of(scene, **kwargs)
-    key = (_check_size(size), dtype)
-    r = _RENDERERS.get(key)
-    if r is None:
-        r = _RENDERERS[key] = Renderer(size, dtype=dtype)
-    return r.render(sc, camera, shadows=shadows, ao=ao, ground=ground, spp=spp)
+    if camera is None and simulation is not None and sc.n_pieces:
+        # the rest pose and where most pieces go (5-95% of their centres over the frames: one
+        # piece flying far does not shrink the rest to dots)
+        rest = scene_of(scene, fragments=True)
+        mid = (rest.pieces[:, 12:15] + rest.pieces[:, 15:18]) / 2
+        frames = np.linspace(0, simulation.n_frames - 1, min(simulation.n_frames, 16)).round().astype(int)
+        centres = np.concatenate([np.einsum("nij,nj->ni", tr[:, :3, :3], mid) + tr[:, :3, 3]
+                                  for tr in (simulation.transforms(int(f)) for f in frames)])  # fmt: skip
+        lo = np.minimum(rest.lo, np.percentile(centres, 5, axis=0))
+        hi = np.maximum(rest.hi, np.percentile(centres, 95, axis=0))
+        if sc.ground is not None:
+            lo[2] = max(lo[2], sc.ground)
+        camera = Camera.framing(lo, hi)
+    return sc, camera

@@ -159,3 +159,24 @@ def test_bad_input_is_refused(csg_fracture):
         sf.Camera((1, 1, 1), (1, 1, 1))
     with pytest.raises(ValueError, match="parallel"):
         sf.Camera((0, 0, 3), (0, 0, 0))
+
+
+def test_animation_frames_share_one_scale_and_camera():
+    seeds = sf.uniform_seeds(6, (-0.5, -0.5, -0.5), (0.5, 0.5, 0.5), seed=4)
+    frac = sf.fracture(sf.sphere(0.5), sf.voronoi(seeds), sf.Impact((0, 0, 0.5), (0, 0, -1), 200.0), resolution=24)
+    sim = sf.simulate(frac, seconds=0.5, fps=10)
+    from sdf_fracture.render.tracer import scene_and_camera
+
+    first, cam0 = scene_and_camera(frac, simulation=sim, frame=0)
+    last, cam1 = scene_and_camera(frac, simulation=sim, frame=sim.n_frames - 1)
+    assert first.size == last.size == pytest.approx(np.linalg.norm(np.subtract(*sf.sphere(0.5).bounds)))
+    assert cam0 == cam1  # framed on every frame, so a loop over frames holds still
+    with pytest.raises(ValueError, match="explode"):
+        sf.render(frac, size=(8, 8), simulation=sim, frame=1, explode=0.3)
+    other = sf.fracture(sf.sphere(0.5), sf.voronoi(seeds[:3]), resolution=24)
+    with pytest.raises(ValueError, match="bodies"):
+        sf.render(other, size=(8, 8), simulation=sim, frame=1)
+    with pytest.raises(ValueError, match="frame must be"):
+        sf.render(frac, size=(8, 8), simulation=sim, frame=-1)
+    src = sf.to_glsl(frac, shadertoy=True, simulation=sim, frame=2)
+    assert "mainImage" in src
