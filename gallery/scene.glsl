@@ -234,13 +234,13 @@ const vec3 SF_FWD = vec3(-0.506437934, 0.723268326, -0.469471563);
 const vec3 SF_RIGHT = vec3(0.819152044, 0.573576436, -0.0);
 const vec3 SF_UP = vec3(-0.269277826, 0.38456859, 0.882947593);
 const float SF_TAN = 0.363970234;
-const float SF_SIZE = 3.34403595;
+const float SF_SIZE = 2.59807621;
 const float SF_GZ = -0.75;
 const bool SF_GROUND = true;
 const bool SF_SHADOWS = true;
 const bool SF_AO = true;
-const vec3 SF_LO = vec3(-0.967449678, -0.960986908, -0.750334404);
-const vec3 SF_HI = vec3(0.972466191, 0.963940372, 1.17883813);
+const vec3 SF_LO = vec3(-0.967375082, -0.960912312, -0.750259808);
+const vec3 SF_HI = vec3(0.972391595, 0.963865776, 1.17876353);
 const vec3 SF_SUN = vec3(0.549286391, -0.349545885, 0.759013922);
 const float SF_INV_LF = 1.0;
 const float SF_INV_LP = 1.0;
@@ -732,7 +732,7 @@ vec2 sf_piece(int k, vec3 p, float best) {
     float d = sf_box_sdf(q, sf_vec(b + 12), sf_vec(b + 15));
     float interior = 0.0;
     if (d < best) {
-        float fo = sf_object(q) * SF_INV_LF;
+        // the cheap terms first: the object (and the pattern) only when they could matter
         float wall = -SF_BIG;
         int first = int(SF_PIECES[b + 21]);
         int count = int(SF_PIECES[b + 22]);
@@ -740,17 +740,22 @@ vec2 sf_piece(int k, vec3 p, float best) {
             wall = max(wall, SF_PLANES[4 * j] * q.x + SF_PLANES[4 * j + 1] * q.y + SF_PLANES[4 * j + 2] * q.z
                              - SF_PLANES[4 * j + 3]);
         }
+        if (max(d, wall) < best) {
+            float fo = sf_object(q) * SF_INV_LF;
 #ifdef SF_HAS_PATTERN
-        float cell = SF_PIECES[b + 23];
-        if (cell >= 0.0) {
-            vec2 cv = sf_pattern(q);
-            float ct = cv.y * SF_INV_LP;
-            if (abs(cv.x - cell) < 0.5) ct = -ct;
-            wall = max(wall, ct);
-        }
+            float cell = SF_PIECES[b + 23];
+            if (cell >= 0.0) {
+                vec2 cv = sf_pattern(q);
+                float ct = cv.y * SF_INV_LP;
+                if (abs(cv.x - cell) < 0.5) ct = -ct;
+                wall = max(wall, ct);
+            }
 #endif
-        d = max(d, max(fo, wall));
-        if (wall > fo) interior = 1.0;
+            d = max(d, max(fo, wall));
+            if (wall > fo) interior = 1.0;
+        } else {
+            d = max(d, wall);
+        }
     }
     return vec2(d, interior);
 }
