@@ -208,12 +208,12 @@ vec3 sf_sample(vec3 rd, float pix) {
     }
     if (hid != -1) {
         // taps farther from every piece than they rise see only the ground: ao = 1 exactly
-        if (SF_AO && !(sf_box_dist(hp, SF_LO, SF_HI) > 2.0 * size * SF_AO_STEP * 4.35 + d0)) {
+        if (SF_AO && !(sf_box_dist(hp, SF_LO, SF_HI) > 2.0 * size * SF_AO_STEP * (float(SF_AO_TAPS) - 0.65) + d0)) {
             // the pieces that can come nearer to a tap than its height
-            float top = size * SF_AO_STEP * 4.35;
+            float top = size * SF_AO_STEP * (float(SF_AO_TAPS) - 0.65);
             int na = sf_collect(hp, nrm, 0.0, top, d0 + top + margin);
             float occ = 0.0, sca = 1.0;
-            for (int k = 0; k < 5; k++) {
+            for (int k = 0; k < SF_AO_TAPS; k++) {
                 float hk = size * SF_AO_STEP * (float(k) + 0.35);
                 vec3 p = hp + nrm * hk;
                 float dd = sf_scene(p, -1, d0 + hk + margin, na, -SF_BIG).x;
@@ -221,7 +221,7 @@ vec3 sf_sample(vec3 rd, float pix) {
                 occ += (hk + d0 - dd) * sca;
                 sca *= 0.8;
             }
-            ao = min(max(1.0 - SF_AO_STRENGTH * occ / (size * SF_AO_STEP * 5.0), SF_AO_FLOOR), 1.0);
+            ao = min(max(1.0 - SF_AO_STRENGTH * occ / (size * SF_AO_STEP * float(SF_AO_TAPS)), SF_AO_FLOOR), 1.0);
         }
         // only surfaces facing the sun need their shadow ray
         if (SF_SHADOWS && dot(nrm, SF_SUN) > 0.0) {

@@ -315,8 +315,8 @@ def kernel(shape, pattern, dtype: str = "f32"):
                             occ += (size * look.AO_STEP * (k + 0.35) + d0 - dd) * sca
                             sca *= 0.8
                             k += 1
-                            if k == 5:
-                                ao = ti.min(ti.max(1.0 - look.AO_STRENGTH * occ / (size * look.AO_STEP * 5.0), look.AO_FLOOR),
+                            if k == look.AO_TAPS:
+                                ao = ti.min(ti.max(1.0 - look.AO_STRENGTH * occ / (size * look.AO_STEP * look.AO_TAPS), look.AO_FLOOR),
                                             1.0)  # fmt: skip
                                 phase = 3
                                 k = 0
@@ -339,11 +339,11 @@ def kernel(shape, pattern, dtype: str = "f32"):
                             k = 0
                     if phase == 2 and k == 0:
                         # taps farther from every piece than they rise see only the ground: ao = 1 exactly
-                        if not ao_on or box_dist(hp, slo, shi) > 2.0 * size * look.AO_STEP * 4.35 + d0:
+                        if not ao_on or box_dist(hp, slo, shi) > 2.0 * size * look.AO_STEP * (look.AO_TAPS - 0.65) + d0:
                             phase = 3
                         else:
                             # the pieces that can come nearer to a tap than its height
-                            top = size * look.AO_STEP * 4.35
+                            top = size * look.AO_STEP * (look.AO_TAPS - 0.65)
                             ncand = collect(hp, nrm, 0.0, top, d0 + top + margin, nd, n_nodes, cand, cout, idx)
                     if phase == 3 and s_end < 0.0:
                         # march the shadow ray only where it is inside the scene's box, and only

@@ -22,14 +22,15 @@ SHININESS = 40.0
 SHADOW_K = 12.0
 """Penumbra sharpness of the soft shadows (larger: harder)."""
 AO_STEP = 0.012
-"""AO tap spacing along the normal, in units of the scene size (5 taps)."""
+"""AO tap spacing along the normal, in units of the scene size."""
+AO_TAPS = 4
 AO_STRENGTH = 1.8
 AO_FLOOR = 0.3
 """Ambient light never drops below this share (creases stay readable)."""
 FOG = 5.0
 """Ground fades into the sky over this many scene sizes."""
 MAX_STEPS = 160
-SHADOW_STEPS = 48
+SHADOW_STEPS = 32
 SHADOW_MIN_STEP = 0.006
 """Smallest soft-shadow step, in units of the scene size."""
 PENUMBRA = 0.03

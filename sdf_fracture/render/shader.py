@@ -85,6 +85,7 @@ def shadertoy(scene: Any, camera: Camera | None = None, *, shadows: bool = True,
         f"const int SF_MAX_STEPS = {look.MAX_STEPS};",
         f"const int SF_SHADOW_STEPS = {look.SHADOW_STEPS};",
         f"const int SF_SPP = {spp};",
+        f"const int SF_AO_TAPS = {look.AO_TAPS};",
         f"const int SF_MAX_CANDIDATES = {K.MAX_CANDIDATES};",
     ]
     for name in ("SUN_COLOR", "SKY_ZENITH", "SKY_HORIZON", "SKY_AMBIENT", "INTERIOR", "GROUND_A", "GROUND_B"):
