@@ -164,7 +164,7 @@ def main() -> None:
     args = ap.parse_args()
     sf.init("cpu")
     size = (320, 240) if args.quick else (640, 480)
-    rows, spp_rows = frames(size, 2 if args.quick else 3)
+    rows, spp_rows = frames(size, 2 if args.quick else 5)
     write_csv(RESULTS / "render.csv", rows)
     write_csv(RESULTS / "render_spp.csv", spp_rows)
     demo_rows, summary = demo_frames((480, 360), 20 if args.quick else 60)
