@@ -120,8 +120,12 @@ vec2 sf_ray_box(vec3 o, vec3 rd, vec3 lo, vec3 hi) {
 
 // the pieces whose world boxes, grown by grow, the ray o + t rd crosses for t_lo <= t <= t_hi
 // (BVH order) with the t where it leaves each; returns their count, -1 past SF_MAX_CANDIDATES
+// sf_first: the first t at which the ray is inside one of those boxes
+float sf_first;
+
 int sf_collect(vec3 o, vec3 rd, float t_lo, float t_hi, float grow) {
     int count = 0;
+    sf_first = SF_BIG;
     int n = 0;
     while (n < SF_N_NODES) {
         vec2 ab = sf_ray_box(o, rd, vec3(SF_NODES[8 * n], SF_NODES[8 * n + 1], SF_NODES[8 * n + 2]) - grow,
@@ -134,6 +138,7 @@ int sf_collect(vec3 o, vec3 rd, float t_lo, float t_hi, float grow) {
                     sf_cout[count] = min(ab.y, t_hi);
                 }
                 count += 1;
+                sf_first = min(sf_first, max(ab.x, t_lo));
             }
             n += 1;
         } else {
@@ -173,7 +178,10 @@ vec3 sf_sample(vec3 rd, float pix) {
     float hin = 0.0, en = 0.0, d0 = 0.0, ao = 1.0, res = 1.0;
     bool hit = false;
     int nc = 0;
-    if (t0 < t1 && t1 > 0.0 && SF_N_NODES > 0) nc = sf_collect(eye, rd, t, tlim, 0.0);
+    if (t0 < t1 && t1 > 0.0 && SF_N_NODES > 0) {
+        nc = sf_collect(eye, rd, t, tlim, 0.0);
+        if (nc != 0) t = max(t, sf_first);  // no piece before its box: start there
+    }
     if (t0 < t1 && t1 > 0.0 && SF_N_NODES > 0 && nc != 0) {
         int refine = 0;
         float ub = SF_BIG;

@@ -155,8 +155,10 @@ def kernel(shape, pattern, dtype: str = "f32"):
     def collect(o, rd, t_lo, t_hi, grow, nd: ti.template(), n_nodes, cand: ti.template(), cout: ti.template(), row):
         """List in cand[row] the pieces whose world boxes, grown by ``grow``, the ray o + t rd
         crosses for t_lo <= t <= t_hi (BVH order), with the t where it leaves each; returns
-        their count, or -1 when more than MAX_CANDIDATES (then the BVH is walked per step)."""
+        their count, or -1 when more than MAX_CANDIDATES (then the BVH is walked per step),
+        and the first t at which the ray is inside one of those boxes."""
         count = 0
+        first = BIG + 0.0 * t_lo
         n = 0
         while n < n_nodes:
             a, b = ray_box(o, rd, vec(nd, n, 0) - grow, vec(nd, n, 3) + grow)
@@ -167,12 +169,13 @@ def kernel(shape, pattern, dtype: str = "f32"):
                         cand[row, count] = leaf
                         cout[row, count] = ti.min(b, t_hi)
                     count += 1
+                    first = ti.min(first, ti.max(a, t_lo))
                 n += 1
             else:
                 n = ti.cast(nd[n, 6], ti.i32)
         if count > MAX_CANDIDATES:
             count = -1
-        return count
+        return count, first
 
     @ti.func
     def sky(rd):
@@ -223,9 +226,11 @@ def kernel(shape, pattern, dtype: str = "f32"):
                 # march evaluates only these (more than MAX_CANDIDATES: the whole BVH per step)
                 ncand = 0
                 if phase == 0:
-                    ncand = collect(eye, rd, t, tlim, 0.0, nd, n_nodes, cand, cout, idx)
+                    ncand, t_first = collect(eye, rd, t, tlim, 0.0, nd, n_nodes, cand, cout, idx)
                     if ncand == 0:
                         phase = 5
+                    else:
+                        t = ti.max(t, t_first)  # no piece before its box: start there
                 steps = 0
                 n_evals = 0
                 refine = 0
@@ -344,7 +349,7 @@ def kernel(shape, pattern, dtype: str = "f32"):
                         else:
                             # the pieces that can come nearer to a tap than its height
                             top = size * look.AO_STEP * (look.AO_TAPS - 0.65)
-                            ncand = collect(hp, nrm, 0.0, top, d0 + top + margin, nd, n_nodes, cand, cout, idx)
+                            ncand, _ = collect(hp, nrm, 0.0, top, d0 + top + margin, nd, n_nodes, cand, cout, idx)
                     if phase == 3 and s_end < 0.0:
                         # march the shadow ray only where it is inside the scene's box, and only
                         # for surfaces facing the sun (the others get no sunlight anyway)
@@ -360,7 +365,7 @@ def kernel(shape, pattern, dtype: str = "f32"):
                             # reaches st / SHADOW_K from it; its faint outer part is cut at
                             # PENUMBRA x the scene size)
                             grow = ti.min(s_end / look.SHADOW_K, look.PENUMBRA * size)
-                            ncand = collect(so, sun, st, s_end, grow, nd, n_nodes, cand, cout, idx)
+                            ncand, _ = collect(so, sun, st, s_end, grow, nd, n_nodes, cand, cout, idx)
                             if ncand == 0:
                                 phase = 4
                 col = sky(rd)

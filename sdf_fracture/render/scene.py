@@ -291,11 +291,13 @@ def shape_scene(shape: SDF, *, bounds=None, ground: float | None | str = "auto")
 
 
 SAMPLES = 96
-"""Grid points along the object's longest side used to box cells that are
-not polytopes (warped, radial, cutout): a cell's box is the box of its
-samples inside the object, padded by 1.5 grid steps, so parts of a cell
-thinner than about a grid step (1/96 of the object) may be clipped, and a
-cell with no sample is not drawn."""
+"""Grid points along the object's longest side used to box the cells of a
+fracture at rest: a cell's box is the box of its samples inside the object,
+padded by 1.5 grid steps (for polytope cells, intersected with the
+polytope's box: hollow objects leave much of a polytope empty, and tighter
+boxes mean fewer pieces per ray).  Parts of a cell thinner than about a grid
+step (1/96 of the object) may be clipped, and a non-polytope cell with no
+sample is not drawn."""
 
 
 def sampled_cell_boxes(shape: SDF, pattern: Pattern, lo: np.ndarray, hi: np.ndarray,
@@ -322,7 +324,8 @@ def sampled_cell_boxes(shape: SDF, pattern: Pattern, lo: np.ndarray, hi: np.ndar
     return out
 
 
-def _clip_rows(fr_pattern: Pattern, c: int, lo: np.ndarray, hi: np.ndarray, sampled: Callable[[], dict]):
+def _clip_rows(fr_pattern: Pattern, c: int, lo: np.ndarray, hi: np.ndarray, sampled: Callable[[], dict],
+               tighten: bool = False):
     """Half-spaces and a tight box of cell ``c`` within ``lo..hi``; None
     planes: the cell is generic (evaluate the pattern), "empty": nothing to draw."""
     planes = convex_halfspaces(fr_pattern.cell(c))
@@ -337,7 +340,12 @@ def _clip_rows(fr_pattern: Pattern, c: int, lo: np.ndarray, hi: np.ndarray, samp
     if got is None:
         return "empty", lo, hi
     v, active = got
-    return planes[active], np.maximum(v.min(axis=0), lo), np.minimum(v.max(axis=0), hi)
+    lo, hi = np.maximum(v.min(axis=0), lo), np.minimum(v.max(axis=0), hi)
+    if tighten:  # the object's own extent in the cell (hollow objects leave much of a polytope empty)
+        box = sampled().get(c)
+        if box is not None:
+            lo, hi = np.maximum(lo, box[0]), np.minimum(hi, box[1])
+    return planes[active], lo, hi
 
 
 def fracture_scene(frac: Any, *, transforms=None, explode: float = 0.0, fragments: bool | None = None,
@@ -373,7 +381,7 @@ def fracture_scene(frac: Any, *, transforms=None, explode: float = 0.0, fragment
 
     def clip(c: int):
         if c not in cache:
-            cache[c] = _clip_rows(pattern, c, olo, ohi, sampled)
+            cache[c] = _clip_rows(pattern, c, olo, ohi, sampled, tighten=not fragments)
         return cache[c]
 
     def add(c: int, lo, hi, extra: np.ndarray | None, tint_index: int, label: str, fragment: int) -> None:
