@@ -30,8 +30,8 @@ from pathlib import Path
 import numpy as np
 
 import sdf_fracture as sf
-from sdf_fracture.render.scene import scene_of
-from sdf_fracture.render.tracer import default_camera
+from sdf_fracture.rendering.scene import scene_of
+from sdf_fracture.rendering.tracer import default_camera
 
 sys.path.insert(0, str(Path(__file__).parent))
 from common import best_of, write_csv  # noqa: E402
@@ -55,7 +55,7 @@ def scene(n: int):
 
 def frames(size: tuple[int, int], repeats: int) -> tuple[list[dict], list[dict]]:
     from sdf_fracture.backends import gl
-    from sdf_fracture.render.shader import complete, shadertoy
+    from sdf_fracture.rendering.shader import complete, shadertoy
 
     gl_ok, gl_reason = gl.gl_available()
     rows, spp_rows = [], []
@@ -100,7 +100,7 @@ def demo_frames(size: tuple[int, int], n_frames: int) -> tuple[list[dict], dict 
     """The offscreen demo in a subprocess (GGUI may abort its process)."""
     with tempfile.TemporaryDirectory() as tmp:
         stats = Path(tmp) / "stats.json"
-        code = ("from sdf_fracture.render.realtime import run_realtime\n"
+        code = ("from sdf_fracture.rendering.realtime import run_realtime\n"
                 f"run_realtime(offscreen=True, size={tuple(size)!r}, frames={n_frames}, out={str(Path(tmp) / 'f.png')!r}, "
                 f"stats={str(stats)!r})\n")  # fmt: skip
         proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=900)

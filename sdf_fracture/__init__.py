@@ -41,7 +41,7 @@ from .patterns import (
     uniform_seeds,
     voronoi,
 )
-from .render import Camera, Renderer, Scene, render
+from .rendering import Camera, Renderer, Scene, render
 from .runtime import current_arch, init
 from .sampling import FragmentMassProperties, MassProperties, fragment_mass_properties, mass_properties
 from .scenes import csg_scene

@@ -130,9 +130,9 @@ def demo(out: Path, resolution: int = 512) -> dict:
     export_animation(frac, sim, out / "fracture.glb")
     sim.save(out / "poses.npz")
     # sphere-traced views of the break, straight from the fragments' SDFs
-    from .render import Renderer
-    from .render.scene import fracture_scene
-    from .render.tracer import scene_and_camera
+    from .rendering import Renderer
+    from .rendering.scene import fracture_scene
+    from .rendering.tracer import scene_and_camera
 
     t_render = time.perf_counter()
     rest = fracture_scene(frac, fragments=True)
@@ -286,7 +286,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(json.dumps({k: v for k, v in summary.items() if not k.endswith("_list")}, indent=2))
         return 0
     if args.command == "gallery":
-        from .render.gallery import build_gallery
+        from .rendering.gallery import build_gallery
 
         try:
             path = build_gallery(args.out, size=tuple(args.size), frames=args.frames, spp=args.spp)
@@ -296,7 +296,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"wrote {path}")
         return 0
     if args.command == "demo" and (args.realtime or args.offscreen):
-        from .render.realtime import run_realtime
+        from .rendering.realtime import run_realtime
 
         if args.offscreen and args.out is None:
             print("sdf-fracture demo: error: --offscreen needs --out FILE.png", file=sys.stderr)

@@ -1,6 +1,6 @@
-// sdf_fracture renderer: the GLSL twin of sdf_fracture/render/kernels.py.
+// sdf_fracture renderer: the GLSL twin of sdf_fracture/rendering/kernels.py.
 //
-// The generator (sdf_fracture/render/shader.py) defines before this file:
+// The generator (sdf_fracture/rendering/shader.py) defines before this file:
 //   float sf_object(vec3 p);             the object (local frame of every piece)
 //   vec2 sf_pattern(vec3 p);             (cell id, wall distance), when SF_HAS_PATTERN
 //   const float SF_PIECES[24 * n];       pieces: R^T rows, t, box lo, hi, tint, first plane, count, cell

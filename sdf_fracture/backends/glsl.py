@@ -107,7 +107,7 @@ def to_glsl(shape: Node, name: str = "sdf", *, params: str = "inline", library: 
     Scene, and the result is a complete Shadertoy fragment shader (camera,
     sphere tracer, the shading of :func:`sf.render`; ``camera`` and
     ``render_options`` as there): paste it into Shadertoy, or wrap it with
-    ``sdf_fracture.render.shader.complete`` for GL 3.3 / WebGL2.
+    ``sdf_fracture.rendering.shader.complete`` for GL 3.3 / WebGL2.
 
     Parameters
     ----------
@@ -127,7 +127,7 @@ def to_glsl(shape: Node, name: str = "sdf", *, params: str = "inline", library: 
     distance).
     """
     if shadertoy:
-        from ..render.shader import shadertoy as _shadertoy
+        from ..rendering.shader import shadertoy as _shadertoy
 
         return _shadertoy(shape, camera, **render_options)
     if camera is not None or render_options:

@@ -6,10 +6,10 @@ import pytest
 
 import sdf_fracture as sf
 from sdf_fracture.backends import gl
-from sdf_fracture.render import gallery
-from sdf_fracture.render.scene import scene_of
-from sdf_fracture.render.shader import complete, shadertoy
-from sdf_fracture.render.tracer import default_camera
+from sdf_fracture.rendering import gallery
+from sdf_fracture.rendering.scene import scene_of
+from sdf_fracture.rendering.shader import complete, shadertoy
+from sdf_fracture.rendering.tracer import default_camera
 
 GL_OK, GL_REASON = gl.gl_available()
 SIZE = (96, 72)

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 import sdf_fracture as sf
-from sdf_fracture.render.scene import scene_of
-from sdf_fracture.render.tracer import default_camera
+from sdf_fracture.rendering.scene import scene_of
+from sdf_fracture.rendering.tracer import default_camera
 
 SIZE = (96, 72)
 
@@ -165,7 +165,7 @@ def test_animation_frames_share_one_scale_and_camera():
     seeds = sf.uniform_seeds(6, (-0.5, -0.5, -0.5), (0.5, 0.5, 0.5), seed=4)
     frac = sf.fracture(sf.sphere(0.5), sf.voronoi(seeds), sf.Impact((0, 0, 0.5), (0, 0, -1), 200.0), resolution=24)
     sim = sf.simulate(frac, seconds=0.5, fps=10)
-    from sdf_fracture.render.tracer import scene_and_camera
+    from sdf_fracture.rendering.tracer import scene_and_camera
 
     first, cam0 = scene_and_camera(frac, simulation=sim, frame=0)
     last, cam1 = scene_and_camera(frac, simulation=sim, frame=sim.n_frames - 1)
