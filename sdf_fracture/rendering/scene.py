@@ -412,7 +412,8 @@ def fracture_scene(frac: Any, *, transforms=None, explode: float = 0.0, fragment
             extra = None
             if per_cell[fr.cell] > 1 and len(v):  # separate islands of one cell by their 26-DOPs
                 extra = np.column_stack([DOP_DIRECTIONS, (v @ DOP_DIRECTIONS.T).max(axis=0) + h])
-            add(c, lo, hi, extra, fr.index, f"fragment {fr.index} (cell {fr.cell}, island {fr.island})", fr.index)
+            # tinted by cell, like the cells of a render-only fracture: the same colours either way
+            add(c, lo, hi, extra, c, f"fragment {fr.index} (cell {fr.cell}, island {fr.island})", fr.index)
         if len(rows) != len(frs):
             raise ValueError("a fragment lies outside its cell's polytope: cannot pose the fragments")
     else:
