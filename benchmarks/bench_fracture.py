@@ -70,10 +70,11 @@ def _exact(seeds: np.ndarray):
     return time.perf_counter() - t0, vol, tris
 
 
-def end_to_end(quick: bool) -> list[dict]:
+def end_to_end(quick: bool, cases: list[tuple[int, float]] | None = None) -> list[dict]:
     lo, hi = sf.csg_scene().bounds
     rows = []
-    cases = [(8, 1e-3), (32, 1e-3)] if quick else [(8, 1e-3), (8, 1e-4), (32, 1e-3), (32, 1e-4), (128, 1e-3)]
+    if cases is None:
+        cases = [(8, 1e-3), (32, 1e-3)] if quick else [(8, 1e-3), (8, 1e-4), (32, 1e-3), (32, 1e-4), (128, 1e-3)]
     _ours(sf.uniform_seeds(4, lo, hi, seed=9), 1e-2)  # compile
     for n, rtol in cases:
         seeds = sf.uniform_seeds(n, lo, hi, seed=1)
@@ -87,7 +88,6 @@ def end_to_end(quick: bool) -> list[dict]:
                          ours_volumes_s=timings.get("mass_properties_s"), ours_meshes_s=timings.get("meshing_s"),
                          ours_hulls_s=timings.get("hulls_s"), exact_triangles=tris))  # fmt: skip
         print(rows[-1], flush=True)
-    write_csv(OUT / "fracture_end_to_end.csv", rows)
     return rows
 
 
@@ -184,11 +184,21 @@ def _plot(e2e: list[dict], frame_rows: list[dict]) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="fewer, smaller cases")
+    ap.add_argument("--case", action="append", metavar="N:RTOL",
+                    help="only this end-to-end case (repeatable), e.g. 32:1e-4; writes fracture_end_to_end_cases.csv")
     args = ap.parse_args()
     OUT.mkdir(exist_ok=True)
+    if args.case:
+        try:
+            cases = [(int(c.split(":")[0]), float(c.split(":")[1])) for c in args.case]
+        except (IndexError, ValueError):
+            ap.error(f"--case takes N:RTOL, got {args.case}")
+        write_csv(OUT / "fracture_end_to_end_cases.csv", end_to_end(False, cases))
+        return
     fr = frames(args.quick)
     cull = culling(args.quick)
     e2e = end_to_end(args.quick)
+    write_csv(OUT / "fracture_end_to_end.csv", e2e)
     del cull
     _plot(e2e, fr)
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -59,12 +60,19 @@ class Camera:
         r = r / np.linalg.norm(r)
         return f, r, np.cross(r, f)
 
-    def rays(self, size: tuple[int, int]) -> np.ndarray:
-        """Unit ray directions (h, w, 3) through pixel centres (row 0 at the top)."""
+    def directions(self, size: tuple[int, int], x: Any, y: Any) -> np.ndarray:
+        """Unit ray directions (..., 3) through image points ``(x, y)``
+        (pixels from the top left of a ``size`` = (w, h) image; pixel
+        centres at +0.5; arrays broadcast)."""
         w, h = size
         f, r, u = self.basis()
         th = math.tan(math.radians(self.fov) / 2)
-        x = (2 * (np.arange(w) + 0.5) / w - 1) * th * w / h
-        y = (1 - 2 * (np.arange(h) + 0.5) / h) * th
-        d = f[None, None] + x[None, :, None] * r[None, None] + y[:, None, None] * u[None, None]
+        sx = (2 * np.asarray(x, np.float64) / w - 1) * th * w / h
+        sy = (1 - 2 * np.asarray(y, np.float64) / h) * th
+        d = f + sx[..., None] * r + sy[..., None] * u
         return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+    def rays(self, size: tuple[int, int]) -> np.ndarray:
+        """Unit ray directions (h, w, 3) through pixel centres (row 0 at the top)."""
+        w, h = size
+        return self.directions(size, (np.arange(w) + 0.5)[None, :], (np.arange(h) + 0.5)[:, None])

@@ -105,8 +105,7 @@ def break_animation(size: tuple[int, int], frames: int, *, spp: int = 1, seconds
     frac = fracture(shape, voronoi(seeds), Impact((0.55, 0.2, 0.75), (0, 0, -1), 150.0), resolution=48, rtol=3e-3)
     sim = simulate(frac, seconds=seconds, fps=30)
     rest = fracture_scene(frac, fragments=True)
-    _, framed = scene_and_camera(frac, simulation=sim, frame=0)  # sees every frame
-    cam = Camera(framed.eye, framed.target, fov=framed.fov)
+    _, cam = scene_and_camera(frac, simulation=sim, frame=0)  # one camera that sees every frame
     r = Renderer(size)
     out = []
     for k, f in enumerate(np.linspace(0, sim.n_frames - 1, frames).round().astype(int)):

@@ -48,7 +48,7 @@ from ..patterns.base import Pattern
 from ..sdf.node import SDF, check_scalar
 from .camera import Camera
 from .scene import Scene, fracture_scene, shape_scene
-from .tracer import Renderer, default_camera
+from .tracer import Renderer, _check_size, default_camera
 
 __all__ = ["cursor_ray", "pick", "pixel_of_box_centre", "run_realtime"]
 
@@ -58,19 +58,7 @@ FRACTURE_RESOLUTION = 48
 FRACTURE_RTOL = 3e-3
 """Relative accuracy of the fragments' volumes in the demo."""
 
-_SIZE_LIMIT = 8192
 _PANEL_PX = (236, 84)  # width, height of the GUI panel (pixels, at the top left; three lines of text)
-
-
-def _check_size(size: Any) -> tuple[int, int]:
-    try:
-        w, h = size
-    except (TypeError, ValueError):
-        raise ValueError(f"size must be (width, height): two positive integers, got {size!r}") from None
-    ok = all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) and 0 < v <= _SIZE_LIMIT for v in (w, h))
-    if not ok:
-        raise ValueError(f"size must be (width, height): two integers in 1..{_SIZE_LIMIT} pixels, got {size!r}")
-    return int(w), int(h)
 
 
 def _check_clicks(clicks: Any, size: tuple[int, int]) -> list[tuple[int, float, float]]:
@@ -130,39 +118,22 @@ def cursor_ray(camera: Camera, size: tuple[int, int], u: float, v: float) -> tup
     left has its centre at ``u = (x + 0.5) / w, v = 1 - (y + 0.5) / h``, as in
     :meth:`Camera.rays`."""
     w, h = size
-    f, r, up = camera.basis()
-    th = math.tan(math.radians(camera.fov) / 2)
-    d = f + (2 * u - 1) * th * (w / h) * r + (2 * v - 1) * th * up
-    return np.array(camera.eye, dtype=np.float64), d / np.linalg.norm(d)
+    return np.array(camera.eye, dtype=np.float64), camera.directions(size, u * w, (1 - v) * h)
 
 
-def pick(shape: SDF, origin: np.ndarray, direction: np.ndarray, *, max_steps: int = 2000) -> np.ndarray | None:
+def pick(shape: SDF, origin: np.ndarray, direction: np.ndarray) -> np.ndarray | None:
     """First point (world, metres) where the ray ``origin + t direction``
-    (unit direction) meets the surface of ``shape``, or None: a float64
-    numpy sphere trace (steps of ``f / L``) through the shape's bounding box,
-    converged to 1e-6 of its diagonal.  A ray that starts inside returns its
-    origin."""
+    (unit direction) meets the surface of ``shape`` (sphere traced by
+    :func:`sdf_fracture.sampling.trace.first_hit` as far as the shape's
+    bounds reach), or None.  A ray that starts inside returns its origin."""
+    from ..sampling.trace import first_hit
+
     lo, hi = (np.asarray(b, dtype=np.float64) for b in shape.bounds)
     o, d = np.asarray(origin, np.float64), np.asarray(direction, np.float64)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_lo, t_hi = (lo - o) / d, (hi - o) / d
-    t_lo, t_hi = np.nan_to_num(t_lo, nan=-np.inf), np.nan_to_num(t_hi, nan=np.inf)
-    t0 = max(float(np.max(np.minimum(t_lo, t_hi))), 0.0)
-    t1 = float(np.min(np.maximum(t_lo, t_hi)))
-    if not t0 <= t1:
-        return None
-    tol = 1e-6 * float(np.linalg.norm(hi - lo))
-    inv_l = 1.0 / shape.lipschitz
-    t = t0
-    for _ in range(max_steps):
-        p = o + t * d
-        dist = float(shape(p[None])[0])
-        if dist <= tol:
-            return p
-        t += max(dist * inv_l, tol)
-        if t > t1:
-            return None
-    return None
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    t_max = float(np.linalg.norm(corners - o, axis=1).max())
+    hits = first_hit(shape, o, d, t_max)
+    return o + hits.t[0] * d if hits.hit[0] else None
 
 
 def pixel_of_box_centre(camera: Camera, size: tuple[int, int], lo: Any, hi: Any) -> tuple[float, float]:

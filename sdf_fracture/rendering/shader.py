@@ -10,7 +10,6 @@ or WebGL2.  Constant tables suit scenes of up to a few hundred pieces.
 
 from __future__ import annotations
 
-import math
 from functools import cache
 from typing import Any
 
@@ -21,7 +20,7 @@ from . import kernels as K
 from . import look
 from .camera import Camera
 from .scene import Scene
-from .tracer import default_camera, scene_and_camera
+from .tracer import default_camera, frame_constants, scene_and_camera
 
 
 @cache
@@ -62,26 +61,12 @@ def shadertoy(scene: Any, camera: Camera | None = None, *, shadows: bool = True,
     else:
         sc, camera = scene_and_camera(scene, camera, **scene_options)
     camera = camera or default_camera(sc)
-    f, r, u = camera.basis()
-    sun = np.array(look.SUN) / np.linalg.norm(look.SUN)
-    pad = 1e-4 * sc.size
-    consts = [
-        f"const vec3 SF_EYE = {_vec3(camera.eye)};",
-        f"const vec3 SF_FWD = {_vec3(f)};",
-        f"const vec3 SF_RIGHT = {_vec3(r)};",
-        f"const vec3 SF_UP = {_vec3(u)};",
-        f"const float SF_TAN = {_literal(math.tan(math.radians(camera.fov) / 2))};",
-        f"const float SF_SIZE = {_literal(sc.size)};",
-        f"const float SF_GZ = {_literal(sc.ground if sc.ground is not None else 0.0)};",
-        f"const bool SF_GROUND = {'true' if ground and sc.ground is not None else 'false'};",
-        f"const bool SF_SHADOWS = {'true' if shadows else 'false'};",
-        f"const bool SF_AO = {'true' if ao else 'false'};",
-        f"const vec3 SF_LO = {_vec3(sc.lo - pad)};",
-        f"const vec3 SF_HI = {_vec3(sc.hi + pad)};",
-        f"const vec3 SF_SUN = {_vec3(sun)};",
-        f"const float SF_INV_LF = {_literal(1.0 / sc.shape.lipschitz)};",
-        f"const float SF_INV_LP = {_literal(1.0 / sc.pattern.lipschitz if sc.pattern is not None else 1.0)};",
-        f"const int SF_N_NODES = {len(sc.bvh)};",
+    c = frame_constants(sc, camera, shadows=shadows, ao=ao, ground=ground)
+    consts = [f"const vec3 SF_{k.upper()} = {_vec3(c[k])};" for k in ("eye", "fwd", "right", "up", "lo", "hi", "sun")]
+    consts += [f"const float SF_{k.upper()} = {_literal(c[k])};" for k in ("tan", "size", "gz", "inv_lf", "inv_lp")]
+    consts += [f"const bool SF_{k.upper()} = {'true' if c[k] else 'false'};" for k in ("ground", "shadows", "ao")]
+    consts += [
+        f"const int SF_N_NODES = {c['nodes']};",
         f"const int SF_MAX_STEPS = {look.MAX_STEPS};",
         f"const int SF_SHADOW_STEPS = {look.SHADOW_STEPS};",
         f"const int SF_SPP = {spp};",

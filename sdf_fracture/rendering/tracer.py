@@ -26,13 +26,15 @@ _SIZE_LIMIT = 8192
 
 
 def _check_size(size: Any) -> tuple[int, int]:
+    """``(width, height)``: two integers in 1.._SIZE_LIMIT pixels, or ValueError."""
     try:
-        w, h = (int(v) for v in size)
+        w, h = size
     except (TypeError, ValueError):
-        raise ValueError(f"size must be (width, height) in pixels, got {size!r}") from None
-    if not (0 < w <= _SIZE_LIMIT and 0 < h <= _SIZE_LIMIT) or (w, h) != tuple(size):
-        raise ValueError(f"size must be two integers in 1..{_SIZE_LIMIT}, got {size!r}")
-    return w, h
+        raise ValueError(f"size must be (width, height): two positive integers, got {size!r}") from None
+    ok = all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) and 0 < v <= _SIZE_LIMIT for v in (w, h))
+    if not ok:
+        raise ValueError(f"size must be (width, height): two integers in 1..{_SIZE_LIMIT} pixels, got {size!r}")
+    return int(w), int(h)
 
 
 class Renderer:
@@ -57,27 +59,27 @@ class Renderer:
 
     def config(self, scene: Scene, camera: Camera, *, shadows: bool, ao: bool, ground: bool, spp: int) -> np.ndarray:
         """The kernel's configuration vector (see ``kernels.py`` for the layout)."""
+        c = frame_constants(scene, camera, shadows=shadows, ao=ao, ground=ground)
         w, h = self.size
-        f, r, u = camera.basis()
         cfg = np.zeros(K.CFG_SIZE)
-        cfg[K.C_EYE:K.C_EYE + 3] = camera.eye
-        cfg[K.C_FWD:K.C_FWD + 3], cfg[K.C_RIGHT:K.C_RIGHT + 3], cfg[K.C_UP:K.C_UP + 3] = f, r, u
-        cfg[K.C_TAN] = math.tan(math.radians(camera.fov) / 2)
-        cfg[K.C_ASPECT] = w / h
-        cfg[K.C_W], cfg[K.C_H] = w, h
-        cfg[K.C_SIZE] = scene.size
-        on_ground = ground and scene.ground is not None
-        cfg[K.C_GZ] = scene.ground if scene.ground is not None else 0.0
-        cfg[K.C_GROUND] = 1.0 if on_ground else 0.0
-        cfg[K.C_SHADOWS], cfg[K.C_AO] = float(shadows), float(ao)
-        pad = 1e-4 * scene.size
-        cfg[K.C_LO:K.C_LO + 3], cfg[K.C_HI:K.C_HI + 3] = scene.lo - pad, scene.hi + pad
-        cfg[K.C_SUN:K.C_SUN + 3] = np.array(look.SUN) / np.linalg.norm(look.SUN)
-        cfg[K.C_INV_LF] = 1.0 / scene.shape.lipschitz
-        cfg[K.C_INV_LP] = 1.0 / scene.pattern.lipschitz if scene.pattern is not None else 1.0
-        cfg[K.C_NODES] = len(scene.bvh)
-        cfg[K.C_SPP] = spp
+        for key, at in (("eye", K.C_EYE), ("fwd", K.C_FWD), ("right", K.C_RIGHT), ("up", K.C_UP), ("lo", K.C_LO),
+                        ("hi", K.C_HI), ("sun", K.C_SUN)):  # fmt: skip
+            cfg[at:at + 3] = c[key]
+        for key, at in (("tan", K.C_TAN), ("size", K.C_SIZE), ("gz", K.C_GZ), ("ground", K.C_GROUND),
+                        ("shadows", K.C_SHADOWS), ("ao", K.C_AO), ("inv_lf", K.C_INV_LF), ("inv_lp", K.C_INV_LP),
+                        ("nodes", K.C_NODES)):  # fmt: skip
+            cfg[at] = float(c[key])
+        cfg[K.C_ASPECT], cfg[K.C_W], cfg[K.C_H], cfg[K.C_SPP] = w / h, w, h, spp
         return cfg
+
+    def _tables(self, scene: Scene, pattern_entry: Any) -> tuple[np.ndarray, ...]:
+        """The scene's pieces, half-spaces, BVH and pattern parameters in the kernel's dtype."""
+        t = self._np
+        pieces = np.ascontiguousarray(scene.pieces if scene.n_pieces else np.zeros((1, 24)), t)
+        planes = np.ascontiguousarray(scene.planes if len(scene.planes) else np.zeros((1, 4)), t)
+        nodes = np.ascontiguousarray(scene.bvh if len(scene.bvh) else np.zeros((1, 8)), t)
+        prm_p = pattern_entry.params(scene.pattern.program()) if pattern_entry is not None else np.zeros(1, t)
+        return pieces, planes, nodes, prm_p
 
     def render(self, scene: Scene, camera: Camera | None = None, *, shadows: bool = True, ao: bool = True,
                ground: bool = True, spp: int = 1, linear: bool = False) -> np.ndarray:  # fmt: skip
@@ -93,12 +95,8 @@ class Renderer:
         if not isinstance(camera, Camera):
             raise ValueError(f"camera must be an sf.Camera, got {type(camera).__name__}")
         obj, pat, kern = K.kernel(scene.shape, scene.pattern, self.dtype)
-        t = self._np
-        pieces = np.ascontiguousarray(scene.pieces if scene.n_pieces else np.zeros((1, 24)), t)
-        planes = np.ascontiguousarray(scene.planes if len(scene.planes) else np.zeros((1, 4)), t)
-        nodes = np.ascontiguousarray(scene.bvh if len(scene.bvh) else np.zeros((1, 8)), t)
-        prm_p = pat.params(scene.pattern.program()) if pat is not None else np.zeros(1, t)
-        cfg = self.config(scene, camera, shadows=shadows, ao=ao, ground=ground, spp=spp).astype(t)
+        pieces, planes, nodes, prm_p = self._tables(scene, pat)
+        cfg = self.config(scene, camera, shadows=shadows, ao=ao, ground=ground, spp=spp).astype(self._np)
         kern(self._img, self._aux, self._cand, self._cout, pieces, planes, nodes, obj.params(scene.shape.program()),
              prm_p, cfg)  # fmt: skip
         if linear:
@@ -114,10 +112,7 @@ class Renderer:
         pts = np.ascontiguousarray(np.asarray(points, np.float64).reshape(-1, 3), t)
         out = np.zeros((len(pts), 4), t)
         if len(pts):
-            pieces = np.ascontiguousarray(scene.pieces if scene.n_pieces else np.zeros((1, 24)), t)
-            planes = np.ascontiguousarray(scene.planes if len(scene.planes) else np.zeros((1, 4)), t)
-            nodes = np.ascontiguousarray(scene.bvh if len(scene.bvh) else np.zeros((1, 8)), t)
-            prm_p = pat.params(scene.pattern.program()) if pat is not None else np.zeros(1, t)
+            pieces, planes, nodes, prm_p = self._tables(scene, pat)
             cfg = self.config(scene, default_camera(scene), shadows=False, ao=False, ground=False, spp=1).astype(t)
             kern.scene_distance(pts, out, self._cand[:1], self._cout[:1], pieces, planes, nodes,
                                 obj.params(scene.shape.program()), prm_p, cfg)  # fmt: skip
@@ -136,6 +131,20 @@ class Renderer:
         depth = np.where(a[..., 0] >= K.BIG / 2, np.inf, a[..., 0])
         return dict(depth=depth, piece=a[..., 1].astype(np.int64), interior=a[..., 2] > 0.5,
                     evaluations=a[..., 3].astype(np.int64))  # fmt: skip
+
+
+def frame_constants(scene: Scene, camera: Camera, *, shadows: bool, ao: bool, ground: bool) -> dict[str, Any]:
+    """The numbers of one frame that the Taichi kernel (through its
+    configuration vector) and the GLSL shader (as constants) both read."""
+    f, r, u = camera.basis()
+    pad = 1e-4 * scene.size
+    return dict(eye=np.asarray(camera.eye), fwd=f, right=r, up=u, tan=math.tan(math.radians(camera.fov) / 2),
+                size=scene.size, gz=scene.ground if scene.ground is not None else 0.0,
+                ground=bool(ground and scene.ground is not None), shadows=bool(shadows), ao=bool(ao),
+                lo=scene.lo - pad, hi=scene.hi + pad, sun=np.array(look.SUN) / np.linalg.norm(look.SUN),
+                inv_lf=1.0 / scene.shape.lipschitz,
+                inv_lp=1.0 / scene.pattern.lipschitz if scene.pattern is not None else 1.0,
+                nodes=len(scene.bvh))  # fmt: skip
 
 
 def default_camera(scene: Scene, **kwargs: Any) -> Camera:
@@ -211,13 +220,13 @@ def scene_and_camera(scene: Any, camera: Camera | None = None, *, simulation: An
     if camera is None and simulation is not None and sc.n_pieces:
         # the rest pose and where most pieces go (5-95% of their centres over the frames: one
         # piece flying far does not shrink the rest to dots)
-        rest = scene_of(scene, fragments=True)
-        mid = (rest.pieces[:, 12:15] + rest.pieces[:, 15:18]) / 2
+        # (the pieces' boxes are in their rest frames, so the rest pose's box is theirs)
+        mid = (sc.pieces[:, 12:15] + sc.pieces[:, 15:18]) / 2
         frames = np.linspace(0, simulation.n_frames - 1, min(simulation.n_frames, 16)).round().astype(int)
         centres = np.concatenate([np.einsum("nij,nj->ni", tr[:, :3, :3], mid) + tr[:, :3, 3]
                                   for tr in (simulation.transforms(int(f)) for f in frames)])  # fmt: skip
-        lo = np.minimum(rest.lo, np.percentile(centres, 5, axis=0))
-        hi = np.maximum(rest.hi, np.percentile(centres, 95, axis=0))
+        lo = np.minimum(sc.pieces[:, 12:15].min(axis=0), np.percentile(centres, 5, axis=0))
+        hi = np.maximum(sc.pieces[:, 15:18].max(axis=0), np.percentile(centres, 95, axis=0))
         if sc.ground is not None:
             lo[2] = max(lo[2], sc.ground)
         camera = Camera.framing(lo, hi)
