@@ -32,7 +32,11 @@ TOP = 8  # sub-blocks per top-block side
 QEF_MARGIN = 1.0  # how far (cells) a dual-contouring vertex may leave its cell
 NORMAL_EPS = 0.003  # finite-difference step of crossing normals (cells)
 ROOT_TOL = 1e-4  # bracket width of refined crossings (cells)
-QEF_TRUNCATE = 0.005  # quadric eigenvalues below this fraction of the largest are dropped
+QEF_TRUNCATE = 0.001  # quadric eigenvalues below this fraction of the largest are dropped
+COMPLETE_STEPS = 3  # planes ``complete`` may add to a cell's quadric
+COMPLETE_MARGIN = 2.0  # how far (cells) ``complete`` may move a vertex out of its cell
+COMPLETE_TOL = 0.01  # how far off a wall or the surface (cells) a shared vertex may be
+QEF_SLIDE_STEPS = 24  # alternating projections that move a vertex along its feature toward its cell
 
 I3 = ti.types.vector(3, ti.i32)
 
@@ -304,6 +308,33 @@ def _common(dtype: str) -> dict[str, Any]:
         return ti.Vector([A[0, 0], A[1, 1], A[2, 2]]), V
 
     @ti.func
+    def solve(mass, ata, atb):
+        """Minimiser (cell units) of the quadric ``ata``, ``atb`` written
+        about ``mass``: eigenvalues under ``QEF_TRUNCATE`` of the largest are
+        dropped, so a feature line or a flat wall keeps the point nearest the
+        mass point; then the point slides along those minimisers toward the
+        cell (alternating projections between them and the unit cell: a
+        minimiser inside the cell, or the one nearest it), since the nearest
+        one can lie past the corner where the feature ends."""
+        x = mass
+        w, v = jacobi3(ata)
+        wmax = ti.max(w[0], w[1], w[2])
+        if wmax > 0:
+            off = ti.Vector([0.0, 0.0, 0.0], F)
+            kept = ti.Matrix.zero(F, 3, 3)  # projector onto the constrained directions
+            for i in ti.static(range(3)):
+                if w[i] > QEF_TRUNCATE * wmax:
+                    col = ti.Vector([v[0, i], v[1, i], v[2, i]])
+                    off += col * (col.dot(atb) / w[i])
+                    kept += col.outer_product(col)
+            x0 = mass + off
+            x = x0
+            for _ in range(QEF_SLIDE_STEPS):
+                y = ti.min(ti.max(x, 0.0), 1.0)
+                x = y - kept @ (y - x0)
+        return x
+
+    @ti.func
     def qef(
         q,
         mask,
@@ -320,9 +351,10 @@ def _common(dtype: str) -> dict[str, Any]:
         missing: ti.template(),
     ):
         """Vertex of the cell at ``q`` from its crossing edges in the 12-bit
-        ``mask``: the minimiser of the quadric error of their tangent planes
-        about their mass point (eigenvalues under 10% of the largest
-        truncated, clamped to the cell), or the mass point itself."""
+        ``mask``: the quadric minimiser of their tangent planes (``solve``)
+        clamped to ``QEF_MARGIN`` cells about the cell, or the mass point of
+        the crossings.  Also returns whether it was clamped and the quadric
+        (mass point, A^T A, A^T b in cell units)."""
         cell_lo = lo + ti.cast(q, F) * h
         mass = ti.Vector([0.0, 0.0, 0.0], F)
         cnt = 0
@@ -352,19 +384,11 @@ def _common(dtype: str) -> dict[str, Any]:
         x = mass
         clamped = False
         if use_qef:
-            w, v = jacobi3(ata)
-            wmax = ti.max(w[0], w[1], w[2])
-            if wmax > 0:
-                off = ti.Vector([0.0, 0.0, 0.0], F)
-                for i in ti.static(range(3)):
-                    if w[i] > QEF_TRUNCATE * wmax:
-                        col = ti.Vector([v[0, i], v[1, i], v[2, i]])
-                        off += col * (col.dot(atb) / w[i])
-                x = mass + off
+            x = solve(mass, ata, atb)
             xc = ti.min(ti.max(x, -QEF_MARGIN), 1.0 + QEF_MARGIN)
             clamped = (xc - x).norm() > 1e-6
             x = xc
-        return cell_lo + x * h, clamped
+        return cell_lo + x * h, clamped, mass, ata, atb
 
     @ti.func
     def loop_mask(cfg, loop, edge_loop: ti.template()):
@@ -407,10 +431,14 @@ def _common(dtype: str) -> dict[str, Any]:
         vpos: ti.types.ndarray(dtype=V3, ndim=1),
         vlab: ti.types.ndarray(dtype=ti.i32, ndim=1),
         vclamp: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        store: ti.i32,
+        moments: ti.types.ndarray(dtype=ti.types.vector(12, F), ndim=1),
         stats: ti.types.ndarray(dtype=ti.i32, ndim=1),
     ):
-        # stats[0]: lookups that found no data; vclamp: vertices whose quadric
-        # point was clamped in an object-only cell (projected afterwards)
+        # stats[0]: lookups that found no data; vclamp: 1 for vertices whose
+        # quadric point was clamped in an object-only cell (projected
+        # afterwards); with ``store``, 2 for the first vertex of every cell
+        # instead (its quadric goes to ``moments`` for ``complete``)
         for t, k in ti.ndrange(m_kept, 64):
             ci = t * 64 + k
             v0 = base[ci]
@@ -434,11 +462,17 @@ def _common(dtype: str) -> dict[str, Any]:
                             mask = cut_mask(ls, edge_corner)
                             if per_loop:
                                 mask = loop_mask(cfg, loop, edge_loop)
-                            pos, clamped = qef(q, mask, lo, h, top, subs, ntop, eid, edge_corner, xp, nrm, use_qef,
-                                               stats)  # fmt: skip
+                            pos, clamped, mass, ata, atb = qef(q, mask, lo, h, top, subs, ntop, eid, edge_corner, xp,
+                                                               nrm, use_qef, stats)  # fmt: skip
                             vpos[v] = pos
+                            if store and v == v0:
+                                # the cell's quadric, for ``complete``
+                                moments[v0] = ti.Vector([mass[0], mass[1], mass[2], ata[0, 0], ata[0, 1], ata[0, 2],
+                                                         ata[1, 1], ata[1, 2], ata[2, 2], atb[0], atb[1], atb[2]])  # fmt: skip
                             vlab[v] = ls[c]
                             vclamp[v] = ti.cast(clamped and not walls, ti.i32)
+                            if store:
+                                vclamp[v] = ti.select(v == v0, 2, 0)
                             v += 1
 
     @ti.func
@@ -546,7 +580,8 @@ def _common(dtype: str) -> dict[str, Any]:
                     faces[f0 + j] = tri
 
     out = dict(count_edges=count_edges, write_edges=write_edges, mark_cells=mark_cells, count_cells=count_cells,
-               write_vertices=write_vertices, write_quads=write_quads, write_mc=write_mc)  # fmt: skip
+               write_vertices=write_vertices, write_quads=write_quads, write_mc=write_mc,
+               funcs=dict(solve=solve, cell_labels=cell_labels))  # fmt: skip
     _KERNELS[dtype] = out
     return out
 
@@ -565,6 +600,8 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
     V3 = ti.types.vector(3, F)
     f = entry.func
     has_pattern = pentry is not None
+    solve = _common(dtype)["funcs"]["solve"]
+    cell_labels = _common(dtype)["funcs"]["cell_labels"]
     g = pentry.func if has_pattern else f
     root_cell = bracketed_root(cell_sampler(g))
     root_sign = bracketed_root(sign_sampler(f))
@@ -740,6 +777,108 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
                         pos -= step
             vpos[which[i]] = pos
 
-    out = dict(_common(dtype), sample=sample, edge_points=edge_points, project=project)
+    @ti.kernel
+    def complete(
+        cells: ti.types.ndarray(dtype=I3, ndim=1),
+        first: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        count: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        top: ti.types.ndarray(dtype=ti.i32, ndim=3),
+        subs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        ntop: I3,
+        labs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        moments: ti.types.ndarray(dtype=ti.types.vector(12, F), ndim=1),
+        vpos: ti.types.ndarray(dtype=V3, ndim=1),
+        lo: V3,
+        h: F,
+        prm: ti.types.ndarray(dtype=F, ndim=1),
+        pprm: ti.types.ndarray(dtype=F, ndim=1),
+        evals: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    ):
+        # A vertex where fragments meet lies on the minimisers of its cell's
+        # quadric, but where those form a line (two walls, or a wall and the
+        # surface) it can sit past the corner where the feature ends, inside
+        # a region (the outside, or a pattern cell, possibly one no corner
+        # of the cell samples): then it is off the fragments it belongs to.
+        # The plane of that region's nearest boundary joins the quadric and
+        # the vertex is solved again, which puts it on the corner.
+        for i in range(cells.shape[0]):
+            q = cells[i]
+            v0 = first[i]
+            ls, _ok = cell_labels(q, top, subs, ntop, labs)
+            outside = False
+            walls = False
+            for c8 in ti.static(range(8)):
+                if ls[c8] == -1:
+                    outside = True
+                if ls[c8] >= 0 and ls[c8] != ls[0] and ls[0] >= 0:
+                    walls = True
+                for c2 in ti.static(range(c8)):
+                    if ls[c8] >= 0 and ls[c2] >= 0 and ls[c8] != ls[c2]:
+                        walls = True
+            mo = moments[v0]
+            mass = ti.Vector([mo[0], mo[1], mo[2]])
+            ata = ti.Matrix([[mo[3], mo[4], mo[5]], [mo[4], mo[6], mo[7]], [mo[5], mo[7], mo[8]]])
+            atb = ti.Vector([mo[9], mo[10], mo[11]])
+            cell_lo = lo + ti.cast(q, F) * h
+            x = vpos[v0]
+            n_eval = 0
+            moved = False
+            for _ in range(COMPLETE_STEPS):
+                # a vertex of two or more fragments must lie on a wall, one
+                # of a single fragment inside that fragment's cell; on the
+                # surface if its cell has corners outside, else not outside
+                # the object.  The worse miss (m) picks the plane: 1 the
+                # nearest wall of the pattern cell it lies in, 0 the surface.
+                fv = f(x, prm)
+                n_eval += 1
+                miss = ti.max(fv, 0.0)
+                if outside:
+                    miss = ti.abs(fv)
+                kind = 0
+                lab = -1
+                if ti.static(has_pattern):
+                    c = g(x, pprm)
+                    n_eval += 1
+                    cid = ti.cast(c[0], ti.i32)
+                    known = False
+                    for c8 in ti.static(range(8)):
+                        if ls[c8] == cid:
+                            known = True
+                    # inside a pattern cell: fine if the vertex's cell has one
+                    # label and it is that one, else off the wall by c[1]
+                    if (walls or not known) and c[1] > miss:
+                        miss = c[1]
+                        kind = 1
+                        lab = cid
+                if miss > COMPLETE_TOL * h:
+                    # that plane, by tetrahedral differences
+                    gv = ti.Vector([0.0, 0.0, 0.0], F)
+                    eps = NORMAL_EPS * h
+                    for c4 in range(4):
+                        off = tetra(c4)
+                        val = 0.0 * h
+                        if kind == 0:
+                            val = f(x + eps * off, prm)
+                        else:
+                            val = wall_signed(x + eps * off, pprm, lab)
+                        gv += off * val
+                    n_eval += 4
+                    gn = gv.norm()
+                    if gn > 0:
+                        nv = gv / gn
+                        dist = fv if kind == 0 else miss  # the quantity's value at x
+                        xw = (x - dist * nv - cell_lo) / h
+                        ata += nv.outer_product(nv)
+                        atb += nv * nv.dot(xw - mass)
+                        xs = solve(mass, ata, atb)
+                        xs = ti.min(ti.max(xs, -COMPLETE_MARGIN), 1.0 + COMPLETE_MARGIN)
+                        x = cell_lo + xs * h
+                        moved = True
+            if moved:
+                for j in range(count[i]):
+                    vpos[v0 + j] = x
+            evals[i] = n_eval
+
+    out = dict(_common(dtype), sample=sample, edge_points=edge_points, project=project, complete=complete)
     _KERNELS[key] = out
     return out

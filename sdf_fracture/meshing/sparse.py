@@ -201,15 +201,26 @@ class Lattice:
         vpos = np.empty((nv, 3), F)
         vlab = np.empty(nv, np.int32)
         vclamp = np.zeros(nv, np.int32)
+        store = use_qef and not per_loop and self.pattern is not None
+        moments = np.zeros((nv if store else 1, 12), F)
         e = len(a["eq"])
         faces = np.empty((4 * e, 3), np.int32)
         if nv:
             self.k["write_vertices"](blocks, m, top, subs, ntop, a["labs"], a["eid"], a["xp"], a["nrm"],
                                      self.lo.astype(F), F(self.h), int(use_qef), int(per_loop), base,
                                      t["loop_count"], t["edge_loop"], t["connected"], t["ambiguous"], t["edge_corner"],
-                                     vpos, vlab, vclamp, stats)  # fmt: skip
+                                     vpos, vlab, vclamp, int(store), moments, stats)  # fmt: skip
             missing[0] += stats[0]
-            which = np.flatnonzero(vclamp).astype(np.int32)
+            first = np.flatnonzero(vclamp == 2).astype(np.int32)
+            if len(first):
+                ci = np.searchsorted(base, first, side="right") - 1
+                cells = (blocks[ci // 64] * SUB + np.stack([ci % 64 // 16, ci % 16 // 4, ci % 4], 1)).astype(np.int32)
+                count = (base[ci + 1] - base[ci]).astype(np.int32)
+                evals = np.zeros(len(first), np.int32)
+                self.k["complete"](cells, first, count, top, subs, ntop, a["labs"], moments, vpos, self.lo.astype(F),
+                                   F(self.h), *self.prm, evals)  # fmt: skip
+                self.pattern_evaluations += int(evals.sum())
+            which = np.flatnonzero(vclamp == 1).astype(np.int32)
             if len(which):
                 self.k["project"](vpos, which, F(self.h), self.prm[0])
                 self.evaluations += 10 * len(which)
