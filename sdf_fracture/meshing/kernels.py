@@ -74,6 +74,22 @@ def slot(q, top: ti.template(), subs: ti.template(), ntop):
 
 
 @ti.func
+def nslot(t, lq, d, nbr: ti.template()):
+    """Index in the per-point arrays of the point at local ``lq`` +
+    ``corner(d)`` of kept block ``t``, through ``nbr`` (8 per kept block: the
+    slots of the block and its neighbours at +``corner(d)``, -1 where not
+    stored); -1 if not stored."""
+    p = lq + corner(d)
+    carry = ti.cast(p[0] >= SUB, ti.i32) | (ti.cast(p[1] >= SUB, ti.i32) << 1) | (ti.cast(p[2] >= SUB, ti.i32) << 2)
+    nb = nbr[t * 8 + carry]
+    r = -1
+    if nb >= 0:
+        lp = p - corner(carry) * SUB
+        r = nb * 64 + (lp[0] * SUB + lp[1]) * SUB + lp[2]
+    return r
+
+
+@ti.func
 def corner(c):
     return ti.Vector([c & 1, (c >> 1) & 1, (c >> 2) & 1])
 
@@ -103,44 +119,68 @@ def _common(dtype: str) -> dict[str, Any]:
     mt = tables.MAX_TRIS
 
     @ti.func
-    def edge_here(t, k, a, blocks: ti.template(), top: ti.template(), subs: ti.template(), ntop, labs: ti.template()):
-        """Slot of the far end of the edge along ``a`` from point ``k`` of
-        block ``t`` if it is a crossing edge, else -1."""
-        q = blocks[t] * SUB + local(k)
-        r = -1
-        j = slot(q + corner(1 << a), top, subs, ntop)
-        if j >= 0:
-            la = labs[t * 64 + k]
-            lb = labs[j]
-            if la != lb and la > -2 and lb > -2:
-                r = j
+    def corner_slot(t, k, lq, c: ti.template(), nbr: ti.template()):
+        """``nslot`` with a fast path for corners inside the block."""
+        r = 0
+        if lq[0] < SUB - 1 and lq[1] < SUB - 1 and lq[2] < SUB - 1:
+            r = t * 64 + k + ti.static(16 * (c & 1) + 4 * ((c >> 1) & 1) + ((c >> 2) & 1))
+        else:
+            r = nslot(t, lq, c, nbr)
         return r
 
     @ti.kernel
-    def count_edges(
-        blocks: ti.types.ndarray(dtype=I3, ndim=1),
+    def classify(
         m_kept: ti.i32,
-        top: ti.types.ndarray(dtype=ti.i32, ndim=3),
-        subs: ti.types.ndarray(dtype=ti.i32, ndim=1),
-        ntop: I3,
+        nbr: ti.types.ndarray(dtype=ti.i32, ndim=1),
         labs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        mc: ti.i32,
+        tri_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        cases: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        tris: ti.types.ndarray(dtype=ti.i32, ndim=1),
         counts: ti.types.ndarray(dtype=ti.i32, ndim=1),
     ):
+        # per lattice point of a kept block: bits 8-10 of ``cases`` mark its
+        # crossing edges along x, y, z; with ``mc``, bits 0-7 hold the
+        # marching-cubes case of the cell at that point (0 where a corner is
+        # not sampled) and ``tris`` its triangle count; ``counts`` gets the
+        # crossing edges per block
         for t in range(m_kept):
-            c = 0
+            ne = 0
             for k in range(64):
-                for a in ti.static(range(3)):
-                    if edge_here(t, k, a, blocks, top, subs, ntop, labs) >= 0:
-                        c += 1
-            counts[t] = c
+                lq = local(k)
+                l0 = labs[t * 64 + k]
+                cfg = 0
+                ok = l0 != -2
+                if l0 == 0:
+                    cfg = 1
+                eb = 0
+                for c in ti.static(range(1, 8)):
+                    if ti.static(c in (1, 2, 4)) or mc:
+                        s = corner_slot(t, k, lq, c, nbr)
+                        lab = -2
+                        if s >= 0:
+                            lab = labs[s]
+                        if lab == -2:
+                            ok = False
+                        elif lab == 0:
+                            cfg |= 1 << c
+                        if ti.static(c in (1, 2, 4)):
+                            if lab != -2 and l0 != -2 and lab != l0:
+                                eb |= ti.static({1: 1, 2: 2, 4: 4}[c])
+                                ne += 1
+                if not ok or not mc:
+                    cfg = 0
+                cases[t * 64 + k] = cfg | (eb << 8)
+                if mc:
+                    tris[t * 64 + k] = tri_count[cfg]
+            counts[t] = ne
 
     @ti.kernel
     def write_edges(
         blocks: ti.types.ndarray(dtype=I3, ndim=1),
         m_kept: ti.i32,
-        top: ti.types.ndarray(dtype=ti.i32, ndim=3),
-        subs: ti.types.ndarray(dtype=ti.i32, ndim=1),
-        ntop: I3,
+        nbr: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        cases: ti.types.ndarray(dtype=ti.i32, ndim=1),
         labs: ti.types.ndarray(dtype=ti.i32, ndim=1),
         vals: ti.types.ndarray(dtype=F, ndim=1),
         base: ti.types.ndarray(dtype=ti.i32, ndim=1),
@@ -153,10 +193,11 @@ def _common(dtype: str) -> dict[str, Any]:
         for t in range(m_kept):
             e = base[t]
             for k in range(64):
+                i = t * 64 + k
+                eb = cases[i] >> 8
                 for a in ti.static(range(3)):
-                    j = edge_here(t, k, a, blocks, top, subs, ntop, labs)
-                    i = t * 64 + k
-                    if j >= 0:
+                    if (eb >> a) & 1:
+                        j = nslot(t, local(k), 1 << a, nbr)
                         eid[i * 3 + a] = e
                         eq[e] = blocks[t] * SUB + local(k)
                         eax[e] = a
@@ -549,13 +590,10 @@ def _common(dtype: str) -> dict[str, Any]:
 
     @ti.kernel
     def write_mc(
-        blocks: ti.types.ndarray(dtype=I3, ndim=1),
         m_kept: ti.i32,
-        top: ti.types.ndarray(dtype=ti.i32, ndim=3),
-        subs: ti.types.ndarray(dtype=ti.i32, ndim=1),
-        ntop: I3,
-        labs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        nbr: ti.types.ndarray(dtype=ti.i32, ndim=1),
         eid: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        cases: ti.types.ndarray(dtype=ti.i32, ndim=1),
         base: ti.types.ndarray(dtype=ti.i32, ndim=1),
         tri_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
         tris: ti.types.ndarray(dtype=ti.i32, ndim=1),
@@ -567,19 +605,22 @@ def _common(dtype: str) -> dict[str, Any]:
             ci = t * 64 + k
             f0 = base[ci]
             if base[ci + 1] > f0:
-                q = blocks[t] * SUB + local(k)
-                ls, ok = cell_labels(q, top, subs, ntop, labs)
-                cfg = config_of(ls, 0)
+                lq = local(k)
+                cfg = cases[ci] & 255
                 for j in range(tri_count[cfg]):
                     tri = ti.Vector([0, 0, 0], ti.i32)
                     for r in ti.static(range(3)):
                         kk = tris[cfg * 3 * mt + 3 * j + r]
-                        tri[r] = edge_of_cell(q, kk, top, subs, ntop, eid, edge_corner)
+                        s = nslot(t, lq, edge_corner[kk], nbr)
+                        e = -1
+                        if s >= 0 and s < m_kept * 64:
+                            e = eid[s * 3 + kk // 4]
+                        tri[r] = e
                     if tri.min() < 0:
                         missing[0] += 1
                     faces[f0 + j] = tri
 
-    out = dict(count_edges=count_edges, write_edges=write_edges, mark_cells=mark_cells, count_cells=count_cells,
+    out = dict(classify=classify, write_edges=write_edges, mark_cells=mark_cells, count_cells=count_cells,
                write_vertices=write_vertices, write_quads=write_quads, write_mc=write_mc,
                funcs=dict(solve=solve, cell_labels=cell_labels))  # fmt: skip
     _KERNELS[dtype] = out

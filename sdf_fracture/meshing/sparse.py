@@ -24,6 +24,7 @@ precision far from the origin.
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -35,14 +36,58 @@ from . import kernels
 from .kernels import SUB, TOP
 
 _TOPCELLS = SUB * TOP  # cells per top block side (32)
+_DENSE_BLOCKS = 2**25  # up to this many sub-blocks, a dense slot table replaces sorting
 
 
-def _exclusive_cumsum(counts: np.ndarray) -> np.ndarray:
-    out = np.zeros(len(counts) + 1, np.int64)
-    np.cumsum(counts, out=out[1:])
-    if out[-1] >= 2**31:
+class _Scratch(threading.local):
+    """Per-thread scratch arrays reused from one meshing call to the next.
+
+    A mesh at resolution 256 needs about 100 MB of working arrays; fresh ones
+    cost a page fault per 4 KiB page on first touch, which on these machines
+    was as much as the kernels themselves.  Arrays are reused by name while
+    the pool stays under ``LIMIT`` bytes (larger requests allocate fresh), and
+    nothing returned to the caller lives here: results are copied out.
+    """
+
+    LIMIT = 512 * 2**20
+
+    def __init__(self) -> None:
+        self.arrays: dict[str, np.ndarray] = {}
+
+    def get(self, name: str, shape: int | tuple, dtype, fill: float | None = None) -> np.ndarray:
+        shape = (shape,) if isinstance(shape, (int, np.integer)) else tuple(shape)
+        size = int(np.prod(shape))
+        dtype = np.dtype(dtype)
+        nbytes = size * dtype.itemsize
+        old = self.arrays.get(name)
+        if old is None or old.nbytes < nbytes:
+            used = sum(a.nbytes for k, a in self.arrays.items() if k != name)
+            if used + nbytes > self.LIMIT:
+                self.arrays.pop(name, None)
+                out = np.empty(shape, dtype)
+                if fill is not None:
+                    out.fill(fill)
+                return out
+            old = np.empty(max(nbytes, 1) + nbytes // 4, np.uint8)  # headroom for the next, slightly larger call
+            self.arrays[name] = old
+        out = old[:nbytes].view(dtype).reshape(shape)
+        if fill is not None:
+            out.fill(fill)
+        return out
+
+
+_SCRATCH = _Scratch()
+
+
+def _exclusive_cumsum(counts: np.ndarray, name: str = "cumsum") -> np.ndarray:
+    """Exclusive prefix sum of non-negative counts, int32 (a scratch array:
+    use it before the next call with the same ``name``)."""
+    if int(counts.sum(dtype=np.int64)) >= 2**31:
         raise MemoryError("mesh: more than 2^31 elements; lower the resolution")
-    return out.astype(np.int32)
+    out = _SCRATCH.get(name, len(counts) + 1, np.int32)
+    out[0] = 0
+    np.cumsum(counts, dtype=np.int32, out=out[1:])
+    return out
 
 
 @dataclass
@@ -85,13 +130,19 @@ class Lattice:
         """Integer coordinates (M, 3) of the sub-blocks that may hold surface
         (or, for fragments, cell walls inside the object)."""
         h, n, lo = self.h, self.n, self.lo
-        nb = -(-n // _TOPCELLS)
-        top = np.stack(np.meshgrid(*(np.arange(k) for k in nb), indexing="ij"), -1).reshape(-1, 3)
-        top = top[self._keep(lo + (top + 0.5) * _TOPCELLS * h, math.sqrt(3) * _TOPCELLS * h / 2)]
-        off = np.stack(np.meshgrid(*(np.arange(TOP),) * 3, indexing="ij"), -1).reshape(-1, 3)
-        subs = (top[:, None, :] * TOP + off[None]).reshape(-1, 3)
-        subs = subs[np.all(subs * SUB < n, axis=1)]
-        return subs[self._keep(lo + (subs + 0.5) * SUB * h, math.sqrt(3) * SUB * h / 2)].astype(np.int32)
+        size = _TOPCELLS
+        nb = -(-n // size)
+        cur = np.stack(np.meshgrid(*(np.arange(k) for k in nb), indexing="ij"), -1).reshape(-1, 3).astype(np.int32)
+        cur = cur[self._keep(lo + (cur + 0.5) * size * h, math.sqrt(3) * size * h / 2)]
+        # blocks of 32 cells, then 8, then the sub-blocks of 4
+        for child in (2 * SUB, SUB):
+            f = size // child
+            off = np.stack(np.meshgrid(*(np.arange(f, dtype=np.int32),) * 3, indexing="ij"), -1).reshape(-1, 3)
+            cur = (cur[:, None, :] * f + off[None]).reshape(-1, 3)
+            cur = cur[np.all(cur * child < n, axis=1)]
+            size = child
+            cur = cur[self._keep(lo + (cur + 0.5) * size * h, math.sqrt(3) * size * h / 2)]
+        return np.ascontiguousarray(cur, np.int32)
 
     # -- 2. tables and samples ----------------------------------------------
     def sample(self, kept: np.ndarray) -> None:
@@ -99,34 +150,63 @@ class Lattice:
         nsub = self.n // SUB + 1
         stride = np.array([nsub[1] * nsub[2], nsub[2], 1], np.int64)
         kkeys = kept.astype(np.int64) @ stride
-        d = np.array([[i & 1, (i >> 1) & 1, (i >> 2) & 1] for i in range(1, 8)], np.int64)
-        cand = (kept[:, None, :].astype(np.int64) + d[None]).reshape(-1, 3)
-        cand = cand[np.all(cand < nsub, axis=1)]
-        ckeys = np.unique(cand @ stride)
-        ghosts_k = ckeys[~np.isin(ckeys, kkeys, assume_unique=True)]
+        d8 = np.array([[d & 1, (d >> 1) & 1, (d >> 2) & 1] for d in range(8)], np.int64)
+        # kept blocks stop one short of the last sub-block on every axis, so
+        # key + corner offset never wraps
+        cand = kkeys[:, None] + (d8 @ stride)[None]
+        total = int(np.prod(nsub))
+        if total <= _DENSE_BLOCKS:
+            # a dense table of sub-block slots: kept, then the ghosts (culled
+            # neighbours above kept ones) in key order
+            grid = _SCRATCH.get("grid", total, np.int32, -1)
+            grid[kkeys] = np.arange(m, dtype=np.int32)
+            g = cand[:, 1:].ravel()
+            grid[g[grid[g] < 0]] = -3
+            ghosts_k = np.flatnonzero(grid == -3)
+            grid[ghosts_k] = m + np.arange(len(ghosts_k), dtype=np.int32)
+            nbr = np.ascontiguousarray(grid[cand].ravel())
+        else:
+            ckeys = np.unique(cand[:, 1:].ravel())
+            ghosts_k = ckeys[~np.isin(ckeys, kkeys, assume_unique=True)]
+            nbr = None
         ghosts = np.stack([ghosts_k // stride[0], (ghosts_k // stride[1]) % nsub[1], ghosts_k % nsub[2]], 1)
         blocks = np.ascontiguousarray(np.concatenate([kept, ghosts.astype(np.int32)]), np.int32)
+        # the two-level table (top blocks of TOP^3 sub-blocks) for lookups by
+        # lattice coordinates
         ntop = self.n // _TOPCELLS + 1
-        tb = blocks // TOP
+        tb = (blocks // TOP).astype(np.int64)
         tstride = np.array([ntop[1] * ntop[2], ntop[2], 1], np.int64)
-        tkeys, tinv = np.unique(tb.astype(np.int64) @ tstride, return_inverse=True)
+        bkeys = tb @ tstride
         top = np.full(tuple(int(x) for x in ntop), -1, np.int32)
-        top.reshape(-1)[tkeys] = np.arange(len(tkeys), dtype=np.int32)
+        flat = top.reshape(-1)
+        flat[bkeys] = 0
+        tkeys = np.flatnonzero(flat == 0)
+        flat[tkeys] = np.arange(len(tkeys), dtype=np.int32)
+        tinv = flat[bkeys].astype(np.int64)
         subs = np.full(len(tkeys) * TOP**3, -1, np.int32)
         lb = blocks - tb * TOP
         subs[tinv * TOP**3 + (lb[:, 0] * TOP + lb[:, 1]) * TOP + lb[:, 2]] = np.arange(len(blocks), dtype=np.int32)
+        if nbr is None:
+            # the slots of each kept block's neighbours at +corner(d), d = 0..7
+            nb = (kept[:, None, :].astype(np.int64) + d8[None]).reshape(-1, 3)
+            ntb = nb // TOP
+            tslot = flat[ntb @ tstride].astype(np.int64)
+            nbr = np.full(len(nb), -1, np.int32)
+            ok = tslot >= 0
+            nlb = nb[ok] - ntb[ok] * TOP
+            nbr[ok] = subs[tslot[ok] * TOP**3 + (nlb[:, 0] * TOP + nlb[:, 1]) * TOP + nlb[:, 2]]
         F = _DTYPES[self.dtype][1]
-        vals = np.empty(len(blocks) * 64, F)
-        labs = np.empty(len(blocks) * 64, np.int32)
+        vals = _SCRATCH.get("vals", len(blocks) * 64, F)
+        labs = _SCRATCH.get("labs", len(blocks) * 64, np.int32)
         self.k = kernels.build(self.shape, self.pattern, self.dtype)
         self.prm = self._params()
         self.k["sample"](blocks, m, top, subs, ntop.astype(np.int32), vals, labs, self.lo.astype(F), F(self.h),
                          *self.prm)  # fmt: skip
-        evaluated = labs != -2
-        self.evaluations += int(evaluated.sum())
+        self.evaluations += int(np.count_nonzero(labs != -2))
         if self.pattern is not None:
-            self.pattern_evaluations += int((labs >= 0).sum())
-        self.arrays.update(blocks=blocks, m=m, top=top, subs=subs, ntop=ntop.astype(np.int32), vals=vals, labs=labs)
+            self.pattern_evaluations += int(np.count_nonzero(labs >= 0))
+        self.arrays.update(blocks=blocks, m=m, top=top, subs=subs, ntop=ntop.astype(np.int32), vals=vals, labs=labs,
+                           nbr=nbr)  # fmt: skip
 
     def _params(self) -> tuple[np.ndarray, np.ndarray]:
         """Parameter arrays of the shape and the pattern (a dummy without one)."""
@@ -143,24 +223,31 @@ class Lattice:
         return a["blocks"], a["m"], a["top"], a["subs"], a["ntop"]
 
     # -- 3. crossing edges --------------------------------------------------
-    def edges(self, normals: bool) -> None:
+    def edges(self, normals: bool, mc: bool = False) -> None:
+        """Crossing edges, with normals for dual contouring; ``mc`` also
+        classifies every cell for marching cubes."""
         a = self.arrays
         blocks, m, top, subs, ntop = self._grid()
+        t = kernels.table_arrays()
         counts = np.zeros(max(m, 1), np.int32)[:m]
-        self.k["count_edges"](blocks, m, top, subs, ntop, a["labs"], counts)
-        base = _exclusive_cumsum(counts)
+        cases = _SCRATCH.get("cases", m * 64, np.int32)
+        tris = _SCRATCH.get("tris", m * 64 if mc else 1, np.int32)
+        if m:
+            self.k["classify"](m, a["nbr"], a["labs"], int(mc), t["tri_count"], cases, tris, counts)
+        a.update(cases=cases, tris=tris)
+        base = _exclusive_cumsum(counts, "edge_base")
         e = int(base[-1])
         F = _DTYPES[self.dtype][1]
-        eid = np.empty(m * 64 * 3, np.int32)
-        eq = np.empty((e, 3), np.int32)
-        eax = np.empty(e, np.int32)
-        elab = np.empty((e, 2), np.int32)
-        ev = np.empty((e, 2), F)
-        xp = np.empty((e, 3), F)
-        nrm = np.empty((e, 3), F)
-        evals = np.empty(e, np.int32)
+        eid = _SCRATCH.get("eid", m * 64 * 3, np.int32)
+        eq = _SCRATCH.get("eq", (e, 3), np.int32)
+        eax = _SCRATCH.get("eax", e, np.int32)
+        elab = _SCRATCH.get("elab", (e, 2), np.int32)
+        ev = _SCRATCH.get("ev", (e, 2), F)
+        xp = _SCRATCH.get("xp", (e, 3), F)
+        nrm = _SCRATCH.get("nrm", (e, 3), F)
+        evals = _SCRATCH.get("evals", e, np.int32)
         if m:
-            self.k["write_edges"](blocks, m, top, subs, ntop, a["labs"], a["vals"], base[:-1].copy(), eid, eq, eax,
+            self.k["write_edges"](blocks, m, a["nbr"], cases, a["labs"], a["vals"], base[:-1].copy(), eid, eq, eax,
                                   elab, ev)  # fmt: skip
         if e:
             self.k["edge_points"](eq, eax, elab, ev, self.lo.astype(F), F(self.h), int(normals), *self.prm, xp, nrm,
@@ -184,7 +271,7 @@ class Lattice:
             self.k["mark_cells"](a["eq"], a["eax"], m, top, subs, ntop, flag)
             self.k["count_cells"](blocks, m, top, subs, ntop, a["labs"], int(mc), t["loop_count"], t["connected"],
                                   t["ambiguous"], t["tri_count"], flag, counts)  # fmt: skip
-        return _exclusive_cumsum(counts)
+        return _exclusive_cumsum(counts, "cell_base")
 
     def dual(self, use_qef: bool, per_loop: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
         """Dual mesh: vertex positions (local), vertex labels, faces (4 per
@@ -236,9 +323,11 @@ class Lattice:
         blocks, m, top, subs, ntop = self._grid()
         t = kernels.table_arrays()
         missing = np.zeros(1, np.int32)
-        base = self._cell_base(mc=True)
-        faces = np.empty((int(base[-1]), 3), np.int32)
+        if not (m and len(a["eq"])):
+            return a["xp"], np.zeros((0, 3), np.int32), 0
+        base = _exclusive_cumsum(a["tris"], "tri_base")
+        faces = _SCRATCH.get("faces", (int(base[-1]), 3), np.int32)
         if len(faces):
-            self.k["write_mc"](blocks, m, top, subs, ntop, a["labs"], a["eid"], base, t["tri_count"], t["tris"],
-                               t["edge_corner"], faces, missing)  # fmt: skip
+            self.k["write_mc"](m, a["nbr"], a["eid"], a["cases"], base, t["tri_count"], t["tris"], t["edge_corner"], faces,
+                               missing)  # fmt: skip
         return a["xp"], faces, int(missing[0])

@@ -102,7 +102,7 @@ def mesh(
     resolution = check_resolution(resolution)
     lat, centre = lattice(shape, None, resolution, bounds, dtype)
     lat.sample(lat.cull())
-    lat.edges(normals=method == "dc")
+    lat.edges(normals=method == "dc", mc=method == "mc")
     if method == "mc":
         verts, faces, missing = lat.marching_cubes()
     else:
