@@ -32,6 +32,7 @@ TOP = 8  # sub-blocks per top-block side
 QEF_MARGIN = 1.0  # how far (cells) a dual-contouring vertex may leave its cell
 NORMAL_EPS = 0.003  # finite-difference step of crossing normals (cells)
 ROOT_TOL = 1e-4  # bracket width of refined crossings (cells)
+WALL_NORMAL_TRIES = 3  # one-sided stencils tried for a wall normal (each 4x further back)
 QEF_TRUNCATE = 0.001  # quadric eigenvalues below this fraction of the largest are dropped
 COMPLETE_STEPS = 3  # planes ``complete`` may add to a cell's quadric
 COMPLETE_MARGIN = 2.0  # how far (cells) ``complete`` may move a vertex out of its cell
@@ -782,10 +783,34 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
                     n_eval += nb
                     x = p0 + 0.5 * (a_ + b_) * d
                     if want_normals:
-                        for c in range(4):
-                            off = tetra(c)
-                            nv += off * wall_signed(x + eps * off, pprm, ca)
-                        n_eval += 4
+                        # differences on the first cell's side only: across
+                        # the wall the signed distance measures the far cell's
+                        # nearest wall, which for a wedge thinner than a cell
+                        # is another wall; step back along the edge until the
+                        # whole stencil lies inside the first cell
+                        found = False
+                        back = 2.0 * ti.sqrt(3.0) * eps
+                        for _try in range(WALL_NORMAL_TRIES):
+                            if not found:
+                                xin = x - back * d
+                                g4 = ti.Vector([0.0, 0.0, 0.0], F)
+                                inside = True
+                                for c in range(4):
+                                    off = tetra(c)
+                                    val = wall_signed(xin + eps * off, pprm, ca)
+                                    if val <= 0:
+                                        inside = False
+                                    g4 += off * val
+                                n_eval += 4
+                                if inside:
+                                    nv = g4
+                                    found = True
+                                back *= 4.0
+                        if not found:
+                            for c in range(4):
+                                off = tetra(c)
+                                nv += off * wall_signed(x + eps * off, pprm, ca)
+                            n_eval += 4
             nn = nv.norm()
             if nn > 0:
                 nv = nv / nn
