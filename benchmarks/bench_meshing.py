@@ -5,16 +5,18 @@ Peers: sdf-fork (batched numpy + marching cubes, ``pip install sdf-fork``; skipp
 with a note when absent) and scikit-image marching cubes on a dense grid
 evaluated by this library's Taichi kernel.  All on the DESIGN.md domain
 [-0.825, 0.825]^3 at equal resolution (cells along the side).  Columns:
-time (best of 2 warm runs), relative volume error against 0.98878955720,
+time (best of 5 warm runs, 2 at 512), relative volume error against 0.98878955720,
 max |SDF(vertex)|, field evaluations per output triangle, peak memory
 (tracemalloc: numpy and Python allocations, in a separate untimed run),
 watertightness.  Then the 32 fragments of the CSG scene, and Voronoi
-fragments of a box against the exact polytopes (manifold3d; trimesh's
-distance queries need rtree).
+fragments of a box against the exact polytopes over several seed
+configurations (manifold3d; trimesh's distance queries need rtree).
 
-    python benchmarks/bench_meshing.py [--quick]
+    python benchmarks/bench_meshing.py [--quick] [--polytopes]
 
-writes benchmarks/results/meshing.csv and meshing.png.
+writes benchmarks/results/meshing.csv, meshing_fragments.csv,
+meshing_polytopes.csv and meshing.png (``--polytopes``: only the polytope
+sweep).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ import numpy as np
 import trimesh
 
 import sdf_fracture as sf
+from sdf_fracture.meshing.sparse import _SCRATCH
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import best_of, write_csv  # noqa: E402
@@ -66,7 +69,12 @@ def _sdf_fork(n):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="resolutions 64 and 128 only")
+    ap.add_argument("--polytopes", action="store_true", help="only the box polytope sweep")
     args = ap.parse_args()
+    if args.polytopes:
+        OUT.mkdir(exist_ok=True)
+        _polytopes(args.quick)
+        return
     try:
         import sdf  # noqa: F401
 
@@ -88,8 +96,10 @@ def main() -> None:
             if name == "sdf-fork" and n > 256:
                 continue  # 2^27 samples in numpy: minutes, and the trend is clear
             out = {}
-            t = best_of(lambda fn=fn, n=n, out=out: out.update(m=fn(n)), 2)
+            t = best_of(lambda fn=fn, n=n, out=out: out.update(m=fn(n)), 5 if n <= 256 else 2)
             m = out["m"]
+            # the peak includes our reused scratch arrays: drop them first
+            _SCRATCH.arrays.clear()
             tracemalloc.start()
             fn(n)
             peak = tracemalloc.get_traced_memory()[1]
@@ -104,33 +114,47 @@ def main() -> None:
     write_csv(OUT / "meshing.csv", rows)
     _plot(rows)
     _fragments(args.quick)
-    _polytopes()
+    _polytopes(args.quick)
 
 
-def _polytopes() -> None:
+# (seeds, seed) configurations of Voronoi cells over the box; the first is the
+# one the tests and earlier tables use
+POLYTOPE_CASES = [(8, 3), (8, 0), (8, 1), (8, 2), (8, 4), (16, 2), (16, 5), (32, 7)]
+
+
+def _polytopes(quick: bool) -> None:
     """Dual-contoured Voronoi fragments of a box against the exact polytopes
-    (manifold3d): relative volume error and Hausdorff distance in cells."""
+    (manifold3d), over several seed configurations: relative volume error and
+    Hausdorff distance in cells (mesh vertices to the exact surface, 5000
+    exact surface samples to the mesh)."""
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
     import manifold3d as m3
     from references import voronoi_cell_manifold
 
     size = np.array([1.0, 0.7, 0.5])
-    seeds = sf.uniform_seeds(8, -size / 2, size / 2, seed=3)
     box = m3.Manifold.cube(tuple(size), True)
     rows = []
-    for n in (32, 64):
-        frs = sf.mesh_fragments(sf.box(size), sf.voronoi(seeds), n, bounds=(-size / 2 - 0.05, size / 2 + 0.05))
-        h = frs[0].metadata["cell_size"]
-        for fr in frs:
-            em = (voronoi_cell_manifold(seeds, fr.cell, 2.0) ^ box).to_mesh()
-            exact = trimesh.Trimesh(em.vert_properties[:, :3], em.tri_verts)
-            d1 = np.abs(trimesh.proximity.signed_distance(exact, fr.mesh.vertices)).max()
-            d2 = np.abs(trimesh.proximity.signed_distance(fr.mesh, exact.sample(5000, seed=0))).max()
-            rows.append(dict(resolution=n, cell=fr.cell, volume_error=fr.mesh.volume / exact.volume - 1,
-                             hausdorff_cells=max(d1, d2) / h))  # fmt: skip
-        worst = [r for r in rows if r["resolution"] == n]
-        print(f"box polytopes at {n}: worst |volume error| {max(abs(r['volume_error']) for r in worst):.2e}, "
-              f"worst Hausdorff {max(r['hausdorff_cells'] for r in worst):.3f} h", flush=True)  # fmt: skip
+    cases = POLYTOPE_CASES[:3] if quick else POLYTOPE_CASES
+    for k, seed in cases:
+        seeds = sf.uniform_seeds(k, -size / 2, size / 2, seed=seed)
+        for n in (32, 64) if quick else (32, 64, 128):
+            frs = sf.mesh_fragments(sf.box(size), sf.voronoi(seeds), n, bounds=(-size / 2 - 0.05, size / 2 + 0.05))
+            h = frs[0].metadata["cell_size"]
+            worst, dv, over, nverts = 0.0, 0.0, 0, 0
+            for fr in frs:
+                em = (voronoi_cell_manifold(seeds, fr.cell, 2.0) ^ box).to_mesh()
+                exact = trimesh.Trimesh(em.vert_properties[:, :3], em.tri_verts)
+                d1 = np.abs(trimesh.proximity.signed_distance(exact, fr.mesh.vertices)) / h
+                d2 = np.abs(trimesh.proximity.signed_distance(fr.mesh, exact.sample(5000, seed=0))) / h
+                worst = max(worst, d1.max(), d2.max())
+                dv = max(dv, abs(fr.mesh.volume / exact.volume - 1))
+                over += int((d1 > 0.05).sum())
+                nverts += len(d1)
+            rows.append(dict(seeds=k, seed=seed, resolution=n, fragments=len(frs), hausdorff_cells=worst,
+                             vertices_over_005h=over / nverts, worst_abs_volume_error=dv))  # fmt: skip
+            print(f"box polytopes, {k} seeds (seed {seed}) at {n}: worst Hausdorff {worst:.3f} h, "
+                  f"{100 * over / nverts:.3f}% of vertices over 0.05 h, worst |volume error| {dv:.2e}",
+                  flush=True)  # fmt: skip
     write_csv(OUT / "meshing_polytopes.csv", rows)
 
 

@@ -91,6 +91,20 @@ def nslot(t, lq, d, nbr: ti.template()):
 
 
 @ti.func
+def edge_id(s, a, m_kept, epoint: ti.template(), cases: ti.template()):
+    """Index of the crossing edge along axis ``a`` from the point in slot
+    ``s`` (-1 if there is none): the point's first edge (``epoint``) plus
+    its crossing edges along lower axes (bits 8-10 of ``cases``)."""
+    r = -1
+    if s >= 0 and s < m_kept * 64:
+        eb = ti.cast(cases[s], ti.i32) >> 8
+        if (eb >> a) & 1:
+            below = eb & ((1 << a) - 1)
+            r = epoint[s] + (below & 1) + ((below >> 1) & 1)
+    return r
+
+
+@ti.func
 def corner(c):
     return ti.Vector([c & 1, (c >> 1) & 1, (c >> 2) & 1])
 
@@ -136,11 +150,11 @@ def _common(dtype: str) -> dict[str, Any]:
         labs: ti.types.ndarray(dtype=ti.i32, ndim=1),
         mc: ti.i32,
         tri_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
-        cases: ti.types.ndarray(dtype=ti.i32, ndim=1),
-        tris: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        cases: ti.types.ndarray(dtype=ti.i16, ndim=1),
+        tris: ti.types.ndarray(dtype=ti.i8, ndim=1),
         counts: ti.types.ndarray(dtype=ti.i32, ndim=1),
     ):
-        # per lattice point of a kept block: bits 8-10 of ``cases`` mark its
+        # per lattice point of a kept block: bits 8-10 of ``cases`` (int16) mark its
         # crossing edges along x, y, z; with ``mc``, bits 0-7 hold the
         # marching-cubes case of the cell at that point (0 where a corner is
         # not sampled) and ``tris`` its triangle count; ``counts`` gets the
@@ -171,9 +185,9 @@ def _common(dtype: str) -> dict[str, Any]:
                                 ne += 1
                 if not ok or not mc:
                     cfg = 0
-                cases[t * 64 + k] = cfg | (eb << 8)
+                cases[t * 64 + k] = ti.cast(cfg | (eb << 8), ti.i16)
                 if mc:
-                    tris[t * 64 + k] = tri_count[cfg]
+                    tris[t * 64 + k] = ti.cast(tri_count[cfg], ti.i8)
             counts[t] = ne
 
     @ti.kernel
@@ -181,11 +195,11 @@ def _common(dtype: str) -> dict[str, Any]:
         blocks: ti.types.ndarray(dtype=I3, ndim=1),
         m_kept: ti.i32,
         nbr: ti.types.ndarray(dtype=ti.i32, ndim=1),
-        cases: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        cases: ti.types.ndarray(dtype=ti.i16, ndim=1),
         labs: ti.types.ndarray(dtype=ti.i32, ndim=1),
         vals: ti.types.ndarray(dtype=F, ndim=1),
         base: ti.types.ndarray(dtype=ti.i32, ndim=1),
-        eid: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        epoint: ti.types.ndarray(dtype=ti.i32, ndim=1),
         eq: ti.types.ndarray(dtype=I3, ndim=1),
         eax: ti.types.ndarray(dtype=ti.i32, ndim=1),
         elab: ti.types.ndarray(dtype=ti.types.vector(2, ti.i32), ndim=1),
@@ -195,18 +209,16 @@ def _common(dtype: str) -> dict[str, Any]:
             e = base[t]
             for k in range(64):
                 i = t * 64 + k
-                eb = cases[i] >> 8
+                eb = ti.cast(cases[i], ti.i32) >> 8
+                epoint[i] = e
                 for a in ti.static(range(3)):
                     if (eb >> a) & 1:
                         j = nslot(t, local(k), 1 << a, nbr)
-                        eid[i * 3 + a] = e
                         eq[e] = blocks[t] * SUB + local(k)
                         eax[e] = a
                         elab[e] = ti.Vector([labs[i], labs[j]])
                         eval_[e] = ti.Vector([vals[i], vals[j]])
                         e += 1
-                    else:
-                        eid[i * 3 + a] = -1
 
     @ti.kernel
     def mark_cells(
@@ -314,13 +326,17 @@ def _common(dtype: str) -> dict[str, Any]:
 
     @ti.func
     def edge_of_cell(
-        q, kk, top: ti.template(), subs: ti.template(), ntop, eid: ti.template(), edge_corner: ti.template()
+        q,
+        kk,
+        m_kept,
+        top: ti.template(),
+        subs: ti.template(),
+        ntop,
+        epoint: ti.template(),
+        cases: ti.template(),
+        edge_corner: ti.template(),
     ):
-        s = slot(q + corner(edge_corner[kk]), top, subs, ntop)
-        r = -1
-        if s >= 0:
-            r = eid[s * 3 + kk // 4]
-        return r
+        return edge_id(slot(q + corner(edge_corner[kk]), top, subs, ntop), kk // 4, m_kept, epoint, cases)
 
     @ti.func
     def jacobi3(A):
@@ -385,7 +401,9 @@ def _common(dtype: str) -> dict[str, Any]:
         top: ti.template(),
         subs: ti.template(),
         ntop,
-        eid: ti.template(),
+        m_kept,
+        epoint: ti.template(),
+        cases: ti.template(),
         edge_corner: ti.template(),
         xp: ti.template(),
         nrm: ti.template(),
@@ -405,7 +423,7 @@ def _common(dtype: str) -> dict[str, Any]:
         for pass_ in range(2):
             for kk in range(12):
                 if (mask >> kk) & 1:
-                    e = edge_of_cell(q, kk, top, subs, ntop, eid, edge_corner)
+                    e = edge_of_cell(q, kk, m_kept, top, subs, ntop, epoint, cases, edge_corner)
                     if e < 0:
                         if pass_ == 0:
                             missing[0] += 1
@@ -457,7 +475,8 @@ def _common(dtype: str) -> dict[str, Any]:
         subs: ti.types.ndarray(dtype=ti.i32, ndim=1),
         ntop: I3,
         labs: ti.types.ndarray(dtype=ti.i32, ndim=1),
-        eid: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        epoint: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        cases: ti.types.ndarray(dtype=ti.i16, ndim=1),
         xp: ti.types.ndarray(dtype=V3, ndim=1),
         nrm: ti.types.ndarray(dtype=V3, ndim=1),
         lo: V3,
@@ -504,8 +523,8 @@ def _common(dtype: str) -> dict[str, Any]:
                             mask = cut_mask(ls, edge_corner)
                             if per_loop:
                                 mask = loop_mask(cfg, loop, edge_loop)
-                            pos, clamped, mass, ata, atb = qef(q, mask, lo, h, top, subs, ntop, eid, edge_corner, xp,
-                                                               nrm, use_qef, stats)  # fmt: skip
+                            pos, clamped, mass, ata, atb = qef(q, mask, lo, h, top, subs, ntop, m_kept, epoint, cases,
+                                                               edge_corner, xp, nrm, use_qef, stats)  # fmt: skip
                             vpos[v] = pos
                             if store and v == v0:
                                 # the cell's quadric, for ``complete``
@@ -593,8 +612,8 @@ def _common(dtype: str) -> dict[str, Any]:
     def write_mc(
         m_kept: ti.i32,
         nbr: ti.types.ndarray(dtype=ti.i32, ndim=1),
-        eid: ti.types.ndarray(dtype=ti.i32, ndim=1),
-        cases: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        epoint: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        cases: ti.types.ndarray(dtype=ti.i16, ndim=1),
         base: ti.types.ndarray(dtype=ti.i32, ndim=1),
         tri_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
         tris: ti.types.ndarray(dtype=ti.i32, ndim=1),
@@ -607,16 +626,12 @@ def _common(dtype: str) -> dict[str, Any]:
             f0 = base[ci]
             if base[ci + 1] > f0:
                 lq = local(k)
-                cfg = cases[ci] & 255
+                cfg = ti.cast(cases[ci], ti.i32) & 255
                 for j in range(tri_count[cfg]):
                     tri = ti.Vector([0, 0, 0], ti.i32)
                     for r in ti.static(range(3)):
                         kk = tris[cfg * 3 * mt + 3 * j + r]
-                        s = nslot(t, lq, edge_corner[kk], nbr)
-                        e = -1
-                        if s >= 0 and s < m_kept * 64:
-                            e = eid[s * 3 + kk // 4]
-                        tri[r] = e
+                        tri[r] = edge_id(nslot(t, lq, edge_corner[kk], nbr), kk // 4, m_kept, epoint, cases)
                     if tri.min() < 0:
                         missing[0] += 1
                     faces[f0 + j] = tri

@@ -68,7 +68,7 @@ class _Scratch(threading.local):
                 if fill is not None:
                     out.fill(fill)
                 return out
-            old = np.empty(max(nbytes, 1) + nbytes // 4, np.uint8)  # headroom for the next, slightly larger call
+            old = np.empty(max(nbytes, 1), np.uint8)
             self.arrays[name] = old
         out = old[:nbytes].view(dtype).reshape(shape)
         if fill is not None:
@@ -230,15 +230,15 @@ class Lattice:
         blocks, m, top, subs, ntop = self._grid()
         t = kernels.table_arrays()
         counts = np.zeros(max(m, 1), np.int32)[:m]
-        cases = _SCRATCH.get("cases", m * 64, np.int32)
-        tris = _SCRATCH.get("tris", m * 64 if mc else 1, np.int32)
+        cases = _SCRATCH.get("cases", m * 64, np.int16)
+        tris = _SCRATCH.get("tris", m * 64 if mc else 1, np.int8)
         if m:
             self.k["classify"](m, a["nbr"], a["labs"], int(mc), t["tri_count"], cases, tris, counts)
         a.update(cases=cases, tris=tris)
         base = _exclusive_cumsum(counts, "edge_base")
         e = int(base[-1])
         F = _DTYPES[self.dtype][1]
-        eid = _SCRATCH.get("eid", m * 64 * 3, np.int32)
+        epoint = _SCRATCH.get("epoint", m * 64, np.int32)
         eq = _SCRATCH.get("eq", (e, 3), np.int32)
         eax = _SCRATCH.get("eax", e, np.int32)
         elab = _SCRATCH.get("elab", (e, 2), np.int32)
@@ -247,7 +247,7 @@ class Lattice:
         nrm = _SCRATCH.get("nrm", (e, 3), F)
         evals = _SCRATCH.get("evals", e, np.int32)
         if m:
-            self.k["write_edges"](blocks, m, a["nbr"], cases, a["labs"], a["vals"], base[:-1].copy(), eid, eq, eax,
+            self.k["write_edges"](blocks, m, a["nbr"], cases, a["labs"], a["vals"], base[:-1].copy(), epoint, eq, eax,
                                   elab, ev)  # fmt: skip
         if e:
             self.k["edge_points"](eq, eax, elab, ev, self.lo.astype(F), F(self.h), int(normals), *self.prm, xp, nrm,
@@ -255,7 +255,7 @@ class Lattice:
         wall = (elab[:, 0] >= 0) & (elab[:, 1] >= 0)
         self.evaluations += int(evals[~wall].sum())
         self.pattern_evaluations += int(evals[wall].sum())
-        a.update(eid=eid, eq=eq, eax=eax, elab=elab, xp=xp, nrm=nrm)
+        a.update(epoint=epoint, eq=eq, eax=eax, elab=elab, xp=xp, nrm=nrm)
 
     # -- 4. cells -----------------------------------------------------------
     def _cell_base(self, mc: bool) -> np.ndarray:
@@ -293,7 +293,7 @@ class Lattice:
         e = len(a["eq"])
         faces = np.empty((4 * e, 3), np.int32)
         if nv:
-            self.k["write_vertices"](blocks, m, top, subs, ntop, a["labs"], a["eid"], a["xp"], a["nrm"],
+            self.k["write_vertices"](blocks, m, top, subs, ntop, a["labs"], a["epoint"], a["cases"], a["xp"], a["nrm"],
                                      self.lo.astype(F), F(self.h), int(use_qef), int(per_loop), base,
                                      t["loop_count"], t["edge_loop"], t["connected"], t["ambiguous"], t["edge_corner"],
                                      vpos, vlab, vclamp, int(store), moments, stats)  # fmt: skip
@@ -328,6 +328,6 @@ class Lattice:
         base = _exclusive_cumsum(a["tris"], "tri_base")
         faces = _SCRATCH.get("faces", (int(base[-1]), 3), np.int32)
         if len(faces):
-            self.k["write_mc"](m, a["nbr"], a["eid"], a["cases"], base, t["tri_count"], t["tris"], t["edge_corner"], faces,
+            self.k["write_mc"](m, a["nbr"], a["epoint"], a["cases"], base, t["tri_count"], t["tris"], t["edge_corner"], faces,
                                missing)  # fmt: skip
         return a["xp"], faces, int(missing[0])

@@ -110,7 +110,9 @@ def mesh(
         faces = faces[faces[:, 0] >= 0]
     if missing:
         warnings.warn(f"mesh: {missing} lattice lookups found no samples; the mesh may have holes", stacklevel=2)
-    out = trimesh.Trimesh(verts.astype(np.float64) + centre, faces.astype(np.int64), process=False)
+    v64 = verts.astype(np.float64)
+    v64 += centre
+    out = trimesh.Trimesh(v64, faces.astype(np.int64), process=False)
     out.metadata.update(evaluations=lat.evaluations, cell_size=lat.h, method=method)
     if not len(faces):
         warnings.warn("mesh: no surface found inside the bounds at this resolution; returning an empty mesh",

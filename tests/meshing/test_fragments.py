@@ -137,6 +137,31 @@ def test_box_fragments_are_exact_polytopes():
         assert np.median(d) <= 1e-3 * fr.metadata["cell_size"]
 
 
+@needs_manifold
+@pytest.mark.parametrize("seed", [0, 1, 3, 4])
+def test_box_fragments_are_within_a_twentieth_of_a_cell(seed):
+    # Hausdorff distance to the exact polytopes, both ways (mesh vertices to
+    # the exact surface, 3000 exact surface samples to the mesh).  Measured
+    # <= 0.042 h for these configurations of 8 seeds at 64.  Not asserted:
+    # seed 2, where one lattice cell holds the junctions of five cells (two
+    # Voronoi vertices), which one shared vertex per cell cannot all meet
+    # (0.46 h); see BENCHMARKS.md for the sweep.
+    pytest.importorskip("rtree")
+    import trimesh
+
+    size = np.array([1.0, 0.7, 0.5])
+    seeds = sf.uniform_seeds(8, -size / 2, size / 2, seed=seed)
+    frs = sf.mesh_fragments(sf.box(size), sf.voronoi(seeds), 64, bounds=(-size / 2 - 0.05, size / 2 + 0.05))
+    box = m3.Manifold.cube(tuple(size), True)
+    h = frs[0].metadata["cell_size"]
+    for fr in frs:
+        em = (voronoi_cell_manifold(seeds, fr.cell, 2.0) ^ box).to_mesh()
+        exact = trimesh.Trimesh(em.vert_properties[:, :3], em.tri_verts)
+        d1 = np.abs(trimesh.proximity.signed_distance(exact, fr.mesh.vertices)).max()
+        d2 = np.abs(trimesh.proximity.signed_distance(fr.mesh, exact.sample(3000, seed=0))).max()
+        assert max(d1, d2) <= 0.05 * h, (fr.cell, d1 / h, d2 / h)
+
+
 def test_other_patterns_mesh_closed():
     shape = sf.rounded_box((1.0, 0.6, 0.4), 0.05)
     for pattern in (sf.slices(5, 0.2, axis="x", tilt=0.2), sf.radial(3, 6, radius=0.8)):
