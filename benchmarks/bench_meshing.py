@@ -12,11 +12,12 @@ watertightness.  Then the 32 fragments of the CSG scene, and Voronoi
 fragments of a box against the exact polytopes over several seed
 configurations (manifold3d; trimesh's distance queries need rtree).
 
-    python benchmarks/bench_meshing.py [--quick] [--polytopes]
+    python benchmarks/bench_meshing.py [--quick] [--polytopes] [--ratio N]
 
 writes benchmarks/results/meshing.csv, meshing_fragments.csv,
 meshing_polytopes.csv and meshing.png (``--polytopes``: only the polytope
-sweep).
+sweep; ``--ratio N``: only N rounds of ours against sdf-fork at 256, to
+meshing_ratio.csv).
 """
 
 from __future__ import annotations
@@ -70,10 +71,16 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="resolutions 64 and 128 only")
     ap.add_argument("--polytopes", action="store_true", help="only the box polytope sweep")
+    ap.add_argument("--ratio", type=int, metavar="N", default=0,
+                    help="only N rounds of marching cubes against sdf-fork at 256, side by side")  # fmt: skip
     args = ap.parse_args()
     if args.polytopes:
         OUT.mkdir(exist_ok=True)
         _polytopes(args.quick)
+        return
+    if args.ratio:
+        OUT.mkdir(exist_ok=True)
+        _ratio(args.ratio)
         return
     try:
         import sdf  # noqa: F401
@@ -156,6 +163,22 @@ def _polytopes(quick: bool) -> None:
                   f"{100 * over / nverts:.3f}% of vertices over 0.05 h, worst |volume error| {dv:.2e}",
                   flush=True)  # fmt: skip
     write_csv(OUT / "meshing_polytopes.csv", rows)
+
+
+def _ratio(rounds: int, n: int = 256) -> None:
+    """How the speed ratio against sdf-fork varies on a noisy machine: each
+    round times ours (marching cubes) and sdf-fork back to back, best of 3
+    each."""
+    _ours(32, "mc")
+    rows = []
+    for k in range(rounds):
+        ours = best_of(lambda: _ours(n, "mc"), 3)
+        fork = best_of(lambda: _sdf_fork(n), 3)
+        rows.append(dict(round=k, resolution=n, ours_s=ours, sdf_fork_s=fork, ratio=fork / ours))
+        print(f"round {k}: ours {ours:.3f} s, sdf-fork {fork:.3f} s, {fork / ours:.1f}x", flush=True)
+    r = [row["ratio"] for row in rows]
+    print(f"ratio over {rounds} rounds: min {min(r):.1f}x, median {float(np.median(r)):.1f}x, max {max(r):.1f}x")
+    write_csv(OUT / "meshing_ratio.csv", rows)
 
 
 def _fragments(quick: bool) -> None:

@@ -7,7 +7,15 @@ separates (with opposite windings).  The quad's corners are dual vertices
 placed once per lattice cell, by the quadric error of every crossing in the
 cell (object surface and cell walls alike, so the lines and corners where
 cut faces meet the surface stay sharp), so two neighbouring fragments share
-their interface exactly: the same vertices, bit for bit.  Topology is kept
+their interface exactly: the same vertices, bit for bit.  A completion pass
+then checks each vertex against the pattern and the object: one shared by
+two fragments must lie on a wall, one of a single fragment inside its cell,
+and one by the outside on the surface.  Where the quadric's minimisers (a
+feature line) carried it past the corner where the feature ends, into a
+region no corner of its cell samples, the plane of that region's nearest
+boundary joins the quadric and the vertex is solved again.  One vertex per
+cell is the limit: a cell that holds two junctions (two Voronoi vertices, or
+one beside a corner of the object) cannot put its vertex on both.  Topology is kept
 per fragment: a fragment gets one vertex per marching-cubes loop of its own
 corners in a cell, so every fragment mesh is closed and manifold.
 

@@ -1,24 +1,29 @@
 """The sparse lattice shared by object and fragment meshing.
 
 Steps (each a Taichi kernel from ``kernels.py`` but the culling, which is
-two small evaluations):
+three small evaluations):
 
-1. Cull: blocks of 32 cells, then sub-blocks of 4, are kept only where
-   ``|f(centre)| <= L * half-diagonal`` (L: the shape's Lipschitz bound), so
-   no block that can hold surface is dropped.
+1. Cull: blocks of 32 cells, then 8, then sub-blocks of 4, are kept only
+   where ``|f(centre)| <= L * half-diagonal`` (L: the shape's Lipschitz
+   bound), so no block that can hold surface is dropped.
 2. Sample every lattice point of the kept sub-blocks once, plus the points
    on their upper faces that belong to culled neighbours ("ghosts"); a
-   point inside the object also gets its pattern cell (fragments).
-3. Crossing edges: lattice edges whose ends differ in label, each with a
-   crossing point (surface: linear guess, one evaluation and a secant step;
-   wall between two cells: regula falsi on the signed wall distance) and,
-   for dual methods, a normal by forward differences.
-4. Cells: per cell and per label present, the marching-cubes loops of that
-   label's corners (``tables.py``); dual methods place one vertex per loop,
-   marching cubes writes the loops' fan triangles.
+   point inside the object also gets its pattern cell (fragments).  Each
+   kept sub-block gets the slots of its seven upper neighbours, so the
+   kernels below reach a cell's corners without a table lookup.
+3. Classify: per lattice point, its crossing edges along x, y, z (ends of
+   different labels) and, for marching cubes, the case of the cell at it.
+   Crossing edges then get a crossing point (surface: linear guess, one
+   evaluation and a secant step; wall between two cells: regula falsi on the
+   signed wall distance) and, for dual methods, a normal by tetrahedral
+   differences.
+4. Cells: marching cubes writes each cell's triangles from its case; dual
+   methods take, per cell and per label present, the marching-cubes loops
+   of that label's corners (``tables.py``) and place one vertex per loop.
 
 Everything happens in a frame centred on the bounds, so float32 keeps its
-precision far from the origin.
+precision far from the origin.  Working arrays come from a per-thread
+scratch pool (``_Scratch``), reused from one call to the next.
 """
 
 from __future__ import annotations

@@ -11,7 +11,9 @@ memory follow the surface area, never the volume.
 - ``"dc"``: dual contouring.  One vertex per marching-cubes loop of a cell
   (so two sheets through one cell stay apart and the mesh stays manifold),
   placed at the minimiser of the quadric error of the crossing planes:
-  flat faces stay flat, sharp edges and corners stay sharp.
+  flat faces stay flat, sharp edges and corners stay sharp.  Where the
+  minimisers form a line or a plane, the vertex slides along them toward
+  its cell rather than past the end of the feature.
 - ``"nets"``: surface nets, the same topology with vertices at the loops'
   mass points: smooth, rounds features by O(h).
 """
