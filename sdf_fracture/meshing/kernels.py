@@ -257,6 +257,23 @@ def _common(dtype: str) -> dict[str, Any]:
         return ls, ok
 
     @ti.func
+    def cell_labels_at(t, k, nbr: ti.template(), labs: ti.template()):
+        """``cell_labels`` of the cell at point ``k`` of kept block ``t``,
+        through the neighbour table."""
+        ls = ti.Vector([0] * 8, ti.i32)
+        ok = True
+        lq = local(k)
+        for c in ti.static(range(8)):
+            s = corner_slot(t, k, lq, c, nbr)
+            if s < 0:
+                ok = False
+            else:
+                ls[c] = labs[s]
+                if ls[c] == -2:
+                    ok = False
+        return ls, ok
+
+    @ti.func
     def config_of(ls, lab):
         cfg = 0
         for c in ti.static(range(8)):
@@ -308,13 +325,14 @@ def _common(dtype: str) -> dict[str, Any]:
         ambiguous: ti.types.ndarray(dtype=ti.i32, ndim=1),
         tri_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
         flag: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        nbr: ti.types.ndarray(dtype=ti.i32, ndim=1),
         counts: ti.types.ndarray(dtype=ti.i32, ndim=1),
     ):
         for t, k in ti.ndrange(m_kept, 64):
             n = 0
             if flag[t * 64 + k]:
                 q = blocks[t] * SUB + local(k)
-                ls, ok = cell_labels(q, top, subs, ntop, labs)
+                ls, ok = cell_labels_at(t, k, nbr, labs)
                 if ok:
                     for c in range(8):
                         if first_of(ls, c):
@@ -325,44 +343,46 @@ def _common(dtype: str) -> dict[str, Any]:
             counts[t * 64 + k] = n
 
     @ti.func
-    def edge_of_cell(
-        q,
-        kk,
-        m_kept,
-        top: ti.template(),
-        subs: ti.template(),
-        ntop,
-        epoint: ti.template(),
-        cases: ti.template(),
-        edge_corner: ti.template(),
-    ):
-        return edge_id(slot(q + corner(edge_corner[kk]), top, subs, ntop), kk // 4, m_kept, epoint, cases)
-
-    @ti.func
     def jacobi3(A):
         """Eigenvalues and eigenvectors (columns) of a symmetric 3x3 matrix by
         cyclic Jacobi rotations (ti.sym_eig returned wrong vectors for
         nearly singular float32 matrices)."""
         V = ti.Matrix.identity(F, 3)
+        scale = ti.abs(A[0, 0]) + ti.abs(A[1, 1]) + ti.abs(A[2, 2])
         for _ in range(5):
+            if ti.abs(A[0, 1]) + ti.abs(A[0, 2]) + ti.abs(A[1, 2]) <= 1e-7 * scale:
+                break  # diagonal to float32 precision
             for pq in ti.static(((0, 1), (0, 2), (1, 2))):
                 p = ti.static(pq[0])
                 q = ti.static(pq[1])
+                r = ti.static(3 - pq[0] - pq[1])
                 apq = A[p, q]
                 if ti.abs(apq) > 1e-30:
+                    # the rotation J (J[p,p] = J[q,q] = c, J[p,q] = s =
+                    # -J[q,p]) applied as A <- J^T A J, V <- V J, by its
+                    # closed-form updates (Numerical Recipes, 11.1)
                     theta = (A[q, q] - A[p, p]) / (2.0 * apq)
                     t = 1.0 / (ti.abs(theta) + ti.sqrt(theta * theta + 1.0))
                     if theta < 0:
                         t = -t
                     c = 1.0 / ti.sqrt(t * t + 1.0)
                     s = t * c
-                    J = ti.Matrix.identity(F, 3)
-                    J[p, p] = c
-                    J[q, q] = c
-                    J[p, q] = s
-                    J[q, p] = -s
-                    A = J.transpose() @ A @ J
-                    V = V @ J
+                    tau = s / (1.0 + c)
+                    A[p, p] -= t * apq
+                    A[q, q] += t * apq
+                    A[p, q] = 0.0
+                    A[q, p] = 0.0
+                    arp = A[r, p]
+                    arq = A[r, q]
+                    A[r, p] = arp - s * (arq + tau * arp)
+                    A[p, r] = A[r, p]
+                    A[r, q] = arq + s * (arp - tau * arq)
+                    A[q, r] = A[r, q]
+                    for k in ti.static(range(3)):
+                        vkp = V[k, p]
+                        vkq = V[k, q]
+                        V[k, p] = vkp - s * (vkq + tau * vkp)
+                        V[k, q] = vkq + s * (vkp - tau * vkq)
         return ti.Vector([A[0, 0], A[1, 1], A[2, 2]]), V
 
     @ti.func
@@ -380,27 +400,32 @@ def _common(dtype: str) -> dict[str, Any]:
         if wmax > 0:
             off = ti.Vector([0.0, 0.0, 0.0], F)
             kept = ti.Matrix.zero(F, 3, 3)  # projector onto the constrained directions
+            rank = 0
             for i in ti.static(range(3)):
                 if w[i] > QEF_TRUNCATE * wmax:
+                    rank += 1
                     col = ti.Vector([v[0, i], v[1, i], v[2, i]])
                     off += col * (col.dot(atb) / w[i])
                     kept += col.outer_product(col)
             x0 = mass + off
             x = x0
-            for _ in range(QEF_SLIDE_STEPS):
-                y = ti.min(ti.max(x, 0.0), 1.0)
-                x = y - kept @ (y - x0)
+            if rank < 3:
+                for _ in range(QEF_SLIDE_STEPS):
+                    y = ti.min(ti.max(x, 0.0), 1.0)
+                    if (y - x).norm_sqr() == 0.0:
+                        break  # inside the cell already
+                    x = y - kept @ (y - x0)
         return x
 
     @ti.func
     def qef(
+        t,
+        lq,
         q,
         mask,
         lo,
         h,
-        top: ti.template(),
-        subs: ti.template(),
-        ntop,
+        nbr: ti.template(),
         m_kept,
         epoint: ti.template(),
         cases: ti.template(),
@@ -423,7 +448,7 @@ def _common(dtype: str) -> dict[str, Any]:
         for pass_ in range(2):
             for kk in range(12):
                 if (mask >> kk) & 1:
-                    e = edge_of_cell(q, kk, m_kept, top, subs, ntop, epoint, cases, edge_corner)
+                    e = edge_id(nslot(t, lq, edge_corner[kk], nbr), kk // 4, m_kept, epoint, cases)
                     if e < 0:
                         if pass_ == 0:
                             missing[0] += 1
@@ -492,6 +517,8 @@ def _common(dtype: str) -> dict[str, Any]:
         vpos: ti.types.ndarray(dtype=V3, ndim=1),
         vlab: ti.types.ndarray(dtype=ti.i32, ndim=1),
         vclamp: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        nbr: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        evtx: ti.types.ndarray(dtype=ti.i32, ndim=1),
         store: ti.i32,
         moments: ti.types.ndarray(dtype=ti.types.vector(12, F), ndim=1),
         stats: ti.types.ndarray(dtype=ti.i32, ndim=1),
@@ -504,8 +531,9 @@ def _common(dtype: str) -> dict[str, Any]:
             ci = t * 64 + k
             v0 = base[ci]
             if base[ci + 1] > v0:
-                q = blocks[t] * SUB + local(k)
-                ls, ok = cell_labels(q, top, subs, ntop, labs)
+                lq = local(k)
+                q = blocks[t] * SUB + lq
+                ls, ok = cell_labels_at(t, k, nbr, labs)
                 walls = False
                 for c in range(8):
                     if ls[c] >= 0 and ls[c] != ls[0] and ls[0] >= 0:
@@ -514,17 +542,33 @@ def _common(dtype: str) -> dict[str, Any]:
                         if ls[c] >= 0 and ls[c2] >= 0 and ls[c] != ls[c2]:
                             walls = True
                 v = v0
+                # fragments share one position per cell (the quadric of every
+                # crossing in it); one object gets one per loop
+                pos = ti.Vector([0.0, 0.0, 0.0], F)
+                clamped = False
+                mass = ti.Vector([0.0, 0.0, 0.0], F)
+                ata = ti.Matrix.zero(F, 3, 3)
+                atb = ti.Vector([0.0, 0.0, 0.0], F)
+                if not per_loop:
+                    pos, clamped, mass, ata, atb = qef(t, lq, q, cut_mask(ls, edge_corner), lo, h, nbr, m_kept, epoint,
+                                                       cases, edge_corner, xp, nrm, use_qef, stats)  # fmt: skip
+                # per cube edge and side (4 bits each, 15: none), the local
+                # index of the vertex on that side's loop, for write_quads
+                ev = ti.Vector([-1, -1, -1], ti.i32)
                 for c in range(8):
                     if first_of(ls, c):
                         cfg = dual_case(q, ls, ls[c], top, subs, ntop, labs, connected, ambiguous)
                         for loop in range(loop_count[cfg]):
-                            # fragments share one position per cell (the quadric of
-                            # every crossing in it); one object gets one per loop
-                            mask = cut_mask(ls, edge_corner)
                             if per_loop:
-                                mask = loop_mask(cfg, loop, edge_loop)
-                            pos, clamped, mass, ata, atb = qef(q, mask, lo, h, top, subs, ntop, m_kept, epoint, cases,
-                                                               edge_corner, xp, nrm, use_qef, stats)  # fmt: skip
+                                pos, clamped, mass, ata, atb = qef(t, lq, q, loop_mask(cfg, loop, edge_loop), lo, h, nbr,
+                                                                   m_kept, epoint, cases, edge_corner, xp, nrm, use_qef,
+                                                                   stats)  # fmt: skip
+                            for kk in range(12):
+                                if edge_loop[cfg * 12 + kk] == loop:
+                                    side = ti.select(ls[edge_corner[kk]] == ls[c], 0, 1)
+                                    sh = (kk % 4) * 8 + side * 4
+                                    w = kk // 4
+                                    ev[w] = (ev[w] & ~(15 << sh)) | ((v - v0) << sh)
                             vpos[v] = pos
                             if store and v == v0:
                                 # the cell's quadric, for ``complete``
@@ -535,26 +579,8 @@ def _common(dtype: str) -> dict[str, Any]:
                             if store:
                                 vclamp[v] = ti.select(v == v0, 2, 0)
                             v += 1
-
-    @ti.func
-    def vertex_of(q, lab, kk, m_kept, top: ti.template(), subs: ti.template(), ntop, labs: ti.template(),
-                  base: ti.template(), loop_count: ti.template(), edge_loop: ti.template(), connected: ti.template(),
-                  ambiguous: ti.template()):  # fmt: skip
-        """Vertex of label ``lab`` in the cell at ``q`` on the loop through
-        its cube edge ``kk`` (-1 if the cell is not stored)."""
-        r = -1
-        s = slot(q, top, subs, ntop)
-        if s >= 0 and s < m_kept * 64:
-            ls, ok = cell_labels(q, top, subs, ntop, labs)
-            if ok:
-                v = base[s]
-                for c in range(8):
-                    if first_of(ls, c):
-                        cfg = dual_case(q, ls, ls[c], top, subs, ntop, labs, connected, ambiguous)
-                        if ls[c] == lab:
-                            r = v + edge_loop[cfg * 12 + kk]
-                        v += loop_count[cfg]
-        return r
+                for w in ti.static(range(3)):
+                    evtx[v0 * 3 + w] = ev[w]
 
     @ti.kernel
     def write_quads(
@@ -572,6 +598,7 @@ def _common(dtype: str) -> dict[str, Any]:
         connected: ti.types.ndarray(dtype=ti.i32, ndim=1),
         ambiguous: ti.types.ndarray(dtype=ti.i32, ndim=1),
         vpos: ti.types.ndarray(dtype=V3, ndim=1),
+        evtx: ti.types.ndarray(dtype=ti.i32, ndim=1),
         faces: ti.types.ndarray(dtype=I3, ndim=1),
         missing: ti.types.ndarray(dtype=ti.i32, ndim=1),
     ):
@@ -586,8 +613,14 @@ def _common(dtype: str) -> dict[str, Any]:
                 if lab >= 0:
                     for r in range(4):
                         cq, kk = ring_cell(q, a, r)
-                        quad[r] = vertex_of(cq, lab, kk, m_kept, top, subs, ntop, labs, base, loop_count, edge_loop,
-                                            connected, ambiguous)  # fmt: skip
+                        sc = slot(cq, top, subs, ntop)
+                        vr = -1
+                        if sc >= 0 and sc < m_kept * 64:
+                            if base[sc + 1] > base[sc]:
+                                o = (evtx[base[sc] * 3 + kk // 4] >> ((kk % 4) * 8 + side * 4)) & 15
+                                if o != 15:
+                                    vr = base[sc] + o
+                        quad[r] = vr
                     if quad.min() < 0:
                         missing[0] += 1
                         quad = ti.Vector([-1, -1, -1, -1], ti.i32)

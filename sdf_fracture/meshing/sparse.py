@@ -275,7 +275,7 @@ class Lattice:
             flag = np.zeros(m * 64, np.int32)
             self.k["mark_cells"](a["eq"], a["eax"], m, top, subs, ntop, flag)
             self.k["count_cells"](blocks, m, top, subs, ntop, a["labs"], int(mc), t["loop_count"], t["connected"],
-                                  t["ambiguous"], t["tri_count"], flag, counts)  # fmt: skip
+                                  t["ambiguous"], t["tri_count"], flag, a["nbr"], counts)  # fmt: skip
         return _exclusive_cumsum(counts, "cell_base")
 
     def dual(self, use_qef: bool, per_loop: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
@@ -293,6 +293,7 @@ class Lattice:
         vpos = np.empty((nv, 3), F)
         vlab = np.empty(nv, np.int32)
         vclamp = np.zeros(nv, np.int32)
+        evtx = np.full(max(nv, 1) * 3, -1, np.int32)  # per cell: its vertex on each cube edge's sides
         store = use_qef and not per_loop and self.pattern is not None
         moments = np.zeros((nv if store else 1, 12), F)
         e = len(a["eq"])
@@ -301,7 +302,7 @@ class Lattice:
             self.k["write_vertices"](blocks, m, top, subs, ntop, a["labs"], a["epoint"], a["cases"], a["xp"], a["nrm"],
                                      self.lo.astype(F), F(self.h), int(use_qef), int(per_loop), base,
                                      t["loop_count"], t["edge_loop"], t["connected"], t["ambiguous"], t["edge_corner"],
-                                     vpos, vlab, vclamp, int(store), moments, stats)  # fmt: skip
+                                     vpos, vlab, vclamp, a["nbr"], evtx, int(store), moments, stats)  # fmt: skip
             missing[0] += stats[0]
             first = np.flatnonzero(vclamp == 2).astype(np.int32)
             if len(first):
@@ -318,7 +319,7 @@ class Lattice:
                 self.evaluations += 10 * len(which)
         if e:
             self.k["write_quads"](a["eq"], a["eax"], a["elab"], m, top, subs, ntop, a["labs"], base, t["loop_count"],
-                                  t["edge_loop"], t["connected"], t["ambiguous"], vpos, faces, missing)  # fmt: skip
+                                  t["edge_loop"], t["connected"], t["ambiguous"], vpos, evtx, faces, missing)  # fmt: skip
         return vpos, vlab, faces, a["elab"], int(missing[0])
 
     def marching_cubes(self) -> tuple[np.ndarray, np.ndarray, int]:
