@@ -156,14 +156,15 @@ def mesh_fragments(
     # islands below the resolution (slivers thinner than a cell, pinched
     # copies of a vertex) are debris: kept in the mesh, so every seam stays
     # shared, but not counted or split off as islands
-    tri = verts[faces]
-    vol = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0
+    tri = verts[faces]  # (F, 3, 3)
+    normal = _cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    vol = np.einsum("ij,ij->i", tri[:, 0], normal) / 6.0  # = a . (b x c) / 6
     vol_of = np.bincount(island, vol, minlength=int(island.max()) + 1)
     limit = 2.0 * lat.h**3 if min_island_volume is None else float(min_island_volume)
     debris = vol_of[island] < limit
     island = np.where(debris, -1, island)
     debris_volume = np.bincount(flab[debris], vol[debris], minlength=int(flab.max()) + 1)
-    uv = _uvs(verts, faces, flab, other, lat.h, float(uv_scale))
+    uv = _uvs(tri, normal, flab, other, lat.h, float(uv_scale))
     meta = dict(evaluations=lat.evaluations, pattern_evaluations=lat.pattern_evaluations, cell_size=lat.h,
                 method=method, min_island_volume=limit)  # fmt: skip
     return _split(verts, vlab, faces, flab, other, island, uv, meta, debris_volume)
@@ -179,19 +180,28 @@ def _islands(faces: np.ndarray, n_verts: int) -> np.ndarray:
     return comp[faces[:, 0]]
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (N, 3) arrays (np.cross is several times
+    slower on many short rows)."""
+    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)  # fmt: skip
+
+
 def _box_uv(p: np.ndarray, normal: np.ndarray) -> np.ndarray:
-    """Box projection: drop the dominant axis of each face normal."""
+    """Box projection: drop the dominant axis of each face normal (u, v are
+    the next two axes in cyclic order)."""
     ax = np.argmax(np.abs(normal), axis=1)
-    u_ax = np.array([1, 2, 0])[ax]
-    v_ax = np.array([2, 0, 1])[ax]
-    u = np.take_along_axis(p, np.broadcast_to(u_ax[:, None, None], (len(p), 3, 1)), axis=2)
-    v = np.take_along_axis(p, np.broadcast_to(v_ax[:, None, None], (len(p), 3, 1)), axis=2)
-    return np.concatenate([u, v], axis=2)
+    rows = np.arange(len(p))[:, None]
+    cols = np.arange(3)[None, :]
+    uv = np.empty(p.shape[:2] + (2,), p.dtype)
+    uv[:, :, 0] = p[rows, cols, ((ax + 1) % 3)[:, None]]
+    uv[:, :, 1] = p[rows, cols, ((ax + 2) % 3)[:, None]]
+    return uv
 
 
-def _uvs(verts, faces, flab, other, h, scale) -> np.ndarray:
-    tri = verts[faces]  # (F, 3, 3)
-    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+def _uvs(tri, normal, flab, other, h, scale) -> np.ndarray:
+    """Per-corner UVs (F, 3, 2) of the triangles ``tri`` (F, 3, 3) with
+    normals ``normal``: box projection, then one planar frame per flat crack."""
     uv = _box_uv(tri, normal)
     interior = np.flatnonzero(other >= 0)
     if len(interior):
