@@ -184,8 +184,12 @@ def _plot(e2e: list[dict], frame_rows: list[dict]) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="fewer, smaller cases")
-    ap.add_argument("--case", action="append", metavar="N:RTOL",
-                    help="only this end-to-end case (repeatable), e.g. 32:1e-4; writes fracture_end_to_end_cases.csv")
+    ap.add_argument(
+        "--case",
+        action="append",
+        metavar="N:RTOL",
+        help="only this end-to-end case (repeatable), e.g. 32:1e-4; writes fracture_end_to_end_cases.csv",
+    )
     args = ap.parse_args()
     OUT.mkdir(exist_ok=True)
     if args.case:

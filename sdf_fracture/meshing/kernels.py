@@ -29,6 +29,7 @@ from . import tables
 _KERNELS: dict[tuple, Any] = {}
 SUB = 4  # lattice points per sub-block side
 TOP = 8  # sub-blocks per top-block side
+OCTANT_RADIUS = (3**0.5 / 2 + 1) * 1.001  # reach (cells) of an octant's points and their edges
 QEF_MARGIN = 1.0  # how far (cells) a dual-contouring vertex may leave its cell
 NORMAL_EPS = 0.003  # finite-difference step of crossing normals (cells)
 ROOT_TOL = 1e-4  # bracket width of refined crossings (cells)
@@ -701,6 +702,41 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
         return ti.Vector([ti.cast(a == 0, F), ti.cast(a == 1, F), ti.cast(a == 2, F)])
 
     @ti.kernel
+    def octants(
+        blocks: ti.types.ndarray(dtype=I3, ndim=1),
+        m_kept: ti.i32,
+        lo: V3,
+        h: F,
+        lip: F,
+        plip: F,
+        prm: ti.types.ndarray(dtype=F, ndim=1),
+        pprm: ti.types.ndarray(dtype=F, ndim=1),
+        olab: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        oval: ti.types.ndarray(dtype=F, ndim=1),
+    ):
+        # per octant (2^3 lattice points) of a kept block: the label all its
+        # points share where no crossing edge can touch them, else -3.  Its
+        # points lie within sqrt(3)/2 h of the centre and their edges within
+        # one more h, so |f(centre)| > L * that radius rules out a surface
+        # crossing, and a wall distance > L_pattern * radius a wall crossing.
+        for t, o in ti.ndrange(m_kept, 8):
+            c = lo + (ti.cast(blocks[t] * SUB + 2 * corner(o), F) + 0.5) * h
+            radius = OCTANT_RADIUS * h
+            v = f(c, prm)
+            lab = -3
+            if v > lip * radius:
+                lab = -1
+            elif v < -lip * radius:
+                lab = 0
+                if ti.static(has_pattern):
+                    cc = g(c, pprm)
+                    lab = -3
+                    if cc[1] > plip * radius:
+                        lab = ti.cast(cc[0], ti.i32)
+            olab[t * 8 + o] = lab
+            oval[t * 8 + o] = v
+
+    @ti.kernel
     def sample(
         blocks: ti.types.ndarray(dtype=I3, ndim=1),
         m_kept: ti.i32,
@@ -713,12 +749,23 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
         h: F,
         prm: ti.types.ndarray(dtype=F, ndim=1),
         pprm: ti.types.ndarray(dtype=F, ndim=1),
+        olab: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        oval: ti.types.ndarray(dtype=F, ndim=1),
     ):
         for t, k in ti.ndrange(blocks.shape[0], 64):
             lq = local(k)
             b = blocks[t]
             need = t < m_kept
-            if not need:
+            i = t * 64 + k
+            if need:
+                o = (lq[0] >> 1) | ((lq[1] >> 1) << 1) | ((lq[2] >> 1) << 2)
+                if olab[t * 8 + o] != -3:
+                    # no crossing edge touches this point: its octant's label,
+                    # and the centre's value as a stand-in (right sign)
+                    need = False
+                    labs[i] = olab[t * 8 + o]
+                    vals[i] = oval[t * 8 + o]
+            elif not need:
                 # a ghost block: only points on the faces of kept blocks below it
                 for d in ti.static(range(1, 8)):
                     ok = True
@@ -730,7 +777,6 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
                         s = slot((b - corner(d)) * SUB, top, subs, ntop)
                         if s >= 0 and s // 64 < m_kept:
                             need = True
-            i = t * 64 + k
             if need:
                 p = lo + ti.cast(b * SUB + lq, F) * h
                 v = f(p, prm)
@@ -741,7 +787,7 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
                     if ti.static(has_pattern):
                         lab = ti.cast(g(p, pprm)[0], ti.i32)
                 labs[i] = lab
-            else:
+            elif t >= m_kept:
                 labs[i] = -2
 
     @ti.func
@@ -993,6 +1039,8 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
                     vpos[v0 + j] = x
             evals[i] = n_eval
 
-    out = dict(_common(dtype), sample=sample, edge_points=edge_points, project=project, complete=complete)
+    out = dict(
+        _common(dtype), octants=octants, sample=sample, edge_points=edge_points, project=project, complete=complete
+    )
     _KERNELS[key] = out
     return out

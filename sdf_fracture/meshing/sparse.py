@@ -205,11 +205,22 @@ class Lattice:
         labs = _SCRATCH.get("labs", len(blocks) * 64, np.int32)
         self.k = kernels.build(self.shape, self.pattern, self.dtype)
         self.prm = self._params()
+        olab = _SCRATCH.get("olab", max(m, 1) * 8, np.int32)
+        oval = _SCRATCH.get("oval", max(m, 1) * 8, F)
+        plip = self.pattern.lipschitz if self.pattern is not None else 1.0
+        if m:
+            self.k["octants"](blocks, m, self.lo.astype(F), F(self.h), F(self.shape.lipschitz), F(plip), *self.prm,
+                              olab, oval)  # fmt: skip
         self.k["sample"](blocks, m, top, subs, ntop.astype(np.int32), vals, labs, self.lo.astype(F), F(self.h),
-                         *self.prm)  # fmt: skip
-        self.evaluations += int(np.count_nonzero(labs != -2))
+                         *self.prm, olab, oval)  # fmt: skip
+        skipped = olab[: m * 8] != -3
+        inside = oval[: m * 8] < 0
+        # octant centres, then every point sampled but those of skipped octants
+        self.evaluations += 8 * m + int(np.count_nonzero(labs != -2)) - 8 * int(np.count_nonzero(skipped))
         if self.pattern is not None:
-            self.pattern_evaluations += int(np.count_nonzero(labs >= 0))
+            lip_r = self.shape.lipschitz * kernels.OCTANT_RADIUS * self.h
+            self.pattern_evaluations += int(np.count_nonzero(oval[: m * 8] < -lip_r))
+            self.pattern_evaluations += int(np.count_nonzero(labs >= 0)) - 8 * int(np.count_nonzero(skipped & inside))
         self.arrays.update(blocks=blocks, m=m, top=top, subs=subs, ntop=ntop.astype(np.int32), vals=vals, labs=labs,
                            nbr=nbr)  # fmt: skip
 
