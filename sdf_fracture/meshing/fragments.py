@@ -13,9 +13,11 @@ two fragments must lie on a wall, one of a single fragment inside its cell,
 and one by the outside on the surface.  Where the quadric's minimisers (a
 feature line) carried it past the corner where the feature ends, into a
 region no corner of its cell samples, the plane of that region's nearest
-boundary joins the quadric and the vertex is solved again.  One vertex per
-cell is the limit: a cell that holds two junctions (two Voronoi vertices, or
-one beside a corner of the object) cannot put its vertex on both.  Topology is kept
+boundary joins the quadric and the vertex is solved again.  A cell that
+holds two junctions (two Voronoi vertices, or one beside a corner of the
+object) has no single point on all its walls: its vertex is split in two
+(``junctions.py``).  Cells holding three or more junctions, or next to a
+split cell, keep one vertex.  Topology is kept
 per fragment: a fragment gets one vertex per marching-cubes loop of its own
 corners in a cell, so every fragment mesh is closed and manifold.
 
@@ -38,6 +40,7 @@ from scipy.sparse.csgraph import connected_components
 
 from ..patterns.base import Pattern
 from ..sdf.node import SDF
+from .junctions import split_junction_cells
 from .surface import check_resolution, lattice
 
 EXTERIOR, INTERIOR = 0, 1
@@ -144,8 +147,18 @@ def mesh_fragments(
     flab = elab[e, side]
     other = elab[e, 1 - side]
     ok = faces[:, 0] >= 0
-    faces, flab, other = faces[ok], flab[ok], other[ok]
+    faces, flab, other, fedge = faces[ok], flab[ok], other[ok], e[ok]
     verts = vpos.astype(np.float64) + centre
+    if method == "dc" and len(faces):
+        vbase = lat.arrays["vbase"]
+        vcell = np.searchsorted(vbase, np.arange(len(verts)), side="right") - 1
+        xp = lat.arrays["xp"].astype(np.float64) + centre
+        nrm = lat.arrays["nrm"].astype(np.float64)
+        verts, vlab, faces, flab, other, fedge, n_split = split_junction_cells(
+            verts, vlab, faces, flab, other, fedge, vcell, xp, nrm, elab, shape, pattern.evaluate, lat.h
+        )
+    else:
+        n_split = 0
     if not len(faces):
         warnings.warn(
             "mesh_fragments: no surface found inside the bounds at this resolution; returning no fragments",
@@ -166,7 +179,7 @@ def mesh_fragments(
     debris_volume = np.bincount(flab[debris], vol[debris], minlength=int(flab.max()) + 1)
     uv = _uvs(tri, normal, flab, other, lat.h, float(uv_scale))
     meta = dict(evaluations=lat.evaluations, pattern_evaluations=lat.pattern_evaluations, cell_size=lat.h,
-                method=method, min_island_volume=limit)  # fmt: skip
+                method=method, min_island_volume=limit, junction_splits=n_split)  # fmt: skip
     return _split(verts, vlab, faces, flab, other, island, uv, meta, debris_volume)
 
 

@@ -331,6 +331,7 @@ class Lattice:
         if e:
             self.k["write_quads"](a["eq"], a["eax"], a["elab"], m, top, subs, ntop, a["labs"], base, t["loop_count"],
                                   t["edge_loop"], t["connected"], t["ambiguous"], vpos, evtx, faces, missing)  # fmt: skip
+        a["vbase"] = base
         return vpos, vlab, faces, a["elab"], int(missing[0])
 
     def marching_cubes(self) -> tuple[np.ndarray, np.ndarray, int]:

@@ -137,29 +137,36 @@ def test_box_fragments_are_exact_polytopes():
         assert np.median(d) <= 1e-3 * fr.metadata["cell_size"]
 
 
-@needs_manifold
-@pytest.mark.parametrize("seed", [0, 1, 3, 4])
-def test_box_fragments_are_within_a_twentieth_of_a_cell(seed):
-    # Hausdorff distance to the exact polytopes, both ways (mesh vertices to
-    # the exact surface, 3000 exact surface samples to the mesh).  Measured
-    # <= 0.042 h for these configurations of 8 seeds at 64.  Not asserted:
-    # seed 2, where one lattice cell holds the junctions of five cells (two
-    # Voronoi vertices), which one shared vertex per cell cannot all meet
-    # (0.46 h); see BENCHMARKS.md for the sweep.
-    pytest.importorskip("rtree")
+def box_hausdorff(seed: int, n: int = 64, count: int = 8) -> float:
+    """Worst Hausdorff distance (in cells) of the dual-contoured Voronoi
+    fragments of a box to the exact polytopes, both ways (mesh vertices to
+    the exact surface, 3000 exact surface samples to the mesh)."""
     import trimesh
 
     size = np.array([1.0, 0.7, 0.5])
-    seeds = sf.uniform_seeds(8, -size / 2, size / 2, seed=seed)
-    frs = sf.mesh_fragments(sf.box(size), sf.voronoi(seeds), 64, bounds=(-size / 2 - 0.05, size / 2 + 0.05))
+    seeds = sf.uniform_seeds(count, -size / 2, size / 2, seed=seed)
+    frs = sf.mesh_fragments(sf.box(size), sf.voronoi(seeds), n, bounds=(-size / 2 - 0.05, size / 2 + 0.05))
     box = m3.Manifold.cube(tuple(size), True)
     h = frs[0].metadata["cell_size"]
+    worst = 0.0
     for fr in frs:
+        _closed(fr.mesh)
         em = (voronoi_cell_manifold(seeds, fr.cell, 2.0) ^ box).to_mesh()
         exact = trimesh.Trimesh(em.vert_properties[:, :3], em.tri_verts)
         d1 = np.abs(trimesh.proximity.signed_distance(exact, fr.mesh.vertices)).max()
         d2 = np.abs(trimesh.proximity.signed_distance(fr.mesh, exact.sample(3000, seed=0))).max()
-        assert max(d1, d2) <= 0.05 * h, (fr.cell, d1 / h, d2 / h)
+        worst = max(worst, d1 / h, d2 / h)
+    return worst
+
+
+@needs_manifold
+@pytest.mark.parametrize("seed", [0, 1, 2, 3, 4])
+def test_box_fragments_are_within_a_twentieth_of_a_cell(seed):
+    # measured 0.013-0.020 h for these configurations of 8 seeds at 64; with
+    # 16 or 32 seeds, cells holding three or more junctions stay off (see
+    # BENCHMARKS.md for the sweep)
+    pytest.importorskip("rtree")
+    assert box_hausdorff(seed) <= 0.05
 
 
 def test_other_patterns_mesh_closed():
