@@ -32,6 +32,11 @@ MEANS_STEPS = 8
 SPLIT_GAIN = 0.2  # a split must bring the cell's worst plane residual down to this fraction
 
 
+# the point itself, the six axis directions and the eight diagonals (unit)
+_PROBES = np.concatenate([np.zeros((1, 3)), np.eye(3), -np.eye(3),
+                          np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)]) / 3**0.5])  # fmt: skip
+
+
 def _solve(x: np.ndarray, n: np.ndarray, centre: np.ndarray, h: float) -> np.ndarray:
     """Least-squares point of the planes (x_i, n_i), eigenvalues under 1e-3
     of the largest dropped (minimum-norm offset from their mass point), kept
@@ -187,6 +192,14 @@ def split_junction_cells(verts, vlab, faces, flab, other, fedge, vcell, xp, nrm,
                 break
             plan.append((v, tv, g, spokes))
         else:
+            # each point must be within SPLIT_TOL of every fragment whose
+            # triangles it takes: one of the probes about it lands in that
+            # fragment's pattern cell
+            need = {(int(vlab[v]), gi) for v, _, g, _ in plan for gi in np.unique(g).tolist()}
+            probes = np.concatenate([np.stack([p1, p2])[:, None, :] + SPLIT_TOL * h * _PROBES[None]], 0)
+            pid = cells(probes.reshape(-1, 3))[0].reshape(2, -1)
+            if any(lab not in set(pid[gi].tolist()) for lab, gi in need):
+                continue
             # fills must not be degenerate
             for _, _, _, spokes in plan:
                 for _, w in spokes:
