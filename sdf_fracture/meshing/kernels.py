@@ -877,29 +877,38 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
                     n_eval += nb
                     x = p0 + 0.5 * (a_ + b_) * d
                     if want_normals:
-                        # differences on the first cell's side only: across
-                        # the wall the signed distance measures the far cell's
-                        # nearest wall, which for a wedge thinner than a cell
-                        # is another wall; step back along the edge until the
-                        # whole stencil lies inside the first cell
+                        # one-sided differences: across the wall the signed
+                        # distance measures the far cell's nearest wall, which
+                        # for a wedge thinner than a cell is another wall.  Try
+                        # the first cell's side, then the second's, stepping
+                        # back along the edge until the stencil lies inside the
+                        # cell and its values fit a plane through the crossing
+                        # (else the cell's nearest wall there is another one)
                         found = False
-                        back = 2.0 * ti.sqrt(3.0) * eps
-                        for _try in range(WALL_NORMAL_TRIES):
-                            if not found:
-                                xin = x - back * d
-                                g4 = ti.Vector([0.0, 0.0, 0.0], F)
-                                inside = True
-                                for c in range(4):
-                                    off = tetra(c)
-                                    val = wall_signed(xin + eps * off, pprm, ca)
-                                    if val <= 0:
-                                        inside = False
-                                    g4 += off * val
-                                n_eval += 4
-                                if inside:
-                                    nv = g4
-                                    found = True
-                                back *= 4.0
+                        for side in range(2):
+                            cid = lab[side]
+                            sgn = ti.select(side == 0, -1.0, 1.0)
+                            back = 2.0 * ti.sqrt(3.0) * eps
+                            for _try in range(WALL_NORMAL_TRIES):
+                                if not found:
+                                    xin = x + sgn * back * d
+                                    g4 = ti.Vector([0.0, 0.0, 0.0], F)
+                                    mean = 0.0 * h
+                                    inside = True
+                                    for c in range(4):
+                                        off = tetra(c)
+                                        val = wall_signed(xin + eps * off, pprm, cid)
+                                        if val <= 0:
+                                            inside = False
+                                        g4 += off * val
+                                        mean += 0.25 * val
+                                    n_eval += 4
+                                    grad = g4 / (4.0 * eps)
+                                    pred = grad.dot(xin - x)
+                                    if inside and ti.abs(mean - pred) <= 0.1 * ti.abs(pred):
+                                        nv = g4
+                                        found = True
+                                    back *= 4.0
                         if not found:
                             for c in range(4):
                                 off = tetra(c)
