@@ -162,7 +162,7 @@ def box_hausdorff(seed: int, n: int = 64, count: int = 8) -> float:
 @needs_manifold
 @pytest.mark.parametrize("seed", [0, 1, 2, 3, 4])
 def test_box_fragments_are_within_a_twentieth_of_a_cell(seed):
-    # measured 0.013-0.020 h for these configurations of 8 seeds at 64; with
+    # measured 0.003-0.020 h for these configurations of 8 seeds at 64; with
     # 16 or 32 seeds, cells holding three or more junctions stay off (see
     # BENCHMARKS.md for the sweep)
     pytest.importorskip("rtree")

@@ -44,7 +44,7 @@ def test_splits_bring_the_worst_vertex_onto_the_polytopes(monkeypatch):
     with_splits = box_hausdorff(2)
     monkeypatch.setattr(junctions, "SPLIT_TOL", np.inf)  # no cell is split
     without = box_hausdorff(2)
-    # measured 0.017 h against 0.457 h: one cell there holds two Voronoi vertices
+    # measured 0.005 h against 0.457 h: one cell there holds two Voronoi vertices
     assert with_splits <= 0.05 < without
 
 
