@@ -95,6 +95,66 @@ def _fan(tris: np.ndarray, v: int) -> list[int] | None:
     return order if len(order) == len(tris) and a == start else None
 
 
+def _plan(tri_ids, copies, faces, fedge, verts, vlab, xp, nrm, elab, sdf, cells, h):
+    """The split of one cell's vertex (copies ``copies``, triangles
+    ``tri_ids``), checked, or None: the two points and, per copy, its fan of
+    triangles, their groups and the spokes (fan index, neighbour vertex)
+    where the group changes."""
+    edges = np.unique(fedge[tri_ids])
+    x, n = xp[edges], nrm[edges]
+    p0 = verts[copies[0]]
+    fit = _two_means(x, n, p0, p0, h)
+    if fit is None:
+        return None
+    (p1, p2), group = fit
+    pts = np.stack([p1, p2])
+    before = np.abs(np.einsum("ij,ij->i", n, p0 - x)).max()
+    after = np.abs(np.einsum("ij,ij->i", n, pts[group] - x)).max()
+    if after > SPLIT_GAIN * before:
+        return None
+    # on the surface if the group has a surface crossing, else not outside;
+    # not inside a pattern cell none of the group's crossings borders
+    fv = sdf(pts)
+    ids, wall = cells(pts)
+    for g in (0, 1):
+        labs = elab[edges[group == g]]
+        miss = abs(fv[g]) if (labs < 0).any() else max(fv[g], 0.0)
+        if int(ids[g]) not in set(labs[labs >= 0].tolist()):
+            miss = max(miss, float(wall[g]))
+        if miss > SPLIT_TOL * h:
+            return None
+    g_of_edge = dict(zip(edges.tolist(), group.tolist(), strict=True))
+    plan = []
+    for v in copies.tolist():
+        tv = tri_ids[np.any(faces[tri_ids] == v, axis=1)]
+        fan = _fan(faces[tv], v)
+        if fan is None:
+            return None
+        tv = tv[fan]
+        g = np.array([g_of_edge[int(fedge[t])] for t in tv.tolist()])
+        changes = np.flatnonzero(g != np.roll(g, -1))  # between tv[i] and tv[i + 1]
+        if len(changes) not in (0, 2):
+            return None  # each group must be one arc of the fan
+        spokes = []
+        for i in changes.tolist():
+            shared = set(faces[tv[i]].tolist()) & set(faces[tv[(i + 1) % len(tv)]].tolist())
+            shared.discard(v)
+            if len(shared) != 1:
+                return None
+            w = shared.pop()
+            if np.linalg.norm(np.cross(verts[w] - p1, p2 - p1)) <= 1e-9 * h * h:
+                return None  # a degenerate fill
+            spokes.append((i, w))
+        plan.append((v, tv, g, spokes))
+    # each point within SPLIT_TOL of every fragment whose triangles it takes:
+    # one of the probes about it lands in that fragment's pattern cell
+    need = {(int(vlab[v]), gi) for v, _, g, _ in plan for gi in np.unique(g).tolist()}
+    pid = cells((pts[:, None, :] + SPLIT_TOL * h * _PROBES[None]).reshape(-1, 3))[0].reshape(2, -1)
+    if any(lab not in set(pid[gi].tolist()) for lab, gi in need):
+        return None
+    return p1, p2, plan
+
+
 def split_junction_cells(verts, vlab, faces, flab, other, fedge, vcell, xp, nrm, elab, sdf, cells, h):
     """Split the vertices of cells holding two junctions (module notes).
 
@@ -147,85 +207,27 @@ def split_junction_cells(verts, vlab, faces, flab, other, fedge, vcell, xp, nrm,
         copies = np.unique(corner_v[corners])
         if locked[copies].any():
             continue
-        edges = np.unique(fedge[tri_ids])
-        x, n = xp[edges], nrm[edges]
-        p0 = verts[copies[0]]
-        fit = _two_means(x, n, p0, p0, h)
-        if fit is None:
+        split = _plan(tri_ids, copies, faces, fedge, verts, vlab, xp, nrm, elab, sdf, cells, h)
+        if split is None:
             continue
-        (p1, p2), group = fit
-        before = np.abs(np.einsum("ij,ij->i", n, p0 - x)).max()
-        after = np.abs(np.einsum("ij,ij->i", n, np.where(group[:, None] == 0, p1, p2) - x)).max()
-        if after > SPLIT_GAIN * before:
-            continue
-        fv = sdf(np.stack([p1, p2]))
-        ids, wall = cells(np.stack([p1, p2]))
-        miss = []
-        for g in (0, 1):
-            labs = elab[edges[group == g]]
-            miss.append(abs(fv[g]) if (labs < 0).any() else max(fv[g], 0.0))
-            if int(ids[g]) not in set(labs[labs >= 0].tolist()):
-                miss.append(float(wall[g]))
-        if max(miss) > SPLIT_TOL * h:
-            continue
-        g_of_edge = dict(zip(edges.tolist(), group.tolist(), strict=True))
-        # plan every copy's split before touching anything
-        plan = []
-        for v in copies.tolist():
-            tv = tri_ids[np.any(faces[tri_ids] == v, axis=1)]
-            fan = _fan(faces[tv], v)
-            if fan is None:
-                break
-            tv = tv[fan]
-            g = np.array([g_of_edge[int(fedge[t])] for t in tv.tolist()])
-            changes = np.flatnonzero(g != np.roll(g, -1))  # between tv[i] and tv[i + 1]
-            if len(changes) not in (0, 2):
-                break
-            spokes = []
-            for i in changes.tolist():
-                shared = set(faces[tv[i]].tolist()) & set(faces[tv[(i + 1) % len(tv)]].tolist())
-                shared.discard(v)
-                if len(shared) != 1:
-                    break
-                spokes.append((i, shared.pop()))
-            if len(spokes) != len(changes):
-                break
-            plan.append((v, tv, g, spokes))
-        else:
-            # each point must be within SPLIT_TOL of every fragment whose
-            # triangles it takes: one of the probes about it lands in that
-            # fragment's pattern cell
-            need = {(int(vlab[v]), gi) for v, _, g, _ in plan for gi in np.unique(g).tolist()}
-            probes = np.concatenate([np.stack([p1, p2])[:, None, :] + SPLIT_TOL * h * _PROBES[None]], 0)
-            pid = cells(probes.reshape(-1, 3))[0].reshape(2, -1)
-            if any(lab not in set(pid[gi].tolist()) for lab, gi in need):
+        p1, p2, plan = split
+        for v, tv, g, spokes in plan:
+            if not spokes:
+                verts[v] = p1 if g[0] == 0 else p2
                 continue
-            # fills must not be degenerate
-            for _, _, _, spokes in plan:
-                for _, w in spokes:
-                    if np.linalg.norm(np.cross(verts[w] - p1, p2 - p1)) <= 1e-9 * h * h:
-                        break
-                else:
-                    continue
-                break
-            else:
-                for v, tv, g, spokes in plan:
-                    if not spokes:
-                        verts[v] = p1 if g[0] == 0 else p2
-                        continue
-                    v2 = nv + len(new_v)
-                    new_v.append(p2)
-                    new_vlab.append(vlab[v])
-                    verts[v] = p1
-                    for t in tv[g == 1].tolist():
-                        faces[t][faces[t] == v] = v2
-                    for i, w in spokes:
-                        # wound so its edges pair with both triangles and the other fill
-                        fills.append((v, w, v2) if g[i] == 0 else (v2, w, v))
-                        fill_lab.append(vlab[v])
-                ring = np.unique(faces[tri_ids])
-                locked[ring[ring < nv]] = True
-                done += 1
+            v2 = nv + len(new_v)
+            new_v.append(p2)
+            new_vlab.append(vlab[v])
+            verts[v] = p1
+            for t in tv[g == 1].tolist():
+                faces[t][faces[t] == v] = v2
+            for i, w in spokes:
+                # wound so its edges pair with both triangles and the other fill
+                fills.append((v, w, v2) if g[i] == 0 else (v2, w, v))
+                fill_lab.append(vlab[v])
+        ring = np.unique(faces[tri_ids])
+        locked[ring[ring < nv]] = True
+        done += 1
     if new_v:
         verts = np.concatenate([verts, np.array(new_v)])
         vlab = np.concatenate([vlab, np.array(new_vlab, vlab.dtype)])

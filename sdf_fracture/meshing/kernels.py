@@ -320,11 +320,9 @@ def _common(dtype: str) -> dict[str, Any]:
         subs: ti.types.ndarray(dtype=ti.i32, ndim=1),
         ntop: I3,
         labs: ti.types.ndarray(dtype=ti.i32, ndim=1),
-        mc: ti.i32,
         loop_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
         connected: ti.types.ndarray(dtype=ti.i32, ndim=1),
         ambiguous: ti.types.ndarray(dtype=ti.i32, ndim=1),
-        tri_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
         flag: ti.types.ndarray(dtype=ti.i32, ndim=1),
         nbr: ti.types.ndarray(dtype=ti.i32, ndim=1),
         counts: ti.types.ndarray(dtype=ti.i32, ndim=1),
@@ -337,10 +335,7 @@ def _common(dtype: str) -> dict[str, Any]:
                 if ok:
                     for c in range(8):
                         if first_of(ls, c):
-                            if mc:
-                                n += tri_count[config_of(ls, ls[c])]
-                            else:
-                                n += loop_count[dual_case(q, ls, ls[c], top, subs, ntop, labs, connected, ambiguous)]
+                            n += loop_count[dual_case(q, ls, ls[c], top, subs, ntop, labs, connected, ambiguous)]
             counts[t * 64 + k] = n
 
     @ti.func
@@ -765,7 +760,7 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
                     need = False
                     labs[i] = olab[t * 8 + o]
                     vals[i] = oval[t * 8 + o]
-            elif not need:
+            else:
                 # a ghost block: only points on the faces of kept blocks below it
                 for d in ti.static(range(1, 8)):
                     ok = True

@@ -48,8 +48,7 @@ class _Scratch(threading.local):
     """Per-thread scratch arrays reused from one meshing call to the next.
 
     A mesh at resolution 256 needs about 100 MB of working arrays; fresh ones
-    cost a page fault per 4 KiB page on first touch, which on these machines
-    was as much as the kernels themselves.  Arrays are reused by name while
+    are paged in on first touch, which is slow on these machines.  Arrays are reused by name while
     the pool stays under ``LIMIT`` bytes (larger requests allocate fresh), and
     nothing returned to the caller lives here: results are copied out.
     """
@@ -243,7 +242,7 @@ class Lattice:
         """Crossing edges, with normals for dual contouring; ``mc`` also
         classifies every cell for marching cubes."""
         a = self.arrays
-        blocks, m, top, subs, ntop = self._grid()
+        blocks, m = a["blocks"], a["m"]
         t = kernels.table_arrays()
         counts = np.zeros(max(m, 1), np.int32)[:m]
         cases = _SCRATCH.get("cases", m * 64, np.int16)
@@ -274,10 +273,9 @@ class Lattice:
         a.update(epoint=epoint, eq=eq, eax=eax, elab=elab, xp=xp, nrm=nrm)
 
     # -- 4. cells -----------------------------------------------------------
-    def _cell_base(self, mc: bool) -> np.ndarray:
-        """Exclusive prefix sum over the kept cells of what each makes:
-        triangles (marching cubes) or vertices (dual methods).  Only cells
-        around a crossing edge are visited."""
+    def _cell_base(self) -> np.ndarray:
+        """Exclusive prefix sum over the kept cells of the dual vertices each
+        makes.  Only cells around a crossing edge are visited."""
         a = self.arrays
         blocks, m, top, subs, ntop = self._grid()
         t = kernels.table_arrays()
@@ -285,8 +283,8 @@ class Lattice:
         if m and len(a["eq"]):
             flag = np.zeros(m * 64, np.int32)
             self.k["mark_cells"](a["eq"], a["eax"], m, top, subs, ntop, flag)
-            self.k["count_cells"](blocks, m, top, subs, ntop, a["labs"], int(mc), t["loop_count"], t["connected"],
-                                  t["ambiguous"], t["tri_count"], flag, a["nbr"], counts)  # fmt: skip
+            self.k["count_cells"](blocks, m, top, subs, ntop, a["labs"], t["loop_count"], t["connected"],
+                                  t["ambiguous"], flag, a["nbr"], counts)  # fmt: skip
         return _exclusive_cumsum(counts, "cell_base")
 
     def dual(self, use_qef: bool, per_loop: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
@@ -299,7 +297,7 @@ class Lattice:
         F = _DTYPES[self.dtype][1]
         missing = np.zeros(1, np.int32)
         stats = np.zeros(2, np.int32)
-        base = self._cell_base(mc=False)
+        base = self._cell_base()
         nv = int(base[-1])
         vpos = np.empty((nv, 3), F)
         vlab = np.empty(nv, np.int32)

@@ -13,6 +13,7 @@ from sdf_fracture.meshing import junctions
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from references import m3  # noqa: E402
+from test_fragments import _triangles, box_hausdorff  # noqa: E402
 
 SIZE = np.array([1.0, 0.7, 0.5])
 
@@ -32,15 +33,12 @@ def test_splits_keep_fragments_closed_and_seams_shared():
         for j in np.unique(fr.neighbor[fr.neighbor >= 0]).tolist():
             mine = m.vertices[m.faces[fr.neighbor == j]]
             theirs = by[j].mesh.vertices[by[j].mesh.faces[by[j].neighbor == fr.cell]]
-            key = lambda tris: {min(np.roll(t, k, axis=0).tobytes() for k in range(3)) for t in tris}  # noqa: E731
-            assert key(mine) == key(theirs[:, ::-1])
+            assert _triangles(mine) == _triangles(theirs[:, ::-1])
 
 
 @pytest.mark.skipif(m3 is None, reason="manifold3d is not installed (pip install manifold3d)")
 def test_splits_bring_the_worst_vertex_onto_the_polytopes(monkeypatch):
     pytest.importorskip("rtree")
-    from test_fragments import box_hausdorff
-
     with_splits = box_hausdorff(2)
     monkeypatch.setattr(junctions, "SPLIT_TOL", np.inf)  # no cell is split
     without = box_hausdorff(2)
