@@ -39,6 +39,10 @@ COMPLETE_STEPS = 3  # planes ``complete`` may add to a cell's quadric
 COMPLETE_MARGIN = 2.0  # how far (cells) ``complete`` may move a vertex out of its cell
 COMPLETE_TOL = 0.01  # how far off a wall or the surface (cells) a shared vertex may be
 QEF_SLIDE_STEPS = 24  # alternating projections that move a vertex along its feature toward its cell
+SMOOTH_TOL = 0.02  # largest lattice second difference (x h |grad f|) where crossings use lattice gradients
+CURVED_TOL = 0.15  # the same where third differences show the field curved, not kinked
+KINK_TOL = 0.02  # largest lattice third difference (x h |grad f|) of a curved field
+SMOOTH_STEP = 0.05  # largest Newton correction (cells) a lattice-gradient crossing may take
 
 I3 = ti.types.vector(3, ti.i32)
 
@@ -803,6 +807,94 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
             r = ti.select(c[0] == cid, c[1], -c[1])
         return r
 
+    @ti.func
+    def sampled(q, m_kept, top: ti.template(), subs: ti.template(), ntop, vals: ti.template(),
+                labs: ti.template(), olab: ti.template()):  # fmt: skip
+        """Whether lattice point ``q`` was evaluated (points of skipped
+        octants only hold a stand-in), and its value."""
+        s = slot(q, top, subs, ntop)
+        ok = s >= 0
+        v = ti.cast(0.0, F)
+        if ok:
+            t = s // 64
+            if t < m_kept:
+                lq = local(s % 64)
+                ok = olab[t * 8 + ((lq[0] >> 1) | ((lq[1] >> 1) << 1) | ((lq[2] >> 1) << 2))] == -3
+            else:
+                ok = labs[s] != -2
+            v = vals[s]
+        return ok, v
+
+    @ti.func
+    def lattice_gradient(q, fq, m_kept, top: ti.template(), subs: ti.template(), ntop, vals: ti.template(),
+                         labs: ti.template(), olab: ti.template()):  # fmt: skip
+        """Differences of the sampled values about lattice point ``q`` (value
+        ``fq``), up to two points each way along each axis, all times h:
+
+        - ``gc``, the central-difference gradient, and ``sc``, its largest
+          second difference over ``|gc|`` (-1 where a neighbour was not
+          evaluated), scaled down by ``SMOOTH_TOL / CURVED_TOL`` where the
+          third differences show the field curved, not kinked (under
+          curvature alone they are smaller by another factor of h / radius);
+        - ``gl``, per axis the one-sided difference toward the side whose
+          own second difference is smaller, and ``sl``, the largest of
+          those over ``|gl|`` (-1 where an axis has no evaluated side).
+          Near a crease the central differences straddle it, the one-sided
+          ones on the far side need not."""
+        gc = ti.Vector([0.0, 0.0, 0.0], F)
+        gl = ti.Vector([0.0, 0.0, 0.0], F)
+        s2 = 0.0 * fq
+        s3 = 0.0 * fq
+        s1 = 0.0 * fq
+        central = True
+        curved = True
+        lin = True
+        for a in ti.static(range(3)):
+            u = corner(1 << a)
+            ok_m1, vm1 = sampled(q - u, m_kept, top, subs, ntop, vals, labs, olab)
+            ok_p1, vp1 = sampled(q + u, m_kept, top, subs, ntop, vals, labs, olab)
+            ok_m2, vm2 = sampled(q - 2 * u, m_kept, top, subs, ntop, vals, labs, olab)
+            ok_p2, vp2 = sampled(q + 2 * u, m_kept, top, subs, ntop, vals, labs, olab)
+            s0 = vm1 - 2.0 * fq + vp1
+            sm = vm2 - 2.0 * vm1 + fq
+            sp = fq - 2.0 * vp1 + vp2
+            gc[a] = 0.5 * (vp1 - vm1)
+            s2 = ti.max(s2, ti.abs(s0))
+            s3 = ti.max(s3, ti.max(ti.abs(sp - s0), ti.abs(s0 - sm)))
+            central = central and ok_m1 and ok_p1
+            curved = curved and ok_m2 and ok_p2
+            bm = ok_m1 and ok_m2
+            bp = ok_p1 and ok_p2
+            if bm and (not bp or ti.abs(sm) <= ti.abs(sp)):
+                gl[a] = fq - vm1
+                s1 = ti.max(s1, ti.abs(sm))
+            elif bp:
+                gl[a] = vp1 - fq
+                s1 = ti.max(s1, ti.abs(sp))
+            else:
+                lin = False
+        nc = gc.norm()
+        nl = gl.norm()
+        sc = -1.0 * ti.cast(1, F)
+        if central and nc > 0:
+            sc = s2 / nc
+            if curved and s3 <= KINK_TOL * nc:
+                sc *= SMOOTH_TOL / CURVED_TOL
+        sl = -1.0 * ti.cast(1, F)
+        if lin and nl > 0:
+            sl = s1 / nl
+        return gc, sc, gl, sl
+
+    @ti.func
+    def hermite(t, fa, da, fb, db):
+        """The cubic on [0, 1] with values ``fa``, ``fb`` and slopes ``da``,
+        ``db`` at its ends: its value and slope at ``t``."""
+        t2 = t * t
+        t3 = t2 * t
+        v = (2 * t3 - 3 * t2 + 1) * fa + (t3 - 2 * t2 + t) * da + (3 * t2 - 2 * t3) * fb + (t3 - t2) * db
+        s = (6 * t2 - 6 * t) * (fa - fb) + (3 * t2 - 4 * t + 1) * da + (3 * t2 - 2 * t) * db
+        return v, s
+
     @ti.kernel
     def edge_points(
         eq: ti.types.ndarray(dtype=I3, ndim=1),
@@ -814,6 +906,13 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
         want_normals: ti.i32,
         prm: ti.types.ndarray(dtype=F, ndim=1),
         pprm: ti.types.ndarray(dtype=F, ndim=1),
+        m_kept: ti.i32,
+        top: ti.types.ndarray(dtype=ti.i32, ndim=3),
+        subs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        ntop: I3,
+        vals: ti.types.ndarray(dtype=F, ndim=1),
+        labs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        olab: ti.types.ndarray(dtype=ti.i32, ndim=1),
         xp: ti.types.ndarray(dtype=V3, ndim=1),
         nrm: ti.types.ndarray(dtype=V3, ndim=1),
         evals: ti.types.ndarray(dtype=ti.i32, ndim=1),
@@ -827,7 +926,50 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
             nv = ti.Vector([0.0, 0.0, 0.0], F)
             eps = NORMAL_EPS * h
             surface = lab[0] < 0 or lab[1] < 0
+            smooth = False
             if surface and want_normals:
+                # where the field is smooth about the edge (all neighbours
+                # of both ends evaluated, small second differences), or
+                # linear on the same side of a crease at both ends, the
+                # lattice's differences give the gradient, a cubic Hermite
+                # fit along the edge the crossing, and one evaluation there
+                # a Newton correction: one evaluation instead of about
+                # seven, the same crossings to well under 1e-3 h
+                fa = eval_[e][0]
+                fb = eval_[e][1]
+                ga, sa, la, ta = lattice_gradient(eq[e], fa, m_kept, top, subs, ntop, vals, labs, olab)
+                gb, sb, lb, tb = lattice_gradient(eq[e] + ti.cast(d, ti.i32), fb, m_kept, top, subs, ntop, vals,
+                                                  labs, olab)  # fmt: skip
+                use = sa >= 0 and sb >= 0 and ti.max(sa, sb) <= SMOOTH_TOL
+                if not use and ta >= 0 and tb >= 0 and ti.max(ta, tb) <= SMOOTH_TOL:
+                    # one linear piece at both ends, the same one: the edge
+                    # lies on it (the pieces of a CSG of planes are convex)
+                    if (la - lb).norm() <= SMOOTH_TOL * ti.min(la.norm(), lb.norm()):
+                        ga = la
+                        gb = lb
+                        use = True
+                if use:
+                    da = ga.dot(d)
+                    db = gb.dot(d)
+                    t = fa / (fa - fb)
+                    for _ in range(4):
+                        pv, pd = hermite(t, fa, da, fb, db)
+                        if pd != 0:
+                            t = ti.min(ti.max(t - pv / pd, 0.0), 1.0)
+                    gt = (1.0 - t) * ga + t * gb
+                    slope = gt.dot(d)
+                    if ti.abs(slope) > 0.1 * gt.norm():
+                        ft = f(p0 + t * h * d, prm)
+                        n_eval += 1
+                        step = ft / slope
+                        t1 = t - step
+                        if ti.abs(step) <= SMOOTH_STEP and t1 >= 0 and t1 <= 1:
+                            # off the lattice points by as much as a refined crossing
+                            t1 = ti.min(ti.max(t1, 0.5 * ROOT_TOL), 1.0 - 0.5 * ROOT_TOL)
+                            x = p0 + t1 * h * d
+                            nv = gt
+                            smooth = True
+            if surface and want_normals and not smooth:
                 # sharp features need the crossing itself: near an edge of
                 # the surface f is piecewise linear along the edge, so one
                 # secant step can miss by a good part of a cell
@@ -854,7 +996,7 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
                     t2 = ti.min(ti.max(t2, t_lo), t_hi)
                     t2 = ti.min(ti.max(t2, 1e-3), 1.0 - 1e-3)
                     x = p0 + t2 * h * d
-                if want_normals:
+                if want_normals and not smooth:
                     # tetrahedral differences about the crossing
                     for c in range(4):
                         off = tetra(c)

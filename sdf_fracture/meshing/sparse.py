@@ -15,8 +15,12 @@ three small evaluations):
    different labels) and, for marching cubes, the case of the cell at it.
    Crossing edges then get a crossing point (surface: linear guess, one
    evaluation and a secant step; wall between two cells: regula falsi on the
-   signed wall distance) and, for dual methods, a normal by tetrahedral
-   differences.
+   signed wall distance) and, for dual methods, a normal.  Dual contouring
+   refines surface crossings: where the sampled lattice values show the
+   field smooth about the edge (or linear on one side of a crease at both
+   ends), their differences give the gradient, a cubic Hermite fit the
+   crossing and one evaluation a Newton correction; elsewhere regula falsi
+   to 1e-4 h and tetrahedral differences.
 4. Cells: marching cubes writes each cell's triangles from its case; dual
    methods take, per cell and per label present, the marching-cubes loops
    of that label's corners (``tables.py``) and place one vertex per loop.
@@ -221,7 +225,7 @@ class Lattice:
             self.pattern_evaluations += int(np.count_nonzero(oval[: m * 8] < -lip_r))
             self.pattern_evaluations += int(np.count_nonzero(labs >= 0)) - 8 * int(np.count_nonzero(skipped & inside))
         self.arrays.update(blocks=blocks, m=m, top=top, subs=subs, ntop=ntop.astype(np.int32), vals=vals, labs=labs,
-                           nbr=nbr)  # fmt: skip
+                           nbr=nbr, olab=olab)  # fmt: skip
 
     def _params(self) -> tuple[np.ndarray, np.ndarray]:
         """Parameter arrays of the shape and the pattern (a dummy without one)."""
@@ -265,7 +269,8 @@ class Lattice:
             self.k["write_edges"](blocks, m, a["nbr"], cases, a["labs"], a["vals"], base[:-1].copy(), epoint, eq, eax,
                                   elab, ev)  # fmt: skip
         if e:
-            self.k["edge_points"](eq, eax, elab, ev, self.lo.astype(F), F(self.h), int(normals), *self.prm, xp, nrm,
+            self.k["edge_points"](eq, eax, elab, ev, self.lo.astype(F), F(self.h), int(normals), *self.prm, m,
+                                  a["top"], a["subs"], a["ntop"], a["vals"], a["labs"], a["olab"], xp, nrm,
                                   evals)  # fmt: skip
         wall = (elab[:, 0] >= 0) & (elab[:, 1] >= 0)
         self.evaluations += int(evals[~wall].sum())

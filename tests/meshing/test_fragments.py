@@ -114,9 +114,12 @@ def test_cut_faces_get_one_planar_uv_frame_per_crack(csg):
     # planar: UV distances equal 3-D distances on a flat cut face
     tri = fr.mesh.vertices[fr.mesh.faces[fr.neighbor == j]]
     uv = fr.uv[fr.neighbor == j]
-    ratio = np.linalg.norm(uv[:, 0] - uv[:, 1], axis=1) / np.linalg.norm(tri[:, 0] - tri[:, 1], axis=1)
-    # a projection never stretches (UVs are float32)
-    assert np.median(np.abs(ratio - 1)) <= 1e-4 and ratio.max() <= 1 + 1e-4
+    length = np.linalg.norm(tri[:, 0] - tri[:, 1], axis=1)
+    ratio = np.linalg.norm(uv[:, 0] - uv[:, 1], axis=1) / length
+    # a projection never stretches, up to the rounding of float32 UVs (a few
+    # ulps of the largest coordinate, relative to the edge's length)
+    slack = 4 * np.finfo(np.float32).eps * np.abs(uv).max() / length
+    assert np.median(np.abs(ratio - 1)) <= 1e-4 and np.all(ratio <= 1 + 1e-4 + slack)
     part = fr.part("interior")
     assert len(part.faces) == int((fr.material == 1).sum()) and part.visual.uv.shape == (len(part.vertices), 2)
 

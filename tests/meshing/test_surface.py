@@ -31,7 +31,8 @@ def test_csg_scene_closed_accurate_and_sparse(csg_meshes, method):
     bound_err, bound_dist = {"mc": (1e-3, 0.2), "dc": (5e-5, 0.05), "nets": (2e-3, 0.6)}[method]
     assert err <= bound_err and dist <= bound_dist * h
     # a few evaluations per triangle
-    assert m.metadata["evaluations"] < {"mc": 4, "dc": 8, "nets": 4}[method] * len(m.faces)
+    # (dc: lattice gradients where the field is smooth, measured 3.9; 5.8 without)
+    assert m.metadata["evaluations"] < {"mc": 4, "dc": 4.5, "nets": 4}[method] * len(m.faces)
 
 
 def test_evaluations_follow_the_surface_not_the_volume():
