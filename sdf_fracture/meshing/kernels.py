@@ -39,7 +39,7 @@ COMPLETE_STEPS = 3  # planes ``complete`` may add to a cell's quadric
 COMPLETE_MARGIN = 2.0  # how far (cells) ``complete`` may move a vertex out of its cell
 COMPLETE_TOL = 0.01  # how far off a wall or the surface (cells) a shared vertex may be
 QEF_SLIDE_STEPS = 24  # alternating projections that move a vertex along its feature toward its cell
-SMOOTH_TOL = 0.02  # largest lattice second difference (x h |grad f|) where crossings use lattice gradients
+SMOOTH_TOL = 0.03  # largest lattice second difference (x h |grad f|) where crossings use lattice gradients
 CURVED_TOL = 0.15  # the same where third differences show the field curved, not kinked
 KINK_TOL = 0.02  # largest lattice third difference (x h |grad f|) of a curved field
 SMOOTH_STEP = 0.05  # largest Newton correction (cells) a lattice-gradient crossing may take
@@ -836,52 +836,67 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
           evaluated), scaled down by ``SMOOTH_TOL / CURVED_TOL`` where the
           third differences show the field curved, not kinked (under
           curvature alone they are smaller by another factor of h / radius);
-        - ``gl``, per axis the one-sided difference toward the side whose
-          own second difference is smaller, and ``sl``, the largest of
-          those over ``|gl|`` (-1 where an axis has no evaluated side).
-          Near a crease the central differences straddle it, the one-sided
-          ones on the far side need not."""
+        - ``gl``, one-sided differences into one octant about ``q`` (per
+          axis the side whose own second difference is smaller), and ``sl``,
+          the largest second difference there over ``|gl|``: along each
+          axis, and across each pair of axes (the octant's face diagonals),
+          so a point on a crease whose axes see different pieces is caught
+          (-1 where a point was not evaluated).  Near a crease the central
+          differences straddle it; the octant on one side need not."""
         gc = ti.Vector([0.0, 0.0, 0.0], F)
-        gl = ti.Vector([0.0, 0.0, 0.0], F)
+        gl = ti.Vector([0.0, 0.0, 0.0], F)  # one-sided differences times the side's sign
+        sg = ti.Vector([1, 1, 1], ti.i32)  # the side of each axis
         s2 = 0.0 * fq
         s3 = 0.0 * fq
         s1 = 0.0 * fq
         central = True
         curved = True
-        lin = True
+        sided = True
         for a in ti.static(range(3)):
             u = corner(1 << a)
             ok_m1, vm1 = sampled(q - u, m_kept, top, subs, ntop, vals, labs, olab)
             ok_p1, vp1 = sampled(q + u, m_kept, top, subs, ntop, vals, labs, olab)
             ok_m2, vm2 = sampled(q - 2 * u, m_kept, top, subs, ntop, vals, labs, olab)
             ok_p2, vp2 = sampled(q + 2 * u, m_kept, top, subs, ntop, vals, labs, olab)
-            s0 = vm1 - 2.0 * fq + vp1
+            c2 = vm1 - 2.0 * fq + vp1
             sm = vm2 - 2.0 * vm1 + fq
             sp = fq - 2.0 * vp1 + vp2
             gc[a] = 0.5 * (vp1 - vm1)
-            s2 = ti.max(s2, ti.abs(s0))
-            s3 = ti.max(s3, ti.max(ti.abs(sp - s0), ti.abs(s0 - sm)))
+            s2 = ti.max(s2, ti.abs(c2))
+            s3 = ti.max(s3, ti.max(ti.abs(sp - c2), ti.abs(c2 - sm)))
             central = central and ok_m1 and ok_p1
             curved = curved and ok_m2 and ok_p2
             bm = ok_m1 and ok_m2
             bp = ok_p1 and ok_p2
             if bm and (not bp or ti.abs(sm) <= ti.abs(sp)):
                 gl[a] = fq - vm1
+                sg[a] = -1
                 s1 = ti.max(s1, ti.abs(sm))
             elif bp:
                 gl[a] = vp1 - fq
                 s1 = ti.max(s1, ti.abs(sp))
             else:
-                lin = False
+                sided = False
+        if sided:
+            # the octant's face diagonals: f(q + u_a + u_b) - f(q) must be
+            # the sum of the two steps on one linear piece
+            for a in ti.static(range(3)):
+                b = (a + 1) % 3
+                ua = corner(1 << a) * sg[a]
+                ub = corner(1 << b) * sg[b]
+                ok_d, vd = sampled(q + ua + ub, m_kept, top, subs, ntop, vals, labs, olab)
+                if not ok_d:
+                    sided = False
+                s1 = ti.max(s1, ti.abs(vd - fq - ti.cast(sg[a], F) * gl[a] - ti.cast(sg[b], F) * gl[b]))
         nc = gc.norm()
-        nl = gl.norm()
         sc = -1.0 * ti.cast(1, F)
         if central and nc > 0:
             sc = s2 / nc
             if curved and s3 <= KINK_TOL * nc:
                 sc *= SMOOTH_TOL / CURVED_TOL
+        nl = gl.norm()
         sl = -1.0 * ti.cast(1, F)
-        if lin and nl > 0:
+        if sided and nl > 0:
             sl = s1 / nl
         return gc, sc, gl, sl
 
@@ -942,9 +957,13 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
                                                   labs, olab)  # fmt: skip
                 use = sa >= 0 and sb >= 0 and ti.max(sa, sb) <= SMOOTH_TOL
                 if not use and ta >= 0 and tb >= 0 and ti.max(ta, tb) <= SMOOTH_TOL:
-                    # one linear piece at both ends, the same one: the edge
-                    # lies on it (the pieces of a CSG of planes are convex)
-                    if (la - lb).norm() <= SMOOTH_TOL * ti.min(la.norm(), lb.norm()):
+                    # one linear piece at both ends, the same one (same
+                    # gradient, and the ends' values differ by its step):
+                    # the edge lies on it, as the region of one piece of a
+                    # CSG of planes is convex
+                    lmin = ti.min(la.norm(), lb.norm())
+                    if ((la - lb).norm() <= SMOOTH_TOL * lmin
+                            and ti.abs(fb - fa - 0.5 * (la + lb).dot(d)) <= SMOOTH_TOL * lmin):  # fmt: skip
                         ga = la
                         gb = lb
                         use = True

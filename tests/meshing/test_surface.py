@@ -30,9 +30,9 @@ def test_csg_scene_closed_accurate_and_sparse(csg_meshes, method):
     # measured at 128: mc 4.3e-4 / 0.08 h, dc 3.3e-5 / 0.02 h, nets 8.8e-4 / 0.37 h
     bound_err, bound_dist = {"mc": (1e-3, 0.2), "dc": (5e-5, 0.05), "nets": (2e-3, 0.6)}[method]
     assert err <= bound_err and dist <= bound_dist * h
-    # a few evaluations per triangle
-    # (dc: lattice gradients where the field is smooth, measured 3.9; 5.8 without)
-    assert m.metadata["evaluations"] < {"mc": 4, "dc": 4.5, "nets": 4}[method] * len(m.faces)
+    # a few evaluations per triangle (dc, measured 3.5: lattice gradients
+    # where the field is smooth or linear beside a crease; 5.8 without)
+    assert m.metadata["evaluations"] < 4 * len(m.faces)
 
 
 def test_evaluations_follow_the_surface_not_the_volume():
