@@ -275,7 +275,7 @@ class Lattice:
         wall = (elab[:, 0] >= 0) & (elab[:, 1] >= 0)
         self.evaluations += int(evals[~wall].sum())
         self.pattern_evaluations += int(evals[wall].sum())
-        a.update(epoint=epoint, eq=eq, eax=eax, elab=elab, xp=xp, nrm=nrm)
+        a.update(epoint=epoint, eq=eq, eax=eax, elab=elab, xp=xp, nrm=nrm, edge_evals=evals)
 
     # -- 4. cells -----------------------------------------------------------
     def _cell_base(self) -> np.ndarray:
