@@ -35,6 +35,7 @@ NORMAL_EPS = 0.003  # finite-difference step of crossing normals (cells)
 ROOT_TOL = 1e-4  # bracket width of refined crossings (cells)
 WALL_NORMAL_TRIES = 3  # one-sided stencils tried for a wall normal (each 4x further back)
 QEF_TRUNCATE = 0.001  # quadric eigenvalues below this fraction of the largest are dropped
+QEF_TRUNCATE_STEPS = 3  # times the truncation may rise 5x for a point that leaves its cell's margin
 COMPLETE_STEPS = 3  # planes ``complete`` may add to a cell's quadric
 COMPLETE_MARGIN = 2.0  # how far (cells) ``complete`` may move a vertex out of its cell
 COMPLETE_TOL = 0.01  # how far off a wall or the surface (cells) a shared vertex may be
@@ -386,36 +387,60 @@ def _common(dtype: str) -> dict[str, Any]:
         return ti.Vector([A[0, 0], A[1, 1], A[2, 2]]), V
 
     @ti.func
-    def solve(mass, ata, atb):
+    def solve(mass, ata, atb, margin):
         """Minimiser (cell units) of the quadric ``ata``, ``atb`` written
         about ``mass``: eigenvalues under ``QEF_TRUNCATE`` of the largest are
         dropped, so a feature line or a flat wall keeps the point nearest the
         mass point; then the point slides along those minimisers toward the
         cell (alternating projections between them and the unit cell: a
         minimiser inside the cell, or the one nearest it), since the nearest
-        one can lie past the corner where the feature ends."""
+        one can lie past the corner where the feature ends.  A point still
+        more than ``margin`` cells out means a direction the crossings barely
+        constrain (bad normals where walls crowd into one cell): the
+        truncation is raised ``QEF_TRUNCATE_STEPS`` times, 5x each, until the
+        point lies within the margin."""
         x = mass
         w, v = jacobi3(ata)
         wmax = ti.max(w[0], w[1], w[2])
         if wmax > 0:
-            off = ti.Vector([0.0, 0.0, 0.0], F)
-            kept = ti.Matrix.zero(F, 3, 3)  # projector onto the constrained directions
-            rank = 0
-            for i in ti.static(range(3)):
-                if w[i] > QEF_TRUNCATE * wmax:
-                    rank += 1
-                    col = ti.Vector([v[0, i], v[1, i], v[2, i]])
-                    off += col * (col.dot(atb) / w[i])
-                    kept += col.outer_product(col)
-            x0 = mass + off
-            x = x0
-            if rank < 3:
-                for _ in range(QEF_SLIDE_STEPS):
-                    y = ti.min(ti.max(x, 0.0), 1.0)
-                    if (y - x).norm_sqr() == 0.0:
-                        break  # inside the cell already
-                    x = y - kept @ (y - x0)
+            tol = QEF_TRUNCATE
+            for _step in range(QEF_TRUNCATE_STEPS + 1):
+                off = ti.Vector([0.0, 0.0, 0.0], F)
+                kept = ti.Matrix.zero(F, 3, 3)  # projector onto the constrained directions
+                rank = 0
+                for i in ti.static(range(3)):
+                    if w[i] > tol * wmax:
+                        rank += 1
+                        col = ti.Vector([v[0, i], v[1, i], v[2, i]])
+                        off += col * (col.dot(atb) / w[i])
+                        kept += col.outer_product(col)
+                x0 = mass + off
+                x = x0
+                if rank < 3:
+                    for _ in range(QEF_SLIDE_STEPS):
+                        y = ti.min(ti.max(x, 0.0), 1.0)
+                        if (y - x).norm_sqr() == 0.0:
+                            break  # inside the cell already
+                        x = y - kept @ (y - x0)
+                if x.min() >= -margin and x.max() <= 1.0 + margin:
+                    break
+                tol *= 5.0
         return x
+
+    @ti.func
+    def crowded(ls):
+        """Whether three or more fragments (labels >= 0) have corners among
+        the cell's labels ``ls``: walls crowd in, and bad wall normals make
+        barely constrained quadric directions (see ``solve``)."""
+        n = 0
+        for c in ti.static(range(8)):
+            first = ls[c] >= 0
+            for c2 in ti.static(range(c)):
+                if ls[c2] == ls[c]:
+                    first = False
+            if first:
+                n += 1
+        return n >= 3
 
     @ti.func
     def qef(
@@ -434,6 +459,7 @@ def _common(dtype: str) -> dict[str, Any]:
         nrm: ti.template(),
         use_qef,
         missing: ti.template(),
+        margin,
     ):
         """Vertex of the cell at ``q`` from its crossing edges in the 12-bit
         ``mask``: the quadric minimiser of their tangent planes (``solve``)
@@ -469,7 +495,7 @@ def _common(dtype: str) -> dict[str, Any]:
         x = mass
         clamped = False
         if use_qef:
-            x = solve(mass, ata, atb)
+            x = solve(mass, ata, atb, margin)
             xc = ti.min(ti.max(x, -QEF_MARGIN), 1.0 + QEF_MARGIN)
             clamped = (xc - x).norm() > 1e-6
             x = xc
@@ -542,6 +568,7 @@ def _common(dtype: str) -> dict[str, Any]:
                         if ls[c] >= 0 and ls[c2] >= 0 and ls[c] != ls[c2]:
                             walls = True
                 v = v0
+                margin = ti.select(crowded(ls), ti.cast(QEF_MARGIN, F), ti.cast(1e9, F))
                 # fragments share one position per cell (the quadric of every
                 # crossing in it); one object gets one per loop
                 pos = ti.Vector([0.0, 0.0, 0.0], F)
@@ -551,7 +578,7 @@ def _common(dtype: str) -> dict[str, Any]:
                 atb = ti.Vector([0.0, 0.0, 0.0], F)
                 if not per_loop:
                     pos, clamped, mass, ata, atb = qef(t, lq, q, cut_mask(ls, edge_corner), lo, h, nbr, m_kept, epoint,
-                                                       cases, edge_corner, xp, nrm, use_qef, stats)  # fmt: skip
+                                                       cases, edge_corner, xp, nrm, use_qef, stats, margin)  # fmt: skip
                 # per cube edge and side (4 bits each, 15: none), the local
                 # index of the vertex on that side's loop, for write_quads
                 ev = ti.Vector([-1, -1, -1], ti.i32)
@@ -562,7 +589,7 @@ def _common(dtype: str) -> dict[str, Any]:
                             if per_loop:
                                 pos, clamped, mass, ata, atb = qef(t, lq, q, loop_mask(cfg, loop, edge_loop), lo, h, nbr,
                                                                    m_kept, epoint, cases, edge_corner, xp, nrm, use_qef,
-                                                                   stats)  # fmt: skip
+                                                                   stats, margin)  # fmt: skip
                             for kk in range(12):
                                 if edge_loop[cfg * 12 + kk] == loop:
                                     side = ti.select(ls[edge_corner[kk]] == ls[c], 0, 1)
@@ -671,7 +698,7 @@ def _common(dtype: str) -> dict[str, Any]:
 
     out = dict(classify=classify, write_edges=write_edges, mark_cells=mark_cells, count_cells=count_cells,
                write_vertices=write_vertices, write_quads=write_quads, write_mc=write_mc,
-               funcs=dict(solve=solve, cell_labels=cell_labels))  # fmt: skip
+               funcs=dict(solve=solve, cell_labels=cell_labels, crowded=crowded))  # fmt: skip
     _KERNELS[dtype] = out
     return out
 
@@ -692,6 +719,7 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
     has_pattern = pentry is not None
     solve = _common(dtype)["funcs"]["solve"]
     cell_labels = _common(dtype)["funcs"]["cell_labels"]
+    crowded = _common(dtype)["funcs"]["crowded"]
     g = pentry.func if has_pattern else f
     root_cell = bracketed_root(cell_sampler(g))
     root_sign = bracketed_root(sign_sampler(f))
@@ -1195,7 +1223,7 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
                         xw = (x - dist * nv - cell_lo) / h
                         ata += nv.outer_product(nv)
                         atb += nv * nv.dot(xw - mass)
-                        xs = solve(mass, ata, atb)
+                        xs = solve(mass, ata, atb, ti.select(crowded(ls), COMPLETE_MARGIN, 1e9))
                         xs = ti.min(ti.max(xs, -COMPLETE_MARGIN), 1.0 + COMPLETE_MARGIN)
                         x = cell_lo + xs * h
                         moved = True

@@ -201,3 +201,13 @@ def test_same_input_same_fragments():
     assert [f.cell for f in a] == [f.cell for f in b]
     for fa, fb in zip(a, b, strict=True):
         assert np.array_equal(fa.mesh.vertices, fb.mesh.vertices) and np.array_equal(fa.mesh.faces, fb.mesh.faces)
+
+
+@needs_manifold
+def test_crowded_cells_keep_their_vertex_within_a_cell_of_the_polytopes():
+    # 16 cells over the box: lattice cells where three or more fragments meet
+    # get bad wall normals, and their quadric's barely constrained direction
+    # threw a vertex 1.72 cells off at 128; raising the truncation until the
+    # point stays within a cell of its cell brought it to 0.72
+    pytest.importorskip("rtree")
+    assert box_hausdorff(5, 128, count=16) <= 0.8
