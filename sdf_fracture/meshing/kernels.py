@@ -854,10 +854,11 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
         return ok, v
 
     @ti.func
-    def lattice_gradient(q, fq, m_kept, top: ti.template(), subs: ti.template(), ntop, vals: ti.template(),
+    def lattice_gradient(q, fq, full, m_kept, top: ti.template(), subs: ti.template(), ntop, vals: ti.template(),
                          labs: ti.template(), olab: ti.template()):  # fmt: skip
         """Differences of the sampled values about lattice point ``q`` (value
-        ``fq``), up to two points each way along each axis, all times h:
+        ``fq``), one point each way along each axis, or with ``full`` two
+        (else there is no curvature scaling, and ``sl`` is -1), all times h:
 
         - ``gc``, the central-difference gradient, and ``sc``, its largest
           second difference over ``|gc|`` (-1 where a neighbour was not
@@ -871,25 +872,32 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
           so a point on a crease whose axes see different pieces is caught
           (-1 where a point was not evaluated).  Near a crease the central
           differences straddle it; the octant on one side need not."""
+        # runtime loops over the axes, so the lookups are compiled once
         gc = ti.Vector([0.0, 0.0, 0.0], F)
         gl = ti.Vector([0.0, 0.0, 0.0], F)  # one-sided differences times the side's sign
-        sg = ti.Vector([1, 1, 1], ti.i32)  # the side of each axis
+        sg = ti.Vector([0.0, 0.0, 0.0], F)  # the side of each axis (-1 or 1)
         s2 = 0.0 * fq
         s3 = 0.0 * fq
         s1 = 0.0 * fq
         central = True
         curved = True
         sided = True
-        for a in ti.static(range(3)):
-            u = corner(1 << a)
+        for a in range(3):
+            u = ti.Vector([ti.cast(a == 0, ti.i32), ti.cast(a == 1, ti.i32), ti.cast(a == 2, ti.i32)])
+            uf = ti.cast(u, F)
             ok_m1, vm1 = sampled(q - u, m_kept, top, subs, ntop, vals, labs, olab)
             ok_p1, vp1 = sampled(q + u, m_kept, top, subs, ntop, vals, labs, olab)
-            ok_m2, vm2 = sampled(q - 2 * u, m_kept, top, subs, ntop, vals, labs, olab)
-            ok_p2, vp2 = sampled(q + 2 * u, m_kept, top, subs, ntop, vals, labs, olab)
+            ok_m2 = False
+            ok_p2 = False
+            vm2 = 0.0 * fq
+            vp2 = 0.0 * fq
+            if full:
+                ok_m2, vm2 = sampled(q - 2 * u, m_kept, top, subs, ntop, vals, labs, olab)
+                ok_p2, vp2 = sampled(q + 2 * u, m_kept, top, subs, ntop, vals, labs, olab)
             c2 = vm1 - 2.0 * fq + vp1
             sm = vm2 - 2.0 * vm1 + fq
             sp = fq - 2.0 * vp1 + vp2
-            gc[a] = 0.5 * (vp1 - vm1)
+            gc += uf * (0.5 * (vp1 - vm1))
             s2 = ti.max(s2, ti.abs(c2))
             s3 = ti.max(s3, ti.max(ti.abs(sp - c2), ti.abs(c2 - sm)))
             central = central and ok_m1 and ok_p1
@@ -897,25 +905,27 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
             bm = ok_m1 and ok_m2
             bp = ok_p1 and ok_p2
             if bm and (not bp or ti.abs(sm) <= ti.abs(sp)):
-                gl[a] = fq - vm1
-                sg[a] = -1
+                gl += uf * (fq - vm1)
+                sg -= uf
                 s1 = ti.max(s1, ti.abs(sm))
             elif bp:
-                gl[a] = vp1 - fq
+                gl += uf * (vp1 - fq)
+                sg += uf
                 s1 = ti.max(s1, ti.abs(sp))
             else:
                 sided = False
         if sided:
             # the octant's face diagonals: f(q + u_a + u_b) - f(q) must be
             # the sum of the two steps on one linear piece
-            for a in ti.static(range(3)):
+            for a in range(3):
                 b = (a + 1) % 3
-                ua = corner(1 << a) * sg[a]
-                ub = corner(1 << b) * sg[b]
-                ok_d, vd = sampled(q + ua + ub, m_kept, top, subs, ntop, vals, labs, olab)
+                ua = ti.Vector([ti.cast(a == 0, F), ti.cast(a == 1, F), ti.cast(a == 2, F)])
+                ub = ti.Vector([ti.cast(b == 0, F), ti.cast(b == 1, F), ti.cast(b == 2, F)])
+                step = ua * sg + ub * sg  # the diagonal, signed per axis
+                ok_d, vd = sampled(q + ti.cast(step, ti.i32), m_kept, top, subs, ntop, vals, labs, olab)
                 if not ok_d:
                     sided = False
-                s1 = ti.max(s1, ti.abs(vd - fq - ti.cast(sg[a], F) * gl[a] - ti.cast(sg[b], F) * gl[b]))
+                s1 = ti.max(s1, ti.abs(vd - fq - (ua + ub).dot(sg * gl)))
         nc = gc.norm()
         sc = -1.0 * ti.cast(1, F)
         if central and nc > 0:
@@ -946,7 +956,7 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
         eval_: ti.types.ndarray(dtype=ti.types.vector(2, F), ndim=1),
         lo: V3,
         h: F,
-        want_normals: ti.i32,
+        want_normals: ti.template(),  # compiled per value: marching cubes skips the normals' code
         prm: ti.types.ndarray(dtype=F, ndim=1),
         pprm: ti.types.ndarray(dtype=F, ndim=1),
         m_kept: ti.i32,
@@ -980,10 +990,29 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
                 # seven, the same crossings to well under 1e-3 h
                 fa = eval_[e][0]
                 fb = eval_[e][1]
-                ga, sa, la, ta = lattice_gradient(eq[e], fa, m_kept, top, subs, ntop, vals, labs, olab)
-                gb, sb, lb, tb = lattice_gradient(eq[e] + ti.cast(d, ti.i32), fb, m_kept, top, subs, ntop, vals,
-                                                  labs, olab)  # fmt: skip
-                use = sa >= 0 and sb >= 0 and ti.max(sa, sb) <= SMOOTH_TOL
+                ga = ti.Vector([0.0, 0.0, 0.0], F)
+                gb = ti.Vector([0.0, 0.0, 0.0], F)
+                la = ti.Vector([0.0, 0.0, 0.0], F)
+                lb = ti.Vector([0.0, 0.0, 0.0], F)
+                sa = 0.0 * fa
+                sb = 0.0 * fa
+                ta = 0.0 * fa
+                tb = 0.0 * fa
+                use = False
+                # first the nearest neighbours only; then the points two
+                # steps away too (curvature, or one side of a crease).
+                # Runtime loops: the lookups are compiled once.
+                for full in range(2):
+                    if full == 0 or not use:
+                        for end in range(2):
+                            g_, s_, l_, t_ = lattice_gradient(eq[e] + end * ti.cast(d, ti.i32),
+                                                              ti.select(end == 0, fa, fb), full, m_kept, top, subs,
+                                                              ntop, vals, labs, olab)  # fmt: skip
+                            if end == 0:
+                                ga, sa, la, ta = g_, s_, l_, t_
+                            else:
+                                gb, sb, lb, tb = g_, s_, l_, t_
+                        use = sa >= 0 and sb >= 0 and ti.max(sa, sb) <= SMOOTH_TOL
                 if not use and ta >= 0 and tb >= 0 and ti.max(ta, tb) <= SMOOTH_TOL:
                     # one linear piece at both ends, the same one (same
                     # gradient, and the ends' values differ by its step):
