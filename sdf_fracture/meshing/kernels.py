@@ -121,6 +121,12 @@ def local(k):
 
 
 @ti.func
+def octant(lq):
+    """Index (0..7) of the octant of a sub-block that holds local point ``lq``."""
+    return (lq[0] >> 1) | ((lq[1] >> 1) << 1) | ((lq[2] >> 1) << 2)
+
+
+@ti.func
 def ring_cell(q, a, r):
     """Lower corner of cell ``r`` (0..3, counter-clockwise seen from +a)
     around the lattice edge along axis ``a`` from point ``q``, and the index
@@ -247,19 +253,25 @@ def _common(dtype: str) -> dict[str, Any]:
                     flag[s] = 1
 
     @ti.func
+    def stored_label(s, labs: ti.template()):
+        """Label in slot ``s`` (0 if none) and whether it holds one (``s``
+        stored and its point sampled)."""
+        lab = 0
+        ok = s >= 0
+        if ok:
+            lab = labs[s]
+            ok = lab != -2
+        return lab, ok
+
+    @ti.func
     def cell_labels(q, top: ti.template(), subs: ti.template(), ntop, labs: ti.template()):
         """Labels of the 8 corners of the cell at ``q`` (ok False if a corner
         is not stored)."""
         ls = ti.Vector([0] * 8, ti.i32)
         ok = True
         for c in ti.static(range(8)):
-            s = slot(q + corner(c), top, subs, ntop)
-            if s < 0:
-                ok = False
-            else:
-                ls[c] = labs[s]
-                if ls[c] == -2:
-                    ok = False
+            ls[c], ok_c = stored_label(slot(q + corner(c), top, subs, ntop), labs)
+            ok = ok and ok_c
         return ls, ok
 
     @ti.func
@@ -270,13 +282,8 @@ def _common(dtype: str) -> dict[str, Any]:
         ok = True
         lq = local(k)
         for c in ti.static(range(8)):
-            s = corner_slot(t, k, lq, c, nbr)
-            if s < 0:
-                ok = False
-            else:
-                ls[c] = labs[s]
-                if ls[c] == -2:
-                    ok = False
+            ls[c], ok_c = stored_label(corner_slot(t, k, lq, c, nbr), labs)
+            ok = ok and ok_c
         return ls, ok
 
     @ti.func
@@ -785,7 +792,7 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
             need = t < m_kept
             i = t * 64 + k
             if need:
-                o = (lq[0] >> 1) | ((lq[1] >> 1) << 1) | ((lq[2] >> 1) << 2)
+                o = octant(lq)
                 if olab[t * 8 + o] != -3:
                     # no crossing edge touches this point: its octant's label,
                     # and the centre's value as a stand-in (right sign)
@@ -846,8 +853,7 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
         if ok:
             t = s // 64
             if t < m_kept:
-                lq = local(s % 64)
-                ok = olab[t * 8 + ((lq[0] >> 1) | ((lq[1] >> 1) << 1) | ((lq[2] >> 1) << 2))] == -3
+                ok = olab[t * 8 + octant(local(s % 64))] == -3
             else:
                 ok = labs[s] != -2
             v = vals[s]
@@ -883,8 +889,8 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
         curved = True
         sided = True
         for a in range(3):
-            u = ti.Vector([ti.cast(a == 0, ti.i32), ti.cast(a == 1, ti.i32), ti.cast(a == 2, ti.i32)])
-            uf = ti.cast(u, F)
+            uf = unit(a)
+            u = ti.cast(uf, ti.i32)
             ok_m1, vm1 = sampled(q - u, m_kept, top, subs, ntop, vals, labs, olab)
             ok_p1, vp1 = sampled(q + u, m_kept, top, subs, ntop, vals, labs, olab)
             ok_m2 = False
@@ -918,22 +924,20 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
             # the octant's face diagonals: f(q + u_a + u_b) - f(q) must be
             # the sum of the two steps on one linear piece
             for a in range(3):
-                b = (a + 1) % 3
-                ua = ti.Vector([ti.cast(a == 0, F), ti.cast(a == 1, F), ti.cast(a == 2, F)])
-                ub = ti.Vector([ti.cast(b == 0, F), ti.cast(b == 1, F), ti.cast(b == 2, F)])
-                step = ua * sg + ub * sg  # the diagonal, signed per axis
+                both = unit(a) + unit((a + 1) % 3)
+                step = both * sg  # the diagonal, signed per axis
                 ok_d, vd = sampled(q + ti.cast(step, ti.i32), m_kept, top, subs, ntop, vals, labs, olab)
                 if not ok_d:
                     sided = False
-                s1 = ti.max(s1, ti.abs(vd - fq - (ua + ub).dot(sg * gl)))
+                s1 = ti.max(s1, ti.abs(vd - fq - both.dot(sg * gl)))
         nc = gc.norm()
-        sc = -1.0 * ti.cast(1, F)
+        sc = ti.cast(-1.0, F)
         if central and nc > 0:
             sc = s2 / nc
             if curved and s3 <= KINK_TOL * nc:
                 sc *= SMOOTH_TOL / CURVED_TOL
         nl = gl.norm()
-        sl = -1.0 * ti.cast(1, F)
+        sl = ti.cast(-1.0, F)
         if sided and nl > 0:
             sl = s1 / nl
         return gc, sc, gl, sl
