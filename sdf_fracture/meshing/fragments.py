@@ -41,6 +41,8 @@ from scipy.sparse.csgraph import connected_components
 from ..patterns.base import Pattern
 from ..sdf.node import SDF
 from .junctions import split_junction_cells
+from .kernels import SUB
+from .refine import refine_crowded
 from .surface import check_resolution, lattice
 
 EXTERIOR, INTERIOR = 0, 1
@@ -104,6 +106,7 @@ def mesh_fragments(
     uv_scale: float = 1.0,
     min_island_volume: float | None = None,
     dtype: str = "f32",
+    refine: bool = True,
 ) -> list[FragmentMesh]:
     """Meshes of the fragments ``shape ∩ cell i`` of ``pattern`` (see the
     module notes), one per cell whose piece the lattice sees (a piece thinner
@@ -148,16 +151,30 @@ def mesh_fragments(
     other = elab[e, 1 - side]
     ok = faces[:, 0] >= 0
     faces, flab, other, fedge = faces[ok], flab[ok], other[ok], e[ok]
-    verts = vpos.astype(np.float64) + centre
+    n_refined = 0
     if method == "dc" and len(faces):
         vbase = lat.arrays["vbase"]
-        vcell = np.searchsorted(vbase, np.arange(len(verts)), side="right") - 1
+        vcell = np.searchsorted(vbase, np.arange(len(vpos)), side="right") - 1
+        v64 = vpos.astype(np.float64)
+        if refine:
+            blocks = lat.arrays["blocks"].astype(np.int64)
+            cc = blocks[vcell // 64] * SUB + np.stack([vcell % 64 // 16, vcell % 16 // 4, vcell % 4], 1)
+            v64, vlab, faces, flab, other, fedge, cc, n_refined, (ev, pev) = refine_crowded(
+                lat, v64, vlab, faces, flab, other, fedge, cc
+            )
+            lat.evaluations += ev
+            lat.pattern_evaluations += pev
+            # one cell id per lattice cell, and one of its own per new vertex
+            vcell = np.where(cc[:, 0] >= 0, (cc[:, 0] * (lat.n[1] + 1) + cc[:, 1]) * (lat.n[2] + 1) + cc[:, 2],
+                             -1 - np.arange(len(cc)))  # fmt: skip
+        verts = v64 + centre
         xp = lat.arrays["xp"].astype(np.float64) + centre
         nrm = lat.arrays["nrm"].astype(np.float64)
         verts, vlab, faces, flab, other, fedge, n_split = split_junction_cells(
             verts, vlab, faces, flab, other, fedge, vcell, xp, nrm, elab, shape, pattern.evaluate, lat.h
         )
     else:
+        verts = vpos.astype(np.float64) + centre
         n_split = 0
     if not len(faces):
         warnings.warn(
@@ -179,7 +196,8 @@ def mesh_fragments(
     debris_volume = np.bincount(flab[debris], vol[debris], minlength=int(flab.max()) + 1)
     uv = _uvs(tri, normal, flab, other, lat.h, float(uv_scale))
     meta = dict(evaluations=lat.evaluations, pattern_evaluations=lat.pattern_evaluations, cell_size=lat.h,
-                method=method, min_island_volume=limit, junction_splits=n_split)  # fmt: skip
+                method=method, min_island_volume=limit, junction_splits=n_split,
+                refined_regions=n_refined)  # fmt: skip
     return _split(verts, vlab, faces, flab, other, island, uv, meta, debris_volume)
 
 

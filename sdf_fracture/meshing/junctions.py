@@ -173,6 +173,7 @@ def split_junction_cells(verts, vlab, faces, flab, other, fedge, vcell, xp, nrm,
     corner_v = faces.reshape(-1)
     corner_e = np.repeat(fedge, 3)
     resid = np.abs(np.einsum("ij,ij->i", nrm[corner_e], verts[corner_v] - xp[corner_e]))
+    resid[corner_e < 0] = 0.0  # faces of refined regions (``refine.py``) have no lattice edge
     bad = resid > SPLIT_TOL * h
     if not bad.any():
         return verts, vlab, faces, flab, other, fedge, 0
@@ -205,7 +206,7 @@ def split_junction_cells(verts, vlab, faces, flab, other, fedge, vcell, xp, nrm,
         corners = order[starts[c] : starts[c + 1]]  # corners at this cell's vertices
         tri_ids = np.unique(corners // 3)
         copies = np.unique(corner_v[corners])
-        if locked[copies].any():
+        if locked[copies].any() or (fedge[tri_ids] < 0).any():
             continue
         split = _plan(tri_ids, copies, faces, fedge, verts, vlab, xp, nrm, elab, sdf, cells, h)
         if split is None:
