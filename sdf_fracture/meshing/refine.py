@@ -54,6 +54,9 @@ TRUNCATE = 1e-3  # quadric eigenvalues below this fraction of the largest are dr
 _BITS = 20
 _MASK = (1 << _BITS) - 1
 _C8 = np.array([[i & 1, (i >> 1) & 1, (i >> 2) & 1] for i in range(8)], np.int64)
+# the six axis directions and the eight diagonals (unit)
+_PROBES = np.concatenate([np.eye(3), -np.eye(3),
+                          np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)]) / 3**0.5])  # fmt: skip
 _C27 = np.array([[i, j, k] for i in range(3) for j in range(3) for k in range(3)], np.int64)
 _N26 = np.array([[i, j, k] for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)], np.int64)
 # the 12 edges of a cell: (axis, offset of the lower end)
@@ -84,6 +87,10 @@ class _Field:
         self.labs = np.zeros(0, np.int64)
         self.evaluations = 0
         self.pattern_evaluations = 0
+        self.ckeys = np.zeros(0, np.int64)  # crossings computed so far, by edge
+        self.cx = np.zeros((0, 3))
+        self.cn = np.zeros((0, 3))
+        self.cc = np.zeros(0, bool)
         a = lat.arrays
         blocks = a["blocks"].astype(np.int64)
         self.bkeys = _key(blocks)
@@ -160,9 +167,39 @@ class _Field:
         ids, wall = self.cells(x)
         return np.where(ids == cid, wall, -wall)
 
+    def cached_crossings(self, p0: np.ndarray, p1: np.ndarray, la: np.ndarray, lb: np.ndarray):
+        """``crossings``, each edge computed once per call of ``refine_crowded``."""
+        d = p1 - p0
+        axis = np.argmax(d, axis=1)
+        size = d.max(axis=1)
+        k = ((((p0[:, 0] << 18) | p0[:, 1]) << 18 | p0[:, 2]) << 3 | axis) << 5 | np.log2(size).astype(np.int64)
+        out_x = np.empty((len(k), 3))
+        out_n = np.empty((len(k), 3))
+        out_c = np.empty(len(k), bool)
+        ck = self.ckeys
+        i = np.searchsorted(ck, k)
+        known = np.zeros(len(k), bool)
+        if len(ck):
+            ic = np.minimum(i, len(ck) - 1)
+            known = ck[ic] == k
+            out_x[known], out_n[known], out_c[known] = self.cx[ic[known]], self.cn[ic[known]], self.cc[ic[known]]
+        new = np.flatnonzero(~known)
+        if len(new):
+            x, n, c = self.crossings(p0[new], p1[new], la[new], lb[new])
+            out_x[new], out_n[new], out_c[new] = x, n, c
+            keys = np.concatenate([ck, k[new]])
+            order = np.argsort(keys, kind="stable")
+            self.ckeys = keys[order]
+            self.cx = np.concatenate([self.cx, x])[order]
+            self.cn = np.concatenate([self.cn, n])[order]
+            self.cc = np.concatenate([self.cc, c])[order]
+        return out_x, out_n, out_c
+
     def crossings(self, p0: np.ndarray, p1: np.ndarray, la: np.ndarray, lb: np.ndarray):
-        """Crossing points and unit normals (local frame) of the edges from
-        fine points ``p0`` to ``p1`` with end labels ``la`` != ``lb``."""
+        """Crossing points, unit normals (local frame) and cleanliness of the
+        edges from fine points ``p0`` to ``p1`` (one length) with end labels
+        ``la`` != ``lb``.  An edge is clean if the labels just before and
+        after its crossing are its ends' (no cell hides between them)."""
         x0, x1 = self.pos(p0), self.pos(p1)
         xs = np.empty_like(x0)
         ns = np.empty_like(x0)
@@ -174,57 +211,58 @@ class _Field:
                 continue
             cid = la[sel] if wall else None
 
-            def g(x, cid=cid):
-                return self.signed(x, cid)
+            def g(x, idx, reps=1, cid=cid):
+                return self.signed(x, None if cid is None else np.tile(cid[idx], reps))
 
             a, b = x0[sel], x1[sel]
+            m = len(sel)
+            every = np.arange(m)
             # +1 where the lower end's side has positive values
-            sa = np.ones(len(sel)) if wall else np.where(la[sel] < 0, 1.0, -1.0)
-            ga, gb = g(a), g(b)
+            sa = np.ones(m) if wall else np.where(la[sel] < 0, 1.0, -1.0)
+            gab = g(np.concatenate([a, b]), every, 2)
             # the labels say which side each end is on; a value of the wrong
             # sign (a point on the surface in float64) counts as zero
-            ga = np.where(ga * sa > 0, ga, 0.0)
-            gb = np.where(gb * sa < 0, gb, 0.0)
-            ta, tb = np.zeros(len(sel)), np.ones(len(sel))
-            last = np.zeros(len(sel), np.int64)
-            best_t = np.full(len(sel), 0.5)
-            best_g = np.full(len(sel), np.inf)
+            ga = np.where(gab[:m] * sa > 0, gab[:m], 0.0)
+            gb = np.where(gab[m:] * sa < 0, gab[m:], 0.0)
+            ta, tb = np.zeros(m), np.ones(m)
+            last = np.zeros(m, np.int64)
+            best_t = np.full(m, 0.5)
+            best_g = np.full(m, np.inf)
             d = b - a
+            act = every
             for _ in range(ROOT_STEPS):
-                den = ga - gb
-                t = np.where(den != 0, ta + (tb - ta) * ga / np.where(den != 0, den, 1.0), 0.5 * (ta + tb))
-                t = np.clip(t, ta, tb)
-                gt = g(a + t[:, None] * d)
-                better = np.abs(gt) < best_g
-                best_t = np.where(better, t, best_t)
-                best_g = np.where(better, np.abs(gt), best_g)
-                pos = gt * sa > 0
+                den = ga[act] - gb[act]
+                mid = 0.5 * (ta[act] + tb[act])
+                t = np.where(den != 0, ta[act] + (tb[act] - ta[act]) * ga[act] / np.where(den != 0, den, 1.0), mid)
+                t = np.clip(t, ta[act], tb[act])
+                gt = g(a[act] + t[:, None] * d[act], act)
+                better = np.abs(gt) < best_g[act]
+                best_t[act] = np.where(better, t, best_t[act])
+                best_g[act] = np.where(better, np.abs(gt), best_g[act])
+                pos = gt * sa[act] > 0
                 # Illinois: halve the value of the end kept twice in a row
-                ga = np.where(pos, gt, np.where(last == -1, 0.5 * ga, ga))
-                gb = np.where(pos, np.where(last == 1, 0.5 * gb, gb), gt)
-                last = np.where(pos, 1, -1)
-                ta = np.where(pos, t, ta)
-                tb = np.where(pos, tb, t)
-                if np.all((tb - ta <= 1e-7) | (best_g <= 1e-9 * length)):
+                ga[act] = np.where(pos, gt, np.where(last[act] == -1, 0.5 * ga[act], ga[act]))
+                gb[act] = np.where(pos, np.where(last[act] == 1, 0.5 * gb[act], gb[act]), gt)
+                last[act] = np.where(pos, 1, -1)
+                ta[act] = np.where(pos, t, ta[act])
+                tb[act] = np.where(pos, tb[act], t)
+                act = act[(tb[act] - ta[act] > 1e-7) & (best_g[act] > 1e-7 * length)]
+                if not len(act):
                     break
             x = a + best_t[:, None] * d
-            # the plane's normal (its sign does not matter to the quadric)
+            # the plane's normal (its sign does not matter to the quadric),
+            # central differences in one evaluation
             eps = 1e-3 * length
-            grad = np.zeros_like(x)
-            for k in range(3):
-                off = np.zeros(3)
-                off[k] = eps
-                grad[:, k] = g(x + off) - g(x - off)
+            off = np.concatenate([np.eye(3), -np.eye(3)]) * eps
+            gv = g((x[None] + off[:, None, :]).reshape(-1, 3), every, 6).reshape(6, m)
+            grad = (gv[:3] - gv[3:]).T
             nn = np.linalg.norm(grad, axis=1)
             grad = np.where(nn[:, None] > 0, grad / np.where(nn > 0, nn, 1.0)[:, None], 0.0)
             xs[sel] = x
             ns[sel] = grad
-            # a crossing of some other cell's wall (a cell hiding between the
-            # ends): the labels just before and after it are not the ends'
             step = 1e-3 * d
-            before = self.labels_at(x - step)
-            after = self.labels_at(x + step)
-            clean[sel] = (before == la[sel]) & (after == lb[sel])
+            around = self.labels_at(np.concatenate([x - step, x + step]))
+            clean[sel] = (around[:m] == la[sel]) & (around[m:] == lb[sel])
         return xs, ns, clean
 
 
@@ -275,9 +313,9 @@ class _Region:
         """Leaves (level, coords, vertex) of the region."""
         fld, L = self.fld, MAX_LEVEL
         h = fld.lat.h
-        cur = (self.cells[:, None, :] * 2 + _C8[None]).reshape(-1, 3)
+        cur = self.cells.copy()
         out_l, out_c, out_v, out_lab = [], [], [], []
-        for level in range(1, L + 1):
+        for level in range(L + 1):
             size_f = 1 << (L - level)  # fine units per leaf side
             corners = (cur[:, None, :] + _C8[None]) * size_f  # (m, 8, 3) fine
             labs = fld.labels(corners.reshape(-1, 3)).reshape(-1, 8)
@@ -298,7 +336,7 @@ class _Region:
             ek = np.stack([_key(pa), _key(pb)], 1)
             uk, first, inv = np.unique(ek, axis=0, return_index=True, return_inverse=True)
             inv = inv.reshape(-1)
-            xs, ns, clean = fld.crossings(pa[first], pb[first], la[first], lb[first])
+            xs, ns, clean = fld.cached_crossings(pa[first], pb[first], la[first], lb[first])
             hidden = np.zeros(len(cur), bool)
             hidden[owner[~clean[inv]]] = True
             lo = fld.pos(cur * size_f)
@@ -338,7 +376,7 @@ class _Region:
         inside = self.in_region(c >> level)
         out[~inside] = -1
         todo = np.flatnonzero(inside)
-        for lv in range(level, 0, -1):
+        for lv in range(level, -1, -1):
             if not len(todo):
                 break
             k = _key(c[todo] >> (level - lv), lv)
@@ -348,11 +386,10 @@ class _Region:
             todo = todo[~hit]
         return out
 
-    def loop(self, leaf: int, label: int, kk: int) -> int:
-        """The marching-cubes loop (``tables.DUAL_EDGE_LOOP``) of ``label``'s
-        corners in ``leaf`` that holds cube edge ``kk``: ambiguous faces join
-        their corners when either leaf beside them connects them."""
-        cfg = int(np.dot(self.clabs[leaf] == label, 1 << np.arange(8)))
+    def join(self, leaf: int, label: int, cfg: int) -> int:
+        """The ambiguous faces of ``label``'s corners in ``leaf`` (config
+        ``cfg``) that join their two corners: when either leaf beside the
+        face connects them (``tables.CONNECTED``), as ``kernels.dual_case``."""
         join = 0
         amb = int(tables.AMBIGUOUS[cfg])
         for fi in range(6):
@@ -364,11 +401,10 @@ class _Region:
                 nc = self.coord[leaf] + (2 * (fi % 2) - 1) * np.eye(3, dtype=np.int64)[fi // 2]
                 nb = int(self._leaf_at(lv, nc[None])[0])
                 if nb >= 0 and self.level[nb] == lv:
-                    ncfg = int(np.dot(self.clabs[nb] == label, 1 << np.arange(8)))
-                    j = int(tables.CONNECTED[ncfg, fi ^ 1])
+                    j = int(tables.CONNECTED[int(((self.clabs[nb] == label) * _BIT).sum()), fi ^ 1])
             if j:
                 join |= 1 << fi
-        return int(tables.DUAL_EDGE_LOOP[64 * cfg + join, kk])
+        return join
 
     def polygons(self):
         """The polygons of the minimal edges between two labels: per edge, the
@@ -435,16 +471,25 @@ def refine_crowded(lat, vpos, vlab, faces, flab, other, fedge, vcell):
     corner_e = np.repeat(fedge, 3)
     resid = np.abs(np.einsum("ij,ij->i", nrm[corner_e], vpos[corner_v] - xp[corner_e]))
     ckey = _key(vcell)
-    # problem cells: three or more fragments and a far crossing plane
-    bad = np.unique(ckey[corner_v[resid > REFINE_TOL * h]])
-    if not len(bad):
-        return vpos, vlab, faces, flab, other, fedge, vcell, 0, (0, 0)
     pairs = np.unique(np.stack([ckey, vlab.astype(np.int64)], 1), axis=0)
     ucell, nfrag = np.unique(pairs[:, 0], return_counts=True)
     crowded = ucell[nfrag >= 3]
-    bad = bad[np.isin(bad, crowded)]
+    # problem cells: three or more fragments and a crossing plane far from
+    # the vertex, or two or more and a copy of the vertex off its fragment
+    far = np.unique(ckey[corner_v[resid > REFINE_TOL * h]])
+    at = np.flatnonzero(np.isin(ckey, ucell[nfrag >= 2]) & (vlab >= 0))
+    fld = _Field(lat)
+    ids, wall = fld.cells(vpos[at]) if len(at) else (np.zeros(0, np.int64), np.zeros(0))
+    out = at[ids != vlab[at]]
+    if len(out):
+        # none of the probes about it lands in its own fragment's cell
+        probes = (vpos[out][:, None, :] + REFINE_TOL * h * _PROBES[None]).reshape(-1, 3)
+        pid = fld.cells(probes)[0].reshape(len(out), -1)
+        out = out[~(pid == vlab[out][:, None]).any(1)]
+    astray = np.unique(ckey[out])
+    bad = np.union1d(far[np.isin(far, crowded)], astray)
     if not len(bad):
-        return vpos, vlab, faces, flab, other, fedge, vcell, 0, (0, 0)
+        return vpos, vlab, faces, flab, other, fedge, vcell, 0, (fld.evaluations, fld.pattern_evaluations)
     # vertex copies by (cell, label)
     vk = np.stack([ckey, vlab.astype(np.int64)], 1)
     vorder = np.lexsort((vk[:, 1], vk[:, 0]))
@@ -472,7 +517,6 @@ def refine_crowded(lat, vpos, vlab, faces, flab, other, fedge, vcell):
     grown = np.unique((bc[:, None, :] + _N26[None]).reshape(-1, 3), axis=0)
     grown = grown[np.all(grown >= 0, axis=1)]
     regions = _components(grown)
-    fld = _Field(lat)
     # lattice edges -> their four ring cells (for removal)
     eq, eax = a["eq"].astype(np.int64), a["eax"].astype(np.int64)
     used_e = np.unique(fedge[fedge >= 0])
@@ -613,8 +657,6 @@ def _try_region(fld, cells, find, taken, vpos, vbase):
             cells = np.unique(np.concatenate([cells] + grow), axis=0)
             continue
         out = _triangles(reg, codes, lab, resolved, vpos, vbase)
-        _DBG.setdefault("regs", []).append(reg) if False else None
-        _REGS.append(reg)
         if out is not None and isinstance(out[0], str):
             _debug("split", len(out[1]))
             forced = np.union1d(forced, out[1])
@@ -623,158 +665,125 @@ def _try_region(fld, cells, find, taken, vpos, vbase):
     return None
 
 
-_DBG: dict = {}
-_REGS: list = []
+_RDB = np.array([0, 1, 1, 0])  # ring cell r's offset (b, c) below the edge: kernels.ring_cell
+_RDC = np.array([0, 0, 1, 1])
+_BIT = 1 << np.arange(8)
 
 
 def _triangles(reg, codes, lab, resolved, vpos, vbase):
     """Triangles of the region's polygons with the winding of
-    ``kernels.write_quads``; new vertices are one copy per (leaf, label)."""
+    ``kernels.write_quads``: one vertex per (leaf, label, marching-cubes
+    loop), at the leaf's point.  Returns ("split", leaf keys) where a bigger
+    leaf serves a label it cannot tell apart."""
     P = len(codes)
-    need: list[int] = []
-    _DBG.clear()
-    _DBG.update(reg=reg, codes=codes, lab=lab, vbase=vbase)
-    tri, tlab, toth = [], [], []
-    new_pos, new_lab = [], []
-    copy: dict[tuple[int, int], int] = {}
+    ids = np.full((2, P, 4), -1, np.int64)
+    keys, slots, need = [], [], []
     for side in range(2):
-        ls = lab[:, side]
-        rows = np.flatnonzero(ls >= 0)
-        ids = np.full((P, 4), -1, np.int64)
         for r in range(4):
-            leaf = codes[:, r] >= 0
-            sel = rows[leaf[rows]]
-            for i in sel.tolist():
-                leaf = int(codes[i, r])
-                if reg.level[leaf] == reg.info[i, 0]:
-                    # the edge is one of the leaf's own: its loop there
-                    a = int(reg.info[i, 4])
-                    loop = reg.loop(leaf, int(ls[i]), 4 * a + int(r in (1, 2)) + 2 * int(r >= 2))
-                else:
-                    # a smaller leaf's edge on this leaf's side: the label's
-                    # one loop here; a leaf that has several, or none (a
-                    # label its corners do not see), must split
-                    cfg = int(np.dot(reg.clabs[leaf] == ls[i], 1 << np.arange(8)))
-                    count = int(tables.DUAL_LOOP_COUNT[64 * cfg])
-                    sees = (reg.clabs[leaf] == lab[i, 1 - side]).any()
-                    if (count != 1 or not sees) and reg.level[leaf] < MAX_LEVEL:
-                        need.append(int(reg.lkeys[leaf]))
-                    loop = 0 if count == 1 else -1
-                key = (leaf, int(ls[i]), loop)
-                v = copy.get(key)
-                if v is None:
-                    v = vbase + len(new_pos)
-                    copy[key] = v
-                    new_pos.append(reg.vert[leaf])
-                    new_lab.append(key[1])
-                ids[i, r] = v
+            rows = np.flatnonzero((lab[:, side] >= 0) & (codes[:, r] >= 0))
+            if not len(rows):
+                continue
+            leaf = codes[rows, r]
+            ls = lab[rows, side]
+            cfg = ((reg.clabs[leaf] == ls[:, None]) * _BIT).sum(1)
+            own = reg.level[leaf] == reg.info[rows, 0]
+            # the edge is one of the leaf's own: its loop there
+            kk = 4 * reg.info[rows, 4] + _RDB[r] + 2 * _RDC[r]
+            join = np.zeros(len(rows), np.int64)
+            for i in np.flatnonzero(own & (tables.AMBIGUOUS[cfg] != 0)).tolist():
+                join[i] = reg.join(int(leaf[i]), int(ls[i]), int(cfg[i]))
+            loop = tables.DUAL_EDGE_LOOP[64 * cfg + join, kk].astype(np.int64)
+            # a smaller leaf's edge on this leaf's side: the label's one loop
+            # here; a leaf with several, or that does not see the label across
+            # the edge, must split
+            count = tables.DUAL_LOOP_COUNT[64 * cfg]
+            sees = (reg.clabs[leaf] == lab[rows, 1 - side][:, None]).any(1)
+            bad = ~own & ((count != 1) | ~sees) & (reg.level[leaf] < MAX_LEVEL)
+            need.append(reg.lkeys[leaf[bad]])
+            loop = np.where(own, loop, np.where(count == 1, 0, -1))
+            keys.append(np.stack([leaf, ls, loop], 1))
+            slots.append((side, r, rows))
+        for r in range(4):
             got = resolved.get((side, r))
             if got is not None:
-                ids[got[0], r] = got[1]
-        for i in rows.tolist():
-            q = ids[i].tolist()
-            if side == 1:
-                q = q[::-1]
-            # merge repeated vertices (a bigger leaf or one unrefined cell twice)
-            ring = [v for j, v in enumerate(q) if v != q[j - 1]]
-            if len(ring) < 3:
-                continue
-            def at(v):
-                return vpos[v] if v < vbase else new_pos[v - vbase]
-            if len(ring) == 3:
-                ts = [ring]
-            else:
-                # the diagonal whose smaller triangle is the larger (no
-                # sliver along a feature line); the same from both sides
-                pr = [at(v) for v in ring]
-                a02 = min(_area(pr[0], pr[1], pr[2]), _area(pr[0], pr[2], pr[3]))
-                a13 = min(_area(pr[0], pr[1], pr[3]), _area(pr[1], pr[2], pr[3]))
-                if a02 > a13 or (a02 == a13 and side == 0):
-                    ts = [[ring[0], ring[1], ring[2]], [ring[0], ring[2], ring[3]]]
-                else:
-                    ts = [[ring[0], ring[1], ring[3]], [ring[1], ring[2], ring[3]]]
-            for t in ts:
-                _DBG.setdefault("tp", []).append((i, side))
-                tri.append(t)
-                tlab.append(int(ls[i]))
-                toth.append(int(lab[i, 1 - side]))
-    if need:
-        return ("split", np.unique(np.array(need, np.int64)))
-    _DBG["copy"] = {v: k for k, v in copy.items()}
-    _DBG["tri"] = np.array(tri)
-    if not tri:
+                ids[side, got[0], r] = got[1]
+    need = np.concatenate(need) if need else np.zeros(0, np.int64)
+    if len(need):
+        return ("split", np.unique(need))
+    if not keys:
         return None
-    pos = np.array(new_pos, np.float64).reshape(-1, 3)
-    return (reg.cells, np.array(tri, np.int64), np.array(tlab, np.int64), np.array(toth, np.int64), pos,
-            np.array(new_lab, np.int64))
+    uk, inv = np.unique(np.concatenate(keys), axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    at = 0
+    for side, r, rows in slots:
+        ids[side, rows, r] = vbase + inv[at : at + len(rows)]
+        at += len(rows)
+    new_pos = reg.vert[uk[:, 0]]
+    allpos = np.concatenate([vpos, new_pos])
+    tri, tlab, toth = [], [], []
+    for side in range(2):
+        rows = np.flatnonzero(lab[:, side] >= 0)
+        q = ids[side, rows]
+        if side == 1:
+            q = q[:, ::-1]
+        # merge repeated vertices (a bigger leaf or one unrefined cell twice)
+        dup = q == np.roll(q, 1, axis=1)
+        nd = 4 - dup.sum(1)
+        t3 = q[nd == 3][~dup[nd == 3]].reshape(-1, 3)
+        q4 = q[nd == 4]
+        pr = allpos[np.where(q4 >= vbase, q4 - vbase + len(vpos), q4)]
+        # the diagonal whose smaller triangle is the larger (no sliver along
+        # a feature line); the same from both sides
+        a02 = np.minimum(_areas(pr[:, 0], pr[:, 1], pr[:, 2]), _areas(pr[:, 0], pr[:, 2], pr[:, 3]))
+        a13 = np.minimum(_areas(pr[:, 0], pr[:, 1], pr[:, 3]), _areas(pr[:, 1], pr[:, 2], pr[:, 3]))
+        d02 = (a02 > a13) | ((a02 == a13) & (side == 0))
+        t4 = np.where(d02[:, None, None], np.stack([q4[:, [0, 1, 2]], q4[:, [0, 2, 3]]], 1),
+                      np.stack([q4[:, [0, 1, 3]], q4[:, [1, 2, 3]]], 1)).reshape(-1, 3)  # fmt: skip
+        rr = np.concatenate([rows[nd == 3], np.repeat(rows[nd == 4], 2)])
+        tri.append(np.concatenate([t3, t4]))
+        tlab.append(lab[rr, side])
+        toth.append(lab[rr, 1 - side])
+    tri = np.concatenate(tri)
+    if not len(tri):
+        return None
+    return reg.cells, tri, np.concatenate(tlab), np.concatenate(toth), new_pos, uk[:, 1]
 
 
-def _explain(e):
-    import os
-    if not os.environ.get("REFINE_DEBUG"):
-        return
-    lab, u, v = e.tolist()
-    T = _DBG["tri"]
-    reg = _DBG["reg"]
-    for ti in np.flatnonzero((T == u).any(1) & (T == v).any(1)):
-        i, side = _DBG["tp"][ti]
-        print("  tri", T[ti].tolist(), "poly", reg.info[i].tolist(), "side", side, "codes", _DBG["codes"][i].tolist(),
-              "labs", _DBG["lab"][i].tolist())
-    for w in (u, v):
-        k = _DBG["copy"].get(w)
-        if k is not None:
-            print("  vertex", w, "leaf", k[0], "level", reg.level[k[0]], reg.coord[k[0]].tolist(), "label", k[1])
-        else:
-            print("  vertex", w, "old")
-
-
-def _area(a, b, c) -> float:
-    return float(np.linalg.norm(np.cross(b - a, c - a)))
+def _areas(a, b, c) -> np.ndarray:
+    return np.linalg.norm(np.cross(b - a, c - a), axis=-1)
 
 
 def _closed(faces, flab, removed, tri, tlab, vpos, pos, prev_faces, prev_flab, prev_pos, h) -> bool:
-    """Whether swapping ``removed`` faces for ``tri`` keeps every edge at the
-    touched vertices used once each way by its fragment, with no degenerate
-    new triangle."""
+    """Whether swapping the ``removed`` faces for ``tri`` keeps every edge at
+    the vertices it touches used once each way by its fragment, with no
+    degenerate new triangle."""
     allpos = np.concatenate([vpos, *prev_pos, pos])
+    if not len(tri):
+        return False
     t = allpos[tri]
-    area = np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
-    if not len(tri) or area.min() <= (1e-6 * h) ** 2:
-        _debug("degenerate", int((area <= (1e-6 * h) ** 2).sum()), "of", len(tri))
-        for i in np.flatnonzero(area <= (1e-6 * h) ** 2)[:2]:
-            _debug(tri[i].tolist(), len(vpos), (t[i] / h).round(4).tolist())
-            j, side = _DBG["tp"][i]
-            reg = _DBG["reg"]
-            cod = _DBG["codes"][j]
-            _debug("  poly", reg.info[j].tolist(), "side", side, "codes", cod.tolist(), "labs", _DBG["lab"][j].tolist(),
-                   "levels", [int(reg.level[c]) if c >= 0 else -1 for c in cod])
-            for c in cod:
-                if c >= 0:
-                    _debug("    leaf", int(c), reg.coord[c].tolist(), reg.clabs[c].tolist(), (reg.vert[c] / h).round(4).tolist())
+    if _areas(t[:, 0], t[:, 1], t[:, 2]).min() <= (1e-6 * h) ** 2:
+        _debug("degenerate triangles")
         return False
     touched = np.unique(np.concatenate([tri.reshape(-1), faces[removed].reshape(-1)]))
     kept = faces[~removed]
-    kept_lab = flab[~removed]
     near = np.isin(kept, touched).any(1)
-    fs = np.concatenate([kept[near]] + prev_faces + [tri])
-    fl = np.concatenate([kept_lab[near].astype(np.int64)] + [p.astype(np.int64) for p in prev_flab]
-                        + [tlab.astype(np.int64)])  # fmt: skip
-    # directed edges with an end among the touched vertices
+    fs = np.concatenate([kept[near].astype(np.int64), *prev_faces, tri])
+    fl = np.concatenate([flab[~removed][near].astype(np.int64), *prev_flab, tlab]).astype(np.int64)
+    # directed edges with an end among the touched vertices, one key each
     u = fs.reshape(-1)
     v = np.roll(fs, -1, axis=1).reshape(-1)
-    lab = np.repeat(fl, 3)
+    lab = np.repeat(fl, 3) + 1
     sel = np.isin(u, touched) | np.isin(v, touched)
     u, v, lab = u[sel], v[sel], lab[sel]
-    d = np.stack([lab, u, v], 1)
-    r = np.stack([lab, v, u], 1)
-    ud, cnt = np.unique(d, axis=0, return_counts=True)
-    if (cnt != 1).any():
-        _debug("repeated directed edges", int((cnt != 1).sum()), ud[cnt != 1][:5].tolist(), len(vpos))
-        _explain(ud[cnt != 1][0])
+    nv = len(allpos)
+    if (int(lab.max()) + 1) * nv * nv >= 2**62:
+        raise MemoryError("refine: too many vertices to key their edges")
+    fwd = np.sort((lab * nv + u) * nv + v)
+    if (np.diff(fwd) == 0).any():
+        _debug("an edge used twice the same way")
         return False
-    # every directed edge has its reverse
-    both = np.concatenate([ud, np.unique(r, axis=0)])
-    ub, c2 = np.unique(both, axis=0, return_counts=True)
-    if not (c2 == 2).all():
-        _debug("unpaired edges", int((c2 != 2).sum()), ub[c2 != 2][:6].tolist(), len(vpos))
-    return bool((c2 == 2).all())
+    back = np.sort((lab * nv + v) * nv + u)
+    ok = np.array_equal(fwd, back)
+    if not ok:
+        _debug("an edge used one way only")
+    return ok
