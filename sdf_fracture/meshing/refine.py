@@ -6,36 +6,49 @@ more Voronoi vertices closer than a cell, or one beside a corner of the
 object), no single point per cell lies on all the walls, and the vertex sits
 a good part of a cell off some fragment.  Such cells are refined:
 
-1. Problem cells: three or more fragments, and a crossing plane of the cell
-   more than ``REFINE_TOL`` cells from its vertex.  Each, with its 26
-   neighbours, joins a region (regions are 26-connected).
-2. Octree: every cell of a region splits in eight; a leaf with three or more
-   labels at its corners whose quadric vertex stays more than ``LEAF_TOL``
-   leaf sizes off one of its crossing planes splits again, down to
-   ``h / 2**MAX_LEVEL``.  Corner labels come from the lattice at lattice
-   points (so the region meets the rest exactly) and from fresh evaluations
-   elsewhere (float64); each leaf edge between two labels gets a crossing
-   (regula falsi on the object's distance or the signed wall distance) and a
-   normal (central differences), and each leaf one vertex from the quadric
-   of its own edges' crossings (Ju et al., "Dual contouring of Hermite
-   data", 2002), clamped to the leaf.
-3. Polygons: every minimal edge (an edge of a leaf not split by a smaller
-   leaf) between two labels gives one polygon of the leaves around it, a
-   quad or, where two of them are one bigger leaf or one unrefined cell
-   outside the region, a triangle; seen from each labelled end with the
-   same winding rule as the lattice (``kernels.write_quads``).  At the
-   region's border the unrefined cells keep their vertices, and the lattice
-   edges that touched the region give way to their segments.  This is the
-   dual contouring of the fine lattice with the vertices of each unrefined
-   cell merged, so every fragment stays closed.
-4. Checks: where an unrefined cell has no vertex of a fragment that needs
-   one, it joins the region (up to ``GROW_STEPS`` times).  A region is kept
-   only if, after the swap, every edge at its vertices is used once each way
-   by its fragment and no new triangle is degenerate; otherwise the lattice
-   mesh stays there.
+1. Problem cells: three or more fragments and a crossing plane of the cell
+   more than ``REFINE_TOL`` cells from its vertex, or two or more and a copy
+   of the vertex farther than that from its own fragment's pattern cell
+   (none of 14 probes about it lands there).  Each, with its 26 neighbours,
+   joins a region (regions are 26-connected).
+2. Octree: the region's lattice cells are its first leaves.  A leaf splits
+   in eight, down to ``h / 2**MAX_LEVEL``, where its corners, edge and face
+   midpoints and centre show three or more labels (a feature line or corner
+   its one vertex would have to hold), where one of its edges crosses a
+   wall of a cell neither end is in, or where step 4 asks.  Labels come from
+   the lattice at lattice points (so the region meets the rest exactly) and
+   from float64 evaluations elsewhere; each leaf edge between two labels
+   gets a crossing (Illinois regula falsi on the object's distance or the
+   signed wall distance) and a normal (central differences), and each leaf
+   one point, the quadric minimiser of its own edges' crossings (Ju et al.,
+   "Dual contouring of Hermite data", 2002), clamped to the leaf.
+3. Polygons: every minimal edge (a leaf edge no smaller leaf splits)
+   between two labels gives the polygon of the leaves around it, a quad or,
+   where two of them are one bigger leaf or one unrefined cell outside the
+   region, a triangle, wound from each labelled end as ``kernels.write_quads``
+   winds the lattice's.  Each leaf has one vertex copy per label and
+   marching-cubes loop (``tables.DUAL_EDGE_LOOP``, ambiguous faces joined as
+   in ``kernels.dual_case``), so meshes stay manifold.  Quads split on the
+   diagonal whose smaller triangle is larger, decided once for both sides.
+   At the border the unrefined cells keep their vertices, and the lattice
+   edges that touched the region give way to their segments: this is dual
+   contouring of the fine lattice with each unrefined cell's vertices
+   merged, so every fragment stays closed.
+4. Checks: a bigger leaf serving a label it cannot tell apart (the label
+   across the edge is not at its corners, or its label has several loops)
+   splits; an unrefined cell without a vertex of a fragment that needs one,
+   or whose border edge would be crossed twice, joins the region (up to
+   ``GROW_STEPS`` times).  A region is kept only if, after the swap, every
+   edge at the vertices it touches is used once each way by its fragment
+   and no new triangle is degenerate; otherwise the lattice mesh stays.
+
+Refinement runs before the junction splits of ``junctions.py``, which then
+leave refined cells alone.
 """
 
 from __future__ import annotations
+
+import logging
 
 import numpy as np
 
@@ -43,14 +56,13 @@ from . import tables
 from .kernels import SUB
 
 REFINE_TOL = 0.02  # crossing-plane residual (cells) above which a crowded cell is refined
-LEAF_TOL = 0.01  # the same (leaf sizes) above which a crowded leaf splits again
 MAX_LEVEL = 4  # leaves down to h / 16
-SPLIT_ON_RESIDUAL = False
 GROW_STEPS = 4  # times a region may take in a neighbour that lacks a vertex
 ROOT_STEPS = 30  # regula falsi steps (Illinois) for a leaf crossing
 MAX_REGION_CELLS = 512  # a region growing past this many cells is left to the lattice mesh
 TRUNCATE = 1e-3  # quadric eigenvalues below this fraction of the largest are dropped
 
+_log = logging.getLogger(__name__)
 _BITS = 20
 _MASK = (1 << _BITS) - 1
 _C8 = np.array([[i & 1, (i >> 1) & 1, (i >> 2) & 1] for i in range(8)], np.int64)
@@ -268,8 +280,9 @@ class _Field:
 
 def _qef(x: np.ndarray, n: np.ndarray, owner: np.ndarray, count: int, lo: np.ndarray, size: float):
     """Quadric point per leaf (``owner`` of each plane, leaves 0..count-1 with
-    lower corners ``lo`` (count, 3) and side ``size``), clamped to the leaf,
-    and the largest plane residual there."""
+    lower corners ``lo`` (count, 3) and side ``size``), clamped to the leaf:
+    the minimum-norm offset from the planes' mass point, eigenvalues under
+    ``TRUNCATE`` of the largest dropped (a leaf without planes: its centre)."""
     mass = np.zeros((count, 3))
     num = np.bincount(owner, minlength=count).astype(np.float64)
     for k in range(3):
@@ -289,10 +302,7 @@ def _qef(x: np.ndarray, n: np.ndarray, owner: np.ndarray, count: int, lo: np.nda
     inv = np.where(keep, 1.0 / np.where(keep, w, 1.0), 0.0)
     coef = np.einsum("mji,mj->mi", v, atb) * inv
     p = mass + np.einsum("mij,mj->mi", v, coef)
-    p = np.clip(p, lo, lo + size)
-    res = np.zeros(count)
-    np.maximum.at(res, owner, np.abs(np.einsum("ij,ij->i", n, p[owner] - x)))
-    return p, res
+    return np.clip(p, lo, lo + size)
 
 
 class _Region:
@@ -340,7 +350,7 @@ class _Region:
             hidden = np.zeros(len(cur), bool)
             hidden[owner[~clean[inv]]] = True
             lo = fld.pos(cur * size_f)
-            vert, res = _qef(xs[inv], ns[inv], owner, len(cur), lo, h / (1 << level))
+            vert = _qef(xs[inv], ns[inv], owner, len(cur), lo, h / (1 << level))
             if level < L:
                 # three or more labels among the leaf's corners, edge and face
                 # midpoints and centre: a feature line or corner that this
@@ -348,8 +358,7 @@ class _Region:
                 pts27 = (cur[:, None, :] * 2 + _C27[None]) * (size_f // 2)
                 l27 = np.sort(fld.labels(pts27.reshape(-1, 3)).reshape(-1, 27), axis=1)
                 nlab = 1 + (l27[:, 1:] != l27[:, :-1]).sum(1)
-                split = (nlab >= 3) & (res > LEAF_TOL * h / (1 << level)) if SPLIT_ON_RESIDUAL else nlab >= 3
-                split |= np.isin(_key(cur, level), self.forced) | hidden
+                split = (nlab >= 3) | hidden | np.isin(_key(cur, level), self.forced)
             else:
                 split = np.zeros(len(cur), bool)
             keep = ~split
@@ -450,8 +459,11 @@ class _Region:
         if not reps:
             return np.zeros((0, 4), np.int64), np.zeros((0, 3), np.int64), np.zeros((0, 2), np.int64)
         self.info = np.concatenate(info)
-        return np.concatenate(reps), np.concatenate(outside) if outside else np.zeros((0, 3), np.int64), \
-            np.concatenate(labs2)
+        return (
+            np.concatenate(reps),
+            np.concatenate(outside) if outside else np.zeros((0, 3), np.int64),
+            np.concatenate(labs2),
+        )
 
 
 def refine_crowded(lat, vpos, vlab, faces, flab, other, fedge, vcell):
@@ -533,15 +545,16 @@ def refine_crowded(lat, vpos, vlab, faces, flab, other, fedge, vcell):
     for cells in regions:
         res = _try_region(fld, cells, find, taken, vpos, nv0 + sum(len(p) for p in new_pos))
         if res is None:
-            _debug("region failed", len(cells))
+            _log.debug("region of %d cells: no mesh", len(cells))
             continue
         rcells, tri, tlab, toth, pos, plab = res
         rk = np.sort(_key(rcells))
         kill = used_e[np.isin(ring_k, rk).any(1)]
         kill_faces = np.isin(fedge, kill)
-        if not _closed(faces, flab, kill_faces | np.isin(fedge, dead_e), tri, tlab, vpos, pos, new_faces,
-                       new_flab, new_pos, h):
-            _debug("region not closed", len(rcells))
+        if not _closed(
+            faces, flab, kill_faces | np.isin(fedge, dead_e), tri, tlab, vpos, pos, new_faces, new_flab, new_pos, h
+        ):
+            _log.debug("region of %d cells: not closed", len(rcells))
             continue
         taken = np.concatenate([taken, rk])
         dead_e = np.concatenate([dead_e, kill])
@@ -561,23 +574,22 @@ def refine_crowded(lat, vpos, vlab, faces, flab, other, fedge, vcell):
     vpos = np.concatenate([vpos] + new_pos)
     vlab = np.concatenate([vlab] + [p.astype(vlab.dtype) for p in new_lab])
     vcell = np.concatenate([vcell] + [np.full((len(p), 3), -1, vcell.dtype) for p in new_pos])
-    import os
-    if os.environ.get("REFINE_DEBUG"):
-        np.save("/tmp/refine_new.npy", np.concatenate(new_pos) + 0)
-        np.save("/tmp/refine_lo.npy", lat.lo)
     # drop the vertices no face uses any more
     used = np.zeros(len(vpos), bool)
     used[faces.reshape(-1)] = True
     remap = np.cumsum(used) - 1
     faces = remap[faces].astype(faces.dtype)
-    return (vpos[used], vlab[used], faces, flab, other, fedge, vcell[used], done,
-            (fld.evaluations, fld.pattern_evaluations))
-
-
-def _debug(*a):
-    import os
-    if os.environ.get("REFINE_DEBUG"):
-        print("refine:", *a)
+    return (
+        vpos[used],
+        vlab[used],
+        faces,
+        flab,
+        other,
+        fedge,
+        vcell[used],
+        done,
+        (fld.evaluations, fld.pattern_evaluations),
+    )
 
 
 def _components(cells: np.ndarray) -> list[np.ndarray]:
@@ -611,14 +623,14 @@ def _try_region(fld, cells, find, taken, vpos, vbase):
     forced = np.zeros(0, np.int64)
     for _ in range(GROW_STEPS + MAX_LEVEL + 1):
         if len(cells) > MAX_REGION_CELLS or np.isin(_key(cells), taken).any():
-            _debug("too big or overlapping", len(cells))
+            _log.debug("region of %d cells: too big or meets another", len(cells))
             return None
         reg = _Region(fld, cells)
         reg.forced = forced
         reg.build()
         codes, outside, lab = reg.polygons()
         if not len(codes):
-            _debug("no polygons")
+            _log.debug("no polygons")
             return None
         # resolve the unrefined cells' copies per side's label
         need_cells, need_lab, slots = [], [], []
@@ -653,12 +665,12 @@ def _try_region(fld, cells, find, taken, vpos, vbase):
                 grow.append(_unkey(ck[bad]))
             resolved[(side, r)] = (rows, v)
         if grow:
-            _debug("grow", len(cells), sum(len(g) for g in grow))
+            _log.debug("region of %d cells grows by %d", len(cells), sum(len(g) for g in grow))
             cells = np.unique(np.concatenate([cells] + grow), axis=0)
             continue
         out = _triangles(reg, codes, lab, resolved, vpos, vbase)
         if out is not None and isinstance(out[0], str):
-            _debug("split", len(out[1]))
+            _log.debug("%d leaves must split", len(out[1]))
             forced = np.union1d(forced, out[1])
             continue
         return out
@@ -724,23 +736,25 @@ def _triangles(reg, codes, lab, resolved, vpos, vbase):
     for side in range(2):
         rows = np.flatnonzero(lab[:, side] >= 0)
         q = ids[side, rows]
-        if side == 1:
-            q = q[:, ::-1]
         # merge repeated vertices (a bigger leaf or one unrefined cell twice)
         dup = q == np.roll(q, 1, axis=1)
         nd = 4 - dup.sum(1)
-        t3 = q[nd == 3][~dup[nd == 3]].reshape(-1, 3)
         q4 = q[nd == 4]
         pr = allpos[np.where(q4 >= vbase, q4 - vbase + len(vpos), q4)]
         # the diagonal whose smaller triangle is the larger (no sliver along
-        # a feature line); the same from both sides
+        # a feature line), decided in ring order so both sides agree
         a02 = np.minimum(_areas(pr[:, 0], pr[:, 1], pr[:, 2]), _areas(pr[:, 0], pr[:, 2], pr[:, 3]))
         a13 = np.minimum(_areas(pr[:, 0], pr[:, 1], pr[:, 3]), _areas(pr[:, 1], pr[:, 2], pr[:, 3]))
-        d02 = (a02 > a13) | ((a02 == a13) & (side == 0))
-        t4 = np.where(d02[:, None, None], np.stack([q4[:, [0, 1, 2]], q4[:, [0, 2, 3]]], 1),
-                      np.stack([q4[:, [0, 1, 3]], q4[:, [1, 2, 3]]], 1)).reshape(-1, 3)  # fmt: skip
+        d02 = a02 >= a13
+        split02 = np.stack([q4[:, [0, 1, 2]], q4[:, [0, 2, 3]]], 1)
+        split13 = np.stack([q4[:, [0, 1, 3]], q4[:, [1, 2, 3]]], 1)
+        t4 = np.where(d02[:, None, None], split02, split13).reshape(-1, 3)
+        t3 = q[nd == 3][~dup[nd == 3]].reshape(-1, 3)
+        t = np.concatenate([t3, t4])
+        if side == 1:
+            t = t[:, ::-1]  # the far side's fragment: wound the other way
         rr = np.concatenate([rows[nd == 3], np.repeat(rows[nd == 4], 2)])
-        tri.append(np.concatenate([t3, t4]))
+        tri.append(t)
         tlab.append(lab[rr, side])
         toth.append(lab[rr, 1 - side])
     tri = np.concatenate(tri)
@@ -762,7 +776,7 @@ def _closed(faces, flab, removed, tri, tlab, vpos, pos, prev_faces, prev_flab, p
         return False
     t = allpos[tri]
     if _areas(t[:, 0], t[:, 1], t[:, 2]).min() <= (1e-6 * h) ** 2:
-        _debug("degenerate triangles")
+        _log.debug("degenerate triangles")
         return False
     touched = np.unique(np.concatenate([tri.reshape(-1), faces[removed].reshape(-1)]))
     kept = faces[~removed]
@@ -780,10 +794,10 @@ def _closed(faces, flab, removed, tri, tlab, vpos, pos, prev_faces, prev_flab, p
         raise MemoryError("refine: too many vertices to key their edges")
     fwd = np.sort((lab * nv + u) * nv + v)
     if (np.diff(fwd) == 0).any():
-        _debug("an edge used twice the same way")
+        _log.debug("an edge used twice the same way")
         return False
     back = np.sort((lab * nv + v) * nv + u)
     ok = np.array_equal(fwd, back)
     if not ok:
-        _debug("an edge used one way only")
+        _log.debug("an edge used one way only")
     return ok

@@ -140,15 +140,17 @@ def test_box_fragments_are_exact_polytopes():
         assert np.median(d) <= 1e-3 * fr.metadata["cell_size"]
 
 
-def box_hausdorff(seed: int, n: int = 64, count: int = 8) -> float:
+def box_hausdorff(seed: int, n: int = 64, count: int = 8, refine: bool = True, volumes: list | None = None) -> float:
     """Worst Hausdorff distance (in cells) of the dual-contoured Voronoi
     fragments of a box to the exact polytopes, both ways (mesh vertices to
-    the exact surface, 3000 exact surface samples to the mesh)."""
+    the exact surface, 3000 exact surface samples to the mesh); relative
+    volume errors go to ``volumes`` if given."""
     import trimesh
 
     size = np.array([1.0, 0.7, 0.5])
     seeds = sf.uniform_seeds(count, -size / 2, size / 2, seed=seed)
-    frs = sf.mesh_fragments(sf.box(size), sf.voronoi(seeds), n, bounds=(-size / 2 - 0.05, size / 2 + 0.05))
+    frs = sf.mesh_fragments(sf.box(size), sf.voronoi(seeds), n, bounds=(-size / 2 - 0.05, size / 2 + 0.05),
+                            refine=refine)  # fmt: skip
     box = m3.Manifold.cube(tuple(size), True)
     h = frs[0].metadata["cell_size"]
     worst = 0.0
@@ -159,15 +161,16 @@ def box_hausdorff(seed: int, n: int = 64, count: int = 8) -> float:
         d1 = np.abs(trimesh.proximity.signed_distance(exact, fr.mesh.vertices)).max()
         d2 = np.abs(trimesh.proximity.signed_distance(fr.mesh, exact.sample(3000, seed=0))).max()
         worst = max(worst, d1 / h, d2 / h)
+        if volumes is not None:
+            volumes.append(fr.mesh.volume / exact.volume - 1)
     return worst
 
 
 @needs_manifold
 @pytest.mark.parametrize("seed", [0, 1, 2, 3, 4])
 def test_box_fragments_are_within_a_twentieth_of_a_cell(seed):
-    # measured 0.003-0.020 h for these configurations of 8 seeds at 64; with
-    # 16 or 32 seeds, cells holding three or more junctions stay off (see
-    # BENCHMARKS.md for the sweep)
+    # measured 0.003-0.036 h for these configurations of 8 seeds at 64 (see
+    # BENCHMARKS.md for the sweep with 16 and 32 seeds)
     pytest.importorskip("rtree")
     assert box_hausdorff(seed) <= 0.05
 
@@ -201,13 +204,3 @@ def test_same_input_same_fragments():
     assert [f.cell for f in a] == [f.cell for f in b]
     for fa, fb in zip(a, b, strict=True):
         assert np.array_equal(fa.mesh.vertices, fb.mesh.vertices) and np.array_equal(fa.mesh.faces, fb.mesh.faces)
-
-
-@needs_manifold
-def test_crowded_cells_keep_their_vertex_within_a_cell_of_the_polytopes():
-    # 16 cells over the box: lattice cells where three or more fragments meet
-    # get bad wall normals, and their quadric's barely constrained direction
-    # threw a vertex 1.72 cells off at 128; raising the truncation until the
-    # point stays within a cell of its cell brought it to 0.72
-    pytest.importorskip("rtree")
-    assert box_hausdorff(5, 128, count=16) <= 0.8

@@ -20,7 +20,9 @@ SIZE = np.array([1.0, 0.7, 0.5])
 
 def _fragments(seed=2, n=64):
     seeds = sf.uniform_seeds(8, -SIZE / 2, SIZE / 2, seed=seed)
-    return sf.mesh_fragments(sf.box(SIZE), sf.voronoi(seeds), n, bounds=(-SIZE / 2 - 0.05, SIZE / 2 + 0.05))
+    # refinement (refine.py) would take these cells over: splits alone here
+    return sf.mesh_fragments(sf.box(SIZE), sf.voronoi(seeds), n, bounds=(-SIZE / 2 - 0.05, SIZE / 2 + 0.05),
+                             refine=False)  # fmt: skip
 
 
 def test_splits_keep_fragments_closed_and_seams_shared():
@@ -39,9 +41,9 @@ def test_splits_keep_fragments_closed_and_seams_shared():
 @pytest.mark.skipif(m3 is None, reason="manifold3d is not installed (pip install manifold3d)")
 def test_splits_bring_the_worst_vertex_onto_the_polytopes(monkeypatch):
     pytest.importorskip("rtree")
-    with_splits = box_hausdorff(2)
+    with_splits = box_hausdorff(2, refine=False)
     monkeypatch.setattr(junctions, "SPLIT_TOL", np.inf)  # no cell is split
-    without = box_hausdorff(2)
+    without = box_hausdorff(2, refine=False)
     # measured 0.005 h against 0.457 h: one cell there holds two Voronoi vertices
     assert with_splits <= 0.05 < without
 
