@@ -15,7 +15,7 @@ configurations (manifold3d; trimesh's distance queries need rtree).
     python benchmarks/bench_meshing.py [--quick] [--polytopes] [--ratio N]
 
 writes benchmarks/results/meshing.csv, meshing_fragments.csv,
-meshing_polytopes.csv and meshing.png (``--polytopes``: only the polytope
+meshing_polytopes.csv, meshing.png and meshing_polytopes.png (``--polytopes``: only the polytope
 sweep; ``--ratio N``: only N rounds of ours against sdf-fork at 256, to
 meshing_ratio.csv).
 """
@@ -131,38 +131,86 @@ POLYTOPE_CASES = [(8, 3), (8, 0), (8, 1), (8, 2), (8, 4), (16, 2), (16, 5), (32,
 
 def _polytopes(quick: bool) -> None:
     """Dual-contoured Voronoi fragments of a box against the exact polytopes
-    (manifold3d), over several seed configurations: relative volume error and
-    Hausdorff distance in cells (mesh vertices to the exact surface, 5000
-    exact surface samples to the mesh)."""
+    (manifold3d), over several seed configurations, with the adaptive
+    refinement of crowded cells (the default) and without it (the lattice
+    mesh alone), side by side: relative volume error, Hausdorff distance in
+    cells (mesh vertices to the exact surface, 5000 exact surface samples to
+    the mesh), time (one warm run) and triangles."""
+    import time
+
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
     import manifold3d as m3
     from references import voronoi_cell_manifold
 
     size = np.array([1.0, 0.7, 0.5])
     box = m3.Manifold.cube(tuple(size), True)
+    bounds = (-size / 2 - 0.05, size / 2 + 0.05)
     rows = []
     cases = POLYTOPE_CASES[:3] if quick else POLYTOPE_CASES
+    sf.mesh_fragments(sf.box(size), sf.voronoi(sf.uniform_seeds(8, -size / 2, size / 2, seed=0)), 32)  # compile
     for k, seed in cases:
         seeds = sf.uniform_seeds(k, -size / 2, size / 2, seed=seed)
+        exact = {}
         for n in (32, 64) if quick else (32, 64, 128):
-            frs = sf.mesh_fragments(sf.box(size), sf.voronoi(seeds), n, bounds=(-size / 2 - 0.05, size / 2 + 0.05))
-            h = frs[0].metadata["cell_size"]
-            worst, dv, over, nverts = 0.0, 0.0, 0, 0
-            for fr in frs:
-                em = (voronoi_cell_manifold(seeds, fr.cell, 2.0) ^ box).to_mesh()
-                exact = trimesh.Trimesh(em.vert_properties[:, :3], em.tri_verts)
-                d1 = np.abs(trimesh.proximity.signed_distance(exact, fr.mesh.vertices)) / h
-                d2 = np.abs(trimesh.proximity.signed_distance(fr.mesh, exact.sample(5000, seed=0))) / h
-                worst = max(worst, d1.max(), d2.max())
-                dv = max(dv, abs(fr.mesh.volume / exact.volume - 1))
-                over += int((d1 > 0.05).sum())
-                nverts += len(d1)
-            rows.append(dict(seeds=k, seed=seed, resolution=n, fragments=len(frs), hausdorff_cells=worst,
-                             vertices_over_005h=over / nverts, worst_abs_volume_error=dv))  # fmt: skip
-            print(f"box polytopes, {k} seeds (seed {seed}) at {n}: worst Hausdorff {worst:.3f} h, "
-                  f"{100 * over / nverts:.3f}% of vertices over 0.05 h, worst |volume error| {dv:.2e}",
+            row = dict(seeds=k, seed=seed, resolution=n)
+            for refine, tag in ((True, ""), (False, "lattice_")):
+                t0 = time.perf_counter()
+                frs = sf.mesh_fragments(sf.box(size), sf.voronoi(seeds), n, bounds=bounds, refine=refine)
+                row[tag + "time_s"] = time.perf_counter() - t0
+                h = frs[0].metadata["cell_size"]
+                worst, dv, over, nverts = 0.0, 0.0, 0, 0
+                for fr in frs:
+                    if fr.cell not in exact:
+                        em = (voronoi_cell_manifold(seeds, fr.cell, 2.0) ^ box).to_mesh()
+                        exact[fr.cell] = trimesh.Trimesh(em.vert_properties[:, :3], em.tri_verts)
+                    ex = exact[fr.cell]
+                    d1 = np.abs(trimesh.proximity.signed_distance(ex, fr.mesh.vertices)) / h
+                    d2 = np.abs(trimesh.proximity.signed_distance(fr.mesh, ex.sample(5000, seed=0))) / h
+                    worst = max(worst, d1.max(), d2.max())
+                    dv = max(dv, abs(fr.mesh.volume / ex.volume - 1))
+                    over += int((d1 > 0.05).sum())
+                    nverts += len(d1)
+                row.update({tag + "hausdorff_cells": worst, tag + "vertices_over_005h": over / nverts,
+                            tag + "worst_abs_volume_error": dv,
+                            tag + "triangles": sum(len(f.mesh.faces) for f in frs)})  # fmt: skip
+                if refine:
+                    row.update(fragments=len(frs), refined_regions=frs[0].metadata["refined_regions"])
+            rows.append(row)
+            print(f"box polytopes, {k} seeds (seed {seed}) at {n}: worst Hausdorff {row['hausdorff_cells']:.3f} h "
+                  f"({row['lattice_hausdorff_cells']:.3f} without refinement), worst |volume error| "
+                  f"{row['worst_abs_volume_error']:.2e} ({row['lattice_worst_abs_volume_error']:.2e}), "
+                  f"{row['time_s']:.2f} s ({row['lattice_time_s']:.2f} s), {row['refined_regions']} regions refined",
                   flush=True)  # fmt: skip
     write_csv(OUT / "meshing_polytopes.csv", rows)
+    _plot_polytopes(rows)
+
+
+def _plot_polytopes(rows) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
+    for tag, label, mark in (("", "refined", "o"), ("lattice_", "lattice only", "x")):
+        for ax, key in zip(axes, ("hausdorff_cells", "worst_abs_volume_error"), strict=True):
+            for k in sorted({r["seeds"] for r in rows}):
+                pts = [(r["resolution"], r[tag + key]) for r in rows if r["seeds"] == k]
+                ax.semilogy([p[0] * (1 + 0.03 * (k // 8 - 1)) for p in pts], [p[1] for p in pts], mark,
+                            label=f"{label}, {k} seeds", alpha=0.8)  # fmt: skip
+    axes[0].axhline(0.05, color="k", lw=0.8, ls="--")
+    axes[1].axhline(1e-5, color="k", lw=0.8, ls="--")
+    axes[0].set_ylabel("worst Hausdorff distance (cells)")
+    axes[1].set_ylabel("worst |relative volume error|")
+    for ax in axes:
+        ax.set_xscale("log", base=2)
+        ax.set_xlabel("resolution (cells along the box's long side + margin)")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].legend(fontsize=6)
+    fig.suptitle("Voronoi fragments of a box against the exact polytopes (dashed: targets)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(OUT / "meshing_polytopes.png", dpi=120)
+    plt.close(fig)
 
 
 def _ratio(rounds: int, n: int = 256) -> None:

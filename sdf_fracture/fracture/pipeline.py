@@ -15,7 +15,9 @@ Nothing is computed before it is asked for, and each result is cached:
    culled too.  Enough for rendering (each cell's SDF is ``object ∩ cell``).
 3. ``.fragments``: the cells' meshes from one shared lattice
    (:func:`sf.mesh_fragments`), split into islands; one :class:`Fragment`
-   per island, with its mass properties, mesh and SDF.
+   per island, with its mass properties, mesh and SDF.  The exact corners
+   where several cells crowd into one meshing cell (``refine``) are left
+   out by default: they move the volume by ~1e-5 and cost 10x the meshing.
 4. ``.bonds``: neighbouring fragments and their contact areas (m^2), from
    the shared seams.
 
@@ -186,6 +188,7 @@ class Fracture:
         seed: int,
         depth: int,
         n_cells_total: int,
+        refine: bool = False,
     ):
         self.shape = shape
         self.pattern = pattern
@@ -198,6 +201,7 @@ class Fracture:
         self.seed = seed
         self.depth = depth
         self.n_cells_total = n_cells_total
+        self.refine = refine
         self.timings: dict[str, float] = {}
         self.unmeshed: dict[str, float] = {}
         self._parts: dict[float, list[list[np.ndarray]]] = {}
@@ -235,7 +239,7 @@ class Fracture:
     @cached_property
     def _meshes(self) -> list[FragmentMesh]:
         t0 = time.perf_counter()
-        out = mesh_fragments(self.shape, self.pattern, self.resolution)
+        out = mesh_fragments(self.shape, self.pattern, self.resolution, refine=self.refine)
         self.timings["meshing_s"] = time.perf_counter() - t0
         return out
 
@@ -348,6 +352,7 @@ class Fracture:
         kwargs.setdefault("resolution", self.resolution)
         kwargs.setdefault("density", self.density)
         kwargs.setdefault("rtol", self.rtol)
+        kwargs.setdefault("refine", self.refine)
         kwargs.setdefault("seed", self.seed + 1)
         return fracture(fr.sdf, pattern, impact, _depth=self.depth + 1, **kwargs)
 
@@ -381,6 +386,7 @@ def fracture(
     density: float = 1000.0,
     rtol: float = 1e-3,
     seed: int = 0,
+    refine: bool = False,
     _depth: int = 0,
 ) -> Fracture:
     """Break ``shape`` with ``pattern`` (see the module notes).
@@ -392,7 +398,9 @@ def fracture(
     ``density`` (kg/m^3, > 0), ``rtol``: relative accuracy of the volumes
     (sphere tracing; 1e-3 is ample for rigid bodies and takes seconds, 1e-4
     can take minutes on slivers), ``seed``: randomness (ray grids, pattern
-    rotation).
+    rotation), ``refine``: mesh the corners where several cells crowd into
+    one meshing cell exactly (``sf.mesh_fragments(refine=True)``; for
+    export, about 10x the meshing time).
     """
     if not isinstance(shape, SDF):
         raise ValueError(f"fracture: expected an SDF shape, got {type(shape).__name__}")
@@ -407,6 +415,8 @@ def fracture(
     if rtol >= 1:
         raise ValueError(f"fracture: rtol must be below 1, got {rtol!r}")
     seed = check_seed(seed)
+    if not isinstance(refine, (bool, np.bool_)):
+        raise ValueError(f"fracture: refine must be True or False, got {refine!r}")
     if partial_radius is not None:
         partial_radius = check_scalar("partial_radius", partial_radius, positive=True)
         if impact is None:
@@ -424,7 +434,7 @@ def fracture(
     reduced, keep = cull_cells(pattern, lo, hi)
     log.info("fracture: broad phase kept %d of %d cells", len(keep), n_total)
     return Fracture(shape, reduced, keep, impact, partial_radius, int(resolution), density, float(rtol), seed, _depth,
-                    n_total)  # fmt: skip
+                    n_total, bool(refine))  # fmt: skip
 
 
 __all__ = ["Bond", "Fracture", "Fragment", "Impact", "cull_cells", "fracture"]

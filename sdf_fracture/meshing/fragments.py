@@ -16,8 +16,14 @@ region no corner of its cell samples, the plane of that region's nearest
 boundary joins the quadric and the vertex is solved again.  A cell that
 holds two junctions (two Voronoi vertices, or one beside a corner of the
 object) has no single point on all its walls: its vertex is split in two
-(``junctions.py``).  Cells holding three or more junctions, or next to a
-split cell, keep one vertex.  Topology is kept
+(``junctions.py``).  Where three or more fragments crowd into a cell and
+its vertex lies off one of their walls (or one fragment's copy lies off its
+own cell), with ``refine`` (the default) the cells about it are dual
+contoured again on an octree down to h/16 (``refine.py``): this puts the
+Voronoi fragments of a box within 0.05 cells of the exact polytopes.  Cells
+where the object's surface is curved are left to the lattice, and so are the
+rest that refinement cannot settle; there the junction splits apply, and
+cells holding three or more junctions keep one vertex.  Topology is kept
 per fragment: a fragment gets one vertex per marching-cubes loop of its own
 corners in a cell, so every fragment mesh is closed and manifold.
 
@@ -118,8 +124,12 @@ def mesh_fragments(
     default two cells, 2 h^3): smaller connected pieces are below the
     resolution (slivers thinner than a cell) and count as debris (island -1,
     kept in the mesh so seams stay shared; ``metadata["debris_volume"]``
-    says how much).  ``metadata`` also holds
-    the shared ``evaluations``, ``pattern_evaluations`` and ``cell_size``.
+    says how much).  ``refine`` (``"dc"`` only): refine the cells where
+    fragments crowd (module notes) so their corners come out exact, at some
+    seconds per few hundred such cells; False keeps the one-vertex-per-cell
+    lattice mesh (corners up to ~0.8 cells off where four or more fragments
+    meet within a cell).  ``metadata`` also holds the shared ``evaluations``,
+    ``pattern_evaluations``, ``cell_size`` and ``refined_regions``.
     """
     if not isinstance(shape, SDF):
         raise ValueError(f"mesh_fragments: expected an SDF shape, got {type(shape).__name__}")
@@ -135,6 +145,8 @@ def mesh_fragments(
         isinstance(min_island_volume, (int, float)) and np.isfinite(min_island_volume) and min_island_volume >= 0
     ):
         raise ValueError(f"mesh_fragments: min_island_volume must be >= 0 (m^3), got {min_island_volume!r}")
+    if not isinstance(refine, (bool, np.bool_)):
+        raise ValueError(f"mesh_fragments: refine must be True or False, got {refine!r}")
     resolution = check_resolution(resolution)
     lat, centre = lattice(shape, pattern, resolution, bounds, dtype)
     lat.sample(lat.cull())

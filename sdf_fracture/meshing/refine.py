@@ -6,11 +6,16 @@ more Voronoi vertices closer than a cell, or one beside a corner of the
 object), no single point per cell lies on all the walls, and the vertex sits
 a good part of a cell off some fragment.  Such cells are refined:
 
-1. Problem cells: three or more fragments and a crossing plane of the cell
-   more than ``REFINE_TOL`` cells from its vertex, or two or more and a copy
-   of the vertex farther than that from its own fragment's pattern cell
-   (none of 14 probes about it lands there).  Each, with its 26 neighbours,
-   joins a region (regions are 26-connected).
+1. Problem cells: three or more fragments and a wall plane of the cell
+   more than ``REFINE_TOL`` cells from its vertex (``SURFACE_TOL`` for the
+   object's surface planes), or three or more labels (the outside counts)
+   and a copy of the vertex farther than that from its own fragment's
+   pattern cell (none of 14 probes about it lands there).  Cells where the
+   object's surface is curved (two of its normals in the cell more than
+   ``CURVED`` apart, short of a crease) are left alone: no point per leaf
+   makes a curved surface exact, and refining them cost 10-40x the lattice
+   mesh for a 1e-5 change in volume.  Each problem cell, with its 26
+   neighbours, joins a region (regions are 26-connected).
 2. Octree: the region's lattice cells are its first leaves.  A leaf splits
    in eight, down to ``h / 2**MAX_LEVEL``, where its corners, edge and face
    midpoints and centre show three or more labels (a feature line or corner
@@ -37,10 +42,13 @@ a good part of a cell off some fragment.  Such cells are refined:
 4. Checks: a bigger leaf serving a label it cannot tell apart (the label
    across the edge is not at its corners, or its label has several loops)
    splits; an unrefined cell without a vertex of a fragment that needs one,
-   or whose border edge would be crossed twice, joins the region (up to
-   ``GROW_STEPS`` times).  A region is kept only if, after the swap, every
-   edge at the vertices it touches is used once each way by its fragment
-   and no new triangle is degenerate; otherwise the lattice mesh stays.
+   or whose border edge would be crossed twice, joins the region.  All
+   regions are built as one octree (a build costs per numpy call more than
+   per cell), round after round until none grows or splits; a region still
+   unsettled after ``ROUNDS`` rounds, or past ``MAX_REGION_CELLS`` cells,
+   is given up.  A region is kept only if, after the swap, every edge at the
+   vertices it touches is used once each way by its fragment and no new
+   triangle is degenerate; otherwise the lattice mesh stays.
 
 Refinement runs before the junction splits of ``junctions.py``, which then
 leave refined cells alone.
@@ -56,11 +64,15 @@ from . import tables
 from .kernels import SUB
 
 REFINE_TOL = 0.02  # crossing-plane residual (cells) above which a crowded cell is refined
+SURFACE_TOL = 0.1  # the same for planes of the object's surface, which may be curved
 MAX_LEVEL = 4  # leaves down to h / 16
-GROW_STEPS = 4  # times a region may take in a neighbour that lacks a vertex
+ROUNDS = 8  # rounds of growth and forced splits before an unsettled region is given up
 ROOT_STEPS = 30  # regula falsi steps (Illinois) for a leaf crossing
-MAX_REGION_CELLS = 512  # a region growing past this many cells is left to the lattice mesh
+MAX_REGION_CELLS = 256  # a region growing past this many cells is left to the lattice mesh
 TRUNCATE = 1e-3  # quadric eigenvalues below this fraction of the largest are dropped
+CURVED = 1e-5  # 1 - cos of the angle between two surface normals of a cell (up to
+# CREASE) above which its surface counts as curved and the cell is left alone
+CREASE = 0.9  # cos of the angle past which two normals are a crease (sharp edge)
 
 _log = logging.getLogger(__name__)
 _BITS = 20
@@ -156,10 +168,9 @@ class _Field:
                 if inside.any():
                     ids[inside] = self.cells(x[inside])[0]
                 lab[todo] = ids
-            keys = np.concatenate([self.keys, new])
-            labs = np.concatenate([self.labs, lab])
-            order = np.argsort(keys)
-            self.keys, self.labs = keys[order], labs[order]
+            at = np.searchsorted(self.keys, new)  # new is sorted: merge, no re-sort
+            self.keys = np.insert(self.keys, at, new)
+            self.labs = np.insert(self.labs, at, lab)
             i = np.searchsorted(self.keys, uk)
         return self.labs[i][inv]
 
@@ -199,12 +210,13 @@ class _Field:
         if len(new):
             x, n, c = self.crossings(p0[new], p1[new], la[new], lb[new])
             out_x[new], out_n[new], out_c[new] = x, n, c
-            keys = np.concatenate([ck, k[new]])
-            order = np.argsort(keys, kind="stable")
-            self.ckeys = keys[order]
-            self.cx = np.concatenate([self.cx, x])[order]
-            self.cn = np.concatenate([self.cn, n])[order]
-            self.cc = np.concatenate([self.cc, c])[order]
+            kn = k[new]
+            o = np.argsort(kn)
+            at = np.searchsorted(ck, kn[o])
+            self.ckeys = np.insert(ck, at, kn[o])
+            self.cx = np.insert(self.cx, at, x[o], axis=0)
+            self.cn = np.insert(self.cn, at, n[o], axis=0)
+            self.cc = np.insert(self.cc, at, c[o])
         return out_x, out_n, out_c
 
     def crossings(self, p0: np.ndarray, p1: np.ndarray, la: np.ndarray, lb: np.ndarray):
@@ -487,18 +499,30 @@ def refine_crowded(lat, vpos, vlab, faces, flab, other, fedge, vcell):
     ucell, nfrag = np.unique(pairs[:, 0], return_counts=True)
     crowded = ucell[nfrag >= 3]
     # problem cells: three or more fragments and a crossing plane far from
-    # the vertex, or two or more and a copy of the vertex off its fragment
-    far = np.unique(ckey[corner_v[resid > REFINE_TOL * h]])
-    at = np.flatnonzero(np.isin(ckey, ucell[nfrag >= 2]) & (vlab >= 0))
+    # the vertex, or three or more labels (the outside counts) and a copy of
+    # the vertex off its fragment (object surface planes may be curved: they
+    # count from SURFACE_TOL)
+    elab = a["elab"]
+    on_wall = (elab[corner_e, 0] >= 0) & (elab[corner_e, 1] >= 0)
+    far = np.unique(ckey[corner_v[resid > np.where(on_wall, REFINE_TOL, SURFACE_TOL) * h]])
+    surface = np.unique(ckey[corner_v[~on_wall]])
+    curved = _curved_cells(ckey[corner_v[~on_wall]], corner_e[~on_wall], nrm)
+    far = far[~np.isin(far, curved)]
+    nlab = nfrag + np.isin(ucell, surface)
+    nlab[np.isin(ucell, curved)] = 0
+    at = np.flatnonzero(np.isin(ckey, ucell[nlab >= 3]) & (vlab >= 0))
     fld = _Field(lat)
     ids, wall = fld.cells(vpos[at]) if len(at) else (np.zeros(0, np.int64), np.zeros(0))
     out = at[ids != vlab[at]]
     if len(out):
-        # none of the probes about it lands in its own fragment's cell
-        probes = (vpos[out][:, None, :] + REFINE_TOL * h * _PROBES[None]).reshape(-1, 3)
+        # none of the probes about it lands in its own fragment's cell (as
+        # far out as SURFACE_TOL where the cell holds the curved surface)
+        r = np.where(np.isin(ckey[out], surface), SURFACE_TOL, REFINE_TOL) * h
+        probes = (vpos[out][:, None, :] + r[:, None, None] * _PROBES[None]).reshape(-1, 3)
         pid = fld.cells(probes)[0].reshape(len(out), -1)
         out = out[~(pid == vlab[out][:, None]).any(1)]
     astray = np.unique(ckey[out])
+    _log.debug("problem cells: %d far, %d astray", int(np.isin(far, crowded).sum()), len(astray))
     bad = np.union1d(far[np.isin(far, crowded)], astray)
     if not len(bad):
         return vpos, vlab, faces, flab, other, fedge, vcell, 0, (fld.evaluations, fld.pattern_evaluations)
@@ -537,17 +561,16 @@ def refine_crowded(lat, vpos, vlab, faces, flab, other, fedge, vcell):
                        eq[used_e] - eye[(eax[used_e] + 1) % 3] - eye[(eax[used_e] + 2) % 3],
                        eq[used_e] - eye[(eax[used_e] + 2) % 3]], 1)  # fmt: skip
     ring_k = _key(ring_e)
-    taken = np.zeros(0, np.int64)  # cells of accepted regions
     dead_e = np.zeros(0, np.int64)
     new_faces, new_flab, new_other, new_pos, new_lab = [], [], [], [], []
     nv0 = len(vpos)
     done = 0
-    for cells in regions:
-        res = _try_region(fld, cells, find, taken, vpos, nv0 + sum(len(p) for p in new_pos))
-        if res is None:
-            _log.debug("region of %d cells: no mesh", len(cells))
-            continue
-        rcells, tri, tlab, toth, pos, plab = res
+    # all regions in one octree (a build costs per call more than per
+    # cell), then checked and kept one by one
+    res = _try_region(fld, np.concatenate(regions), find, vpos)
+    for rcells, tri, tlab, toth, pos, plab in _parts(res, nv0) if res is not None else ():
+        base = nv0 + sum(len(p) for p in new_pos)
+        tri = np.where(tri < 0, base - 1 - tri, tri)
         rk = np.sort(_key(rcells))
         kill = used_e[np.isin(ring_k, rk).any(1)]
         kill_faces = np.isin(fedge, kill)
@@ -556,7 +579,6 @@ def refine_crowded(lat, vpos, vlab, faces, flab, other, fedge, vcell):
         ):
             _log.debug("region of %d cells: not closed", len(rcells))
             continue
-        taken = np.concatenate([taken, rk])
         dead_e = np.concatenate([dead_e, kill])
         new_faces.append(tri)
         new_flab.append(tlab)
@@ -592,6 +614,24 @@ def refine_crowded(lat, vpos, vlab, faces, flab, other, fedge, vcell):
     )
 
 
+def _curved_cells(cell: np.ndarray, edge: np.ndarray, nrm: np.ndarray) -> np.ndarray:
+    """Keys of the cells whose object-surface crossings (``cell`` key and
+    lattice ``edge`` of each) have two normals more than ``CURVED`` apart
+    but less than a crease: a curved surface no refinement can make exact."""
+    pair = np.unique(np.stack([cell, edge], 1), axis=0)
+    if not len(pair):
+        return np.zeros(0, np.int64)
+    ucell, start, count = np.unique(pair[:, 0], return_index=True, return_counts=True)
+    k = int(count.max())
+    slot = np.arange(len(pair)) - np.repeat(start, count)
+    n = np.full((len(ucell), k, 3), np.nan)
+    n[np.repeat(np.arange(len(ucell)), count), slot] = nrm[pair[:, 1]]
+    cos = np.einsum("cid,cjd->cij", n, n)
+    with np.errstate(invalid="ignore"):
+        bent = (cos > CREASE) & (cos < 1 - CURVED)
+    return ucell[bent.any((1, 2))]
+
+
 def _components(cells: np.ndarray) -> list[np.ndarray]:
     """26-connected components of a set of cells."""
     from scipy.sparse import coo_matrix
@@ -617,13 +657,56 @@ def _components(cells: np.ndarray) -> list[np.ndarray]:
     return [cells[comp == c] for c in range(n)]
 
 
-def _try_region(fld, cells, find, taken, vpos, vbase):
-    """Octree and triangles of one region, grown where an unrefined cell
-    lacks a vertex; None if it cannot be made."""
+def _parts(res, vbase):
+    """The triangles and vertices of each 26-connected region of a
+    :func:`_try_region` result, new vertices numbered ``-1 - i`` (``i``
+    into the region's own ``pos``)."""
+    rcells, tri, tlab, toth, pos, plab, pcell, tcell = res
+    comps = _components(rcells)
+    ck = np.concatenate([_key(c) for c in comps])
+    cid = np.repeat(np.arange(len(comps)), [len(c) for c in comps])
+    order = np.argsort(ck)
+    vcomp = cid[order[np.searchsorted(ck[order], _key(pcell))]]
+    tcomp = cid[order[np.searchsorted(ck[order], _key(tcell))]]
+    for c, cells in enumerate(comps):
+        vsel = np.flatnonzero(vcomp == c)
+        local = np.full(len(pos), -1, np.int64)
+        local[vsel] = np.arange(len(vsel))
+        ts = tcomp == c
+        t = tri[ts]
+        t = np.where(t >= vbase, -1 - local[np.maximum(t - vbase, 0)], t)
+        yield cells, t, tlab[ts], toth[ts], pos[vsel], plab[vsel]
+
+
+def _without(cells: np.ndarray, near: np.ndarray, why: str) -> np.ndarray:
+    """``cells`` less its 26-connected regions that hold or touch a cell of
+    ``near`` (an unsettled region, given up to the lattice mesh)."""
+    comps = _components(cells)
+    ring = _key((near[:, None, :] + _N26[None]).reshape(-1, 3)) if len(near) else np.zeros(0, np.int64)
+    ring = np.union1d(ring, _key(near))
+    keep = [c for c in comps if not np.isin(_key(c), ring).any()]
+    for c in comps:
+        if np.isin(_key(c), ring).any():
+            _log.debug("region of %d cells: %s", len(c), why)
+    return np.concatenate(keep) if keep else np.zeros((0, 3), np.int64)
+
+
+def _try_region(fld, cells, find, vpos):
+    """Octree and triangles of one or more regions, grown where an unrefined
+    cell lacks a vertex and split where a leaf must; the regions that have
+    not settled after ``ROUNDS`` rounds, or grow past
+    ``MAX_REGION_CELLS``, are left out.  None if nothing is left.  New
+    vertices are numbered from ``len(vpos)``."""
     forced = np.zeros(0, np.int64)
-    for _ in range(GROW_STEPS + MAX_LEVEL + 1):
-        if len(cells) > MAX_REGION_CELLS or np.isin(_key(cells), taken).any():
-            _log.debug("region of %d cells: too big or meets another", len(cells))
+    vbase = len(vpos)
+    cells = np.unique(cells, axis=0)
+    budget = ROUNDS
+    for step in range(budget + 3):
+        if len(cells) > MAX_REGION_CELLS:
+            big = [c for c in _components(cells) if len(c) > MAX_REGION_CELLS]
+            if big:
+                cells = _without(cells, np.concatenate(big), "too big")
+        if not len(cells):
             return None
         reg = _Region(fld, cells)
         reg.forced = forced
@@ -664,16 +747,25 @@ def _try_region(fld, cells, find, taken, vpos, vbase):
             if bad.any():
                 grow.append(_unkey(ck[bad]))
             resolved[(side, r)] = (rows, v)
+        # leaves that must split (found whether or not some region also
+        # grows: regions settle side by side)
+        split = _triangles(reg, codes, lab, resolved, vpos, vbase, splits_only=True)
+        if len(split):
+            _log.debug("%d leaves must split", len(split))
+            if step < budget:
+                forced = np.union1d(forced, split)
+            else:
+                cells = _without(cells, _unkey(split) >> (split >> 60)[:, None], "still splitting")
         if grow:
-            _log.debug("region of %d cells grows by %d", len(cells), sum(len(g) for g in grow))
-            cells = np.unique(np.concatenate([cells] + grow), axis=0)
+            g = np.concatenate(grow)
+            _log.debug("regions of %d cells grow by %d", len(cells), len(g))
+            if step < budget:
+                cells = np.unique(np.concatenate([cells, g]), axis=0)
+            else:
+                cells = _without(cells, g, "still growing")
+        if grow or len(split):
             continue
-        out = _triangles(reg, codes, lab, resolved, vpos, vbase)
-        if out is not None and isinstance(out[0], str):
-            _log.debug("%d leaves must split", len(out[1]))
-            forced = np.union1d(forced, out[1])
-            continue
-        return out
+        return _triangles(reg, codes, lab, resolved, vpos, vbase)
     return None
 
 
@@ -682,11 +774,12 @@ _RDC = np.array([0, 0, 1, 1])
 _BIT = 1 << np.arange(8)
 
 
-def _triangles(reg, codes, lab, resolved, vpos, vbase):
+def _triangles(reg, codes, lab, resolved, vpos, vbase, splits_only=False):
     """Triangles of the region's polygons with the winding of
     ``kernels.write_quads``: one vertex per (leaf, label, marching-cubes
-    loop), at the leaf's point.  Returns ("split", leaf keys) where a bigger
-    leaf serves a label it cannot tell apart."""
+    loop), at the leaf's point.  With ``splits_only``, the keys of the
+    bigger leaves that serve a label they cannot tell apart (which must
+    split) instead."""
     P = len(codes)
     ids = np.full((2, P, 4), -1, np.int64)
     keys, slots, need = [], [], []
@@ -719,9 +812,8 @@ def _triangles(reg, codes, lab, resolved, vpos, vbase):
             got = resolved.get((side, r))
             if got is not None:
                 ids[side, got[0], r] = got[1]
-    need = np.concatenate(need) if need else np.zeros(0, np.int64)
-    if len(need):
-        return ("split", np.unique(need))
+    if splits_only:
+        return np.unique(np.concatenate(need)) if need else np.zeros(0, np.int64)
     if not keys:
         return None
     uk, inv = np.unique(np.concatenate(keys), axis=0, return_inverse=True)
@@ -732,7 +824,7 @@ def _triangles(reg, codes, lab, resolved, vpos, vbase):
         at += len(rows)
     new_pos = reg.vert[uk[:, 0]]
     allpos = np.concatenate([vpos, new_pos])
-    tri, tlab, toth = [], [], []
+    tri, tlab, toth, tpoly = [], [], [], []
     for side in range(2):
         rows = np.flatnonzero(lab[:, side] >= 0)
         q = ids[side, rows]
@@ -754,13 +846,19 @@ def _triangles(reg, codes, lab, resolved, vpos, vbase):
         if side == 1:
             t = t[:, ::-1]  # the far side's fragment: wound the other way
         rr = np.concatenate([rows[nd == 3], np.repeat(rows[nd == 4], 2)])
+        tpoly.append(rr)
         tri.append(t)
         tlab.append(lab[rr, side])
         toth.append(lab[rr, 1 - side])
     tri = np.concatenate(tri)
     if not len(tri):
         return None
-    return reg.cells, tri, np.concatenate(tlab), np.concatenate(toth), new_pos, uk[:, 1]
+    # the lattice cell of each new vertex and of a leaf about each triangle's edge
+    pcell = reg.coord[uk[:, 0]] >> reg.level[uk[:, 0], None]
+    tpoly = np.concatenate(tpoly)
+    leaf = codes[tpoly, np.argmax(codes[tpoly] >= 0, axis=1)]
+    tcell = reg.coord[leaf] >> reg.level[leaf, None]
+    return reg.cells, tri, np.concatenate(tlab), np.concatenate(toth), new_pos, uk[:, 1], pcell, tcell
 
 
 def _areas(a, b, c) -> np.ndarray:
