@@ -71,12 +71,16 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="resolutions 64 and 128 only")
     ap.add_argument("--polytopes", action="store_true", help="only the box polytope sweep")
+    ap.add_argument("--fragments", action="store_true", help="only the CSG scene's fragments")
     ap.add_argument("--ratio", type=int, metavar="N", default=0,
                     help="only N rounds of marching cubes against sdf-fork at 256, side by side")  # fmt: skip
     args = ap.parse_args()
-    if args.polytopes:
+    if args.polytopes or args.fragments:
         OUT.mkdir(exist_ok=True)
-        _polytopes(args.quick)
+        if args.fragments:
+            _fragments(args.quick)
+        if args.polytopes:
+            _polytopes(args.quick)
         return
     if args.ratio:
         OUT.mkdir(exist_ok=True)
@@ -230,22 +234,27 @@ def _ratio(rounds: int, n: int = 256) -> None:
 
 
 def _fragments(quick: bool) -> None:
-    """All 32 fragments of the CSG scene, shared seams: time and volume."""
+    """All 32 fragments of the CSG scene, shared seams: time and volume, with
+    the refinement of crowded cells (``mesh_fragments``' default) and without
+    it (``fracture``'s default), side by side."""
     shape = sf.csg_scene()
     lo, hi = shape.bounds
     pattern = sf.voronoi(sf.uniform_seeds(32, lo, hi, seed=1))
     sf.mesh_fragments(shape, pattern, 32)
     rows = []
     for n in [64, 128] if quick else [64, 128, 256]:
-        out = {}
-        t = best_of(lambda n=n, out=out: out.update(f=sf.mesh_fragments(shape, pattern, n)), 2)
-        frs = out["f"]
-        total = sum(f.mesh.volume for f in frs)
-        rows.append(dict(resolution=n, time_s=t, fragments=len(frs), triangles=sum(len(f.mesh.faces) for f in frs),
-                         total_volume_error=total / sf.scenes.CSG_SCENE_VOLUME - 1,
-                         all_watertight=all(f.mesh.is_watertight for f in frs),
-                         islands=sum(f.n_islands for f in frs)))  # fmt: skip
-        print(rows[-1], flush=True)
+        for refine in (True, False):
+            out = {}
+            t = best_of(lambda n=n, out=out, r=refine: out.update(f=sf.mesh_fragments(shape, pattern, n, refine=r)), 2)
+            frs = out["f"]
+            total = sum(f.mesh.volume for f in frs)
+            rows.append(dict(resolution=n, refine=refine, time_s=t, fragments=len(frs),
+                             triangles=sum(len(f.mesh.faces) for f in frs),
+                             refined_regions=frs[0].metadata["refined_regions"],
+                             total_volume_error=total / sf.scenes.CSG_SCENE_VOLUME - 1,
+                             all_watertight=all(f.mesh.is_watertight for f in frs),
+                             islands=sum(f.n_islands for f in frs)))  # fmt: skip
+            print(rows[-1], flush=True)
     write_csv(OUT / "meshing_fragments.csv", rows)
 
 

@@ -130,8 +130,24 @@ def test_bad_input():
         sf.fracture(shape, pattern, rtol=-1)
     with pytest.raises(ValueError, match="partial_radius"):
         sf.fracture(shape, pattern, partial_radius=0.2)
+    with pytest.raises(ValueError, match="refine"):
+        sf.fracture(shape, pattern, refine=1)
     with pytest.raises(ValueError, match="pattern"):
         sf.fracture(shape, shape)
     # patterns fill space: a far-away pattern leaves the object whole, in one cell
     whole = sf.fracture(shape, sf.voronoi([[10.0, 10, 10], [11.0, 10, 10]]), resolution=16, rtol=1e-3)
     assert len(whole.fragments) == 1 and whole.culled["broad_phase"] == 1
+
+
+def test_refine_reaches_the_meshes_and_refractures():
+    # off by default (fracture is interactive); on, the fragments are the
+    # refined meshes of sf.mesh_fragments, and a refracture keeps it
+    box = sf.box((1.0, 0.7, 0.5))
+    pattern = sf.voronoi(sf.uniform_seeds(16, (-0.5, -0.35, -0.25), (0.5, 0.35, 0.25), seed=5))
+    frac = sf.fracture(box, pattern, resolution=48, rtol=1e-3, refine=True)
+    meshes = sf.mesh_fragments(box, frac.pattern, 48, refine=True)
+    assert meshes[0].metadata["refined_regions"] >= 1
+    assert sum(len(f.mesh.faces) for f in frac.fragments) == sum(len(m.mesh.faces) for m in meshes)
+    assert not sf.fracture(box, pattern, resolution=48).refine
+    again = frac.refracture(frac.fragments[0], sf.voronoi(sf.uniform_seeds(3, *frac.fragments[0].sdf.bounds, seed=1)))
+    assert again.refine

@@ -91,3 +91,36 @@ def test_leaf_crossings_are_exact_on_planes():
     assert abs(x[0, 1] - 0.03) <= 1e-9 and abs(abs(n[0, 1]) - 1) <= 1e-9
     assert abs(x[1, 0] - 0.1) <= 1e-9 and abs(abs(n[1, 0]) - 1) <= 1e-9
     assert clean.all()
+
+
+def test_curved_surface_cells_are_told_from_flat_and_creased_ones():
+    # cell 1: two normals 1 degree apart (curved); 2: a right-angle crease of
+    # two flat faces; 3: one flat face; 4: a single crossing
+    t = np.radians(1.0)
+    nrm = np.array([[0, 0, 1], [np.sin(t), 0, np.cos(t)], [0, 0, 1], [1, 0, 0], [0, 0, 1], [0, 0, 1], [0, 1, 0]])
+    cells = np.array([1, 1, 2, 2, 3, 3, 4])
+    assert refine._curved_cells(cells, np.arange(7), nrm.astype(float)).tolist() == [1]
+    assert refine._curved_cells(np.zeros(0, np.int64), np.zeros(0, np.int64), nrm).tolist() == []
+
+
+def test_regions_are_built_together_and_kept_one_by_one(monkeypatch):
+    # every region of one octree is checked on its own: failing the first
+    # check given leaves the other regions refined
+    full = _fragments()[0].metadata["refined_regions"]
+    assert full >= 3
+    calls = []
+    real = refine._closed
+
+    def first_fails(*a, **k):
+        calls.append(1)
+        return len(calls) > 1 and real(*a, **k)
+
+    monkeypatch.setattr(refine, "_closed", first_fails)
+    frs = _fragments()
+    assert frs[0].metadata["refined_regions"] == full - 1
+    _shared(frs)
+
+
+def test_refine_must_be_a_bool():
+    with pytest.raises(ValueError, match="refine"):
+        _fragments(count=4, n=16, refine="yes")
