@@ -65,6 +65,8 @@ from .kernels import SUB
 
 REFINE_TOL = 0.02  # crossing-plane residual (cells) above which a crowded cell is refined
 SURFACE_TOL = 0.1  # the same for planes of the object's surface, which may be curved
+NUDGE = 1e-3  # of the way to its leaf's centre a point of a polygon with no area moves
+FLAT = 1e-5  # (cells) polygons whose triangles' doubled areas are all below FLAT**2 h^2 have none
 MAX_LEVEL = 4  # leaves down to h / 16
 ROUNDS = 8  # rounds of growth and forced splits before an unsettled region is given up
 ROOT_STEPS = 30  # regula falsi steps (Illinois) for a leaf crossing
@@ -407,24 +409,27 @@ class _Region:
             todo = todo[~hit]
         return out
 
-    def join(self, leaf: int, label: int, cfg: int) -> int:
-        """The ambiguous faces of ``label``'s corners in ``leaf`` (config
-        ``cfg``) that join their two corners: when either leaf beside the
-        face connects them (``tables.CONNECTED``), as ``kernels.dual_case``."""
-        join = 0
-        amb = int(tables.AMBIGUOUS[cfg])
+    def join(self, leaf: np.ndarray, label: np.ndarray, cfg: np.ndarray) -> np.ndarray:
+        """Per (``leaf``, ``label``, config ``cfg``), the bits of the
+        ambiguous faces of the label's corners that join their two corners:
+        when either leaf beside the face connects them (``tables.CONNECTED``),
+        as ``kernels.dual_case``."""
+        join = np.zeros(len(leaf), np.int64)
+        amb = tables.AMBIGUOUS[cfg].astype(np.int64)
+        eye = np.eye(3, dtype=np.int64)
         for fi in range(6):
-            if not (amb >> fi) & 1:
-                continue
-            j = int(tables.CONNECTED[cfg, fi])
-            if not j:
-                lv = int(self.level[leaf])
-                nc = self.coord[leaf] + (2 * (fi % 2) - 1) * np.eye(3, dtype=np.int64)[fi // 2]
-                nb = int(self._leaf_at(lv, nc[None])[0])
-                if nb >= 0 and self.level[nb] == lv:
-                    j = int(tables.CONNECTED[int(((self.clabs[nb] == label) * _BIT).sum()), fi ^ 1])
-            if j:
-                join |= 1 << fi
+            j = ((amb >> fi) & 1).astype(bool) & (tables.CONNECTED[cfg, fi] != 0)
+            ask = np.flatnonzero(((amb >> fi) & 1).astype(bool) & ~j)
+            for lv in np.unique(self.level[leaf[ask]]).tolist():
+                at = ask[self.level[leaf[ask]] == lv]
+                nc = self.coord[leaf[at]] + (2 * (fi % 2) - 1) * eye[fi // 2]
+                nb = self._leaf_at(lv, nc)
+                ok = nb >= 0
+                ok[ok] = self.level[nb[ok]] == lv
+                at, nb = at[ok], nb[ok]
+                ncfg = ((self.clabs[nb] == label[at, None]) * _BIT).sum(1)
+                j[at] = tables.CONNECTED[ncfg, fi ^ 1] != 0
+            join |= j.astype(np.int64) << fi
         return join
 
     def polygons(self):
@@ -515,10 +520,8 @@ def refine_crowded(lat, vpos, vlab, faces, flab, other, fedge, vcell):
     ids, wall = fld.cells(vpos[at]) if len(at) else (np.zeros(0, np.int64), np.zeros(0))
     out = at[ids != vlab[at]]
     if len(out):
-        # none of the probes about it lands in its own fragment's cell (as
-        # far out as SURFACE_TOL where the cell holds the curved surface)
-        r = np.where(np.isin(ckey[out], surface), SURFACE_TOL, REFINE_TOL) * h
-        probes = (vpos[out][:, None, :] + r[:, None, None] * _PROBES[None]).reshape(-1, 3)
+        # none of the probes about it lands in its own fragment's cell
+        probes = (vpos[out][:, None, :] + REFINE_TOL * h * _PROBES[None]).reshape(-1, 3)
         pid = fld.cells(probes)[0].reshape(len(out), -1)
         out = out[~(pid == vlab[out][:, None]).any(1)]
     astray = np.unique(ckey[out])
@@ -795,8 +798,9 @@ def _triangles(reg, codes, lab, resolved, vpos, vbase, splits_only=False):
             # the edge is one of the leaf's own: its loop there
             kk = 4 * reg.info[rows, 4] + _RDB[r] + 2 * _RDC[r]
             join = np.zeros(len(rows), np.int64)
-            for i in np.flatnonzero(own & (tables.AMBIGUOUS[cfg] != 0)).tolist():
-                join[i] = reg.join(int(leaf[i]), int(ls[i]), int(cfg[i]))
+            amb = np.flatnonzero(own & (tables.AMBIGUOUS[cfg] != 0)) if not splits_only else []
+            if len(amb):
+                join[amb] = reg.join(leaf[amb], ls[amb], cfg[amb])
             loop = tables.DUAL_EDGE_LOOP[64 * cfg + join, kk].astype(np.int64)
             # a smaller leaf's edge on this leaf's side: the label's one loop
             # here; a leaf with several, or that does not see the label across
@@ -824,6 +828,25 @@ def _triangles(reg, codes, lab, resolved, vpos, vbase, splits_only=False):
         at += len(rows)
     new_pos = reg.vert[uk[:, 0]]
     allpos = np.concatenate([vpos, new_pos])
+    # a polygon whose points all lie on one feature line (an edge running
+    # beside it, every leaf about it holding the line) has no area either
+    # way: its leaves' points move NUDGE of the way to their leaves' centres
+    flat = []
+    for side in range(2):
+        q = ids[side, lab[:, side] >= 0]
+        q = q[(q >= 0).all(1)]
+        pr = allpos[np.where(q >= vbase, q - vbase + len(vpos), q)]
+        big = np.maximum(_areas(pr[:, 0], pr[:, 1], pr[:, 2]), _areas(pr[:, 0], pr[:, 2], pr[:, 3]))
+        big = np.maximum(big, np.maximum(_areas(pr[:, 0], pr[:, 1], pr[:, 3]), _areas(pr[:, 1], pr[:, 2], pr[:, 3])))
+        flat.append(q[big <= (FLAT * reg.fld.lat.h) ** 2].reshape(-1))
+    flat = np.concatenate(flat)
+    flat = np.unique(flat[flat >= vbase]) - vbase
+    if len(flat):
+        leaf = uk[flat, 0]
+        lv = reg.level[leaf]
+        centre = reg.fld.lat.lo + (reg.coord[leaf] + 0.5) * (reg.fld.lat.h / (1 << lv))[:, None]
+        new_pos[flat] += NUDGE * (centre - new_pos[flat])
+        allpos = np.concatenate([vpos, new_pos])
     tri, tlab, toth, tpoly = [], [], [], []
     for side in range(2):
         rows = np.flatnonzero(lab[:, side] >= 0)

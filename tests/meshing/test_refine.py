@@ -42,14 +42,32 @@ def test_refined_fragments_stay_closed_with_shared_seams():
 
 
 @pytest.mark.skipif(m3 is None, reason="manifold3d is not installed (pip install manifold3d)")
-def test_crowded_cells_come_onto_the_polytopes():
+@pytest.mark.parametrize("seed", [5, 2])
+def test_crowded_cells_come_onto_the_polytopes(seed):
     # 16 cells over the box at 64: clusters of four or five cells meeting
     # within a lattice cell or two; measured 0.036 h and |dV| <= 3.7e-6
-    # with refinement, 0.769 h and 1.6e-4 without
+    # (seed 5) and 0.030 h and 4.6e-6 (seed 2) with refinement, 0.769 h and
+    # 0.608 h without
     pytest.importorskip("rtree")
     volumes = []
-    assert box_hausdorff(5, 64, count=16, volumes=volumes) <= 0.05
+    assert box_hausdorff(seed, 64, count=16, volumes=volumes) <= 0.05
     assert max(abs(v) for v in volumes) <= 1e-5
+
+
+def test_polygons_along_a_feature_line_get_an_area(monkeypatch):
+    # 32 cells at 64: an edge beside a feature line whose four leaves all
+    # hold the line gives a polygon with no area; its points are nudged, so
+    # every region passes its checks
+    verdicts = []
+    real = refine._closed
+    monkeypatch.setattr(refine, "_closed", lambda *a, **k: verdicts.append(real(*a, **k)) or verdicts[-1])
+    frs = _fragments(count=32, seed=7, n=64)
+    assert len(verdicts) >= 10 and all(verdicts)
+    assert frs[0].metadata["refined_regions"] == len(verdicts)
+    monkeypatch.setattr(refine, "NUDGE", 0.0)
+    verdicts.clear()
+    _fragments(count=32, seed=7, n=64)
+    assert not all(verdicts)
 
 
 def test_a_region_that_fails_its_checks_keeps_the_lattice_mesh(monkeypatch):
