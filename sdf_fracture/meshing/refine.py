@@ -9,8 +9,8 @@ a good part of a cell off some fragment.  Such cells are refined:
 1. Problem cells: three or more fragments and a wall plane of the cell
    more than ``REFINE_TOL`` cells from its vertex (``SURFACE_TOL`` for the
    object's surface planes), or three or more labels (the outside counts)
-   and a copy of the vertex farther than that from its own fragment's
-   pattern cell (none of 14 probes about it lands there).  Cells where the
+   and a copy of the vertex more than ``REFINE_TOL`` from its own
+   fragment's pattern cell (none of 14 probes about it lands there).  Cells where the
    object's surface is curved (two of its normals in the cell more than
    ``CURVED`` apart, short of a crease) are left alone: no point per leaf
    makes a curved surface exact, and refining them cost 10-40x the lattice
@@ -48,7 +48,11 @@ a good part of a cell off some fragment.  Such cells are refined:
    unsettled after ``ROUNDS`` rounds, or past ``MAX_REGION_CELLS`` cells,
    is given up.  A region is kept only if, after the swap, every edge at the
    vertices it touches is used once each way by its fragment and no new
-   triangle is degenerate; otherwise the lattice mesh stays.
+   triangle is degenerate; otherwise the lattice mesh stays.  A polygon
+   whose points all lie on one feature line (an edge running beside the
+   line, each leaf about it holding it) would have no area: its leaves'
+   points move ``NUDGE`` of the way to their leaves' centres (1e-3 of a
+   leaf, well below the 0.05 h the polytopes are met to).
 
 Refinement runs before the junction splits of ``junctions.py``, which then
 leave refined cells alone.
@@ -504,9 +508,9 @@ def refine_crowded(lat, vpos, vlab, faces, flab, other, fedge, vcell):
     ucell, nfrag = np.unique(pairs[:, 0], return_counts=True)
     crowded = ucell[nfrag >= 3]
     # problem cells: three or more fragments and a crossing plane far from
-    # the vertex, or three or more labels (the outside counts) and a copy of
-    # the vertex off its fragment (object surface planes may be curved: they
-    # count from SURFACE_TOL)
+    # the vertex (object surface planes count from SURFACE_TOL), or three or
+    # more labels (the outside counts) and a copy of the vertex off its
+    # fragment; cells where the surface is curved are left out
     elab = a["elab"]
     on_wall = (elab[corner_e, 0] >= 0) & (elab[corner_e, 1] >= 0)
     far = np.unique(ckey[corner_v[resid > np.where(on_wall, REFINE_TOL, SURFACE_TOL) * h]])
