@@ -218,7 +218,7 @@ def run_fracture(args: argparse.Namespace) -> dict:
     pattern = load_pattern_spec(args.pattern)
     impact = Impact(tuple(args.impact), tuple(args.direction), args.energy) if args.impact else None
     frac = fracture(shape, pattern, impact, args.partial_radius, args.resolution, density=args.density,
-                    rtol=args.rtol, seed=args.seed)  # fmt: skip
+                    rtol=args.rtol, seed=args.seed, refine=args.refine)  # fmt: skip
     if args.command == "simulate":
         t0 = time.perf_counter()
         sim = simulate(frac, args.seconds, args.fps, seed=args.seed)
@@ -273,6 +273,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         p.add_argument("--density", type=float, default=1000.0, help="kg/m^3 (default 1000)")
         p.add_argument("--rtol", type=float, default=1e-3, help="relative accuracy of the volumes (default 1e-3)")
         p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--refine", action="store_true",
+                       help="mesh the corners where several cells crowd into one meshing cell exactly "
+                            "(for export; several times the meshing time)")  # fmt: skip
         if name == "simulate":
             p.add_argument("--seconds", type=float, default=2.0)
             p.add_argument("--fps", type=float, default=30.0)

@@ -43,6 +43,18 @@ def test_fracture_and_simulate_commands(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["fragments"] >= 6 and len(summary["bond_list"]) == summary["bonds"] > 0
     assert (out / "fragments.glb").exists()
+    assert not summary["refine"] and summary["refined_regions"] == 0
+    # --refine: the crowded cells of a box's 8 Voronoi cells re-meshed exactly
+    box = tmp_path / "box.py"
+    box.write_text("import sdf_fracture as sf\n\ndef shape():\n    return sf.box((1.0, 0.7, 0.5))\n")
+    sf.save_pattern(sf.voronoi(sf.uniform_seeds(8, (-0.5, -0.35, -0.25), (0.5, 0.35, 0.25), seed=0)),
+                    tmp_path / "p8.json")  # fmt: skip
+    refined = tmp_path / "refined"
+    args = ["fracture", str(box), "--pattern", str(tmp_path / "p8.json"), "--out", str(refined), "--resolution", "32",
+            "--refine"]  # fmt: skip
+    assert main(args) == 0
+    summary = json.loads((refined / "summary.json").read_text())
+    assert summary["refine"] and summary["refined_regions"] >= 1
     script = tmp_path / "scene.py"
     script.write_text("import sdf_fracture as sf\n\ndef shape():\n    return sf.box((1.0, 1.0, 0.2))\n")
     sim = tmp_path / "sim"

@@ -357,12 +357,14 @@ class Fracture:
         return fracture(fr.sdf, pattern, impact, _depth=self.depth + 1, **kwargs)
 
     def summary(self) -> dict[str, Any]:
-        """A JSON-ready summary: counts, volumes, masses, islands, bonds, timings."""
+        """A JSON-ready summary: counts, volumes, masses, islands, bonds, the
+        regions meshing refined, timings."""
         frs = self.fragments
         return dict(
             cells=self.culled, fragments=len(frs), unmeshed=dict(self.unmeshed), depth=self.depth,
             total_volume_m3=float(sum(f.volume for f in frs)), total_mass_kg=float(sum(f.mass for f in frs)),
-            detached=int(sum(f.detached for f in frs)), bonds=len(self.bonds),
+            detached=int(sum(f.detached for f in frs)), bonds=len(self.bonds), refine=self.refine,
+            refined_regions=int(self._meshes[0].metadata["refined_regions"]) if self._meshes else 0,
             fragment_list=[dict(index=f.index, cell=f.cell, island=f.island, volume_m3=f.volume, mass_kg=f.mass,
                                 center_of_mass_m=f.center_of_mass.tolist(), triangles=len(f.mesh.faces),
                                 detached=f.detached) for f in frs],

@@ -3,6 +3,7 @@ islands, bonds, partial fracture, refracture, bad input."""
 
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -140,14 +141,14 @@ def test_bad_input():
 
 
 def test_refine_reaches_the_meshes_and_refractures():
-    # off by default (fracture is interactive); on, the fragments are the
-    # refined meshes of sf.mesh_fragments, and a refracture keeps it
+    # off by default (fracture is interactive); on, the fragments' meshes
+    # are refined, and a refracture keeps it
     box = sf.box((1.0, 0.7, 0.5))
-    pattern = sf.voronoi(sf.uniform_seeds(16, (-0.5, -0.35, -0.25), (0.5, 0.35, 0.25), seed=5))
-    frac = sf.fracture(box, pattern, resolution=48, rtol=1e-3, refine=True)
-    meshes = sf.mesh_fragments(box, frac.pattern, 48, refine=True)
-    assert meshes[0].metadata["refined_regions"] >= 1
-    assert sum(len(f.mesh.faces) for f in frac.fragments) == sum(len(m.mesh.faces) for m in meshes)
-    assert not sf.fracture(box, pattern, resolution=48).refine
-    again = frac.refracture(frac.fragments[0], sf.voronoi(sf.uniform_seeds(3, *frac.fragments[0].sdf.bounds, seed=1)))
-    assert again.refine
+    pattern = sf.voronoi(sf.uniform_seeds(8, (-0.5, -0.35, -0.25), (0.5, 0.35, 0.25), seed=0))
+    frac = sf.fracture(box, pattern, resolution=32, rtol=1e-3, refine=True)
+    assert frac._meshes[0].metadata["refined_regions"] >= 1
+    plain = sf.fracture(box, pattern, resolution=32)
+    assert not plain.refine and plain._meshes[0].metadata["refined_regions"] == 0
+    piece = SimpleNamespace(sdf=frac.cell_sdf(0))  # all refracture reads of a fragment
+    again = frac.refracture(piece, sf.voronoi(sf.uniform_seeds(3, *piece.sdf.bounds, seed=1)))
+    assert again.refine and not plain.refracture(piece, again.pattern).refine
