@@ -337,13 +337,30 @@ class _Region:
         i = np.minimum(np.searchsorted(self.ckeys, k), len(self.ckeys) - 1)
         return self.ckeys[i] == k
 
-    def build(self):
-        """Leaves (level, coords, vertex) of the region."""
+    def build(self, prev: _Region | None = None):
+        """Leaves (level, coords, vertex, corner labels) of the region.  With
+        ``prev`` (the previous round's region), the leaves of its cells that
+        neither left nor gained a forced split are kept, not built again: a
+        cell's leaves depend on that cell alone."""
         fld, L = self.fld, MAX_LEVEL
         h = fld.lat.h
         cur = self.cells.copy()
         out_l, out_c, out_v, out_lab = [], [], [], []
+        if prev is not None:
+            fk = np.setxor1d(self.forced, prev.forced)
+            touched = _key(_unkey(fk) >> (fk >> 60)[:, None]) if len(fk) else np.zeros(0, np.int64)
+            ck = _key(cur)
+            dirty = ~np.isin(ck, prev.ckeys) | np.isin(ck, touched)
+            owner = _key(prev.coord >> prev.level[:, None])
+            keep = np.isin(owner, ck[~dirty])
+            out_l.append(prev.level[keep])
+            out_c.append(prev.coord[keep])
+            out_v.append(prev.vert[keep])
+            out_lab.append(prev.clabs[keep])
+            cur = cur[dirty]
         for level in range(L + 1):
+            if not len(cur):
+                break
             size_f = 1 << (L - level)  # fine units per leaf side
             corners = (cur[:, None, :] + _C8[None]) * size_f  # (m, 8, 3) fine
             labs = fld.labels(corners.reshape(-1, 3)).reshape(-1, 8)
@@ -385,8 +402,6 @@ class _Region:
             out_v.append(vert[keep])
             out_lab.append(labs[keep])
             cur = (cur[split][:, None, :] * 2 + _C8[None]).reshape(-1, 3)
-            if not len(cur):
-                break
         self.level = np.concatenate(out_l)
         self.coord = np.concatenate(out_c)
         self.vert = np.concatenate(out_v)
@@ -443,40 +458,39 @@ class _Region:
         (O, 3); and the labels at its ends (P, 2)."""
         fld, L = self.fld, MAX_LEVEL
         reps, labs2, outside, info = [], [], [], []
-        seen = set()
+        eye = np.eye(3, dtype=np.int64)
         for level in np.unique(self.level).tolist():
-            sel = np.flatnonzero(self.level == level)
-            c = self.coord[sel]
+            c = self.coord[self.level == level]
             size_f = 1 << (L - level)
+            # the 12 edges of every leaf of this level at once: lower end p
+            # (level units), axis, and the four cells about it
+            ps, rings, axes = [], [], []
             for a, o in _EDGES:
-                b_, c_ = (a + 1) % 3, (a + 2) % 3
-                eb = np.eye(3, dtype=np.int64)[b_]
-                ec = np.eye(3, dtype=np.int64)[c_]
-                p = c + o  # lower end, level units
-                ring = np.stack([p, p - eb, p - eb - ec, p - ec], 1)  # ring_cell order
-                leaf = self._leaf_at(level, ring.reshape(-1, 3)).reshape(-1, 4)
-                ok = ~(leaf == -2).any(1)
-                if not ok.any():
-                    continue
-                p, ring, leaf = p[ok], ring[ok], leaf[ok]
-                ek = _key(p, level) * 3 + a
-                new = np.array([k not in seen for k in ek.tolist()])
-                seen.update(ek[new].tolist())
-                p, ring, leaf = p[new], ring[new], leaf[new]
-                ends = np.stack([p, p + np.eye(3, dtype=np.int64)[a]], 1) * size_f
-                lab = fld.labels(ends.reshape(-1, 3)).reshape(-1, 2)
-                cross = lab[:, 0] != lab[:, 1]
-                ring, leaf, lab = ring[cross], leaf[cross], lab[cross]
-                outer = leaf == -1
-                codes = leaf.copy()
-                if outer.any():
-                    cells = ring[outer] >> level
-                    base = sum(len(o) for o in outside)
-                    codes[outer] = -1 - (base + np.arange(int(outer.sum())))
-                    outside.append(cells)
-                reps.append(codes)
-                labs2.append(lab)
-                info.append(np.concatenate([np.full((len(codes), 1), level), p[cross], np.full((len(codes), 1), a)], 1))
+                eb, ec = eye[(a + 1) % 3], eye[(a + 2) % 3]
+                p = c + o
+                ps.append(p)
+                rings.append(np.stack([p, p - eb, p - eb - ec, p - ec], 1))  # ring_cell order
+                axes.append(np.full(len(p), a))
+            p, ring, ax = np.concatenate(ps), np.concatenate(rings), np.concatenate(axes)
+            # each edge once, where it first came
+            first = np.sort(np.unique(_key(p, level) * 3 + ax, return_index=True)[1])
+            p, ring, ax = p[first], ring[first], ax[first]
+            leaf = self._leaf_at(level, ring.reshape(-1, 3)).reshape(-1, 4)
+            ok = ~(leaf == -2).any(1)  # a smaller leaf about it: not minimal
+            p, ring, leaf, ax = p[ok], ring[ok], leaf[ok], ax[ok]
+            ends = np.stack([p, p + eye[ax]], 1) * size_f
+            lab = fld.labels(ends.reshape(-1, 3)).reshape(-1, 2)
+            cross = lab[:, 0] != lab[:, 1]
+            ring, leaf, lab, p, ax = ring[cross], leaf[cross], lab[cross], p[cross], ax[cross]
+            outer = leaf == -1
+            codes = leaf.copy()
+            if outer.any():
+                base = sum(len(o) for o in outside)
+                codes[outer] = -1 - (base + np.arange(int(outer.sum())))
+                outside.append(ring[outer] >> level)
+            reps.append(codes)
+            labs2.append(lab)
+            info.append(np.concatenate([np.full((len(codes), 1), level), p, ax[:, None]], 1))
         if not reps:
             return np.zeros((0, 4), np.int64), np.zeros((0, 3), np.int64), np.zeros((0, 2), np.int64)
         self.info = np.concatenate(info)
@@ -708,6 +722,7 @@ def _try_region(fld, cells, find, vpos):
     vbase = len(vpos)
     cells = np.unique(cells, axis=0)
     budget = ROUNDS
+    prev = None
     for step in range(budget + 3):
         if len(cells) > MAX_REGION_CELLS:
             big = [c for c in _components(cells) if len(c) > MAX_REGION_CELLS]
@@ -717,7 +732,8 @@ def _try_region(fld, cells, find, vpos):
             return None
         reg = _Region(fld, cells)
         reg.forced = forced
-        reg.build()
+        reg.build(prev)
+        prev = reg
         codes, outside, lab = reg.polygons()
         if not len(codes):
             _log.debug("no polygons")
