@@ -44,7 +44,8 @@ a good part of a cell off some fragment.  Such cells are refined:
    splits; an unrefined cell without a vertex of a fragment that needs one,
    or whose border edge would be crossed twice, joins the region.  All
    regions are built as one octree (a build costs per numpy call more than
-   per cell), round after round until none grows or splits; a region still
+   per cell), round after round until none grows or splits (a cell's leaves
+   depend on that cell alone, so those of unchanged cells are kept); a region still
    unsettled after ``ROUNDS`` rounds, or past ``MAX_REGION_CELLS`` cells,
    is given up.  A region is kept only if, after the swap, every edge at the
    vertices it touches is used once each way by its fragment and no new
