@@ -529,10 +529,14 @@ def refine_crowded(lat, vpos, vlab, faces, flab, other, fedge, vcell):
     elab = a["elab"]
     on_wall = (elab[corner_e, 0] >= 0) & (elab[corner_e, 1] >= 0)
     far = np.unique(ckey[corner_v[resid > np.where(on_wall, REFINE_TOL, SURFACE_TOL) * h]])
+    far = far[np.isin(far, crowded)]
     surface = np.unique(ckey[corner_v[~on_wall]])
-    curved = _curved_cells(ckey[corner_v[~on_wall]], corner_e[~on_wall], nrm)
-    far = far[~np.isin(far, curved)]
     nlab = nfrag + np.isin(ucell, surface)
+    # the curvature test only where a cell could be a problem (three labels)
+    sc = ckey[corner_v[~on_wall]]
+    maybe = np.isin(sc, ucell[nlab >= 3])
+    curved = _curved_cells(sc[maybe], corner_e[~on_wall][maybe], nrm)
+    far = far[~np.isin(far, curved)]
     nlab[np.isin(ucell, curved)] = 0
     at = np.flatnonzero(np.isin(ckey, ucell[nlab >= 3]) & (vlab >= 0))
     fld = _Field(lat)
@@ -544,8 +548,8 @@ def refine_crowded(lat, vpos, vlab, faces, flab, other, fedge, vcell):
         pid = fld.cells(probes)[0].reshape(len(out), -1)
         out = out[~(pid == vlab[out][:, None]).any(1)]
     astray = np.unique(ckey[out])
-    _log.debug("problem cells: %d far, %d astray", int(np.isin(far, crowded).sum()), len(astray))
-    bad = np.union1d(far[np.isin(far, crowded)], astray)
+    _log.debug("problem cells: %d far, %d astray", len(far), len(astray))
+    bad = np.union1d(far, astray)
     if not len(bad):
         return vpos, vlab, faces, flab, other, fedge, vcell, 0, (fld.evaluations, fld.pattern_evaluations)
     # vertex copies by (cell, label)
@@ -706,10 +710,10 @@ def _without(cells: np.ndarray, near: np.ndarray, why: str) -> np.ndarray:
     comps = _components(cells)
     ring = _key((near[:, None, :] + _N26[None]).reshape(-1, 3)) if len(near) else np.zeros(0, np.int64)
     ring = np.union1d(ring, _key(near))
-    keep = [c for c in comps if not np.isin(_key(c), ring).any()]
-    for c in comps:
-        if np.isin(_key(c), ring).any():
-            _log.debug("region of %d cells: %s", len(c), why)
+    hit = [bool(np.isin(_key(c), ring).any()) for c in comps]
+    for c in (c for c, x in zip(comps, hit, strict=True) if x):
+        _log.debug("region of %d cells: %s", len(c), why)
+    keep = [c for c, x in zip(comps, hit, strict=True) if not x]
     return np.concatenate(keep) if keep else np.zeros((0, 3), np.int64)
 
 
@@ -722,9 +726,10 @@ def _try_region(fld, cells, find, vpos):
     forced = np.zeros(0, np.int64)
     vbase = len(vpos)
     cells = np.unique(cells, axis=0)
-    budget = ROUNDS
     prev = None
-    for step in range(budget + 3):
+    # after ROUNDS rounds, unsettled regions are dropped (a few more rounds
+    # let the rest come out)
+    for step in range(ROUNDS + 3):
         if len(cells) > MAX_REGION_CELLS:
             big = [c for c in _components(cells) if len(c) > MAX_REGION_CELLS]
             if big:
@@ -776,14 +781,14 @@ def _try_region(fld, cells, find, vpos):
         split = _triangles(reg, codes, lab, resolved, vpos, vbase, splits_only=True)
         if len(split):
             _log.debug("%d leaves must split", len(split))
-            if step < budget:
+            if step < ROUNDS:
                 forced = np.union1d(forced, split)
             else:
                 cells = _without(cells, _unkey(split) >> (split >> 60)[:, None], "still splitting")
         if grow:
             g = np.concatenate(grow)
             _log.debug("regions of %d cells grow by %d", len(cells), len(g))
-            if step < budget:
+            if step < ROUNDS:
                 cells = np.unique(np.concatenate([cells, g]), axis=0)
             else:
                 cells = _without(cells, g, "still growing")
