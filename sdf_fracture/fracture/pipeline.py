@@ -17,7 +17,7 @@ Nothing is computed before it is asked for, and each result is cached:
    (:func:`sf.mesh_fragments`), split into islands; one :class:`Fragment`
    per island, with its mass properties, mesh and SDF.  The exact corners
    where several cells crowd into one meshing cell (``refine``) are left
-   out by default: they move the volume by ~1e-5 and cost 6x to 14x the meshing.
+   out by default: they move the volume by ~1e-5 and cost 4.5x to 14x the meshing.
 4. ``.bonds``: neighbouring fragments and their contact areas (m^2), from
    the shared seams.
 
@@ -402,7 +402,7 @@ def fracture(
     can take minutes on slivers), ``seed``: randomness (ray grids, pattern
     rotation), ``refine``: mesh the corners where several cells crowd into
     one meshing cell exactly (``sf.mesh_fragments(refine=True)``; for
-    export, 6x to 14x the meshing time).
+    export, 4.5x to 14x the meshing time).
     """
     if not isinstance(shape, SDF):
         raise ValueError(f"fracture: expected an SDF shape, got {type(shape).__name__}")
