@@ -9,152 +9,125 @@ Conventions: SDF < 0 inside, > 0 outside; metres; right-handed, z up.
 0.05
 """
 
-from .backends.glsl import glsl_library, glsl_params, to_glsl
-from .backends.taichi_backend import kernel_stats
-from .fracture import (
-    Bond,
-    Fracture,
-    FractureEvent,
-    FractureService,
-    Fragment,
-    Impact,
-    PhysicsWorld,
-    Simulation,
-    export_animation,
-    fracture,
-    simulate,
-)
-from .meshing import FragmentMesh, export_meshes, mesh, mesh_fragments
-from .patterns import (
-    NO_WALL,
-    Pattern,
-    box_cells,
-    bricks,
-    clustered_seeds,
-    cutout,
-    impact_seeds,
-    load_pattern,
-    radial,
-    save_pattern,
-    seeds_in,
-    slices,
-    uniform_seeds,
-    voronoi,
-)
-from .rendering import Camera, Renderer, Scene, render
-from .runtime import current_arch, init
-from .sampling import FragmentMassProperties, MassProperties, fragment_mass_properties, mass_properties
-from .scenes import csg_scene
-from .sdf import (
-    SDF,
-    Field,
-    Noise,
-    bend,
-    box,
-    capped_cylinder,
-    capsule,
-    complement,
-    cone,
-    cylinder,
-    difference,
-    displace,
-    ellipsoid,
-    everything,
-    intersection,
-    noise,
-    orient,
-    plane,
-    repeat,
-    rotate,
-    rotation_matrix,
-    round_,
-    rounded_box,
-    scale,
-    shell,
-    sphere,
-    torus,
-    translate,
-    twist,
-    union,
-    warp,
-)
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import sys
+import types
+from typing import Any
 
 __version__ = "0.1.0"
 
-__all__ = [
-    "Bond",
-    "Fracture",
-    "FractureEvent",
-    "FractureService",
-    "Fragment",
-    "Impact",
-    "PhysicsWorld",
-    "Simulation",
-    "export_animation",
-    "fracture",
-    "simulate",
-    "FragmentMesh",
-    "export_meshes",
-    "mesh",
-    "mesh_fragments",
-    "FragmentMassProperties",
-    "MassProperties",
-    "fragment_mass_properties",
-    "mass_properties",
-    "Camera",
-    "Renderer",
-    "Scene",
-    "render",
-    "NO_WALL",
-    "Pattern",
-    "box_cells",
-    "bricks",
-    "clustered_seeds",
-    "complement",
-    "cutout",
-    "everything",
-    "impact_seeds",
-    "load_pattern",
-    "save_pattern",
-    "radial",
-    "seeds_in",
-    "slices",
-    "uniform_seeds",
-    "voronoi",
-    "SDF",
-    "Field",
-    "Noise",
-    "bend",
-    "box",
-    "capped_cylinder",
-    "capsule",
-    "cone",
-    "csg_scene",
-    "current_arch",
-    "cylinder",
-    "difference",
-    "displace",
-    "ellipsoid",
-    "glsl_library",
-    "glsl_params",
-    "init",
-    "intersection",
-    "kernel_stats",
-    "noise",
-    "orient",
-    "plane",
-    "repeat",
-    "rotate",
-    "rotation_matrix",
-    "round_",
-    "rounded_box",
-    "scale",
-    "shell",
-    "sphere",
-    "to_glsl",
-    "torus",
-    "translate",
-    "twist",
-    "union",
-    "warp",
-]
+# Public name -> the module that defines it.  Submodules load on first use,
+# so ``import sdf_fracture`` is cheap and a script pays only for the stages
+# it reaches (Taichi for evaluation, trimesh for meshes, pybullet for physics).
+_EXPORTS: dict[str, str] = {
+    "Bond": ".fracture",
+    "Camera": ".rendering",
+    "Field": ".sdf",
+    "Fracture": ".fracture",
+    "FractureEvent": ".fracture",
+    "FractureService": ".fracture",
+    "Fragment": ".fracture",
+    "FragmentMassProperties": ".sampling",
+    "FragmentMesh": ".meshing",
+    "Impact": ".fracture",
+    "MassProperties": ".sampling",
+    "NO_WALL": ".patterns",
+    "Noise": ".sdf",
+    "Pattern": ".patterns",
+    "PhysicsWorld": ".fracture",
+    "Renderer": ".rendering",
+    "SDF": ".sdf",
+    "Scene": ".rendering",
+    "Simulation": ".fracture",
+    "bend": ".sdf",
+    "box": ".sdf",
+    "box_cells": ".patterns",
+    "bricks": ".patterns",
+    "capped_cylinder": ".sdf",
+    "capsule": ".sdf",
+    "clustered_seeds": ".patterns",
+    "complement": ".sdf",
+    "cone": ".sdf",
+    "csg_scene": ".scenes",
+    "current_arch": ".runtime",
+    "cutout": ".patterns",
+    "cylinder": ".sdf",
+    "difference": ".sdf",
+    "displace": ".sdf",
+    "ellipsoid": ".sdf",
+    "everything": ".sdf",
+    "export_animation": ".fracture",
+    "export_meshes": ".meshing",
+    "fracture": ".fracture",
+    "fragment_mass_properties": ".sampling",
+    "glsl_library": ".backends.glsl",
+    "glsl_params": ".backends.glsl",
+    "impact_seeds": ".patterns",
+    "init": ".runtime",
+    "intersection": ".sdf",
+    "kernel_stats": ".backends.taichi_backend",
+    "load_pattern": ".patterns",
+    "mass_properties": ".sampling",
+    "mesh": ".meshing",
+    "mesh_fragments": ".meshing",
+    "noise": ".sdf",
+    "orient": ".sdf",
+    "plane": ".sdf",
+    "radial": ".patterns",
+    "render": ".rendering",
+    "repeat": ".sdf",
+    "rotate": ".sdf",
+    "rotation_matrix": ".sdf",
+    "round_": ".sdf",
+    "rounded_box": ".sdf",
+    "save_pattern": ".patterns",
+    "scale": ".sdf",
+    "seeds_in": ".patterns",
+    "shell": ".sdf",
+    "simulate": ".fracture",
+    "slices": ".patterns",
+    "sphere": ".sdf",
+    "to_glsl": ".backends.glsl",
+    "torus": ".sdf",
+    "translate": ".sdf",
+    "twist": ".sdf",
+    "uniform_seeds": ".patterns",
+    "union": ".sdf",
+    "voronoi": ".patterns",
+    "warp": ".sdf",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        if importlib.util.find_spec(f"{__name__}.{name}") is not None:  # a submodule: sf.scenes, sf.testing
+            return importlib.import_module(f".{name}", __name__)
+        raise AttributeError(f"module 'sdf_fracture' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module, __name__), name)
+    globals()[name] = value  # later lookups skip this function
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
+
+
+class _Package(types.ModuleType):
+    """Keeps a public name from being shadowed by the submodule of the same
+    name (``sdf_fracture.fracture`` the package, ``sf.fracture`` the
+    function): importing a submodule sets it on its parent, which eager
+    imports used to overwrite."""
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name in _EXPORTS and isinstance(value, types.ModuleType):
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package

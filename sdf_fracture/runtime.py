@@ -1,8 +1,17 @@
 """Taichi runtime: one place that initialises Taichi and owns its arch.
 
-Taichi compiles kernels only on the thread that called ``ti.init`` (see
-DESIGN.md); :func:`init` records that thread so the fracture service can route
-all Taichi work to it.
+Taichi compiles kernels only on the thread that called ``ti.init``;
+:func:`init` records that thread so the fracture service can route all Taichi
+work to it.
+
+Compile effort.  Taichi's own IR passes (control-flow optimisation at
+``opt_level=1``, the "advanced" simplifications) cost more than LLVM on our
+kernels, which inline whole SDF programs at many call sites.  Measured on 2
+cores, README's "Break something" in a new process with an empty cache:
+75 s with Taichi's defaults, 23 s with both turned off, while the kernels ran
+as fast (32 fragments' mass properties at rtol 2e-4: 8.9 s against 8.7 s;
+marching cubes at 256: 0.35 s against 0.33 s).  So ``optimize="fast-compile"``
+is the default; ``"full"`` restores Taichi's passes.
 """
 
 from __future__ import annotations
@@ -21,10 +30,22 @@ _ARCHES = {
     "opengl": lambda: ti.opengl,
 }
 
+_OPTIMIZE = {
+    "fast-compile": dict(opt_level=0, advanced_optimization=False),
+    "full": dict(opt_level=1, advanced_optimization=True),
+}
+
 _state: dict[str, Any] = {"arch": None, "thread": None, "generation": 0}
 
 
-def init(arch: str = "cpu", *, offline_cache: bool = True, debug: bool = False, **kwargs: Any) -> str:
+def init(
+    arch: str = "cpu",
+    *,
+    offline_cache: bool = True,
+    debug: bool = False,
+    optimize: str = "fast-compile",
+    **kwargs: Any,
+) -> str:
     """Initialise Taichi for sdf_fracture.
 
     Parameters
@@ -35,6 +56,11 @@ def init(arch: str = "cpu", *, offline_cache: bool = True, debug: bool = False, 
         is one, else the CPU).
     offline_cache:
         Keep compiled kernels on disk between processes.
+    optimize:
+        ``"fast-compile"`` (default: Taichi's IR optimisation passes off,
+        about 3x faster first calls, same run time on our kernels) or
+        ``"full"``.  ``opt_level`` / ``advanced_optimization`` in ``kwargs``
+        override it.
 
     Returns the name of the arch Taichi actually runs on.  Calling it again
     re-initialises Taichi and drops every compiled kernel.
@@ -44,6 +70,9 @@ def init(arch: str = "cpu", *, offline_cache: bool = True, debug: bool = False, 
         name = "gpu"
     if name not in _ARCHES:
         raise ValueError(f"unknown arch {arch!r}: expected one of {sorted(_ARCHES) + ['auto']}")
+    if optimize not in _OPTIMIZE:
+        raise ValueError(f"unknown optimize {optimize!r}: expected one of {sorted(_OPTIMIZE)}")
+    kwargs = {**_OPTIMIZE[optimize], **kwargs}
     ti.init(
         arch=_ARCHES[name](),
         default_fp=ti.f32,

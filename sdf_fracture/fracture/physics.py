@@ -6,7 +6,7 @@ shape is its convex hull, inset by the collision margin (pybullet pads every
 hull by about a millimetre: fragments that touch exactly would start 2 mm
 interpenetrated and be pushed apart faster than free fall, DESIGN.md); a
 fragment whose hull is more than ``concave_tolerance`` larger than itself is
-split into convex parts by V-HACD first.
+cut into convex parts first (``collision.py``).
 
 The impact gives the detached fragments an impulse: its magnitude comes from
 the energy (|J| = sqrt(2 m E) over their mass m), shared by mass times a
@@ -20,25 +20,18 @@ sleep.  Same inputs, same trajectory.
 
 from __future__ import annotations
 
-import contextlib
 import io
 import os
-import tempfile
-from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import pybullet as pb
-import trimesh
-from scipy.spatial import ConvexHull, HalfspaceIntersection
 from scipy.spatial.transform import Rotation
 
 from ..sdf.node import check_scalar, check_seed
+from .collision import CONCAVE_TOLERANCE, MARGIN, inset_hull
 from .pipeline import Fracture, Fragment
-
-MARGIN = 0.001  # pybullet's default collision margin for convex hulls (m)
-CONCAVE_TOLERANCE = 0.15  # a hull this much larger than its fragment calls for V-HACD
 
 
 @dataclass
@@ -77,19 +70,6 @@ class Simulation:
         atomic_write(path, buf.getvalue())
 
 
-def inset_hull(points: np.ndarray, margin: float) -> np.ndarray:
-    """Vertices of the convex hull of ``points`` with every face moved
-    ``margin`` inward (the hull itself if it is too thin for that)."""
-    hull = ConvexHull(points)
-    eq = hull.equations.copy()
-    centre = points[hull.vertices].mean(axis=0)
-    depth = -(eq[:, :3] @ centre + eq[:, 3]).min()  # distance from the centre to the nearest face
-    if depth <= 2 * margin:
-        return points[hull.vertices]
-    eq[:, 3] += margin
-    return HalfspaceIntersection(eq, centre).intersections
-
-
 def _principal(fr: Fragment) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     mp = fr.mass_properties
     w, v = np.linalg.eigh(mp.inertia)
@@ -97,67 +77,6 @@ def _principal(fr: Fragment) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         v[:, 0] = -v[:, 0]
     floor = 1e-9 * max(float(w.max()), 1e-30)
     return mp.center_of_mass, v, np.maximum(w, floor)
-
-
-@contextlib.contextmanager
-def _quiet_stdout():
-    """Silence C-level prints (V-HACD reports its progress on stdout)."""
-    import sys
-
-    sys.stdout.flush()
-    saved = os.dup(1)
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, 1)
-        yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-        os.close(devnull)
-
-
-def project(sdf, points: np.ndarray, steps: int = 3) -> np.ndarray:
-    """``points`` moved onto the zero set of ``sdf`` by Newton steps along
-    its numpy gradient (a mesh vertex a fraction of a cell off the surface
-    would make a hull poke through the ground or a neighbour)."""
-    p = np.array(points, float)
-    eps = 1e-6 * max(float(np.ptp(p, axis=0).max()), 1e-9)
-    k = np.eye(3) * eps
-    for _ in range(steps):
-        f = sdf(p)
-        g = np.stack([(sdf(p + k[i]) - sdf(p - k[i])) / (2 * eps) for i in range(3)], 1)
-        g2 = np.einsum("ij,ij->i", g, g)
-        ok = g2 > 1e-12
-        p[ok] -= (f[ok] / g2[ok])[:, None] * g[ok]
-    return p
-
-
-def _parts(mesh: trimesh.Trimesh, tolerance: float, client: int, sdf=None) -> list[np.ndarray]:
-    """Vertex sets of convex parts: the hull (its vertices projected onto
-    ``sdf``), or V-HACD's parts for a fragment clearly concave."""
-    if mesh.convex_hull.volume <= (1.0 + tolerance) * max(mesh.volume, 1e-30):
-        hull = mesh.convex_hull.vertices
-        return [project(sdf, hull) if sdf is not None else hull]
-    with tempfile.TemporaryDirectory() as tmp:
-        src, dst, logf = (os.path.join(tmp, n) for n in ("in.obj", "out.obj", "log.txt"))
-        mesh.export(src)
-        with _quiet_stdout():
-            pb.vhacd(src, dst, logf, resolution=50000, physicsClientId=client)
-        parts = trimesh.load(dst, force="scene", process=False)
-        geoms = [g for g in parts.geometry.values() if len(g.vertices) >= 4]
-    return [g.vertices for g in geoms] or [mesh.vertices]
-
-
-def collision_parts(frs: list[Fragment], tolerance: float = CONCAVE_TOLERANCE) -> list[list[np.ndarray]]:
-    """Convex collision parts (world vertex sets) of every fragment.  Hull
-    vertices are projected onto the fragment's SDF, which describes the
-    fragment alone only when its cell holds one island."""
-    per_cell = Counter((fr.cell, fr.depth) for fr in frs)
-    client = pb.connect(pb.DIRECT)
-    try:
-        return [_parts(fr.mesh, tolerance, client, fr.sdf if per_cell[fr.cell, fr.depth] == 1 else None) for fr in frs]
-    finally:
-        pb.disconnect(client)
 
 
 def _check_options(fps, substeps, impulse_scale, cone_deg, spin, falloff, gravity_scale, ground, bond_strength,

@@ -33,6 +33,7 @@ from __future__ import annotations
 import logging
 import time
 import warnings
+from collections import Counter
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any
@@ -43,14 +44,19 @@ import trimesh
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from ..meshing.fragments import FragmentMesh, mesh_fragments
+from ..meshing.fragments import EXTERIOR, INTERIOR, FragmentMesh, mesh_fragments
+from ..meshing.surface import mesh as mesh_surface
 from ..patterns.base import Pattern, Placed
 from ..patterns.voronoi import Voronoi, voronoi
-from ..sampling.mass import FragmentMassProperties, MassProperties, fragment_mass_properties
+from ..sampling.mass import FragmentMassProperties, MassProperties, equivalent_box, fragment_mass_properties
 from ..sdf.node import SDF, check_scalar, check_seed
+from .collision import CONCAVE_TOLERANCE, collision_parts
 from .impact import Impact
 
 log = logging.getLogger("sdf_fracture.fracture")
+
+THIN_CELL_RESOLUTION = 32
+"""Lattice cells along the box of a cell too thin for the shared lattice."""
 
 
 @dataclass
@@ -203,7 +209,7 @@ class Fracture:
         self.n_cells_total = n_cells_total
         self.refine = refine
         self.timings: dict[str, float] = {}
-        self.unmeshed: dict[str, float] = {}
+        self.remeshed: dict[str, Any] = dict(cells=[], boxes=0, volume_m3=0.0)
         self._parts: dict[float, list[list[np.ndarray]]] = {}
 
     @property
@@ -270,22 +276,55 @@ class Fracture:
                 f = faces_of[k]
                 out.append(Fragment(len(out), int(self.cell_ids[c]), k, self.cell_sdf(c), props, m,
                                     fm.material[f], fm.neighbor[f], fm.uv[f], depth=self.depth))  # fmt: skip
+        # a cell too thin for the shared lattice still becomes a fragment:
+        # meshed on a lattice of its own, or an equivalent box if even that
+        # finds nothing (its mass properties come from the rays either way)
+        meshed = {fm.cell for fm in self._meshes}
+        lost = [int(c) for c in np.flatnonzero(~cells.empty) if int(c) not in meshed]
+        boxes = 0
+        for c in lost:
+            mesh, material, boxed = self._thin_cell_mesh(c, cells[c])
+            boxes += boxed
+            n = len(mesh.faces)
+            out.append(Fragment(len(out), int(self.cell_ids[c]), 0, self.cell_sdf(c), cells[c], mesh, material,
+                                np.full(n, -1, np.int64), np.zeros((n, 3, 2), np.float32), depth=self.depth))  # fmt: skip
+        self.remeshed = dict(cells=[int(self.cell_ids[c]) for c in lost], boxes=boxes,
+                             volume_m3=float(cells.volume[lost].sum()) if lost else 0.0)  # fmt: skip
+        if lost:
+            log.info("fracture: %d cells (%.3g m^3) thinner than the lattice meshed on their own (%d as boxes)",
+                     len(lost), self.remeshed["volume_m3"], boxes)  # fmt: skip
         if self.impact is not None and self.partial_radius is not None:
             p = self.impact.point_array
             for fr in out:
                 fr.detached = bool(np.linalg.norm(fr.center_of_mass - p) <= self.partial_radius)
-        meshed = {fm.cell for fm in self._meshes}
-        lost = [c for c in np.flatnonzero(~cells.empty) if int(c) not in meshed]
-        self.unmeshed = dict(cells=len(lost), volume_m3=float(cells.volume[lost].sum()) if lost else 0.0)
-        if lost and self.unmeshed["volume_m3"] > 1e-6 * float(cells.volume.sum()):
-            warnings.warn(
-                f"fracture: {len(lost)} cells holding {self.unmeshed['volume_m3']:.3g} m^3 are thinner than the meshing "
-                f"resolution ({self.resolution}) and have no fragment; raise the resolution to keep them",
-                stacklevel=3,
-            )
         if not out:
             warnings.warn("fracture: no fragment has any volume", stacklevel=2)
         return out
+
+    def _thin_cell_mesh(self, c: int, props: MassProperties) -> tuple[trimesh.Trimesh, np.ndarray, bool]:
+        """Mesh and face materials of kept cell ``c``, which the shared
+        lattice missed: dual contouring of its own SDF over a box about its
+        centre of mass (twice its equivalent box, padded by two shared
+        lattice cells), else that equivalent box; True for the box."""
+        sdf = self.cell_sdf(c)
+        com, axes, dims = equivalent_box(props)
+        lo, hi = self.shape.bounds
+        h = float(np.max(hi - lo)) / self.resolution
+        half = np.abs(axes) @ dims + 2 * h  # world half extents of twice the box
+        blo, bhi = np.maximum(com - half, lo), np.minimum(com + half, hi)
+        mesh = None
+        if np.all(bhi > blo):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # an empty local mesh is handled below
+                mesh = mesh_surface(sdf, THIN_CELL_RESOLUTION, "dc", bounds=(blo, bhi))
+        if mesh is None or not len(mesh.faces) or not mesh.is_watertight or mesh.volume <= 0:
+            box = trimesh.creation.box(np.maximum(dims, 1e-6 * h))
+            box.apply_transform(np.block([[axes, com[:, None]], [np.zeros((1, 3)), np.ones((1, 1))]]))
+            return box, np.full(len(box.faces), INTERIOR, np.int8), True
+        centroids = mesh.triangles_center
+        wall = np.abs(self.pattern.cell(c)(centroids))
+        material = np.where(np.abs(self.shape(centroids)) <= wall, EXTERIOR, INTERIOR).astype(np.int8)
+        return mesh, material, False
 
     @cached_property
     def bonds(self) -> list[Bond]:
@@ -311,15 +350,18 @@ class Fracture:
 
     def convex_parts(self, tolerance: float | None = None) -> list[list[np.ndarray]]:
         """Per fragment, the vertex sets (world, m) of its convex collision
-        parts: its hull, or V-HACD's parts where the hull is more than
-        ``tolerance`` (default ``physics.CONCAVE_TOLERANCE``) larger than the
-        fragment.  Cached per tolerance."""
-        from .physics import CONCAVE_TOLERANCE, collision_parts
-
+        parts: its hull, or exact convex cuts (``collision.py``) where the hull is more than
+        ``tolerance`` (default ``collision.CONCAVE_TOLERANCE``) larger than the
+        fragment.  Hull vertices are projected onto the fragment's SDF where
+        it describes the fragment alone (its cell holds one island).  Cached
+        per tolerance."""
         tol = CONCAVE_TOLERANCE if tolerance is None else float(tolerance)
         if tol not in self._parts:
             t0 = time.perf_counter()
-            self._parts[tol] = collision_parts(self.fragments, tol)
+            frs = self.fragments
+            per_cell = Counter(fr.cell for fr in frs)
+            sdfs = [fr.sdf if per_cell[fr.cell] == 1 else None for fr in frs]
+            self._parts[tol] = collision_parts([fr.mesh for fr in frs], tol, sdfs)
             self.timings["hulls_s"] = time.perf_counter() - t0
         return self._parts[tol]
 
@@ -361,7 +403,7 @@ class Fracture:
         regions meshing refined, timings."""
         frs = self.fragments
         return dict(
-            cells=self.culled, fragments=len(frs), unmeshed=dict(self.unmeshed), depth=self.depth,
+            cells=self.culled, fragments=len(frs), remeshed=dict(self.remeshed), depth=self.depth,
             total_volume_m3=float(sum(f.volume for f in frs)), total_mass_kg=float(sum(f.mass for f in frs)),
             detached=int(sum(f.detached for f in frs)), bonds=len(self.bonds), refine=self.refine,
             refined_regions=int(self._meshes[0].metadata["refined_regions"]) if self._meshes else 0,

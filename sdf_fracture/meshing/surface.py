@@ -69,11 +69,17 @@ def lattice(shape: SDF, pattern: Any, resolution: int, bounds: Any, dtype: str) 
         slo, shi = shape.bounds
         if not (np.all(slo >= lo) and np.all(shi <= hi)):
             local = local & box(hi - lo)
-    # one padding cell all round so a surface on the bounds still closes,
-    # then whole sub-blocks
-    n = np.ceil((hi - lo) / h - 1e-9).astype(np.int64) + 2
+    # a padding cell all round so a surface on the bounds still closes, one
+    # more for the shift below, then whole sub-blocks
+    ext = hi - lo
+    n = np.ceil(ext / h - 1e-9).astype(np.int64) + 3
     n = -(-n // SUB) * SUB
-    lo_local = -(n * h) / 2
+    # keep the bounds' faces (often the shape's own flat faces) off the
+    # lattice planes: samples of exactly zero there cost marching cubes
+    # 3.0e-4 of the CSG scene's volume at 256, against 1.9e-4 half a cell off
+    off = (n - ext / h) / 2  # cells from the lattice's first plane to the face
+    near = np.abs(off - np.round(off)) < 0.25
+    lo_local = -(n * h) / 2 - np.where(near, 0.5 * h, 0.0)
     lat = Lattice(local, pattern.placed(at=-centre) if pattern is not None else None, lo_local, h, n, dtype)
     return lat, centre
 

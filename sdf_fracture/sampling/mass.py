@@ -124,6 +124,19 @@ class FragmentMassProperties:
         return float(self.volume.sum())
 
 
+def equivalent_box(props: MassProperties) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The solid box with the same mass, centre and inertia: its centre (m),
+    axes (3x3, columns: principal axes, a right-handed frame) and full side
+    lengths (m) along them.  For a box of sides a, b, c the principal
+    moments are m (b^2 + c^2) / 12 and so on, so a^2 = 6 (I2 + I3 - I1) / m."""
+    w, v = np.linalg.eigh(np.asarray(props.inertia, float))
+    if np.linalg.det(v) < 0:
+        v[:, 0] = -v[:, 0]
+    m = max(float(props.mass), 1e-300)
+    sq = 6.0 * (w.sum() - 2.0 * w) / m
+    return np.asarray(props.center_of_mass, float), v, np.sqrt(np.maximum(sq, 0.0))
+
+
 # ---------------------------------------------------------------------------
 # kernel
 # ---------------------------------------------------------------------------

@@ -7,7 +7,6 @@ import pytest
 import trimesh
 
 import sdf_fracture as sf
-from sdf_fracture.fracture.physics import inset_hull
 
 
 @pytest.fixture(scope="module")
@@ -77,12 +76,6 @@ def test_same_inputs_same_trajectory(slab, tmp_path):
     assert gltf.accessors[anim.samplers[0].input].count == a.n_frames
     scene = trimesh.load(path)
     assert len(scene.geometry) >= len(frac.fragments)
-
-
-def test_inset_hull_moves_every_face_by_the_margin():
-    cube = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
-    inner = inset_hull(cube, 0.01)
-    assert np.allclose(inner.min(axis=0), 0.01) and np.allclose(inner.max(axis=0), 0.99)
 
 
 def test_bad_input(slab):

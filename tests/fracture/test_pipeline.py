@@ -152,3 +152,20 @@ def test_refine_reaches_the_meshes_and_refractures():
     piece = SimpleNamespace(sdf=frac.cell_sdf(0))  # all refracture reads of a fragment
     again = frac.refracture(piece, sf.voronoi(sf.uniform_seeds(3, *piece.sdf.bounds, seed=1)))
     assert again.refine and not plain.refracture(piece, again.pattern).refine
+
+
+def test_cells_thinner_than_the_lattice_still_become_fragments():
+    # at 16 cells across, several of 64 impact cells are too thin for the shared lattice
+    shape = sf.csg_scene()
+    seeds = sf.impact_seeds(64, 1.0, falloff=2.0, inner_radius=0.05, seed=3)
+    hit = sf.Impact(point=(0.55, 0.2, 0.75), direction=(0, 0, -1))
+    frac = sf.fracture(shape, sf.voronoi(seeds), hit, resolution=16, rtol=1e-2)
+    frs = frac.fragments
+    assert len(frac.remeshed["cells"]) >= 2
+    kept = frac.cells.volume[~frac.cells.empty]
+    assert sum(f.volume for f in frs) == pytest.approx(kept.sum(), rel=1e-12)
+    assert {f.cell for f in frs} == set(frac.cell_ids[~frac.cells.empty].tolist())
+    for f in frs:
+        assert f.mesh.is_watertight and f.mesh.volume > 0
+        assert len(f.material) == len(f.neighbor) == len(f.uv) == len(f.mesh.faces)
+    assert frac.summary()["remeshed"]["volume_m3"] > 0

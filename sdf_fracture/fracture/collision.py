@@ -1,0 +1,261 @@
+"""Collision shapes for rigid bodies: convex parts of fragment meshes.
+
+pybullet collides convex hulls cheaply, but a fragment of a concave object
+(a piece of the CSG scene around a bored hole) is far from its hull.  Where
+the hull exceeds the fragment's volume by more than ``CONCAVE_TOLERANCE``,
+the fragment is cut into convex parts.
+
+The cutting is exact (manifold3d's plane splits close each cut with a cap):
+the part whose hull exceeds it most is split by the best of nine planes
+(three principal axes of its vertices, each at a quarter, half and three
+quarters of its extent; best = smallest sum of the two hulls), until the
+hulls together exceed the fragment by at most the tolerance, or
+``MAX_PARTS`` parts exist.  On the 19 fragments of README's "Break
+something" (12 of them concave) this takes about 0.1 s, against 2.5 s for
+pybullet's V-HACD, which remains the fallback for meshes that are not closed
+manifolds (a user's open asset).
+
+Only meshes come in and vertex sets go out; the fracture pipeline and the
+physics world both use this module.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import tempfile
+from collections.abc import Callable, Sequence
+
+import numpy as np
+import trimesh
+from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
+
+MARGIN = 0.001
+"""pybullet's default collision margin for convex hulls (m); hulls are inset by it."""
+CONCAVE_TOLERANCE = 0.15
+"""A hull more than this fraction larger than its fragment is cut into convex parts."""
+MAX_PARTS = 16
+"""Most convex parts one fragment gets."""
+SPLIT_FRACTIONS = (0.25, 0.5, 0.75)
+"""Where along a part's principal axes the candidate cutting planes lie."""
+SIMPLIFY = 1e-3
+"""Detail (fraction of the mesh's diagonal) below which a mesh is simplified before it is cut."""
+MIN_PART = 1e-4
+"""Parts below this fraction of the fragment's volume are not cut further."""
+
+_LOG = logging.getLogger("sdf_fracture.collision")
+
+
+def inset_hull(points: np.ndarray, margin: float) -> np.ndarray:
+    """Vertices of the convex hull of ``points`` with every face moved
+    ``margin`` inward (the hull itself if it is too thin for that)."""
+    hull = ConvexHull(points)
+    eq = hull.equations.copy()
+    centre = points[hull.vertices].mean(axis=0)
+    depth = -(eq[:, :3] @ centre + eq[:, 3]).min()  # distance from the centre to the nearest face
+    if depth <= 2 * margin:
+        return points[hull.vertices]
+    eq[:, 3] += margin
+    return HalfspaceIntersection(eq, centre).intersections
+
+
+def project(sdf: Callable[[np.ndarray], np.ndarray], points: np.ndarray, steps: int = 3) -> np.ndarray:
+    """``points`` moved onto the zero set of ``sdf`` by Newton steps along
+    its numpy gradient (a mesh vertex a fraction of a cell off the surface
+    would make a hull poke through the ground or a neighbour)."""
+    p = np.array(points, float)
+    eps = 1e-6 * max(float(np.ptp(p, axis=0).max()), 1e-9)
+    k = np.eye(3) * eps
+    for _ in range(steps):
+        f = sdf(p)
+        g = np.stack([(sdf(p + k[i]) - sdf(p - k[i])) / (2 * eps) for i in range(3)], 1)
+        g2 = np.einsum("ij,ij->i", g, g)
+        ok = g2 > 1e-12
+        p[ok] -= (f[ok] / g2[ok])[:, None] * g[ok]
+    return p
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Silence C-level prints (V-HACD reports its progress on stdout)."""
+    import sys
+
+    sys.stdout.flush()
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+
+
+def _vhacd(mesh: trimesh.Trimesh) -> list[np.ndarray]:
+    import pybullet as pb
+
+    client = pb.connect(pb.DIRECT)
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            src, dst, logf = (os.path.join(tmp, n) for n in ("in.obj", "out.obj", "log.txt"))
+            mesh.export(src)
+            with _quiet_stdout():
+                pb.vhacd(src, dst, logf, resolution=50000, physicsClientId=client)
+            parts = trimesh.load(dst, force="scene", process=False)
+            geoms = [g for g in parts.geometry.values() if len(g.vertices) >= 4]
+    finally:
+        pb.disconnect(client)
+    return [np.asarray(g.vertices, float) for g in geoms] or [np.asarray(mesh.vertices, float)]
+
+
+class _Part:
+    """A closed piece of the fragment with its hull."""
+
+    def __init__(self, solid) -> None:
+        self.solid = solid
+        self.volume = float(solid.volume())
+        hull = solid.hull()
+        self.hull_volume = float(hull.volume())
+        self.hull_vertices = np.asarray(hull.to_mesh().vert_properties[:, :3], float)
+
+    @property
+    def excess(self) -> float:
+        return self.hull_volume - self.volume
+
+
+def _manifold(mesh: trimesh.Trimesh):
+    import manifold3d
+
+    try:
+        solid = manifold3d.Manifold(
+            manifold3d.Mesh(
+                vert_properties=np.ascontiguousarray(mesh.vertices, np.float32),
+                tri_verts=np.ascontiguousarray(mesh.faces, np.uint32),
+            )
+        )
+    except manifold3d.ManifoldError:  # open or non-manifold
+        return None
+    if solid.status() != manifold3d.Error.NoError or solid.is_empty():
+        return None
+    # collision needs no detail finer than 1e-3 of the size: merge the many
+    # coplanar triangles of a lattice mesh first (each cut costs O(triangles);
+    # a 24,800-triangle fragment keeps 1,836, its volume within 5e-5)
+    return solid.simplify(SIMPLIFY * float(np.linalg.norm(mesh.extents)))
+
+
+def _hull_volume(points: np.ndarray) -> float:
+    if len(points) < 4:
+        return 0.0
+    try:
+        return float(ConvexHull(points).volume)
+    except QhullError:  # flat or degenerate: no volume
+        return 0.0
+
+
+def _split(part: _Part, total: float) -> tuple[_Part, _Part] | None:
+    """The best cut of ``part`` (smallest sum of the two hulls), or None
+    when no candidate plane makes the hulls smaller.  Candidates are scored
+    by the exact hulls of the two sides (qhull over the part's vertices on
+    that side and its edges' crossings of the plane); only the winner is cut
+    as a solid."""
+    mesh = part.solid.to_mesh()
+    verts = np.asarray(mesh.vert_properties[:, :3], float)
+    tris = np.asarray(mesh.tri_verts, np.int64)
+    edges = np.unique(np.sort(np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]]), axis=1), axis=0)
+    centred = verts - verts.mean(axis=0)
+    _, axes = np.linalg.eigh(centred.T @ centred)
+    best, best_score = None, part.hull_volume * (1.0 - 1e-3)
+    for axis in axes.T[::-1]:  # the longest axis first
+        t = verts @ axis
+        lo, hi = float(t.min()), float(t.max())
+        for frac in SPLIT_FRACTIONS:
+            cut = lo + frac * (hi - lo)
+            # the cut solid's vertices: the part's on that side and where its edges cross the plane
+            ta, tb = t[edges[:, 0]] - cut, t[edges[:, 1]] - cut
+            cross = edges[(ta < 0) != (tb < 0)]
+            w = (t[cross[:, 0]] - cut) / (t[cross[:, 0]] - t[cross[:, 1]])
+            ring = verts[cross[:, 0]] + w[:, None] * (verts[cross[:, 1]] - verts[cross[:, 0]])
+            score = _hull_volume(np.vstack([verts[t >= cut], ring])) + _hull_volume(np.vstack([verts[t < cut], ring]))
+            if score < best_score:
+                best, best_score = (axis, cut), score
+    if best is None:
+        return None
+    a, b = part.solid.split_by_plane(best[0], best[1])
+    if a.is_empty() or b.is_empty():
+        return None
+    children = _Part(a), _Part(b)
+    if min(c.volume for c in children) < MIN_PART * total:
+        return None
+    return children
+
+
+def convex_decomposition(
+    mesh: trimesh.Trimesh, tolerance: float = CONCAVE_TOLERANCE, max_parts: int = MAX_PARTS
+) -> list[np.ndarray]:
+    """Vertex sets (m) of convex parts whose hulls together exceed the
+    closed ``mesh``'s volume by at most ``tolerance`` of it (or
+    ``max_parts`` parts; see the module notes).  Meshes that are not closed
+    manifolds go to V-HACD instead."""
+    solid = _manifold(mesh)
+    if solid is None:
+        _LOG.info("collision: mesh is not a closed manifold; V-HACD instead of exact cuts")
+        return _vhacd(mesh)
+    parts = [_Part(solid)]
+    total = parts[0].volume
+    while len(parts) < max_parts:
+        if sum(p.hull_volume for p in parts) <= (1.0 + tolerance) * total:
+            break
+        order = sorted(range(len(parts)), key=lambda i: -parts[i].excess)
+        for i in order:
+            if parts[i].volume < MIN_PART * total:
+                continue
+            children = _split(parts[i], total)
+            if children is not None:
+                parts[i : i + 1] = children
+                break
+        else:
+            break  # no part can be cut to any gain
+    return [p.hull_vertices for p in parts]
+
+
+def convex_parts(
+    mesh: trimesh.Trimesh,
+    tolerance: float = CONCAVE_TOLERANCE,
+    sdf: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> list[np.ndarray]:
+    """Vertex sets (world, m) of the convex collision parts of a closed,
+    outward mesh: its hull (vertices projected onto ``sdf`` when given: the
+    SDF of this piece alone), or :func:`convex_decomposition` when the hull
+    is more than ``tolerance`` larger than the mesh."""
+    hull = mesh.convex_hull
+    if hull.volume <= (1.0 + tolerance) * max(mesh.volume, 1e-30):
+        v = np.asarray(hull.vertices, float)
+        return [project(sdf, v) if sdf is not None else v]
+    return convex_decomposition(mesh, tolerance)
+
+
+def collision_parts(
+    meshes: Sequence[trimesh.Trimesh],
+    tolerance: float = CONCAVE_TOLERANCE,
+    sdfs: Sequence[Callable[[np.ndarray], np.ndarray] | None] | None = None,
+) -> list[list[np.ndarray]]:
+    """:func:`convex_parts` of every mesh; ``sdfs[i]`` (or None) is the SDF
+    that describes mesh ``i`` alone."""
+    sdfs = [None] * len(meshes) if sdfs is None else list(sdfs)
+    if len(sdfs) != len(meshes):
+        raise ValueError(f"collision_parts: {len(meshes)} meshes but {len(sdfs)} SDFs")
+    return [convex_parts(m, tolerance, s) for m, s in zip(meshes, sdfs, strict=True)]
+
+
+__all__ = [
+    "CONCAVE_TOLERANCE",
+    "MARGIN",
+    "MAX_PARTS",
+    "collision_parts",
+    "convex_decomposition",
+    "convex_parts",
+    "inset_hull",
+    "project",
+]

@@ -1,0 +1,50 @@
+"""Collision shapes: inset hulls, exact convex cuts of concave fragments."""
+
+import numpy as np
+import trimesh
+from scipy.spatial import Delaunay
+
+from sdf_fracture.fracture.collision import CONCAVE_TOLERANCE, collision_parts, convex_parts, inset_hull
+
+
+def _l_shape() -> trimesh.Trimesh:
+    # an L of two boxes (volume 1.5): its hull is 2.0, a third too large
+    a = trimesh.creation.box((2.0, 0.5, 1.0), trimesh.transformations.translation_matrix((0.0, -0.25, 0.0)))
+    b = trimesh.creation.box((1.0, 0.5, 1.0), trimesh.transformations.translation_matrix((-0.5, 0.25, 0.0)))
+    return trimesh.boolean.union([a, b], engine="manifold")
+
+
+def test_inset_hull_moves_every_face_by_the_margin():
+    cube = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
+    inner = inset_hull(cube, 0.01)
+    assert np.allclose(inner.min(axis=0), 0.01) and np.allclose(inner.max(axis=0), 0.99)
+
+
+def test_a_convex_mesh_keeps_its_hull():
+    box = trimesh.creation.box((1.0, 2.0, 0.5))
+    (part,) = convex_parts(box)
+    np.testing.assert_allclose(np.sort(part, axis=0), np.sort(box.vertices, axis=0))
+
+
+def test_a_concave_mesh_is_cut_into_parts_that_cover_it_tightly():
+    mesh = _l_shape()
+    assert mesh.is_watertight and abs(mesh.volume - 1.5) < 1e-9
+    parts = convex_parts(mesh)
+    assert len(parts) >= 2
+    hulls = [trimesh.convex.convex_hull(p) for p in parts]
+    assert sum(h.volume for h in hulls) <= (1 + CONCAVE_TOLERANCE) * mesh.volume
+    # every point of the solid lies in some part (up to the float32 cuts)
+    pts = np.random.default_rng(0).uniform(mesh.bounds[0], mesh.bounds[1], (4000, 3))
+    pts = pts[mesh.contains(pts)]
+    inside = np.zeros(len(pts), bool)
+    for p in parts:
+        inside |= Delaunay(p).find_simplex(pts, tol=1e-6) >= 0
+    assert inside.mean() > 0.999
+
+
+def test_an_open_mesh_falls_back_to_vhacd():
+    mesh = _l_shape()
+    open_mesh = trimesh.Trimesh(mesh.vertices, mesh.faces[1:], process=False)  # one face missing
+    parts = collision_parts([open_mesh], CONCAVE_TOLERANCE)
+    assert len(parts) == 1 and len(parts[0]) >= 1
+    assert all(len(p) >= 4 and np.isfinite(p).all() for p in parts[0])
