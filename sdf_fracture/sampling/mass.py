@@ -178,35 +178,44 @@ def _kernel(shape: SDF, pattern: Pattern | None, dtype: str):
 
     @ti.func
     def segment(acc: ti.template(), pprm: ti.template(), r, o, d, a, b, w, inv_s, min_step, tol, ncells):
-        # add [a, b] (metres along the ray) to the cells it crosses
+        # add [a, b] (metres along the ray) to the cells it crosses.  One
+        # pattern evaluation per pass (each call site inlines the whole
+        # pattern, so fewer sites compile faster): after a wall the next pass
+        # evaluates just beyond it to learn the new cell.
         on = o * inv_s
         steps = 0
         if ti.static(has_pattern):
-            cw = g(o + a * d, pprm)
-            cid = cw[0]
-            wall = cw[1]
+            cid = ti.cast(-1.0, F)
+            wall = ti.cast(0.0, F)
             start = a
             t = a
-            steps += 1
-            while t < b:
-                t_next = ti.min(t + ti.max(wall, min_step), b)
-                cn = g(o + t_next * d, pprm)
+            t_prev = a
+            fresh = True
+            going = True
+            while going:
+                cn = g(o + t * d, pprm)
                 steps += 1
-                if cn[0] != cid:
-                    lo, hi, nb = root_cell(o, d, pprm, t, t_next, wall, -cn[1], cid, tol)
+                if fresh:
+                    cid = cn[0]
+                    wall = cn[1]
+                    fresh = False
+                elif cn[0] != cid:
+                    lo, hi, nb = root_cell(o, d, pprm, t_prev, t, wall, -cn[1], cid, tol)
                     steps += nb
                     tb = 0.5 * (lo + hi)
                     c = ti.min(ti.max(ti.cast(cid, ti.i32), 0), ncells - 1)
                     add(acc, r, c, on, d, start * inv_s, tb * inv_s, w)
-                    ch = g(o + hi * d, pprm)
-                    steps += 1
-                    cid = ch[0]
-                    wall = ch[1]
                     start = tb
                     t = hi
+                    fresh = True
                 else:
-                    t = t_next
                     wall = cn[1]
+                if not fresh:
+                    if t >= b:
+                        going = False
+                    else:
+                        t_prev = t
+                        t = ti.min(t + ti.max(wall, min_step), b)
             c = ti.min(ti.max(ti.cast(cid, ti.i32), 0), ncells - 1)
             add(acc, r, c, on, d, start * inv_s, b * inv_s, w)
         else:
@@ -239,29 +248,47 @@ def _kernel(shape: SDF, pattern: Pattern | None, dtype: str):
                 o = frames[r, 0] + ti.cast(iu, F) * frames[r, 1] + ti.cast(iv, F) * frames[r, 2]
                 d = frames[r, 3]
                 wr = frames[r, 4][0]  # the ray's area weight
+                # one field evaluation per pass and one segment call (each
+                # site inlines the whole SDF or pattern)
                 t = 0.0 * inv_l
-                v = f(o, prm)
-                inside = v < 0
+                t_eval = t
+                v = t
+                inside = False
                 start = t
-                steps = ti.cast(1, ti.i64)
-                while t < t_max and steps < max_steps:
-                    t_next = ti.min(t + ti.max(ti.abs(v) * inv_l, min_step), t_max)
-                    v_next = f(o + t_next * d, prm)
+                seg_b = t
+                steps = ti.cast(0, ti.i64)
+                first = True
+                going = True
+                while going:
+                    v_next = f(o + t_eval * d, prm)
                     steps += 1
                     now = v_next < 0
-                    if now != inside:
-                        lo, hi, nb = root_sign(o, d, prm, t, t_next, v, v_next, inside, tol)
+                    emit = False
+                    if first:
+                        inside = now
+                        start = t_eval
+                        first = False
+                    elif now != inside:
+                        lo, hi, nb = root_sign(o, d, prm, t, t_eval, v, v_next, inside, tol)
                         tc = 0.5 * (lo + hi)
                         steps += nb
                         if now:
                             start = tc
                         else:
-                            steps += segment(acc, pprm, r, o, d, start, tc, wr, inv_s, min_step, tol, ncells)
+                            emit = True
+                            seg_b = tc
                         inside = now
-                    t = t_next
+                    t = t_eval
                     v = v_next
-                if inside:
-                    steps += segment(acc, pprm, r, o, d, start, t, wr, inv_s, min_step, tol, ncells)
+                    if t < t_max and steps < max_steps:
+                        t_eval = ti.min(t + ti.max(ti.abs(v) * inv_l, min_step), t_max)
+                    else:
+                        going = False
+                        if inside:
+                            emit = True
+                            seg_b = t
+                    if emit:
+                        steps += segment(acc, pprm, r, o, d, start, seg_b, wr, inv_s, min_step, tol, ncells)
                 stats[r, 0] += steps
                 if t < t_max:
                     stats[r, 1] += 1
