@@ -583,9 +583,6 @@ def _common(dtype: str) -> dict[str, Any]:
                 mass = ti.Vector([0.0, 0.0, 0.0], F)
                 ata = ti.Matrix.zero(F, 3, 3)
                 atb = ti.Vector([0.0, 0.0, 0.0], F)
-                if not per_loop:
-                    pos, clamped, mass, ata, atb = qef(t, lq, q, cut_mask(ls, edge_corner), lo, h, nbr, m_kept, epoint,
-                                                       cases, edge_corner, xp, nrm, use_qef, stats, margin)  # fmt: skip
                 # per cube edge and side (4 bits each, 15: none), the local
                 # index of the vertex on that side's loop, for write_quads
                 ev = ti.Vector([-1, -1, -1], ti.i32)
@@ -593,10 +590,14 @@ def _common(dtype: str) -> dict[str, Any]:
                     if first_of(ls, c):
                         cfg = dual_case(q, ls, ls[c], top, subs, ntop, labs, connected, ambiguous)
                         for loop in range(loop_count[cfg]):
-                            if per_loop:
-                                pos, clamped, mass, ata, atb = qef(t, lq, q, loop_mask(cfg, loop, edge_loop), lo, h, nbr,
-                                                                   m_kept, epoint, cases, edge_corner, xp, nrm, use_qef,
-                                                                   stats, margin)  # fmt: skip
+                            # one qef site (it inlines the quadric solver): per loop, or
+                            # once per cell over all its crossings
+                            if per_loop or v == v0:
+                                mask = cut_mask(ls, edge_corner)
+                                if per_loop:
+                                    mask = loop_mask(cfg, loop, edge_loop)
+                                pos, clamped, mass, ata, atb = qef(t, lq, q, mask, lo, h, nbr, m_kept, epoint, cases,
+                                                                   edge_corner, xp, nrm, use_qef, stats, margin)  # fmt: skip
                             for kk in range(12):
                                 if edge_loop[cfg * 12 + kk] == loop:
                                     side = ti.select(ls[edge_corner[kk]] == ls[c], 0, 1)

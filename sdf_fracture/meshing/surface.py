@@ -74,11 +74,11 @@ def lattice(shape: SDF, pattern: Any, resolution: int, bounds: Any, dtype: str) 
     ext = hi - lo
     n = np.ceil(ext / h - 1e-9).astype(np.int64) + 3
     n = -(-n // SUB) * SUB
-    # keep the bounds' faces (often the shape's own flat faces) off the
-    # lattice planes: samples of exactly zero there cost marching cubes
-    # 3.0e-4 of the CSG scene's volume at 256, against 1.9e-4 half a cell off
+    # default bounds are the shape's own: keep its flat faces there off the
+    # lattice planes (samples of exactly zero on a face cost marching cubes
+    # 3.0e-4 of the CSG scene's volume at 256, against 1.8e-4 half a cell off)
     off = (n - ext / h) / 2  # cells from the lattice's first plane to the face
-    near = np.abs(off - np.round(off)) < 0.25
+    near = (np.abs(off - np.round(off)) < 0.25) & (bounds is None)
     lo_local = -(n * h) / 2 - np.where(near, 0.5 * h, 0.0)
     lat = Lattice(local, pattern.placed(at=-centre) if pattern is not None else None, lo_local, h, n, dtype)
     return lat, centre
