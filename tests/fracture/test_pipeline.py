@@ -102,16 +102,19 @@ def test_partial_fracture_detaches_near_the_impact_and_refractures():
     assert sum(f.volume for f in again.fragments) == pytest.approx(near[0].volume, rel=2e-3)
 
 
-def test_cells_too_thin_to_mesh_are_reported():
+def test_a_sliver_cell_too_thin_for_the_lattice_is_meshed_on_its_own():
     # a sliver cell: the middle of three seeds 2 mm apart owns a 2 mm slab; h = 62 mm
     shape = sf.box((1.0, 1.0, 1.0))
     seeds = [[-0.2, 0.0, 0.0], [0.300, 0.0, 0.0], [0.302, 0.0, 0.0], [0.304, 0.0, 0.0]]
     frac = sf.fracture(shape, sf.voronoi(seeds), resolution=16, rtol=1e-3)
-    with pytest.warns(UserWarning, match="thinner than the meshing resolution"):
-        frs = frac.fragments
-    assert frac.unmeshed["cells"] >= 1 and frac.unmeshed["volume_m3"] > 0
-    total = sum(f.volume for f in frs) + frac.unmeshed["volume_m3"]
-    assert total == pytest.approx(1.0, rel=1e-3)
+    frs = frac.fragments
+    assert len(frac.remeshed["cells"]) == 1 and frac.remeshed["volume_m3"] > 0
+    assert sum(f.volume for f in frs) == pytest.approx(1.0, rel=1e-3)
+    sliver = next(f for f in frs if f.cell == frac.remeshed["cells"][0])
+    # the slab itself (2 mm x 1 m x 1 m, measured 1.999e-3 m^3), a lattice of its own resolving it
+    assert sorted(sliver.mesh.extents) == pytest.approx([0.002, 1.0, 1.0], rel=0.02)
+    assert sliver.mesh.is_watertight and sliver.mesh.volume == pytest.approx(0.002, rel=0.02)
+    assert len(frac.collision_parts) == len(frs)
 
 
 def test_bad_input():
