@@ -44,8 +44,7 @@ import trimesh
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from ..meshing.fragments import EXTERIOR, INTERIOR, FragmentMesh, mesh_fragments
-from ..meshing.surface import mesh as mesh_surface
+from ..meshing.fragments import INTERIOR, FragmentMesh, mesh_fragments
 from ..patterns.base import Pattern, Placed
 from ..patterns.voronoi import Voronoi, voronoi
 from ..sampling.mass import FragmentMassProperties, MassProperties, equivalent_box, fragment_mass_properties
@@ -283,11 +282,10 @@ class Fracture:
         lost = [int(c) for c in np.flatnonzero(~cells.empty) if int(c) not in meshed]
         boxes = 0
         for c in lost:
-            mesh, material, boxed = self._thin_cell_mesh(c, cells[c])
+            mesh, material, neighbor, uv, boxed = self._thin_cell_mesh(c, cells[c])
             boxes += boxed
-            n = len(mesh.faces)
             out.append(Fragment(len(out), int(self.cell_ids[c]), 0, self.cell_sdf(c), cells[c], mesh, material,
-                                np.full(n, -1, np.int64), np.zeros((n, 3, 2), np.float32), depth=self.depth))  # fmt: skip
+                                neighbor, uv, depth=self.depth))  # fmt: skip
         self.remeshed = dict(cells=[int(self.cell_ids[c]) for c in lost], boxes=boxes,
                              volume_m3=float(cells.volume[lost].sum()) if lost else 0.0)  # fmt: skip
         if lost:
@@ -301,30 +299,30 @@ class Fracture:
             warnings.warn("fracture: no fragment has any volume", stacklevel=2)
         return out
 
-    def _thin_cell_mesh(self, c: int, props: MassProperties) -> tuple[trimesh.Trimesh, np.ndarray, bool]:
-        """Mesh and face materials of kept cell ``c``, which the shared
-        lattice missed: dual contouring of its own SDF over a box about its
-        centre of mass (twice its equivalent box, padded by two shared
-        lattice cells), else that equivalent box; True for the box."""
-        sdf = self.cell_sdf(c)
+    def _thin_cell_mesh(self, c: int, props: MassProperties) -> tuple[trimesh.Trimesh, np.ndarray, np.ndarray,
+                                                                      np.ndarray, bool]:  # fmt: skip
+        """Mesh, face materials, neighbours and UVs of kept cell ``c``, which
+        the shared lattice missed: the same fragment meshing (the same
+        compiled kernels) on a finer lattice over a box about its centre of
+        mass (twice its equivalent box, padded by two shared lattice cells),
+        else that equivalent box; True for the box."""
         com, axes, dims = equivalent_box(props)
         lo, hi = self.shape.bounds
         h = float(np.max(hi - lo)) / self.resolution
         half = np.abs(axes) @ dims + 2 * h  # world half extents of twice the box
         blo, bhi = np.maximum(com - half, lo), np.minimum(com + half, hi)
-        mesh = None
         if np.all(bhi > blo):
             with warnings.catch_warnings():
-                warnings.simplefilter("ignore")  # an empty local mesh is handled below
-                mesh = mesh_surface(sdf, THIN_CELL_RESOLUTION, "dc", bounds=(blo, bhi))
-        if mesh is None or not len(mesh.faces) or not mesh.is_watertight or mesh.volume <= 0:
-            box = trimesh.creation.box(np.maximum(dims, 1e-6 * h))
-            box.apply_transform(np.block([[axes, com[:, None]], [np.zeros((1, 3)), np.ones((1, 1))]]))
-            return box, np.full(len(box.faces), INTERIOR, np.int8), True
-        centroids = mesh.triangles_center
-        wall = np.abs(self.pattern.cell(c)(centroids))
-        material = np.where(np.abs(self.shape(centroids)) <= wall, EXTERIOR, INTERIOR).astype(np.int8)
-        return mesh, material, False
+                warnings.simplefilter("ignore")  # a miss is handled below
+                found = [fm for fm in mesh_fragments(self.shape, self.pattern, THIN_CELL_RESOLUTION, bounds=(blo, bhi),
+                                                     refine=False) if fm.cell == c]  # fmt: skip
+            if found and found[0].mesh.is_watertight and found[0].mesh.volume > 0:
+                fm = found[0]
+                return fm.mesh, fm.material, fm.neighbor, fm.uv, False
+        box = trimesh.creation.box(np.maximum(dims, 1e-6 * h))
+        box.apply_transform(np.block([[axes, com[:, None]], [np.zeros((1, 3)), np.ones((1, 1))]]))
+        n = len(box.faces)
+        return box, np.full(n, INTERIOR, np.int8), np.full(n, -1, np.int64), np.zeros((n, 3, 2), np.float32), True
 
     @cached_property
     def bonds(self) -> list[Bond]:

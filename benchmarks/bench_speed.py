@@ -1,0 +1,288 @@
+"""How fast a fracture is at every stage a user meets, each figure printed
+beside its target, and fragment volume error against time with the exact
+mesh pipeline (manifold3d) measured in the same run.
+
+1. ``import``: ``python -c "import sdf_fracture"`` in a new process (median of 3).
+2. ``cold`` / ``warm-cache``: README's "Break something" (CSG scene, 32 impact
+   seeds, resolution 64, rtol 1e-3; cells, fragments, hulls, a 2 s
+   simulation) in a new process with an empty Taichi cache, then in another
+   new process with the cache it left.  ``in-process``: the same fracture
+   with another seed, again in that process (cells, fragments, hulls).
+3. ``service``: ``sf.FractureService``, 64 impact cells at resolution 48,
+   rtol 3e-3: the first request (the worker compiles) and the next two.
+4. ``accuracy``: the CSG scene with 32 and 128 uniform Voronoi cells; the
+   worst relative fragment volume error (fragments above 1e-3 of the total,
+   against the Richardson-extrapolated exact reference of tests/references.py)
+   against wall time.  Ours: ``sf.fragment_mass_properties`` at several
+   rtol (kernels compiled beforehand).  Peer: the scene tessellated by
+   manifold3d with n segments (plain, and area-matched: each polygon scaled
+   to the circle's area, the sphere to its volume), intersected with every
+   convex cell, volumes.
+
+    python benchmarks/bench_speed.py [--quick] [--sections import,cold,service,accuracy]
+
+writes benchmarks/results/speed_stages.csv, speed_accuracy.csv and
+speed_accuracy.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from common import write_csv  # noqa: E402
+
+OUT = Path(__file__).resolve().parent / "results"
+ROOT = Path(__file__).resolve().parents[1]
+
+# README's "Break something", with a clock around each stage; then the same
+# fracture with another seed in the same process
+_README = r"""
+import json, time
+t0 = time.perf_counter()
+import sdf_fracture as sf
+t_import = time.perf_counter() - t0
+shape = sf.csg_scene()
+seeds = sf.impact_seeds(32, 1.0, falloff=1.5, inner_radius=0.1, seed=0)
+hit = sf.Impact(point=(0.55, 0.2, 0.75), direction=(0, 0, -1), energy=150.0)
+
+def run(seed):
+    out = {}
+    t = time.perf_counter()
+    frac = sf.fracture(shape, sf.voronoi(seeds), hit, resolution=64, density=2500.0, rtol=1e-3, seed=seed)
+    _ = frac.cells
+    out["cells"] = time.perf_counter() - t
+    t = time.perf_counter()
+    _ = frac.fragments
+    out["fragments"] = time.perf_counter() - t
+    t = time.perf_counter()
+    _ = frac.collision_parts
+    out["hulls"] = time.perf_counter() - t
+    return frac, out
+
+frac, first = run(0)
+t = time.perf_counter()
+sim = sf.simulate(frac, seconds=2.0, fps=30)
+first["simulate"] = time.perf_counter() - t
+first["import"] = t_import
+first["total"] = time.perf_counter() - t0
+_, again = run(1)
+print("RESULT " + json.dumps(dict(first=first, again=again, fragments=len(frac.fragments))))
+"""
+
+_SERVICE = r"""
+import json, time
+import sdf_fracture as sf
+
+if __name__ == "__main__":
+    shape = sf.csg_scene()
+    seeds = sf.impact_seeds(64, 1.0, falloff=2.0, seed=0)
+    hits = [sf.Impact(point=p, direction=(0, 0, -1)) for p in ((0.55, 0.2, 0.75), (-0.3, 0.5, 0.7), (0.1, -0.6, 0.7))]
+    out = []
+    with sf.FractureService() as service:
+        for k, hit in enumerate(hits):
+            t = time.perf_counter()
+            frac, seconds = service.submit(shape, sf.voronoi(seeds), hit, resolution=48, rtol=3e-3, seed=k).result()
+            out.append(dict(wall_s=time.perf_counter() - t, worker_s=seconds, fragments=len(frac.fragments)))
+    print("RESULT " + json.dumps(out))
+"""
+
+
+def _child(code: str, cache: str, timeout: float = 1800) -> dict:
+    env = dict(os.environ, TI_OFFLINE_CACHE_FILE_PATH=cache)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT,
+                       timeout=timeout)  # fmt: skip
+    line = next((ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")), None)
+    if r.returncode != 0 or line is None:
+        raise RuntimeError(f"benchmark child failed ({r.returncode}):\n{r.stderr[-3000:]}")
+    return json.loads(line[7:])
+
+
+def _row(rows: list[dict], stage: str, seconds: float, target: float | None, note: str = "") -> None:
+    ok = "" if target is None else ("met" if seconds <= target else "NOT met")
+    rows.append(dict(stage=stage, seconds=round(seconds, 4), target_s=target if target is not None else "", status=ok,
+                     note=note))  # fmt: skip
+    tgt = f"<= {target:g} s" if target is not None else ""
+    print(f"  {stage:46s} {seconds:9.3f} s  {tgt:10s} {ok:8s} {note}", flush=True)
+
+
+def stages(sections: set[str]) -> list[dict]:
+    rows: list[dict] = []
+    if "import" in sections:
+        times = []
+        for _ in range(3):
+            t = time.perf_counter()
+            subprocess.run([sys.executable, "-c", "import sdf_fracture"], check=True, cwd=ROOT, capture_output=True)
+            times.append(time.perf_counter() - t)
+        _row(rows, "import sdf_fracture (new process)", float(np.median(times)), 1.0)
+    if "cold" in sections:
+        with tempfile.TemporaryDirectory() as cache:
+            cold = _child(_README, cache)
+            warm = _child(_README, cache)
+        for label, res, target in (("empty Taichi cache", cold, 20.0), ("warm Taichi cache", warm, 4.0)):
+            f = res["first"]
+            parts = ", ".join(f"{k} {f[k]:.2f}" for k in ("import", "cells", "fragments", "hulls", "simulate"))
+            _row(rows, f"README example, new process, {label}", f["total"], target, parts)
+        a = warm["again"]
+        _row(rows, "same fracture again in-process (cells+frags+hulls)", a["cells"] + a["fragments"] + a["hulls"], 0.5,
+             f"cells {a['cells']:.3f}, fragments {a['fragments']:.3f}, hulls {a['hulls']:.3f}")  # fmt: skip
+    if "service" in sections:
+        with tempfile.TemporaryDirectory() as cache:
+            res = _child(_SERVICE, cache)
+        _row(rows, "FractureService, first request (cold worker)", res[0]["wall_s"], None,
+             f"{res[0]['fragments']} fragments")  # fmt: skip
+        for k, r in enumerate(res[1:], 2):
+            _row(rows, f"FractureService, request {k} (warm worker)", r["worker_s"], 0.1,
+                 f"{r['fragments']} fragments, meshes and hulls included")  # fmt: skip
+    return rows
+
+
+# -- accuracy against time ----------------------------------------------------
+def _scene_manifold(segments: int, area_matched: bool):
+    import manifold3d as m3
+
+    theta = 2 * math.pi / segments
+    k = math.sqrt(theta / math.sin(theta)) if area_matched else 1.0
+    s = m3.Manifold.sphere(1.0, segments)
+    if area_matched:
+        s = s.scale(((4 / 3 * math.pi / s.volume()) ** (1 / 3),) * 3)
+    s = s ^ m3.Manifold.cube((1.5, 1.5, 1.5), True)
+    c = m3.Manifold.cylinder(4.0, 0.5 * k, 0.5 * k, segments, True)
+    return s - (c + c.rotate((90, 0, 0)) + c.rotate((0, 90, 0)))
+
+
+def _worst(vol: np.ndarray, ref: np.ndarray) -> float:
+    big = ref >= 1e-3 * ref.sum()
+    return float(np.max(np.abs(vol[big] / ref[big] - 1)))
+
+
+def accuracy(quick: bool) -> list[dict]:
+    from references import csg_scene_manifold, fragment_volumes, voronoi_cell_manifold
+
+    import sdf_fracture as sf
+
+    shape = sf.csg_scene()
+    lo, hi = shape.bounds
+    rows = []
+    rtols = (1e-2, 3e-3, 1e-3) if quick else (1e-2, 3e-3, 1e-3, 3e-4, 1e-4)
+    segs = (64, 128, 256) if quick else (64, 128, 256, 512, 1024, 2048)
+    for n_cells in (32,) if quick else (32, 128):
+        seeds = sf.uniform_seeds(n_cells, lo, hi, seed=1)
+        ref = fragment_volumes(csg_scene_manifold, seeds, (1024, 2048))
+        pattern = sf.voronoi(seeds)
+        sf.fragment_mass_properties(shape, pattern, rtol=1e-1)  # compile
+        for rtol in rtols:
+            t = time.perf_counter()
+            m = sf.fragment_mass_properties(shape, pattern, rtol=rtol)
+            dt = time.perf_counter() - t
+            rows.append(dict(cells=n_cells, method="ours (sphere tracing)", setting=f"rtol {rtol:g}", seconds=dt,
+                             worst_rel_error=_worst(m.volume, ref)))  # fmt: skip
+            print(f"  {n_cells:4d} cells  {rows[-1]['method']:34s} {rows[-1]['setting']:14s} {dt:8.3f} s  "
+                  f"worst {rows[-1]['worst_rel_error']:.2e}", flush=True)  # fmt: skip
+        cells = [voronoi_cell_manifold(seeds, i) for i in range(n_cells)]
+        for matched in (False, True):
+            for n in segs:
+                t = time.perf_counter()
+                solid = _scene_manifold(n, matched)
+                vol = np.array([(solid ^ c).volume() for c in cells])
+                dt = time.perf_counter() - t
+                label = "manifold3d, area-matched" if matched else "manifold3d, plain"
+                rows.append(dict(cells=n_cells, method=label, setting=f"{n} segments", seconds=dt,
+                                 worst_rel_error=_worst(vol, ref)))  # fmt: skip
+                print(f"  {n_cells:4d} cells  {label:34s} {rows[-1]['setting']:14s} {dt:8.3f} s  "
+                      f"worst {rows[-1]['worst_rel_error']:.2e}", flush=True)  # fmt: skip
+    _ratios(rows)
+    return rows
+
+
+def _ratios(rows: list[dict]) -> None:
+    """At each error level, the time each method needs (log-log
+    interpolation of its curve) and the peer's time over ours."""
+    print("\n  time to reach a worst error (interpolated on each curve); ratio = peer / ours")
+    for n_cells in sorted({r["cells"] for r in rows}):
+        curves = {}
+        for r in rows:
+            if r["cells"] == n_cells:
+                curves.setdefault(r["method"], []).append((r["worst_rel_error"], r["seconds"]))
+        for level in (1e-3, 1e-4, 1e-5):
+            need = {m: _time_for(pts, level) for m, pts in curves.items()}
+            ours = need.pop("ours (sphere tracing)", None)
+            text = ", ".join(f"{m}: {_fmt(t)}" for m, t in need.items())
+            ratio = ", ".join(f"{t / ours:.2g}x" if t and ours else "-" for t in need.values())
+            print(f"  {n_cells:4d} cells, error {level:g}: ours {_fmt(ours)}; {text}; ratios {ratio}")
+
+
+def _time_for(points: list[tuple[float, float]], level: float) -> float | None:
+    pts = sorted(points, key=lambda p: p[1])
+    best = None
+    for (e0, t0), (e1, t1) in zip(pts, pts[1:], strict=False):
+        if e0 > level >= e1 > 0:
+            w = math.log(e0 / level) / math.log(e0 / e1)
+            best = math.exp(math.log(t0) + w * (math.log(t1) - math.log(t0)))
+            break
+    if best is None and pts and min(e for e, _ in pts) <= level:
+        best = next(t for e, t in pts if e <= level)
+    return best
+
+
+def _fmt(t: float | None) -> str:
+    return "not reached" if t is None else f"{t:.3g} s"
+
+
+def _plot(rows: list[dict]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cells = sorted({r["cells"] for r in rows})
+    fig, axes = plt.subplots(1, len(cells), figsize=(5.2 * len(cells), 3.8), squeeze=False)
+    for ax, n in zip(axes[0], cells, strict=True):
+        for method, style in (("ours (sphere tracing)", "o-"), ("manifold3d, plain", "s--"),
+                              ("manifold3d, area-matched", "^--")):  # fmt: skip
+            pts = [(r["seconds"], r["worst_rel_error"]) for r in rows if r["cells"] == n and r["method"] == method]
+            if pts:
+                ax.loglog(*zip(*pts, strict=True), style, label=method)
+        ax.set_xlabel("time (s, 2 CPU cores)")
+        ax.set_ylabel("worst relative fragment volume error")
+        ax.set_title(f"CSG scene, {n} Voronoi cells")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(OUT / "speed_accuracy.png", dpi=120)
+    plt.close(fig)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="fewer accuracy points (32 cells, rtol down to 1e-3)")
+    ap.add_argument("--sections", default="import,cold,service,accuracy",
+                    help="comma-separated: import, cold, service, accuracy")  # fmt: skip
+    args = ap.parse_args()
+    sections = set(args.sections.split(","))
+    unknown = sections - {"import", "cold", "service", "accuracy"}
+    if unknown:
+        ap.error(f"unknown sections: {sorted(unknown)}")
+    print("stage                                              seconds   target     status")
+    rows = stages(sections)
+    if rows:
+        write_csv(OUT / "speed_stages.csv", rows)
+    if "accuracy" in sections:
+        acc = accuracy(args.quick)
+        write_csv(OUT / "speed_accuracy.csv", acc)
+        _plot(acc)
+
+
+if __name__ == "__main__":
+    main()
