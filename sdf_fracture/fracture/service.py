@@ -59,6 +59,30 @@ def _job(shape: SDF, pattern: Pattern, impact: Impact | None, kwargs: dict[str, 
     return frac, time.perf_counter() - t0
 
 
+WARM_UP_RESOLUTION = 16
+"""Meshing resolution of a warm-up fracture (kernels compile per structure, not per size)."""
+WARM_UP_RTOL = 0.2
+"""Volume tolerance of a warm-up fracture."""
+
+
+def _inside_point(shape: SDF) -> np.ndarray:
+    """The deepest point of ``shape`` on a 9^3 grid over its bounds."""
+    lo, hi = shape.bounds
+    axes = [np.linspace(a, b, 9) for a, b in zip(lo, hi, strict=True)]
+    pts = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    return pts[int(np.argmin(shape(pts)))]
+
+
+def _warm_up(shape: SDF, pattern: Pattern, impact: Impact | None, kwargs: dict[str, Any]) -> float:
+    t0 = time.perf_counter()
+    if impact is None:
+        impact = Impact(point=_inside_point(shape))
+    kwargs = dict(kwargs, resolution=WARM_UP_RESOLUTION, rtol=WARM_UP_RTOL)
+    frac = fracture(shape, pattern, impact, **kwargs)
+    _ = frac.fragments, frac.bonds, frac.convex_parts()
+    return time.perf_counter() - t0
+
+
 class FractureService:
     """Fracture requests computed off the caller's thread (see the module
     notes).  ``arch``: Taichi backend of the worker (``"cpu"``, ``"cuda"``,
@@ -93,6 +117,18 @@ class FractureService:
         self._pending.append((self._next, fut, impact))
         self._next += 1
         return fut
+
+    def warm_up(self, shape: SDF, pattern: Pattern, impact: Impact | None = None, **kwargs: Any) -> Future:
+        """Compile the worker's kernels for fractures of ``shape`` by
+        ``pattern`` before the first real request: a coarse fracture of the
+        same structure (resolution 16, rtol 0.2; ``impact`` defaults to a
+        point deep inside the shape), so that the first click pays no
+        compile.  Keyword arguments as for :meth:`submit` (their resolution
+        and rtol are replaced).  Returns a future of the seconds it took; it
+        is not reported by :meth:`poll`."""
+        if not isinstance(shape, SDF) or not isinstance(pattern, Pattern):
+            raise ValueError("warm_up: expected an SDF shape and a pattern")
+        return self._pool.submit(_warm_up, shape, pattern, impact, kwargs)
 
     @property
     def busy(self) -> bool:

@@ -383,6 +383,7 @@ def run_realtime(shape: SDF | None = None, pattern: Pattern | None = None, *, si
         window = _open_window(wh, offscreen)  # first: a failure here should leave no worker behind
         canvas = window.get_canvas()
         service = FractureService(arch=arch)
+        service.warm_up(shape, pattern, seed=seed)  # the worker compiles while the window draws
         demo = _Demo(shape, pattern, wh, energy, fps, resolution, rtol, seed, service)
         if script is None:
             script = [(1, *pixel_of_box_centre(demo.camera, wh, *shape.bounds))] if offscreen else []

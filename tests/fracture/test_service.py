@@ -51,3 +51,17 @@ def test_a_failed_request_is_raised_once_and_does_not_block_the_others():
         # the good one was delivered before the error was raised, and nothing is left
         assert len(events) == 1 and events[0].request == 0
         assert service.poll() == [] and not service.busy
+
+
+def test_warm_up_runs_a_coarse_fracture_of_the_same_structure_first():
+    shape = sf.box((1.0, 1.0, 0.2))
+    pattern = sf.voronoi(sf.uniform_seeds(8, (-0.5, -0.5, -0.1), (0.5, 0.5, 0.1), seed=1))
+    with sf.FractureService() as service:
+        warm = service.warm_up(shape, pattern)
+        fut = service.submit(shape, pattern, sf.Impact((0.1, 0.0, 0.1)), resolution=24, rtol=1e-2)
+        assert warm.result(timeout=300) > 0
+        frac, _ = fut.result(timeout=300)
+        assert len(frac.fragments) >= 4
+        assert service.poll()[0].request == 0  # the warm-up is not an event
+        with pytest.raises(ValueError, match="warm_up"):
+            service.warm_up(shape, "not a pattern")
