@@ -41,19 +41,69 @@ SPLIT_FRACTIONS = (0.25, 0.5, 0.75)
 """Where along a part's principal axes the candidate cutting planes lie."""
 SIMPLIFY = 1e-3
 """Detail (fraction of the mesh's diagonal) below which a mesh is simplified before it is cut."""
+EXTREME_DIRECTIONS = 128
+"""Directions along which :func:`extreme_points` keeps the farthest point."""
 MIN_PART = 1e-4
 """Parts below this fraction of the fragment's volume are not cut further."""
 
 _LOG = logging.getLogger("sdf_fracture.collision")
 
 
+def sphere_directions(k: int) -> np.ndarray:
+    """``k`` unit vectors spread evenly over the sphere (a Fibonacci lattice)."""
+    i = np.arange(k) + 0.5
+    z = 1.0 - 2.0 * i / k
+    r = np.sqrt(np.maximum(1.0 - z * z, 0.0))
+    phi = i * np.pi * (3.0 - np.sqrt(5.0))
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+
+
+_EXTREME_DIRECTIONS = sphere_directions(EXTREME_DIRECTIONS)
+
+
+def extreme_points(points: np.ndarray) -> np.ndarray:
+    """The points of ``points`` farthest along each of ``EXTREME_DIRECTIONS``
+    directions: hull vertices, so their hull lies inside the hull of all
+    (for thousands of sampled points, qhull then costs a tenth)."""
+    if len(points) <= EXTREME_DIRECTIONS:
+        return points
+    return points[np.unique(np.argmax(points @ _EXTREME_DIRECTIONS.T, axis=0))]
+
+
+def hull_mesh(points: np.ndarray) -> trimesh.Trimesh | None:
+    """The convex hull of ``points`` (m) as a closed, outward mesh (qhull,
+    faces wound along its outward normals), or None for fewer than four
+    points or a flat set."""
+    if len(points) < 4:
+        return None
+    try:
+        hull = ConvexHull(points)
+    except QhullError:
+        return None
+    verts = hull.points[hull.vertices]
+    remap = np.full(len(hull.points), -1, np.int64)
+    remap[hull.vertices] = np.arange(len(hull.vertices))
+    faces = remap[hull.simplices]
+    a, b, c = (verts[faces[:, k]] for k in range(3))
+    flip = np.einsum("ij,ij->i", np.cross(b - a, c - a), hull.equations[:, :3]) < 0
+    faces[flip] = faces[flip][:, ::-1]
+    return trimesh.Trimesh(verts, faces, process=False)
+
+
 def inset_hull(points: np.ndarray, margin: float) -> np.ndarray:
     """Vertices of the convex hull of ``points`` with every face moved
-    ``margin`` inward (the hull itself if it is too thin for that)."""
-    hull = ConvexHull(points)
+    ``margin`` inward (the hull itself if it is too thin for that; the
+    points as they are if qhull finds them flat)."""
+    try:
+        hull = ConvexHull(points)
+    except QhullError:
+        try:
+            hull = ConvexHull(points, qhull_options="QJ")  # nearly flat: joggle the input
+        except QhullError:
+            return np.asarray(points, float)
     eq = hull.equations.copy()
     centre = points[hull.vertices].mean(axis=0)
-    depth = -(eq[:, :3] @ centre + eq[:, 3]).min()  # distance from the centre to the nearest face
+    depth = float((-(eq[:, :3] @ centre + eq[:, 3])).min())  # distance from the centre to the nearest face
     if depth <= 2 * margin:
         return points[hull.vertices]
     eq[:, 3] += margin
@@ -256,6 +306,8 @@ __all__ = [
     "collision_parts",
     "convex_decomposition",
     "convex_parts",
+    "extreme_points",
+    "hull_mesh",
     "inset_hull",
     "project",
 ]

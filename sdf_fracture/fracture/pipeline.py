@@ -34,7 +34,7 @@ import logging
 import time
 import warnings
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any
 
@@ -44,16 +44,20 @@ import trimesh
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from ..meshing.fragments import INTERIOR, FragmentMesh, mesh_fragments
+from ..meshing.fragments import EXTERIOR, INTERIOR, FragmentMesh, mesh_fragments
 from ..patterns.base import Pattern, Placed
 from ..patterns.voronoi import Voronoi, voronoi
 from ..sampling.mass import FragmentMassProperties, MassProperties, equivalent_box, fragment_mass_properties
 from ..sdf.node import SDF, check_scalar, check_seed
-from .collision import CONCAVE_TOLERANCE, collision_parts
+from .collision import CONCAVE_TOLERANCE, collision_parts, extreme_points, hull_mesh
 from .impact import Impact
 
 log = logging.getLogger("sdf_fracture.fracture")
 
+REALTIME_RUNS = 4
+"""Independent ray grids of a ``meshes=False`` fracture."""
+REALTIME_RAYS = 2048
+"""Rays per grid of a ``meshes=False`` fracture (every one keeps its boundary points)."""
 THIN_CELL_RESOLUTION = 32
 """Lattice cells along the box of a cell too thin for the shared lattice."""
 
@@ -74,7 +78,6 @@ class Fragment:
     index: int
     cell: int
     island: int
-    sdf: SDF
     mass_properties: MassProperties
     mesh: trimesh.Trimesh
     material: np.ndarray
@@ -82,6 +85,17 @@ class Fragment:
     uv: np.ndarray
     detached: bool = True
     depth: int = 0
+    source: tuple[SDF, Pattern, int] | None = field(default=None, repr=False)
+    """(object, pattern, kept cell index) that :attr:`sdf` is built from."""
+
+    @cached_property
+    def sdf(self) -> SDF:
+        """``object ∩ cell`` (built on first use: 1-3 ms of Python a cell, which
+        the real-time path and its pickling should not pay for nothing)."""
+        if self.source is None:
+            raise ValueError("this fragment has no SDF source")
+        shape, pattern, c = self.source
+        return shape & pattern.cell(int(c))
 
     @property
     def volume(self) -> float:
@@ -119,6 +133,14 @@ def _mass_of(v: float, c: np.ndarray, inertia: np.ndarray, density: float, like:
         inertia_stderr=like.inertia_stderr * v / max(like.volume, 1e-300), density=density, rays=like.rays,
         runs=like.runs, converged=like.converged, evaluations=0,
     )  # fmt: skip
+
+
+def _box_mesh(centre: np.ndarray, axes: np.ndarray, dims: np.ndarray, floor: float) -> trimesh.Trimesh:
+    """A box of side lengths ``dims`` (at least ``floor``) along the columns
+    of ``axes``, centred at ``centre``."""
+    box = trimesh.creation.box(np.maximum(dims, floor))
+    box.apply_transform(np.block([[axes, centre[:, None]], [np.zeros((1, 3)), np.ones((1, 1))]]))
+    return box
 
 
 def voronoi_seeds(pattern: Pattern) -> tuple[np.ndarray, Any] | None:
@@ -194,6 +216,7 @@ class Fracture:
         depth: int,
         n_cells_total: int,
         refine: bool = False,
+        meshes: bool = True,
     ):
         self.shape = shape
         self.pattern = pattern
@@ -207,6 +230,7 @@ class Fracture:
         self.depth = depth
         self.n_cells_total = n_cells_total
         self.refine = refine
+        self.meshes = meshes
         self.timings: dict[str, float] = {}
         self.remeshed: dict[str, Any] = dict(cells=[], boxes=0, volume_m3=0.0)
         self._parts: dict[float, list[list[np.ndarray]]] = {}
@@ -222,7 +246,15 @@ class Fracture:
         """Mass properties of every kept cell (index: position in
         ``cell_ids``); empty cells have zero volume."""
         t0 = time.perf_counter()
-        out = fragment_mass_properties(self.shape, self.pattern, density=self.density, rtol=self.rtol, seed=self.seed)
+        if self.meshes:
+            out = fragment_mass_properties(self.shape, self.pattern, density=self.density, rtol=self.rtol,
+                                           seed=self.seed)  # fmt: skip
+        else:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # a fixed budget: ``converged`` says whether rtol was met
+                out = fragment_mass_properties(self.shape, self.pattern, density=self.density, rtol=self.rtol,
+                                               seed=self.seed, runs=REALTIME_RUNS, min_rays=REALTIME_RAYS,
+                                               max_rays=REALTIME_RAYS, boundary_rays=REALTIME_RAYS)  # fmt: skip
         self.timings["mass_properties_s"] = time.perf_counter() - t0
         log.info(
             "fracture: mass properties of %d cells in %.2f s", len(self.cell_ids), self.timings["mass_properties_s"]
@@ -250,9 +282,13 @@ class Fracture:
 
     @cached_property
     def fragments(self) -> list[Fragment]:
-        """One :class:`Fragment` per island of every non-empty cell."""
+        """One :class:`Fragment` per island of every non-empty cell (with
+        ``meshes=False``: one per non-empty cell, its mesh the convex hull
+        of the rays' boundary points)."""
         cells = self.cells
         out: list[Fragment] = []
+        if not self.meshes:
+            return self._hull_fragments()
         for fm in self._meshes:
             c = fm.cell
             if cells.empty[c]:
@@ -273,8 +309,8 @@ class Fracture:
                     props = _mass_of(cell_props.volume * share, np.asarray(c_k), np.asarray(inertia), self.density,
                                      cell_props)  # fmt: skip
                 f = faces_of[k]
-                out.append(Fragment(len(out), int(self.cell_ids[c]), k, self.cell_sdf(c), props, m,
-                                    fm.material[f], fm.neighbor[f], fm.uv[f], depth=self.depth))  # fmt: skip
+                out.append(Fragment(len(out), int(self.cell_ids[c]), k, props, m, fm.material[f], fm.neighbor[f],
+                                    fm.uv[f], depth=self.depth, source=(self.shape, self.pattern, c)))  # fmt: skip
         # a cell too thin for the shared lattice still becomes a fragment:
         # meshed on a lattice of its own, or an equivalent box if even that
         # finds nothing (its mass properties come from the rays either way)
@@ -284,8 +320,8 @@ class Fracture:
         for c in lost:
             mesh, material, neighbor, uv, boxed = self._thin_cell_mesh(c, cells[c])
             boxes += boxed
-            out.append(Fragment(len(out), int(self.cell_ids[c]), 0, self.cell_sdf(c), cells[c], mesh, material,
-                                neighbor, uv, depth=self.depth))  # fmt: skip
+            out.append(Fragment(len(out), int(self.cell_ids[c]), 0, cells[c], mesh, material, neighbor, uv,
+                                depth=self.depth, source=(self.shape, self.pattern, c)))  # fmt: skip
         self.remeshed = dict(cells=[int(self.cell_ids[c]) for c in lost], boxes=boxes,
                              volume_m3=float(cells.volume[lost].sum()) if lost else 0.0)  # fmt: skip
         if lost:
@@ -298,6 +334,32 @@ class Fracture:
         if not out:
             warnings.warn("fracture: no fragment has any volume", stacklevel=2)
         return out
+
+    def _hull_fragments(self) -> list[Fragment]:
+        t0 = time.perf_counter()
+        cells = self.cells
+        out: list[Fragment] = []
+        for c in np.flatnonzero(~cells.empty):
+            mesh = hull_mesh(extreme_points(cells.boundary_points[c]))
+            if mesh is None:  # too few points: its equivalent box
+                mesh = _box_mesh(*equivalent_box(cells[c]), 1e-9 * float(np.max(np.ptp(self.shape.bounds, axis=0))))
+            n = len(mesh.faces)
+            out.append(Fragment(len(out), int(self.cell_ids[c]), 0, cells[c], mesh, np.full(n, EXTERIOR, np.int8),
+                                np.full(n, -1, np.int64), np.zeros((n, 3, 2), np.float32), depth=self.depth,
+                                source=(self.shape, self.pattern, int(c))))  # fmt: skip
+        self.timings["hulls_s"] = time.perf_counter() - t0
+        if not out:
+            warnings.warn("fracture: no fragment has any volume", stacklevel=3)
+        return out
+
+    def meshed(self, rtol: float | None = None, resolution: int | None = None) -> Fracture:
+        """The same fracture (pattern, kept cells, impact) with meshes, islands
+        and bonds, and volumes to ``rtol`` (default this one's): for export
+        after a real-time ``meshes=False`` fracture."""
+        return Fracture(self.shape, self.pattern, self.cell_ids, self.impact, self.partial_radius,
+                        self.resolution if resolution is None else int(resolution), self.density,
+                        self.rtol if rtol is None else float(rtol), self.seed, self.depth, self.n_cells_total,
+                        self.refine, True)  # fmt: skip
 
     def _thin_cell_mesh(self, c: int, props: MassProperties) -> tuple[trimesh.Trimesh, np.ndarray, np.ndarray,
                                                                       np.ndarray, bool]:  # fmt: skip
@@ -319,15 +381,17 @@ class Fracture:
             if found and found[0].mesh.is_watertight and found[0].mesh.volume > 0:
                 fm = found[0]
                 return fm.mesh, fm.material, fm.neighbor, fm.uv, False
-        box = trimesh.creation.box(np.maximum(dims, 1e-6 * h))
-        box.apply_transform(np.block([[axes, com[:, None]], [np.zeros((1, 3)), np.ones((1, 1))]]))
+        box = _box_mesh(com, axes, dims, 1e-6 * h)
         n = len(box.faces)
         return box, np.full(n, INTERIOR, np.int8), np.full(n, -1, np.int64), np.zeros((n, 3, 2), np.float32), True
 
     @cached_property
     def bonds(self) -> list[Bond]:
-        """Neighbouring fragments and the area (m^2) of the cut face they share."""
+        """Neighbouring fragments and the area (m^2) of the cut face they
+        share (none with ``meshes=False``: they come from the shared seams)."""
         frs = self.fragments
+        if not self.meshes:
+            return []
         kept_of = {int(cid): i for i, cid in enumerate(self.cell_ids)}
 
         def keys(fr: Fragment, faces: np.ndarray) -> list[bytes]:
@@ -354,6 +418,8 @@ class Fracture:
         it describes the fragment alone (its cell holds one island).  Cached
         per tolerance."""
         tol = CONCAVE_TOLERANCE if tolerance is None else float(tolerance)
+        if not self.meshes:
+            return [[np.asarray(fr.mesh.vertices, float)] for fr in self.fragments]
         if tol not in self._parts:
             t0 = time.perf_counter()
             frs = self.fragments
@@ -403,8 +469,8 @@ class Fracture:
         return dict(
             cells=self.culled, fragments=len(frs), remeshed=dict(self.remeshed), depth=self.depth,
             total_volume_m3=float(sum(f.volume for f in frs)), total_mass_kg=float(sum(f.mass for f in frs)),
-            detached=int(sum(f.detached for f in frs)), bonds=len(self.bonds), refine=self.refine,
-            refined_regions=int(self._meshes[0].metadata["refined_regions"]) if self._meshes else 0,
+            detached=int(sum(f.detached for f in frs)), bonds=len(self.bonds), refine=self.refine, meshes=self.meshes,
+            refined_regions=int(self._meshes[0].metadata["refined_regions"]) if self.meshes and self._meshes else 0,
             fragment_list=[dict(index=f.index, cell=f.cell, island=f.island, volume_m3=f.volume, mass_kg=f.mass,
                                 center_of_mass_m=f.center_of_mass.tolist(), triangles=len(f.mesh.faces),
                                 detached=f.detached) for f in frs],
@@ -429,6 +495,7 @@ def fracture(
     rtol: float = 1e-3,
     seed: int = 0,
     refine: bool = False,
+    meshes: bool = True,
     _depth: int = 0,
 ) -> Fracture:
     """Break ``shape`` with ``pattern`` (see the module notes).
@@ -442,7 +509,14 @@ def fracture(
     can take minutes on slivers), ``seed``: randomness (ray grids, pattern
     rotation), ``refine``: mesh the corners where several cells crowd into
     one meshing cell exactly (``sf.mesh_fragments(refine=True)``; for
-    export, 4.5x to 14x the meshing time).
+    export, 4.5x to 14x the meshing time).  ``meshes=False`` is the
+    real-time path: mass properties from a fixed budget of
+    ``REALTIME_RUNS`` x ``REALTIME_RAYS`` rays (rtol is reported in
+    ``cells.converged``, not pursued; measured worst 3e-2 and median 4e-3
+    on the fragments of 64 impact cells above 1e-3 of the CSG scene), each
+    non-empty cell one fragment whose mesh and collision hull are the convex
+    hull of the rays' boundary points; no islands, no bonds (so no
+    ``partial_radius``); :meth:`Fracture.meshed` gives the full fracture.
     """
     if not isinstance(shape, SDF):
         raise ValueError(f"fracture: expected an SDF shape, got {type(shape).__name__}")
@@ -459,6 +533,10 @@ def fracture(
     seed = check_seed(seed)
     if not isinstance(refine, (bool, np.bool_)):
         raise ValueError(f"fracture: refine must be True or False, got {refine!r}")
+    if not isinstance(meshes, (bool, np.bool_)):
+        raise ValueError(f"fracture: meshes must be True or False, got {meshes!r}")
+    if partial_radius is not None and not meshes:
+        raise ValueError("fracture: partial_radius needs meshes=True (bonds come from the shared seams)")
     if partial_radius is not None:
         partial_radius = check_scalar("partial_radius", partial_radius, positive=True)
         if impact is None:
@@ -476,7 +554,7 @@ def fracture(
     reduced, keep = cull_cells(pattern, lo, hi)
     log.info("fracture: broad phase kept %d of %d cells", len(keep), n_total)
     return Fracture(shape, reduced, keep, impact, partial_radius, int(resolution), density, float(rtol), seed, _depth,
-                    n_total, bool(refine))  # fmt: skip
+                    n_total, bool(refine), bool(meshes))  # fmt: skip
 
 
 __all__ = ["Bond", "Fracture", "Fragment", "Impact", "cull_cells", "fracture"]

@@ -53,7 +53,8 @@ from .tracer import Renderer, _check_size, default_camera
 __all__ = ["cursor_ray", "pick", "pixel_of_box_centre", "run_realtime"]
 
 FRACTURE_RESOLUTION = 48
-"""Meshing cells along the object's longest side (modest: the demo waits for it)."""
+"""Meshing cells along the object's longest side, should the demo's fracture be meshed
+(its real-time fracture has no meshes: ``sf.fracture(meshes=False)``)."""
 
 FRACTURE_RTOL = 3e-3
 """Relative accuracy of the fragments' volumes in the demo."""
@@ -197,8 +198,9 @@ class _Demo:
             self.status = "missed: click the object to shoot it"
             return "missed"
         impact = Impact(tuple(point), tuple(direction), self.energy)
+        # the real-time path: no meshes, hulls from the rays (sf.fracture(meshes=False))
         self.pending = self.service.submit(self.shape, self.pattern, impact, resolution=self.resolution,
-                                           rtol=self.rtol, seed=self.seed)  # fmt: skip
+                                           rtol=self.rtol, seed=self.seed, meshes=False)  # fmt: skip
         self.submitted_at = time.perf_counter()
         self.status = "fracturing..."
         return "submitted"
@@ -341,7 +343,8 @@ def run_realtime(shape: SDF | None = None, pattern: Pattern | None = None, *, si
     (the frame the fragments arrive in: unpickling, physics set-up and the
     first render of the fragments), ``pending_frames``, ``fracture_seconds``
     (worker time, s) and ``fracture_latency_seconds`` (click to fragments on
-    screen, s; includes starting the worker process).
+    screen, s).  The worker compiles its kernels on a warm-up fracture as
+    soon as the window opens; scripted clicks wait for it.
 
     The worker is a spawned process: a script that calls this needs the
     ``if __name__ == "__main__":`` guard.
@@ -383,7 +386,8 @@ def run_realtime(shape: SDF | None = None, pattern: Pattern | None = None, *, si
         window = _open_window(wh, offscreen)  # first: a failure here should leave no worker behind
         canvas = window.get_canvas()
         service = FractureService(arch=arch)
-        service.warm_up(shape, pattern, seed=seed)  # the worker compiles while the window draws
+        warm = service.warm_up(shape, pattern, seed=seed, meshes=False)  # the worker compiles while the window draws
+        started = time.perf_counter()
         demo = _Demo(shape, pattern, wh, energy, fps, resolution, rtol, seed, service)
         if script is None:
             script = [(1, *pixel_of_box_centre(demo.camera, wh, *shape.bounds))] if offscreen else []
@@ -393,7 +397,10 @@ def run_realtime(shape: SDF | None = None, pattern: Pattern | None = None, *, si
             t_start = time.perf_counter()
             if not offscreen and not _handle_input(window, demo):
                 break
-            while next_click < len(script) and script[next_click][0] <= frame:
+            if offscreen and not warm.done() and time.perf_counter() - started > seconds_timeout:
+                raise RuntimeError(f"the worker's warm-up did not finish within seconds_timeout={seconds_timeout:g} s")
+            # scripted clicks wait for the warm-up, as a person would for the window
+            while next_click < len(script) and script[next_click][0] <= frame and warm.done():
                 _, x, y = script[next_click]
                 next_click += 1
                 got = demo.click((x + 0.5) / w, 1 - (y + 0.5) / h)

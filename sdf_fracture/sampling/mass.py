@@ -46,6 +46,9 @@ from .roots import bracketed_root, cell_sampler, sign_sampler
 _QUANTUM = 2.0**-50
 """Fixed-point quantum of the moment accumulators (normalised units)."""
 
+MAX_PIECES = 8
+"""Pieces (cells crossed inside the object) kept per recorded ray for boundary points."""
+
 _KERNELS: dict[tuple, Any] = {}
 _LOG = logging.getLogger("sdf_fracture.sampling")
 
@@ -98,6 +101,7 @@ class FragmentMassProperties:
     runs: int
     converged: bool
     evaluations: int = 0
+    boundary_points: list[np.ndarray] | None = None
 
     def __len__(self) -> int:
         return len(self.volume)
@@ -177,11 +181,20 @@ def _kernel(shape: SDF, pattern: Pattern | None, dtype: str):
             acc[r, c, 7 + k] += ti.cast(ti.round(q * val), ti.i64)
 
     @ti.func
-    def segment(acc: ti.template(), pprm: ti.template(), r, o, d, a, b, w, inv_s, min_step, tol, ncells):
+    def keep(pieces: ti.template(), r, i, k, c, a, b):
+        # piece k of ray i of run r (cell, ends in metres along the ray) for
+        # the boundary points, if this ray is one of those recorded
+        if r < pieces.shape[0] and i < pieces.shape[1] and k < pieces.shape[2]:
+            pieces[r, i, k] = ti.Vector([ti.cast(c, F), a, b])
+
+    @ti.func
+    def segment(acc: ti.template(), pieces: ti.template(), pprm: ti.template(), r, i, npc, o, d, a, b, w, inv_s,
+                min_step, tol, ncells):  # fmt: skip
         # add [a, b] (metres along the ray) to the cells it crosses.  One
         # pattern evaluation per pass (each call site inlines the whole
         # pattern, so fewer sites compile faster): after a wall the next pass
-        # evaluates just beyond it to learn the new cell.
+        # evaluates just beyond it to learn the new cell.  Returns the
+        # evaluations and the ray's count of pieces.
         on = o * inv_s
         steps = 0
         if ti.static(has_pattern):
@@ -205,6 +218,8 @@ def _kernel(shape: SDF, pattern: Pattern | None, dtype: str):
                     tb = 0.5 * (lo + hi)
                     c = ti.min(ti.max(ti.cast(cid, ti.i32), 0), ncells - 1)
                     add(acc, r, c, on, d, start * inv_s, tb * inv_s, w)
+                    keep(pieces, r, i, npc, c, start, tb)
+                    npc += 1
                     start = tb
                     t = hi
                     fresh = True
@@ -218,9 +233,11 @@ def _kernel(shape: SDF, pattern: Pattern | None, dtype: str):
                         t = ti.min(t + ti.max(wall, min_step), b)
             c = ti.min(ti.max(ti.cast(cid, ti.i32), 0), ncells - 1)
             add(acc, r, c, on, d, start * inv_s, b * inv_s, w)
+            keep(pieces, r, i, npc, c, start, b)
         else:
             add(acc, r, 0, on, d, a * inv_s, b * inv_s, w)
-        return steps
+            keep(pieces, r, i, npc, 0, a, b)
+        return steps, npc + 1
 
     @ti.kernel
     def moments(
@@ -231,6 +248,7 @@ def _kernel(shape: SDF, pattern: Pattern | None, dtype: str):
         cfg: ti.types.ndarray(dtype=F, ndim=1),
         acc: ti.types.ndarray(dtype=ti.i64, ndim=3),
         stats: ti.types.ndarray(dtype=ti.i64, ndim=2),
+        pieces: ti.types.ndarray(dtype=ti.types.vector(3, F), ndim=3),
     ):
         inv_l = cfg[0]
         min_step = cfg[1]
@@ -257,6 +275,7 @@ def _kernel(shape: SDF, pattern: Pattern | None, dtype: str):
                 start = t
                 seg_b = t
                 steps = ti.cast(0, ti.i64)
+                npc = 0  # pieces of this ray so far
                 first = True
                 going = True
                 while going:
@@ -288,7 +307,9 @@ def _kernel(shape: SDF, pattern: Pattern | None, dtype: str):
                             emit = True
                             seg_b = t
                     if emit:
-                        steps += segment(acc, pprm, r, o, d, start, seg_b, wr, inv_s, min_step, tol, ncells)
+                        ns, npc = segment(acc, pieces, pprm, r, i, npc, o, d, start, seg_b, wr, inv_s, min_step, tol,
+                                          ncells)  # fmt: skip
+                        steps += ns
                 stats[r, 0] += steps
                 if t < t_max:
                     stats[r, 1] += 1
@@ -338,9 +359,11 @@ class _Estimator:
         self.pprm = self.pentry.params(self.pattern.program()) if self.pattern is not None else np.zeros(1, np_dtype)
         self.inv_l = 1.0 / shape.lipschitz
 
-    def level(self, rays: int, runs: int, rng: np.random.Generator) -> tuple[np.ndarray, int]:
+    def level(self, rays: int, runs: int, rng: np.random.Generator, keep_rays: int = 0) -> tuple[np.ndarray, int]:
         """Normalised moments (runs, n_cells, 10) from ``runs`` grids of about
-        ``rays`` rays each, and the field evaluations spent."""
+        ``rays`` rays each, and the field evaluations spent.  With
+        ``keep_rays``, the ends of the pieces of the first ``keep_rays``
+        rays of each run are kept in ``self.points`` (per cell, world m)."""
         np_dtype = _DTYPES[self.dtype][1]
         frames = np.zeros((runs, 5, 3))
         grids = np.zeros((runs, 2), np.int32)
@@ -367,13 +390,29 @@ class _Estimator:
         cfg = np.array([self.inv_l, self.min_step, self.tol, t_max, max_steps, 1.0 / self.scale, n_max], np_dtype)
         acc = np.zeros((runs, self.n_cells, 10), np.int64)
         stats = np.zeros((runs, 2), np.int64)
-        self.kernel(self.prm, self.pprm, frames.astype(np_dtype), grids, cfg, acc, stats)
+        pieces = np.full((runs, keep_rays, MAX_PIECES, 3) if keep_rays else (1, 1, 1, 3), -1.0, np_dtype)
+        self.kernel(self.prm, self.pprm, frames.astype(np_dtype), grids, cfg, acc, stats, pieces)
+        if keep_rays:
+            self.points = self._boundary_points(pieces.astype(np.float64), frames, grids)
         if stats[:, 1].any():
             raise ValueError(
                 f"sphere tracing hit its step cap on {int(stats[:, 1].sum())} rays; "
                 "the shape's Lipschitz bound may be far too loose"
             )
         return acc.astype(np.float64) * _QUANTUM, int(stats[:, 0].sum())
+
+
+    def _boundary_points(self, pieces: np.ndarray, frames: np.ndarray, grids: np.ndarray) -> list[np.ndarray]:
+        r, i, k = np.nonzero(pieces[..., 0] >= 0)
+        mu = grids[r, 0]
+        o = frames[r, 0] + (i % mu)[:, None] * frames[r, 1] + (i // mu)[:, None] * frames[r, 2] + self.centre
+        d = frames[r, 3]
+        got = pieces[r, i, k]
+        pts = np.concatenate([o + got[:, 1:2] * d, o + got[:, 2:3] * d])
+        lab = np.tile(got[:, 0].round().astype(np.int64), 2)
+        order = np.argsort(lab, kind="stable")
+        bounds = np.searchsorted(lab[order], np.arange(self.n_cells + 1))
+        return [pts[order[bounds[c] : bounds[c + 1]]] for c in range(self.n_cells)]
 
 
 def _summarise(mom: np.ndarray, scale: float, centre: np.ndarray, rho: float) -> dict[str, np.ndarray]:
@@ -461,6 +500,7 @@ def _estimate(
     min_step: float | None,
     min_fraction: float,
     moment_rtol: float,
+    boundary_rays: int = 0,
 ) -> tuple[dict[str, np.ndarray], int, bool, int, float]:
     if not isinstance(shape, SDF):
         raise ValueError(f"mass_properties: expected an SDF shape, got {type(shape).__name__}")
@@ -484,7 +524,7 @@ def _estimate(
     rate = 0.75  # assumed until two levels measure it: error ~ rays^-rate
     previous = None
     while True:
-        mom, evaluations = est.level(rays, runs, rng)
+        mom, evaluations = est.level(rays, runs, rng, boundary_rays)
         summary = _summarise(mom, est.scale, est.centre, rho)
         worst = _worst(summary, tol, frac, mtol)
         _LOG.info("mass properties: %d rays x %d runs, %d evaluations, worst error %.3g of tolerance",
@@ -504,6 +544,8 @@ def _estimate(
             f"mass_properties: rtol {tol} not met with {rays} rays per run ({worst * tol:.2g} reached); raise max_rays",
             stacklevel=3,
         )
+    if boundary_rays:
+        summary["points"] = est.points
     return summary, rays, converged, evaluations, rho
 
 
@@ -562,6 +604,7 @@ def fragment_mass_properties(
     seed: int = 0,
     dtype: str = "f64",
     min_step: float | None = None,
+    boundary_rays: int = 0,
 ) -> FragmentMassProperties:
     """Mass properties of every fragment ``shape ∩ cell i`` of ``pattern`` in
     one pass: each ray walks the cells inside the object (see the module
@@ -571,14 +614,20 @@ def fragment_mass_properties(
     ``min_fraction`` of it (smaller ones come from the same rays, with error
     bars, but do not drive refinement).  Centres and inertias of fragments meet
     ``moment_rtol`` (default 1e-2, ample for rigid-body physics; a small
-    fragment's inertia converges slower than its volume, so tighter costs).  Other options
-    as :func:`mass_properties`.
+    fragment's inertia converges slower than its volume, so tighter costs).
+    ``boundary_rays``: keep, from the first that many rays of each run of
+    the final level, the points where they enter and leave each cell's
+    piece (``boundary_points``: on its surface or its walls, so their hull
+    approaches the piece's convex hull from inside; a collision hull with
+    no mesh).  Other options as :func:`mass_properties`.
     """
     if not isinstance(pattern, Pattern):
         raise ValueError(f"expected a pattern (sf.voronoi(...), ...), got {type(pattern).__name__}")
+    if not isinstance(boundary_rays, int) or isinstance(boundary_rays, bool) or boundary_rays < 0:
+        raise ValueError(f"boundary_rays must be a non-negative integer, got {boundary_rays!r}")
     s, rays, converged, evaluations, rho = _estimate(
         shape, pattern, density, rtol, runs, min_rays, max_rays, seed, dtype, min_step, min_fraction,
-        1e-2 if moment_rtol is None else moment_rtol,
+        1e-2 if moment_rtol is None else moment_rtol, boundary_rays,
     )  # fmt: skip
     return FragmentMassProperties(
         volume=s["volume"],
@@ -594,4 +643,5 @@ def fragment_mass_properties(
         runs=runs,
         converged=converged,
         evaluations=evaluations,
+        boundary_points=s.get("points"),
     )

@@ -48,3 +48,10 @@ def test_an_open_mesh_falls_back_to_vhacd():
     parts = collision_parts([open_mesh], CONCAVE_TOLERANCE)
     assert len(parts) == 1 and len(parts[0]) >= 1
     assert all(len(p) >= 4 and np.isfinite(p).all() for p in parts[0])
+
+
+def test_a_hull_too_thin_to_inset_is_kept_as_it_is():
+    # 3 mm thick: the centre lies 1.5 mm from two faces, less than twice the 1 mm margin
+    slab = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 0.003)], float)
+    kept = inset_hull(slab, 0.001)
+    np.testing.assert_allclose(np.sort(kept, axis=0), np.sort(slab, axis=0))

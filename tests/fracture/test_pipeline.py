@@ -172,3 +172,36 @@ def test_cells_thinner_than_the_lattice_still_become_fragments():
         assert f.mesh.is_watertight and f.mesh.volume > 0
         assert len(f.material) == len(f.neighbor) == len(f.uv) == len(f.mesh.faces)
     assert frac.summary()["remeshed"]["volume_m3"] > 0
+
+
+def test_the_real_time_path_has_hulls_from_the_rays_and_no_meshing():
+    shape = sf.csg_scene()
+    seeds = sf.impact_seeds(64, 1.0, falloff=2.0, seed=0)
+    hit = sf.Impact(point=(0.55, 0.2, 0.75), direction=(0, 0, -1))
+    fast = sf.fracture(shape, sf.voronoi(seeds), hit, resolution=48, rtol=1e-2, meshes=False)
+    frs = fast.fragments
+    cells = fast.cells
+    assert len(frs) == int((~cells.empty).sum()) and fast.bonds == []
+    assert sum(f.volume for f in frs) == pytest.approx(cells.volume.sum(), rel=1e-12)
+    full = fast.meshed(rtol=1e-3)
+    assert full.meshes and not fast.meshes and "meshing_s" not in fast.timings
+    # each cell's whole piece (debris islands too) meshed finely
+    hull_of = {int(fast.cell_ids[fm.cell]): fm.mesh.convex_hull.volume
+               for fm in sf.mesh_fragments(shape, fast.pattern, 96, refine=False)}  # fmt: skip
+    ratios = []
+    for f in frs:
+        assert f.mesh.is_watertight and f.mesh.is_convex
+        assert len(fast.collision_parts[f.index]) == 1
+        exact = hull_of[f.cell]
+        ratios.append(f.mesh.volume / exact)
+        if f.volume >= 1e-2 * cells.volume.sum():
+            # the rays' boundary points lie on the piece: their hull is inside its hull
+            assert 0.7 <= ratios[-1] <= 1.0 + 1e-3, f.cell
+    assert np.median(ratios) >= 0.85
+    assert abs(sum(f.volume for f in full.fragments) / sum(f.volume for f in frs) - 1) <= 2e-2
+    sim = sf.simulate(fast, 0.2, 30)
+    assert sim.n_frames == 7
+    with pytest.raises(ValueError, match="partial_radius needs meshes"):
+        sf.fracture(shape, sf.voronoi(seeds), hit, 0.3, meshes=False)
+    with pytest.raises(ValueError, match="meshes must be"):
+        sf.fracture(shape, sf.voronoi(seeds), hit, meshes="no")

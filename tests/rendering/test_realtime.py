@@ -143,7 +143,10 @@ def test_offscreen_demo_fractures_while_drawing(ggui, tmp_path):
     keys = {"render_ms", "physics_ms", "poll_ms", "total_ms", "pending"}
     assert all(keys <= set(f) for f in frames)
     pending = [f for f in frames if f["pending"] and not f["switched"]]
-    assert len(pending) >= 3 and frames[1]["pending"] and not frames[0]["pending"]
+    # the scripted click waits for the worker's warm-up, then frames are pending until the fragments arrive
+    first = next(i for i, f in enumerate(frames) if f["pending"])
+    assert first >= 1 and not any(f["pending"] or f["fragments"] for f in frames[:first])
+    assert len(pending) >= 1 and all(f["pending"] for f in frames[first:-4])
     # the fragments arrive in a frame that was pending, then physics runs for `frames` frames
     assert frames[-5]["switched"] and frames[-5]["pending"] and sum(f["switched"] for f in frames) == 1
     assert all(f["fragments"] > 0 for f in frames[-5:]) and frames[-6]["fragments"] == 0
