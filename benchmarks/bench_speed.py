@@ -8,8 +8,10 @@ mesh pipeline (manifold3d) measured in the same run.
    simulation) in a new process with an empty Taichi cache, then in another
    new process with the cache it left.  ``in-process``: the same fracture
    with another seed, again in that process (cells, fragments, hulls).
-3. ``service``: ``sf.FractureService``, 64 impact cells at resolution 48,
-   rtol 3e-3: the first request (the worker compiles) and the next two.
+3. ``service``: ``sf.FractureService``, 64 impact cells: meshed requests
+   (resolution 48, rtol 3e-3; the first compiles in the worker), then, after
+   ``warm_up``, real-time requests (``meshes=False``); and the offscreen
+   real-time demo's click-to-fragments latency (needs GGUI, i.e. Vulkan).
 4. ``accuracy``: the CSG scene with 32 and 128 uniform Voronoi cells; the
    worst relative fragment volume error (fragments above 1e-3 of the total,
    against the Richardson-extrapolated exact reference of tests/references.py)
@@ -19,7 +21,7 @@ mesh pipeline (manifold3d) measured in the same run.
    to the circle's area, the sphere to its volume), intersected with every
    convex cell, volumes.
 
-    python benchmarks/bench_speed.py [--quick] [--sections import,cold,service,accuracy]
+    python benchmarks/bench_speed.py [--quick | --full] [--sections import,cold,service,accuracy]
 
 writes benchmarks/results/speed_stages.csv, speed_accuracy.csv and
 speed_accuracy.png.
@@ -88,14 +90,31 @@ import sdf_fracture as sf
 if __name__ == "__main__":
     shape = sf.csg_scene()
     seeds = sf.impact_seeds(64, 1.0, falloff=2.0, seed=0)
-    hits = [sf.Impact(point=p, direction=(0, 0, -1)) for p in ((0.55, 0.2, 0.75), (-0.3, 0.5, 0.7), (0.1, -0.6, 0.7))]
-    out = []
+    points = ((0.55, 0.2, 0.75), (-0.3, 0.5, 0.7), (0.1, -0.6, 0.7), (0.6, -0.3, 0.6))
+    out = dict(meshed=[], realtime=[])
     with sf.FractureService() as service:
-        for k, hit in enumerate(hits):
+        for k, p in enumerate(points[:3]):  # meshed: the first request compiles in the worker
             t = time.perf_counter()
-            frac, seconds = service.submit(shape, sf.voronoi(seeds), hit, resolution=48, rtol=3e-3, seed=k).result()
-            out.append(dict(wall_s=time.perf_counter() - t, worker_s=seconds, fragments=len(frac.fragments)))
+            fut = service.submit(shape, sf.voronoi(seeds), sf.Impact(p, (0, 0, -1)), resolution=48, rtol=3e-3, seed=k)
+            frac, seconds = fut.result()
+            out["meshed"].append(dict(wall_s=time.perf_counter() - t, worker_s=seconds, fragments=len(frac.fragments)))
+        service.warm_up(shape, sf.voronoi(seeds), meshes=False).result()
+        for k, p in enumerate(points):
+            fut = service.submit(shape, sf.voronoi(seeds), sf.Impact(p, (0, 0, -1)), rtol=1e-2, seed=k, meshes=False)
+            frac, seconds = fut.result()
+            out["realtime"].append(dict(worker_s=seconds, fragments=len(frac.fragments)))
     print("RESULT " + json.dumps(out))
+"""
+
+_DEMO = r"""
+import json, sys, tempfile
+from sdf_fracture.rendering.realtime import run_realtime
+
+if __name__ == "__main__":
+    with tempfile.TemporaryDirectory() as tmp:
+        s = run_realtime(size=(480, 360), offscreen=True, frames=5, out=tmp + "/last.png")
+    print("RESULT " + json.dumps(dict(latency_s=s["fracture_latency_seconds"], worker_s=s["fracture_seconds"],
+                                      fragments=s["fragments"], frame_ms_p50=s["frame_ms"]["p50"])))
 """
 
 
@@ -140,11 +159,23 @@ def stages(sections: set[str]) -> list[dict]:
     if "service" in sections:
         with tempfile.TemporaryDirectory() as cache:
             res = _child(_SERVICE, cache)
-        _row(rows, "FractureService, first request (cold worker)", res[0]["wall_s"], None,
-             f"{res[0]['fragments']} fragments")  # fmt: skip
-        for k, r in enumerate(res[1:], 2):
-            _row(rows, f"FractureService, request {k} (warm worker)", r["worker_s"], 0.1,
-                 f"{r['fragments']} fragments, meshes and hulls included")  # fmt: skip
+            m, rt = res["meshed"], res["realtime"]
+            _row(rows, "FractureService meshed, first request (compiles)", m[0]["wall_s"], None,
+                 f"{m[0]['fragments']} fragments, resolution 48, rtol 3e-3")  # fmt: skip
+            for k, r in enumerate(m[1:], 2):
+                _row(rows, f"FractureService meshed, request {k}", r["worker_s"], None,
+                     f"{r['fragments']} fragments, meshes and hulls")  # fmt: skip
+            for k, r in enumerate(rt, 1):
+                _row(rows, f"FractureService real time (meshes=False), request {k}", r["worker_s"], 0.1,
+                     f"{r['fragments']} fragments, 64 impact cells, one worker thread")  # fmt: skip
+            try:
+                demo = _child(_DEMO, cache, timeout=600)
+            except RuntimeError as exc:  # no Vulkan for GGUI: say so, measure the rest
+                print(f"  real-time demo not measured: {str(exc).splitlines()[-1]}")
+            else:
+                _row(rows, "demo: click to first fragment frame", demo["latency_s"], 0.25,
+                     f"worker {demo['worker_s']:.3f} s, {demo['fragments']} fragments, frame p50 "
+                     f"{demo['frame_ms_p50']:.0f} ms")  # fmt: skip
     return rows
 
 
@@ -167,7 +198,7 @@ def _worst(vol: np.ndarray, ref: np.ndarray) -> float:
     return float(np.max(np.abs(vol[big] / ref[big] - 1)))
 
 
-def accuracy(quick: bool) -> list[dict]:
+def accuracy(quick: bool, full: bool) -> list[dict]:
     from references import csg_scene_manifold, fragment_volumes, voronoi_cell_manifold
 
     import sdf_fracture as sf
@@ -175,7 +206,7 @@ def accuracy(quick: bool) -> list[dict]:
     shape = sf.csg_scene()
     lo, hi = shape.bounds
     rows = []
-    rtols = (1e-2, 3e-3, 1e-3) if quick else (1e-2, 3e-3, 1e-3, 3e-4, 1e-4)
+    rtols = (1e-2, 3e-3, 1e-3) if quick else (1e-2, 3e-3, 1e-3, 3e-4) + ((1e-4,) if full else ())
     segs = (64, 128, 256) if quick else (64, 128, 256, 512, 1024, 2048)
     for n_cells in (32,) if quick else (32, 128):
         seeds = sf.uniform_seeds(n_cells, lo, hi, seed=1)
@@ -267,6 +298,7 @@ def _plot(rows: list[dict]) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="fewer accuracy points (32 cells, rtol down to 1e-3)")
+    ap.add_argument("--full", action="store_true", help="also rtol 1e-4 (minutes per case)")
     ap.add_argument("--sections", default="import,cold,service,accuracy",
                     help="comma-separated: import, cold, service, accuracy")  # fmt: skip
     args = ap.parse_args()
@@ -279,7 +311,7 @@ def main() -> None:
     if rows:
         write_csv(OUT / "speed_stages.csv", rows)
     if "accuracy" in sections:
-        acc = accuracy(args.quick)
+        acc = accuracy(args.quick, args.full)
         write_csv(OUT / "speed_accuracy.csv", acc)
         _plot(acc)
 

@@ -95,8 +95,9 @@ def mesh(
     """Triangle mesh of the surface of ``shape`` (see the module notes).
 
     ``resolution``: cells along the longest side of ``bounds`` (default the
-    shape's bounds; required for unbounded shapes).  A shape that pokes out
-    of ``bounds`` is clipped to them.  ``method``: ``"mc"``, ``"dc"`` or
+    shape's bounds, padded so that its flat faces there fall half a cell
+    off the lattice planes; required for unbounded shapes).  A shape that
+    pokes out of ``bounds`` is clipped to them.  ``method``: ``"mc"``, ``"dc"`` or
     ``"nets"``.  Returns a watertight, outward-wound ``trimesh.Trimesh`` in
     world coordinates (metres); ``mesh.metadata`` holds ``evaluations``
     (field evaluations spent), ``cell_size`` (metres) and ``method``.  A
