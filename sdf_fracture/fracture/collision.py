@@ -6,14 +6,15 @@ the hull exceeds the fragment's volume by more than ``CONCAVE_TOLERANCE``,
 the fragment is cut into convex parts.
 
 The cutting is exact (manifold3d's plane splits close each cut with a cap):
-the part whose hull exceeds it most is split by the best of nine planes
-(three principal axes of its vertices, each at a quarter, half and three
-quarters of its extent; best = smallest sum of the two hulls), until the
-hulls together exceed the fragment by at most the tolerance, or
-``MAX_PARTS`` parts exist.  On the 19 fragments of README's "Break
-something" (12 of them concave) this takes about 0.1 s, against 2.5 s for
-pybullet's V-HACD, which remains the fallback for meshes that are not closed
-manifolds (a user's open asset).
+the part whose hull exceeds it most is split by the best of six planes
+(three principal axes of its vertices, each at a third and two thirds of
+its extent; best = smallest sum of the two hulls), until the hulls together
+exceed the fragment by at most the tolerance, or ``MAX_PARTS`` parts exist.
+On the 19 fragments of README's "Break something" (12 of them concave) this
+took 0.67 s and left the concave ones' hulls 12 % (median) and at most 15 %
+above their volume; pybullet's V-HACD took 2.5-4.5 s there and returned one
+part each (hulls up to 3.2x the fragment).  V-HACD remains the fallback for
+meshes that are not closed manifolds (a user's open asset).
 
 Only meshes come in and vertex sets go out; the fracture pipeline and the
 physics world both use this module.
@@ -37,7 +38,7 @@ CONCAVE_TOLERANCE = 0.15
 """A hull more than this fraction larger than its fragment is cut into convex parts."""
 MAX_PARTS = 16
 """Most convex parts one fragment gets."""
-SPLIT_FRACTIONS = (0.25, 0.5, 0.75)
+SPLIT_FRACTIONS = (1 / 3, 2 / 3)
 """Where along a part's principal axes the candidate cutting planes lie."""
 SIMPLIFY = 1e-3
 """Detail (fraction of the mesh's diagonal) below which a mesh is simplified before it is cut."""

@@ -123,6 +123,7 @@ def test_noise_bound_derivation_reproduces_constants():
         (lambda: sf.sphere(1).evaluate([[0, 0, 0]], backend="cuda"), "unknown backend"),
         (lambda: sf.sphere(1).evaluate([[0, 0, 0]], backend="taichi", dtype="f16"), "unknown dtype"),
         (lambda: sf.init("tpu"), "unknown arch"),
+        (lambda: sf.init("cpu", optimize="fastest"), "unknown optimize"),
         (lambda: sf.to_glsl(sf.sphere(1), name="2bad"), "not a valid GLSL function name"),
     ],
 )
