@@ -25,3 +25,4 @@ bench: install
 	$(PY) benchmarks/bench_meshing.py
 	$(PY) benchmarks/bench_fracture.py
 	$(PY) benchmarks/bench_render.py
+	$(PY) benchmarks/bench_speed.py

@@ -22,9 +22,10 @@ mesh pipeline (manifold3d) measured in the same run.
    convex cell, volumes.
 
     python benchmarks/bench_speed.py [--quick | --full] [--sections import,cold,service,accuracy]
+                                     [--optimize fast-compile|full]
 
-writes benchmarks/results/speed_stages.csv, speed_accuracy.csv and
-speed_accuracy.png.
+writes benchmarks/results/speed_stages.csv (speed_stages_full.csv with
+``--optimize full``), speed_accuracy.csv and speed_accuracy.png.
 """
 
 from __future__ import annotations
@@ -51,10 +52,11 @@ ROOT = Path(__file__).resolve().parents[1]
 # README's "Break something", with a clock around each stage; then the same
 # fracture with another seed in the same process
 _README = r"""
-import json, time
+import json, os, time
 t0 = time.perf_counter()
 import sdf_fracture as sf
 t_import = time.perf_counter() - t0
+sf.init("cpu", optimize=os.environ.get("SDF_FRACTURE_BENCH_OPTIMIZE", "fast-compile"))
 shape = sf.csg_scene()
 seeds = sf.impact_seeds(32, 1.0, falloff=1.5, inner_radius=0.1, seed=0)
 hit = sf.Impact(point=(0.55, 0.2, 0.75), direction=(0, 0, -1), energy=150.0)
@@ -118,8 +120,8 @@ if __name__ == "__main__":
 """
 
 
-def _child(code: str, cache: str, timeout: float = 1800) -> dict:
-    env = dict(os.environ, TI_OFFLINE_CACHE_FILE_PATH=cache)
+def _child(code: str, cache: str, timeout: float = 1800, optimize: str = "fast-compile") -> dict:
+    env = dict(os.environ, TI_OFFLINE_CACHE_FILE_PATH=cache, SDF_FRACTURE_BENCH_OPTIMIZE=optimize)
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT,
                        timeout=timeout)  # fmt: skip
     line = next((ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")), None)
@@ -136,7 +138,7 @@ def _row(rows: list[dict], stage: str, seconds: float, target: float | None, not
     print(f"  {stage:46s} {seconds:9.3f} s  {tgt:10s} {ok:8s} {note}", flush=True)
 
 
-def stages(sections: set[str]) -> list[dict]:
+def stages(sections: set[str], optimize: str) -> list[dict]:
     rows: list[dict] = []
     if "import" in sections:
         times = []
@@ -147,8 +149,8 @@ def stages(sections: set[str]) -> list[dict]:
         _row(rows, "import sdf_fracture (new process)", float(np.median(times)), 1.0)
     if "cold" in sections:
         with tempfile.TemporaryDirectory() as cache:
-            cold = _child(_README, cache)
-            warm = _child(_README, cache)
+            cold = _child(_README, cache, optimize=optimize)
+            warm = _child(_README, cache, optimize=optimize)
         for label, res, target in (("empty Taichi cache", cold, 20.0), ("warm Taichi cache", warm, 4.0)):
             f = res["first"]
             parts = ", ".join(f"{k} {f[k]:.2f}" for k in ("import", "cells", "fragments", "hulls", "simulate"))
@@ -299,6 +301,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="fewer accuracy points (32 cells, rtol down to 1e-3)")
     ap.add_argument("--full", action="store_true", help="also rtol 1e-4 (minutes per case)")
+    ap.add_argument("--optimize", default="fast-compile", choices=("fast-compile", "full"),
+                    help="sf.init(optimize=...) for the README example (full: Taichi's IR passes on)")  # fmt: skip
     ap.add_argument("--sections", default="import,cold,service,accuracy",
                     help="comma-separated: import, cold, service, accuracy")  # fmt: skip
     args = ap.parse_args()
@@ -307,9 +311,9 @@ def main() -> None:
     if unknown:
         ap.error(f"unknown sections: {sorted(unknown)}")
     print("stage                                              seconds   target     status")
-    rows = stages(sections)
+    rows = stages(sections, args.optimize)
     if rows:
-        write_csv(OUT / "speed_stages.csv", rows)
+        write_csv(OUT / ("speed_stages.csv" if args.optimize == "fast-compile" else "speed_stages_full.csv"), rows)
     if "accuracy" in sections:
         acc = accuracy(args.quick, args.full)
         write_csv(OUT / "speed_accuracy.csv", acc)

@@ -7,11 +7,13 @@ work to it.
 Compile effort.  Taichi's own IR passes (control-flow optimisation at
 ``opt_level=1``, the "advanced" simplifications) cost more than LLVM on our
 kernels, which inline whole SDF programs at many call sites.  Measured on 2
-cores, README's "Break something" in a new process with an empty cache:
-75 s with Taichi's defaults, 23 s with both turned off, while the kernels ran
-as fast (32 fragments' mass properties at rtol 2e-4: 8.9 s against 8.7 s;
-marching cubes at 256: 0.35 s against 0.33 s).  So ``optimize="fast-compile"``
-is the default; ``"full"`` restores Taichi's passes.
+cores with ``python benchmarks/bench_speed.py --sections cold [--optimize
+full]``, README's "Break something" in a new process with an empty Taichi
+cache took 63.9 s with Taichi's passes and 14.5 s without; the same
+fracture again in the process (cells, fragments, hulls) took 2.7 s with them
+and 3.1-3.4 s without, within this machine's noise.  So
+``optimize="fast-compile"`` is the default; ``"full"`` restores Taichi's
+passes for long offline runs.
 """
 
 from __future__ import annotations

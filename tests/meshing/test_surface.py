@@ -35,6 +35,14 @@ def test_csg_scene_closed_accurate_and_sparse(csg_meshes, method):
     assert m.metadata["evaluations"] < 4 * len(m.faces)
 
 
+def test_default_bounds_keep_the_shapes_faces_off_the_lattice_planes():
+    # the box faces of the CSG scene are its bounds: on a lattice plane, marching cubes lost
+    # 3.0e-4 of the volume at 256; half a cell off, measured 1.8e-4 (the padded domain: 1.9e-4)
+    m = sf.mesh(sf.csg_scene(), 256, "mc")
+    _check_closed(m)
+    assert abs(m.volume / sf.scenes.CSG_SCENE_VOLUME - 1) <= 2.2e-4
+
+
 def test_evaluations_follow_the_surface_not_the_volume():
     d = sf.scenes.CSG_SCENE_DOMAIN
     counts = [sf.mesh(sf.csg_scene(), n, "mc", bounds=d).metadata["evaluations"] for n in (64, 128, 256)]
