@@ -21,6 +21,14 @@ Nothing is computed before it is asked for, and each result is cached:
 4. ``.bonds``: neighbouring fragments and their contact areas (m^2), from
    the shared seams.
 
+The real-time path, ``fracture(..., meshes=False)``, skips 3 and 4: a fixed
+ray budget gives the mass properties and, from the points where the rays
+enter and leave each cell's piece, its convex hull (mesh and collision
+shape), in about 0.1 s for 64 impact cells on one thread;
+:meth:`Fracture.meshed` gives the full fracture when export needs it.
+A cell too thin for the shared lattice is meshed on a finer lattice of its
+own (``remeshed``), so no cell with volume is lost.
+
 Partial fracture: with ``partial_radius``, only fragments whose centre of
 mass lies within that distance of the impact point detach; the others stay
 glued (``Fragment.detached`` False) and ``glued_clusters()`` gives the
@@ -285,10 +293,10 @@ class Fracture:
         """One :class:`Fragment` per island of every non-empty cell (with
         ``meshes=False``: one per non-empty cell, its mesh the convex hull
         of the rays' boundary points)."""
-        cells = self.cells
-        out: list[Fragment] = []
         if not self.meshes:
             return self._hull_fragments()
+        cells = self.cells
+        out: list[Fragment] = []
         for fm in self._meshes:
             c = fm.cell
             if cells.empty[c]:
