@@ -521,7 +521,7 @@ def _estimate(
     est = _Estimator(shape, pattern, dtype, min_step)
     rng = np.random.default_rng(seed)
     rays = min(min_rays, max_rays)
-    rate = 0.75  # assumed until two levels measure it: error ~ rays^-rate
+    rate = 1.0  # assumed until two levels measure it: error ~ rays^-rate (module notes: rays^-1 to rays^-1.3)
     previous = None
     while True:
         mom, evaluations = est.level(rays, runs, rng, boundary_rays)
@@ -534,7 +534,7 @@ def _estimate(
         if previous is not None and previous[1] > worst:
             rate = min(max(math.log(previous[1] / worst) / math.log(rays / previous[0]), 0.5), 1.25)
         previous = (rays, worst)
-        grow = min(max(1.25 * worst ** (1.0 / rate), 2.0), 64.0)
+        grow = min(max(1.5 * worst ** (1.0 / rate), 2.0), 64.0)
         rays = min(int(rays * grow), max_rays)
     if summary["volume"].sum() <= 0:
         raise ValueError("the shape has no volume inside its bounds (empty shape?)")
