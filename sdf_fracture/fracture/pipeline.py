@@ -53,9 +53,16 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from ..meshing.fragments import EXTERIOR, INTERIOR, FragmentMesh, mesh_fragments
-from ..patterns.base import Pattern, Placed
-from ..patterns.voronoi import Voronoi, voronoi
-from ..sampling.mass import FragmentMassProperties, MassProperties, equivalent_box, fragment_mass_properties
+from ..patterns.base import Pattern
+from ..patterns.voronoi import voronoi_seeds
+from ..sampling.islands import Islands, find_islands
+from ..sampling.mass import (
+    FragmentMassProperties,
+    MassProperties,
+    equivalent_box,
+    fragment_mass_properties,
+    segment_mass_properties,  # fmt: skip
+)
 from ..sdf.node import SDF, check_scalar, check_seed
 from .collision import CONCAVE_TOLERANCE, collision_parts, extreme_points, hull_mesh
 from .impact import Impact
@@ -68,6 +75,15 @@ REALTIME_RAYS = 2048
 """Rays per grid of a ``meshes=False`` fracture (every one keeps its boundary points)."""
 THIN_CELL_RESOLUTION = 32
 """Lattice cells along the box of a cell too thin for the shared lattice."""
+ISLAND_RAYS = 4096
+"""Rays per run of the first ray level that the islands reuse (a meshed fracture)."""
+ISLAND_BASE = 24
+"""Lattice boxes along the object's longest side for the islands (``sampling/islands.py``)."""
+ISLAND_LEVELS = 4
+"""Box splits at most below that lattice for the islands."""
+MIN_ISLAND = 1e-5
+"""Pieces of one cell smaller than this fraction of the object's volume (by
+the rays) stay with the nearest larger piece of their cell."""
 
 
 @dataclass
@@ -151,25 +167,6 @@ def _box_mesh(centre: np.ndarray, axes: np.ndarray, dims: np.ndarray, floor: flo
     return box
 
 
-def voronoi_seeds(pattern: Pattern) -> tuple[np.ndarray, Any] | None:
-    """World seeds of a Voronoi pattern, placed or not, and a function that
-    rebuilds the same placement around other seeds; None for other kinds."""
-    if isinstance(pattern, Voronoi):
-        return pattern.seeds, lambda seeds: voronoi(seeds)
-    if isinstance(pattern, Placed) and isinstance(pattern.children[0], Voronoi):
-        prm = np.asarray(pattern.params, float)
-        t, rt, s = prm[:3], prm[3:12].reshape(3, 3), prm[12]
-        local = pattern.children[0].seeds
-        world = t + s * local @ rt  # p = t + s R q, with R^T stored
-
-        def rebuild(seeds_world: np.ndarray) -> Pattern:
-            q = ((seeds_world - t) @ rt.T) / s
-            return Placed((voronoi(q),), pattern.params)
-
-        return world, rebuild
-    return None
-
-
 def cull_cells(pattern: Pattern, lo: np.ndarray, hi: np.ndarray) -> tuple[Pattern, np.ndarray]:
     """The pattern reduced to the cells that can meet the box ``[lo, hi]``,
     and the original id of each kept cell.  Exact for Voronoi patterns (the
@@ -241,6 +238,7 @@ class Fracture:
         self.meshes = meshes
         self.timings: dict[str, float] = {}
         self.remeshed: dict[str, Any] = dict(cells=[], boxes=0, volume_m3=0.0)
+        self.island_report: dict[str, Any] = dict(merged=0, merged_volume_m3=0.0, meshed_apart=0)
         self._parts: dict[float, list[list[np.ndarray]]] = {}
 
     @property
@@ -256,7 +254,7 @@ class Fracture:
         t0 = time.perf_counter()
         if self.meshes:
             out = fragment_mass_properties(self.shape, self.pattern, density=self.density, rtol=self.rtol,
-                                           seed=self.seed)  # fmt: skip
+                                           seed=self.seed, min_rays=ISLAND_RAYS, boundary_rays=ISLAND_RAYS)  # fmt: skip
         else:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # a fixed budget: ``converged`` says whether rtol was met
@@ -280,6 +278,55 @@ class Fracture:
         """SDF of ``object ∩ cell`` for kept cell ``i``."""
         return self.shape & self.pattern.cell(int(i))
 
+    # -- islands: the connected pieces of each cell, from the SDF -----------
+    @cached_property
+    def islands(self) -> Islands:
+        """The connected pieces of every non-empty kept cell, decided from
+        the fields and the first ray level's pieces (``sampling/islands.py``),
+        before crumbs below ``MIN_ISLAND`` are merged (:attr:`fragments` does
+        that; ``island_report`` says what it merged)."""
+        cells = self.cells
+        t0 = time.perf_counter()
+        segs = cells.boundary_segments
+        out = find_islands(self.shape, self.pattern, cells=np.flatnonzero(~cells.empty),
+                           segments=[s.ends for s in segs] if segs is not None else None, base=ISLAND_BASE,
+                           levels=ISLAND_LEVELS)  # fmt: skip
+        self.timings["islands_s"] = time.perf_counter() - t0
+        return out
+
+    def _cell_islands(self, c: int) -> tuple[int, np.ndarray, np.ndarray]:
+        """(pieces of kept cell ``c`` after merging crumbs, the piece of each
+        of its ray segments, the merged piece of each island of ``islands``)."""
+        isl = self.islands
+        segs = self.cells.boundary_segments
+        seg = segs[c] if segs is not None else None
+        n = int(isl.counts[c])
+        m_seg = len(seg) if seg is not None else 0
+        if n <= 1:
+            return 1, np.zeros(m_seg, np.int64), np.zeros(max(n, 1), np.int64)
+        lab = isl.segment_island[c].copy() if seg is not None else np.zeros(0, np.int64)
+        lost = lab < 0
+        if lost.any():
+            lab[lost] = isl.label(c, seg.ends[lost].mean(axis=1))
+        vol = np.zeros(n)
+        if seg is not None:
+            np.add.at(vol, lab, np.linalg.norm(seg.ends[:, 1] - seg.ends[:, 0], axis=1) * seg.area / self.cells.runs)
+        big = vol >= MIN_ISLAND * max(self.cells.total_volume, 1e-300)
+        if not big.any():
+            big[int(np.argmax(vol if vol.any() else isl.volume_estimate(c)))] = True
+        remap = np.full(n, -1, np.int64)
+        remap[big] = np.arange(int(big.sum()))
+        mine = isl.cell == c
+        pts, which = isl.points[mine], isl.island[mine]
+        keep_pts = big[which]
+        tree = cKDTree(pts[keep_pts])
+        for k in np.flatnonzero(~big):  # a crumb joins the nearest larger piece
+            d, j = tree.query(pts[which == k])
+            remap[k] = remap[which[keep_pts][j[int(np.argmin(d))]]]
+            self.island_report["merged"] += 1
+            self.island_report["merged_volume_m3"] += float(vol[k])
+        return int(big.sum()), remap[lab], remap
+
     # -- fragments: meshes and islands --------------------------------------
     @cached_property
     def _meshes(self) -> list[FragmentMesh]:
@@ -301,24 +348,9 @@ class Fracture:
             c = fm.cell
             if cells.empty[c]:
                 continue
-            cell_props = cells[c]
-            islands = fm.islands() if fm.n_islands > 1 else [fm.mesh]
-            faces_of = [np.flatnonzero(fm.island == k) for k in range(len(islands))] if fm.n_islands > 1 else [
-                np.arange(len(fm.mesh.faces))]  # fmt: skip
-            vols = np.array([max(m.volume, 0.0) for m in islands])
-            for k, m in enumerate(islands):
-                if len(islands) == 1:
-                    props = cell_props
-                else:
-                    share = vols[k] / vols.sum()
-                    mp = m.mass_properties if m.volume > 0 else None
-                    c_k = mp["center_mass"] if mp is not None else m.centroid
-                    inertia = (mp["inertia"] * self.density) if mp is not None else np.zeros((3, 3))
-                    props = _mass_of(cell_props.volume * share, np.asarray(c_k), np.asarray(inertia), self.density,
-                                     cell_props)  # fmt: skip
-                f = faces_of[k]
-                out.append(Fragment(len(out), int(self.cell_ids[c]), k, props, m, fm.material[f], fm.neighbor[f],
-                                    fm.uv[f], depth=self.depth, source=(self.shape, self.pattern, c)))  # fmt: skip
+            for k, (mesh, material, neighbor, uv, props) in enumerate(self._cell_pieces(fm)):
+                out.append(Fragment(len(out), int(self.cell_ids[c]), k, props, mesh, material, neighbor, uv,
+                                    depth=self.depth, source=(self.shape, self.pattern, c)))  # fmt: skip
         # a cell too thin for the shared lattice still becomes a fragment:
         # meshed on a lattice of its own, or an equivalent box if even that
         # finds nothing (its mass properties come from the rays either way)
@@ -343,18 +375,99 @@ class Fracture:
             warnings.warn("fracture: no fragment has any volume", stacklevel=2)
         return out
 
+    def _cell_pieces(self, fm: FragmentMesh) -> list[tuple[trimesh.Trimesh, np.ndarray, np.ndarray, np.ndarray,
+                                                           MassProperties]]:  # fmt: skip
+        """(mesh, face materials, neighbours, UVs, mass properties) of each piece of the
+        cell ``fm`` meshes: its mesh islands grouped by the SDF's islands
+        (a neck the lattice cut stays one piece); a piece the lattice
+        missed is meshed on a finer lattice of its own."""
+        c = fm.cell
+        props = self.cells[c]
+        n, seg_lab, remap = self._cell_islands(c)
+        if n == 1:
+            return [(fm.mesh, fm.material, fm.neighbor, fm.uv, props)]
+        isl = self.islands
+        faces_of = [np.flatnonzero(fm.island == i) for i in range(fm.n_islands)] if fm.n_islands > 1 else [
+            np.arange(len(fm.mesh.faces))]  # fmt: skip
+        meshes = fm.islands() if fm.n_islands > 1 else [fm.mesh]
+        group = np.array([np.bincount(remap[isl.label(c, m.vertices)], minlength=n).argmax() for m in meshes])
+        seg = self.cells.boundary_segments[c]
+        parts = segment_mass_properties(seg, seg_lab, n, self.density, self.cells.runs)
+        share = np.array([p.volume for p in parts])
+        share = share / share.sum() if share.sum() > 0 else np.full(n, 1.0 / n)
+        out = []
+        for k in range(n):
+            mine = np.flatnonzero(group == k)
+            if len(mine):
+                faces = np.concatenate([faces_of[i] for i in mine])
+                mesh = fm.mesh.submesh([faces], append=True) if len(mine) < len(meshes) else fm.mesh
+                material, neighbor, uv = fm.material[faces], fm.neighbor[faces], fm.uv[faces]
+            else:  # the lattice missed this piece
+                mesh, material, neighbor, uv = self._piece_mesh(c, k, remap, parts[k])
+                self.island_report["meshed_apart"] += 1
+            v = props.volume * share[k]  # the cell's volume (to rtol), shared as the rays share it
+            if mesh.is_watertight and mesh.volume > 0:  # centre and inertia from the mesh's shape
+                mp = mesh.mass_properties
+                com, inertia = np.asarray(mp["center_mass"]), np.asarray(mp["inertia"]) * self.density * v / mesh.volume
+            else:  # from the piece's rays
+                com, inertia = parts[k].center_of_mass, parts[k].inertia * v / max(parts[k].volume, 1e-300)
+            out.append((mesh, material, neighbor, uv, _mass_of(v, com, inertia, self.density, props)))
+        return out
+
+    def _piece_mesh(self, c: int, k: int, remap: np.ndarray, props: MassProperties) -> tuple[
+            trimesh.Trimesh, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+        """Mesh, face materials, neighbours and UVs of piece ``k`` of kept
+        cell ``c``, which the shared lattice missed: the fragment meshing on a
+        finer lattice over the piece's samples, else a box of its volume."""
+        isl = self.islands
+        olds = np.flatnonzero(remap == k)
+        boxes = [isl.bounds(c, int(o)) for o in olds]
+        blo, bhi = np.min([b[0] for b in boxes], axis=0), np.max([b[1] for b in boxes], axis=0)
+        pad = 0.25 * float(np.max(bhi - blo)) + 1e-9
+        lo, hi = self.shape.bounds
+        blo, bhi = np.maximum(blo - pad, lo), np.minimum(bhi + pad, hi)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            found = [fm for fm in mesh_fragments(self.shape, self.pattern, THIN_CELL_RESOLUTION, bounds=(blo, bhi),
+                                                 refine=False) if fm.cell == c]  # fmt: skip
+        if found:
+            fm = found[0]
+            faces_of = [np.flatnonzero(fm.island == i) for i in range(fm.n_islands)] if fm.n_islands > 1 else [
+                np.arange(len(fm.mesh.faces))]  # fmt: skip
+            pieces = fm.islands() if fm.n_islands > 1 else [fm.mesh]
+            mine = [i for i, m in enumerate(pieces) if remap[np.bincount(isl.label(c, m.vertices)).argmax()] == k]
+            if mine:
+                faces = np.concatenate([faces_of[i] for i in mine])
+                mesh = fm.mesh.submesh([faces], append=True)
+                if mesh.is_watertight and mesh.volume > 0:
+                    return mesh, fm.material[faces], fm.neighbor[faces], fm.uv[faces]
+        floor = 1e-9 * float(np.max(hi - lo))
+        box = _box_mesh(*equivalent_box(props), floor) if props.volume > 0 else _box_mesh(
+            (blo + bhi) / 2, np.eye(3), bhi - blo, floor)  # fmt: skip
+        n = len(box.faces)
+        return box, np.full(n, INTERIOR, np.int8), np.full(n, -1, np.int64), np.zeros((n, 3, 2), np.float32)
+
     def _hull_fragments(self) -> list[Fragment]:
         t0 = time.perf_counter()
         cells = self.cells
         out: list[Fragment] = []
+        floor = 1e-9 * float(np.max(np.ptp(self.shape.bounds, axis=0)))
         for c in np.flatnonzero(~cells.empty):
-            mesh = hull_mesh(extreme_points(cells.boundary_points[c]))
-            if mesh is None:  # too few points: its equivalent box
-                mesh = _box_mesh(*equivalent_box(cells[c]), 1e-9 * float(np.max(np.ptp(self.shape.bounds, axis=0))))
-            n = len(mesh.faces)
-            out.append(Fragment(len(out), int(self.cell_ids[c]), 0, cells[c], mesh, np.full(n, EXTERIOR, np.int8),
-                                np.full(n, -1, np.int64), np.zeros((n, 3, 2), np.float32), depth=self.depth,
-                                source=(self.shape, self.pattern, int(c))))  # fmt: skip
+            n, lab, _ = self._cell_islands(int(c))
+            seg = cells.boundary_segments[c]
+            if n == 1:
+                pieces = [(cells[c], cells.boundary_points[c])]
+            else:  # each piece's mass properties and hull from its own rays
+                parts = segment_mass_properties(seg, lab, n, self.density, cells.runs)
+                pieces = [(parts[k], seg.ends[lab == k].reshape(-1, 3)) for k in range(n)]
+            for k, (props, pts) in enumerate(pieces):
+                mesh = hull_mesh(extreme_points(pts))
+                if mesh is None:  # too few points: its equivalent box
+                    mesh = _box_mesh(*equivalent_box(props), floor)
+                m = len(mesh.faces)
+                out.append(Fragment(len(out), int(self.cell_ids[c]), k, props, mesh, np.full(m, EXTERIOR, np.int8),
+                                    np.full(m, -1, np.int64), np.zeros((m, 3, 2), np.float32), depth=self.depth,
+                                    source=(self.shape, self.pattern, int(c))))  # fmt: skip
         self.timings["hulls_s"] = time.perf_counter() - t0
         if not out:
             warnings.warn("fracture: no fragment has any volume", stacklevel=3)

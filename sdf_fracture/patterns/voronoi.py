@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import warnings
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 from scipy.spatial import Delaunay, QhullError, cKDTree
@@ -26,7 +27,7 @@ from scipy.spatial import Delaunay, QhullError, cKDTree
 from ..sdf.csg import intersection
 from ..sdf.node import SDF
 from ..sdf.primitives import everything, plane
-from .base import Pattern
+from .base import Pattern, Placed
 from .cells import voronoi_table
 
 
@@ -146,3 +147,22 @@ def voronoi(seeds) -> Voronoi:
     Duplicates are merged with a warning; cell i is the cell of the i-th
     remaining seed."""
     return Voronoi((), tuple(clean_seeds(seeds).reshape(-1)))
+
+
+def voronoi_seeds(pattern: Pattern) -> tuple[np.ndarray, Any] | None:
+    """World seeds of a Voronoi pattern, placed or not, and a function that
+    rebuilds the same placement around other seeds; None for other kinds."""
+    if isinstance(pattern, Voronoi):
+        return pattern.seeds, lambda seeds: voronoi(seeds)
+    if isinstance(pattern, Placed) and isinstance(pattern.children[0], Voronoi):
+        prm = np.asarray(pattern.params, float)
+        t, rt, s = prm[:3], prm[3:12].reshape(3, 3), prm[12]
+        local = pattern.children[0].seeds
+        world = t + s * local @ rt  # p = t + s R q, with R^T stored
+
+        def rebuild(seeds_world: np.ndarray) -> Pattern:
+            q = ((seeds_world - t) @ rt.T) / s
+            return Placed((voronoi(q),), pattern.params)
+
+        return world, rebuild
+    return None

@@ -82,6 +82,26 @@ class MassProperties:
 
 
 @dataclass
+class RaySegments:
+    """The pieces of one cell that the recorded rays crossed.
+
+    ``ends`` (M, 2, 3): where each piece's chord enters and leaves
+    ``object ∩ cell`` (world m; the chord between them lies inside);
+    ``run`` (M,): the run (independent grid) of its ray; ``area`` (M,): the
+    cross-section (m^2) each ray of that run stands for.  The moments of a
+    set of pieces, summed over a run, estimate that set's moments
+    (:func:`segment_mass_properties`).
+    """
+
+    ends: np.ndarray
+    run: np.ndarray
+    area: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.ends)
+
+
+@dataclass
 class FragmentMassProperties:
     """Mass properties of every cell of a pattern over one object (arrays
     indexed by cell id; see :class:`MassProperties` for units).  Cells that
@@ -102,6 +122,7 @@ class FragmentMassProperties:
     converged: bool
     evaluations: int = 0
     boundary_points: list[np.ndarray] | None = None
+    boundary_segments: list[RaySegments] | None = None
 
     def __len__(self) -> int:
         return len(self.volume)
@@ -363,7 +384,8 @@ class _Estimator:
         """Normalised moments (runs, n_cells, 10) from ``runs`` grids of about
         ``rays`` rays each, and the field evaluations spent.  With
         ``keep_rays``, the ends of the pieces of the first ``keep_rays``
-        rays of each run are kept in ``self.points`` (per cell, world m)."""
+        rays of each run (all of them when ``keep_rays >= rays``) are kept in
+        ``self.segments`` (per cell)."""
         np_dtype = _DTYPES[self.dtype][1]
         frames = np.zeros((runs, 5, 3))
         grids = np.zeros((runs, 2), np.int32)
@@ -390,10 +412,12 @@ class _Estimator:
         cfg = np.array([self.inv_l, self.min_step, self.tol, t_max, max_steps, 1.0 / self.scale, n_max], np_dtype)
         acc = np.zeros((runs, self.n_cells, 10), np.int64)
         stats = np.zeros((runs, 2), np.int64)
+        if keep_rays >= rays:
+            keep_rays = n_max  # the whole grid of every run
         pieces = np.full((runs, keep_rays, MAX_PIECES, 3) if keep_rays else (1, 1, 1, 3), -1.0, np_dtype)
         self.kernel(self.prm, self.pprm, frames.astype(np_dtype), grids, cfg, acc, stats, pieces)
         if keep_rays:
-            self.points = self._boundary_points(pieces.astype(np.float64), frames, grids)
+            self.segments = self._boundary_segments(pieces.astype(np.float64), frames, grids)
         if stats[:, 1].any():
             raise ValueError(
                 f"sphere tracing hit its step cap on {int(stats[:, 1].sum())} rays; "
@@ -402,17 +426,22 @@ class _Estimator:
         return acc.astype(np.float64) * _QUANTUM, int(stats[:, 0].sum())
 
 
-    def _boundary_points(self, pieces: np.ndarray, frames: np.ndarray, grids: np.ndarray) -> list[np.ndarray]:
+    def _boundary_segments(self, pieces: np.ndarray, frames: np.ndarray, grids: np.ndarray) -> list[RaySegments]:
         r, i, k = np.nonzero(pieces[..., 0] >= 0)
         mu = grids[r, 0]
         o = frames[r, 0] + (i % mu)[:, None] * frames[r, 1] + (i // mu)[:, None] * frames[r, 2] + self.centre
         d = frames[r, 3]
         got = pieces[r, i, k]
-        pts = np.concatenate([o + got[:, 1:2] * d, o + got[:, 2:3] * d])
-        lab = np.tile(got[:, 0].round().astype(np.int64), 2)
+        ends = np.stack([o + got[:, 1:2] * d, o + got[:, 2:3] * d], axis=1)
+        area = frames[r, 4, 0] * self.scale**2
+        lab = got[:, 0].round().astype(np.int64)
         order = np.argsort(lab, kind="stable")
         bounds = np.searchsorted(lab[order], np.arange(self.n_cells + 1))
-        return [pts[order[bounds[c] : bounds[c + 1]]] for c in range(self.n_cells)]
+        out = []
+        for c in range(self.n_cells):
+            sel = order[bounds[c] : bounds[c + 1]]
+            out.append(RaySegments(ends[sel], r[sel].astype(np.int64), area[sel]))
+        return out
 
 
 def _summarise(mom: np.ndarray, scale: float, centre: np.ndarray, rho: float) -> dict[str, np.ndarray]:
@@ -523,8 +552,10 @@ def _estimate(
     rays = min(min_rays, max_rays)
     rate = 1.0  # assumed until two levels measure it: error ~ rays^-rate (module notes: rays^-1 to rays^-1.3)
     previous = None
+    keep = False  # the first level's rays are the ones recorded
     while True:
-        mom, evaluations = est.level(rays, runs, rng, boundary_rays)
+        mom, evaluations = est.level(rays, runs, rng, 0 if keep else boundary_rays)
+        keep = keep or bool(boundary_rays)
         summary = _summarise(mom, est.scale, est.centre, rho)
         worst = _worst(summary, tol, frac, mtol)
         _LOG.info("mass properties: %d rays x %d runs, %d evaluations, worst error %.3g of tolerance",
@@ -545,7 +576,7 @@ def _estimate(
             stacklevel=3,
         )
     if boundary_rays:
-        summary["points"] = est.points
+        summary["segments"] = est.segments
     return summary, rays, converged, evaluations, rho
 
 
@@ -616,10 +647,12 @@ def fragment_mass_properties(
     ``moment_rtol`` (default 1e-2, ample for rigid-body physics; a small
     fragment's inertia converges slower than its volume, so tighter costs).
     ``boundary_rays``: keep, from the first that many rays of each run of
-    the final level, the points where they enter and leave each cell's
-    piece (``boundary_points``: on its surface or its walls, so their hull
-    approaches the piece's convex hull from inside; a collision hull with
-    no mesh).  Other options as :func:`mass_properties`.
+    the first level (all its rays when ``boundary_rays >= min_rays``), the
+    pieces of each cell they cross (``boundary_segments``) and the points
+    where they enter and leave them (``boundary_points``: on the piece's
+    surface or its walls, so their hull approaches the piece's convex hull
+    from inside; a collision hull with no mesh).  Other options as
+    :func:`mass_properties`.
     """
     if not isinstance(pattern, Pattern):
         raise ValueError(f"expected a pattern (sf.voronoi(...), ...), got {type(pattern).__name__}")
@@ -643,5 +676,40 @@ def fragment_mass_properties(
         runs=runs,
         converged=converged,
         evaluations=evaluations,
-        boundary_points=s.get("points"),
+        boundary_points=[sg.ends.reshape(-1, 3) for sg in s["segments"]] if "segments" in s else None,
+        boundary_segments=s.get("segments"),
     )
+
+
+def segment_mass_properties(segments: RaySegments, labels: np.ndarray, n: int, density: float,
+                            runs: int) -> list[MassProperties]:  # fmt: skip
+    """Mass properties of the ``n`` parts of a cell whose recorded pieces
+    carry part ``labels`` (M,) (pieces labelled -1 are left out), from the
+    pieces alone: the same closed-form chord moments as the rays' kernel, so
+    with every ray recorded the parts add up to the cell (``runs`` runs,
+    error bars from their spread)."""
+    rho = check_scalar("density", density, positive=True)
+    lab = np.asarray(labels, np.int64)
+    if len(lab) != len(segments):
+        raise ValueError(f"labels: expected {len(segments)}, got {len(lab)}")
+    ends = segments.ends
+    centre = ends.reshape(-1, 3).mean(axis=0) if len(ends) else np.zeros(3)
+    a, b = ends[:, 0] - centre, ends[:, 1] - centre
+    ln = np.linalg.norm(b - a, axis=1) * segments.area
+    m = np.zeros((len(ends), 10))
+    m[:, 0] = ln
+    m[:, 1:4] = ln[:, None] * (a + b) / 2
+    outer = (np.einsum("ni,nj->nij", a, a) + np.einsum("ni,nj->nij", b, b)) / 3
+    outer += (np.einsum("ni,nj->nij", a, b) + np.einsum("ni,nj->nij", b, a)) / 6
+    outer *= ln[:, None, None]
+    m[:, 4:7] = outer[:, [0, 1, 2], [0, 1, 2]]
+    m[:, 7:10] = outer[:, [0, 0, 1], [1, 2, 2]]
+    mom = np.zeros((runs, n, 10))
+    ok = (lab >= 0) & (lab < n)
+    np.add.at(mom, (segments.run[ok], lab[ok]), m[ok])
+    # each run's sum is one estimate, as the kernel's per-run moments
+    s = _summarise(mom, 1.0, centre, rho)
+    return [MassProperties(float(s["volume"][k]), float(s["volume_stderr"][k]), rho * float(s["volume"][k]),
+                           s["com"][k], s["com_stderr"][k], s["inertia"][k], s["inertia_stderr"][k], rho, 0, runs,
+                           True, 0) for k in range(n)]  # fmt: skip
+

@@ -2,6 +2,7 @@
 islands, bonds, partial fracture, refracture, bad input."""
 
 import sys
+from collections import Counter
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -181,8 +182,11 @@ def test_the_real_time_path_has_hulls_from_the_rays_and_no_meshing():
     fast = sf.fracture(shape, sf.voronoi(seeds), hit, resolution=48, rtol=1e-2, meshes=False)
     frs = fast.fragments
     cells = fast.cells
-    assert len(frs) == int((~cells.empty).sum()) and fast.bonds == []
-    assert sum(f.volume for f in frs) == pytest.approx(cells.volume.sum(), rel=1e-12)
+    # every non-empty cell, split into its islands (from the SDF and the rays)
+    per_cell = Counter(f.cell for f in frs)
+    assert set(per_cell) == set(fast.cell_ids[~cells.empty].tolist()) and fast.bonds == []
+    assert max(per_cell.values()) >= 2 and len(frs) > int((~cells.empty).sum())
+    assert sum(f.volume for f in frs) == pytest.approx(cells.volume.sum(), rel=1e-9)
     full = fast.meshed(rtol=1e-3)
     assert full.meshes and not fast.meshes and "meshing_s" not in fast.timings
     # each cell's whole piece (debris islands too) meshed finely
@@ -194,10 +198,11 @@ def test_the_real_time_path_has_hulls_from_the_rays_and_no_meshing():
         assert len(fast.collision_parts[f.index]) == 1
         exact = hull_of[f.cell]
         ratios.append(f.mesh.volume / exact)
-        if f.volume >= 1e-2 * cells.volume.sum():
+        assert ratios[-1] <= 1.0 + 1e-3  # an island's hull lies inside its cell's
+        if per_cell[f.cell] == 1 and f.volume >= 1e-2 * cells.volume.sum():
             # the rays' boundary points lie on the piece: their hull is inside its hull
             assert 0.7 <= ratios[-1] <= 1.0 + 1e-3, f.cell
-    assert np.median(ratios) >= 0.85
+    assert np.median([r for r, f in zip(ratios, frs, strict=True) if per_cell[f.cell] == 1]) >= 0.85
     assert abs(sum(f.volume for f in full.fragments) / sum(f.volume for f in frs) - 1) <= 2e-2
     sim = sf.simulate(fast, 0.2, 30)
     assert sim.n_frames == 7

@@ -1,0 +1,478 @@
+"""Islands: the connected pieces of each fragment ``object ∩ cell``, from the SDF.
+
+A cell of a pattern can cut a concave object into several pieces, and a
+mesh decides their count only to its resolution: marching cubes splits a
+piece at a neck thinner than a lattice cell and misses a crumb that falls
+between lattice points.  Here connectivity is decided from the fields
+themselves, with no mesh, at any meshing resolution and in the real-time
+path, by boxes certified with the Lipschitz bounds:
+
+* one field evaluation per box centre ``p`` gives the object's SDF ``s``
+  (Lipschitz ``L``), the cell that owns ``p`` and its distance ``w`` to that
+  cell's wall (a lower bound for warped patterns);
+* a box of half-diagonal ``r`` about ``p`` is *empty* for cell ``c`` when
+  ``s >= L r`` (all of it outside the object) or when ``p`` lies in another
+  cell with ``w >= r`` (all of it in that cell); its centre is an *interior
+  sample* of ``c`` when ``c`` owns ``p`` and ``s < 0``;
+* interior samples of one cell in touching boxes are one piece
+  (*tentative components*); the non-empty boxes of a cell, touching, make
+  the regions where pieces could connect (*possible components*).
+
+Boxes start on a uniform lattice of ``base`` boxes along the object's
+longest side and are split in eight only where the answer is in doubt:
+
+* a possible component with no interior sample could hide a crumb: all its
+  boxes are split;
+* a possible component holding two or more tentative components may join
+  them at a neck: each of its boxes takes the nearest piece (breadth first
+  through touching boxes) and the boxes where two pieces meet are split;
+* a possible component with one piece: its boxes that touch no interior
+  sample (where a separate crumb could sit) are split.
+
+After ``levels`` splits (boxes ``2^levels`` times smaller than the lattice's)
+the tentative components are the islands; what is left in doubt then is
+thinner than the finest box (1/1024 of the object at the defaults).  Cost:
+one evaluation per lattice box plus a few per box split, all in batches;
+measured in ``benchmarks/bench_speed.py`` (section ``islands``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components, dijkstra
+from scipy.spatial import cKDTree
+
+from ..patterns.base import Pattern
+from ..patterns.voronoi import Voronoi, voronoi_seeds
+from ..sdf.node import SDF
+
+BASE = 32
+"""Lattice boxes along the object's longest side before any split."""
+LEVELS = 5
+"""Splits at most below the lattice (the finest box is ``2^-LEVELS`` of a lattice box)."""
+
+_CHILDREN = np.array([[(k >> a) & 1 for a in range(3)] for k in range(8)], np.int64)
+
+
+@dataclass
+class Islands:
+    """Connected pieces of ``object ∩ cell`` for each cell of a pattern.
+
+    ``counts[c]``: islands of cell ``c`` (0 when the boxes found no interior
+    sample: the cell misses the object or holds less than a finest box).
+    ``points``, ``half``, ``cell``, ``island``: the interior samples (box
+    centres, world m), their boxes' half sides (m), their cell and island
+    (0 .. ``counts[cell] - 1``).  ``evaluations``: field evaluations spent.
+    ``segment_island``: per cell, the island of each ray segment given (-1
+    where none of its points fell in a box), or None.
+    """
+
+    counts: np.ndarray
+    points: np.ndarray
+    half: np.ndarray
+    cell: np.ndarray
+    island: np.ndarray
+    evaluations: int
+    segment_island: list[np.ndarray] | None = None
+
+    def label(self, c: int, points: np.ndarray) -> np.ndarray:
+        """Island of cell ``c`` nearest to each of ``points`` (N, 3) (by the
+        nearest interior sample); -1 for all when the cell has none."""
+        pts = np.asarray(points, float).reshape(-1, 3)
+        sel = np.flatnonzero(self.cell == c)
+        if len(sel) == 0:
+            return np.full(len(pts), -1, np.int64)
+        if len(pts) == 0:
+            return np.zeros(0, np.int64)
+        _, k = cKDTree(self.points[sel]).query(pts)
+        return self.island[sel][k]
+
+    def bounds(self, c: int, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Box ``(lo, hi)`` (m) covering the interior samples' boxes of island ``k`` of cell ``c``."""
+        sel = (self.cell == c) & (self.island == k)
+        if not sel.any():
+            raise ValueError(f"cell {c} has no island {k}")
+        p, h = self.points[sel], self.half[sel][:, None]
+        return (p - h).min(axis=0), (p + h).max(axis=0)
+
+    def volume_estimate(self, c: int) -> np.ndarray:
+        """Rough volume (m^3) of each island of cell ``c``: the boxes of its
+        interior samples (for shares only; the rays give volumes)."""
+        sel = self.cell == c
+        out = np.zeros(int(self.counts[c]))
+        np.add.at(out, self.island[sel], (2 * self.half[sel]) ** 3)
+        return out
+
+
+class _Cells:
+    """Cell SDF values at (point, cell) pairs and the cells that may reach a
+    box: bisector planes in one array for Voronoi patterns (placed or not),
+    else each cell's own SDF node."""
+
+    def __init__(self, pattern: Pattern):
+        self.pattern = pattern
+        self.n = pattern.n_cells
+        self.lipschitz = float(pattern.lipschitz)
+        self.nodes: dict[int, SDF] = {}
+        found = voronoi_seeds(pattern) if self.n >= 2 else None
+        self.voronoi = found is not None
+        if self.voronoi:
+            seeds = found[0]
+            inner = pattern if isinstance(pattern, Voronoi) else pattern.children[0]
+            nbrs = [inner.neighbors(i) for i in range(self.n)]
+            k = max(len(v) for v in nbrs)
+            self.nbrs = np.full((self.n, k), -1, np.int64)
+            self.normals = np.zeros((self.n, k, 3))
+            self.offsets = np.full((self.n, k), 1e300)  # padding: never the max
+            for i, v in enumerate(nbrs):
+                e = seeds[v] - seeds[i]
+                nrm = e / np.linalg.norm(e, axis=1, keepdims=True)
+                self.nbrs[i, : len(v)] = v
+                self.normals[i, : len(v)] = nrm
+                self.offsets[i, : len(v)] = np.einsum("ij,ij->i", nrm, (seeds[v] + seeds[i]) / 2)
+            self.tree = cKDTree(seeds)
+
+    def values(self, pts: np.ndarray, cells: np.ndarray) -> np.ndarray:
+        """SDF of cell ``cells[k]`` at ``pts[k]`` (m; exact inside, a bound outside)."""
+        if len(pts) == 0:
+            return np.zeros(0)
+        if self.voronoi:
+            out = np.full(len(pts), -1e300)
+            for a in range(0, len(pts), 65536):  # bounded temporaries
+                sl = slice(a, a + 65536)
+                c = cells[sl]
+                v = np.einsum("nkj,nj->nk", self.normals[c], pts[sl]) - self.offsets[c]
+                out[sl] = v.max(axis=1)
+            return out
+        out = np.empty(len(pts))
+        for c in np.unique(cells):
+            sel = cells == c
+            node = self.nodes.get(int(c))
+            if node is None:
+                node = self.nodes[int(c)] = self.pattern.cell(int(c))
+            out[sel] = np.asarray(node.evaluate(pts[sel]), np.float64)
+        return np.clip(out, -1e30, 1e30)
+
+    def candidates(self, pts: np.ndarray, half: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(point index, cell, cell value) for every cell whose SDF at a box
+        centre is below the box's half-diagonal (boxes of half side ``half``)."""
+        r = half * math.sqrt(3) * self.lipschitz
+        if self.voronoi:
+            own = self.tree.query(pts)[1]
+            val = self.values(pts, own)
+            near = np.flatnonzero(-val < r)
+            pi = np.repeat(near, self.nbrs.shape[1])
+            pc = self.nbrs[own[near]].reshape(-1)
+            ok = pc >= 0
+            pi, pc = pi[ok], pc[ok]
+        else:
+            own, wall = self.pattern.evaluate(pts)
+            val = -wall
+            near = np.flatnonzero(wall < r)
+            corners = (_CHILDREN * 2 - 1) * half
+            pi = np.repeat(near, 8)
+            pc = np.concatenate([self.pattern.evaluate(pts[near] + c)[0][:, None] for c in corners], axis=1).reshape(-1)
+            pair = np.unique(np.stack([pi, pc], axis=1), axis=0)
+            pi, pc = pair[:, 0], pair[:, 1]
+            ok = pc != own[pi]
+            pi, pc = pi[ok], pc[ok]
+        pv = self.values(pts[pi], pc)
+        close = pv < r
+        idx = np.concatenate([np.arange(len(pts)), pi[close]])
+        return idx, np.concatenate([own, pc[close]]), np.concatenate([val, pv[close]])
+
+
+def _segment_points(segments: list[np.ndarray | None] | None, spacing: float):
+    """Points inside each ray segment (ends excluded), at most ``spacing``
+    apart: (points (P, 3), cell (P,), segment (P,), per cell the segments' global ids)."""
+    pts, cells, ids, firsts = [], [], [], []
+    base = 0
+    for c, seg in enumerate(segments or []):
+        if seg is None or len(seg) == 0:
+            firsts.append(np.zeros(0, np.int64))
+            continue
+        seg = np.asarray(seg, np.float64).reshape(-1, 2, 3)
+        a, b = seg[:, 0], seg[:, 1]
+        n = np.clip(np.ceil(np.linalg.norm(b - a, axis=1) / spacing), 1, 256).astype(np.int64)
+        sid = np.repeat(np.arange(len(seg)), n)
+        k = np.arange(len(sid)) - np.repeat(np.cumsum(n) - n, n)
+        t = ((k + 0.5) / n[sid])[:, None]
+        pts.append(a[sid] + t * (b - a)[sid])
+        cells.append(np.full(len(sid), c, np.int64))
+        ids.append(sid + base)
+        firsts.append(np.arange(len(seg)) + base)
+        base += len(seg)
+    if not pts:
+        return np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0, np.int64), firsts, 0
+    return np.concatenate(pts), np.concatenate(cells), np.concatenate(ids), firsts, base
+
+
+def find_islands(
+    shape: SDF,
+    pattern: Pattern,
+    *,
+    cells: np.ndarray | None = None,
+    segments: list[np.ndarray | None] | None = None,
+    base: int = BASE,
+    levels: int = LEVELS,
+) -> Islands:
+    """The islands of ``shape ∩ cell`` for every cell of ``pattern`` (or only
+    those in ``cells``), decided from the fields (module notes).
+
+    ``segments``: per cell, optional ray pieces (M, 2, 3) (world m; the
+    ends of chords that lie inside ``shape ∩ cell``, as the mass rays
+    record them): each is an interior path, so crumbs the lattice misses
+    are found where a ray met them, and each segment gets its island
+    (``Islands.segment_island``).  ``base``: lattice boxes along the longest
+    side of ``shape.bounds`` (2 to 256); ``levels``: splits at most below them (0 to 8).
+    """
+    if not isinstance(shape, SDF) or not shape.bounded:
+        raise ValueError("find_islands needs an SDF shape with finite bounds")
+    if not isinstance(pattern, Pattern):
+        raise ValueError(f"find_islands: expected a pattern, got {type(pattern).__name__}")
+    for name, v, least, most in (("base", base, 2, 256), ("levels", levels, 0, 8)):
+        if not isinstance(v, int) or isinstance(v, bool) or not least <= v <= most:
+            raise ValueError(f"{name} must be an integer in [{least}, {most}], got {v!r}")
+    n_cells = pattern.n_cells
+    if segments is not None and len(segments) != n_cells:
+        raise ValueError(f"segments: expected one entry per cell ({n_cells}), got {len(segments)}")
+    wanted = np.zeros(n_cells, bool)
+    wanted[np.arange(n_cells) if cells is None else np.asarray(cells, np.int64)] = True
+    lo, hi = shape.bounds
+    ext = float(np.max(hi - lo))
+    h0 = ext / base  # lattice box side
+    dims = np.maximum(np.ceil((hi - lo) / h0 - 1e-9).astype(np.int64), 1)
+    origin = (lo + hi) / 2 - dims * h0 / 2
+    unit = h0 / (1 << levels)  # finest box side
+    span = int(dims.max()) << levels  # finest boxes along the longest side
+    lip = max(float(shape.lipschitz), float(pattern.lipschitz))
+    cellf = _Cells(pattern)
+    evaluations = 0
+
+    def field(pts: np.ndarray, cell: np.ndarray) -> np.ndarray:
+        nonlocal evaluations
+        evaluations += len(pts)
+        if len(pts) == 0:
+            return np.zeros(0)
+        return np.maximum(np.asarray(shape.evaluate(pts), np.float64), cellf.values(pts, cell))
+
+    # the lattice: the object's SDF at every box centre, the cells that may reach each box
+    g = np.stack(np.meshgrid(*[np.arange(d) for d in dims], indexing="ij"), -1).reshape(-1, 3)
+    pts = origin + (g + 0.5) * h0
+    evaluations += len(pts)
+    s = np.asarray(shape.evaluate(pts), np.float64)
+    live = np.flatnonzero(s < lip * h0 * math.sqrt(3) / 2)
+    bi, cell, cv = cellf.candidates(pts[live], h0 / 2)
+    evaluations += len(cell)
+    sel = wanted[cell]
+    bi, cell = live[bi[sel]], cell[sel]
+    vals = np.maximum(s[bi], cv[sel])
+    box_lo = g[bi] * (1 << levels)
+    lev = np.zeros(len(cell), np.int64)
+
+    seg_pts, seg_cell, seg_id, seg_firsts, n_segs = _segment_points(segments, h0)
+    keep_seg = wanted[seg_cell] if len(seg_cell) else np.zeros(0, bool)
+    seg_pts, seg_cell, seg_id = seg_pts[keep_seg], seg_cell[keep_seg], seg_id[keep_seg]
+    seg_q = np.clip(np.floor((seg_pts - origin) / unit).astype(np.int64), 0, span - 1)
+    seg_depth = np.maximum(-field(seg_pts, seg_cell) / lip, 0.0)  # radius of a ball inside about each point
+
+    # samples of settled possible components: (centre, half side, cell, piece key)
+    out_pts, out_half, out_cell, out_key = [], [], [], []
+    seg_key = np.full(n_segs, -1, np.int64)
+    offset = 0
+    for level in range(levels + 1):
+        side = (1 << (levels - lev)).astype(np.int64)
+        r = side * unit * math.sqrt(3) / 2
+        keep = vals < lip * r
+        cell, box_lo, lev, vals, side, r = (a[keep] for a in (cell, box_lo, lev, vals, side, r))
+        n = len(cell)
+        centre = origin + (box_lo + side[:, None] / 2) * unit
+        inside = vals < 0
+        seg_node = _locate(cell, lev, box_lo, seg_cell, seg_q, levels, span)  # box of each point
+        found = seg_node >= 0  # a point in no box stays unlabelled (its box was empty to the bounds)
+        seg_pts, seg_cell, seg_id, seg_q, seg_node, seg_depth = (
+            x[found] for x in (seg_pts, seg_cell, seg_id, seg_q, seg_node, seg_depth))  # fmt: skip
+        n_pts = len(seg_pts)
+        key = np.concatenate([2 * box_lo + side[:, None], (cell * (4 * span + 16))[:, None]], axis=1)
+        pairs = _touching(key, lev, levels)
+        graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)).tocsr()
+        _, possible = connected_components(graph, directed=False)
+        # joins: interior samples in touching boxes, the points of one ray
+        # segment (its chord lies inside) and the box each point falls in
+        a, b = pairs[:, 0], pairs[:, 1]
+        # a box whose centre is outside but that a ray segment crosses is an
+        # interior sample at its segment's (first) point
+        where, depth = centre.copy(), -vals / lip
+        if n_pts:
+            rep = np.full(n, n_pts, np.int64)
+            np.minimum.at(rep, seg_node, np.arange(n_pts))
+            by_ray = (rep < n_pts) & ~inside
+            where[by_ray] = seg_pts[rep[by_ray]]
+            depth[by_ray] = seg_depth[rep[by_ray]]
+            inside |= by_ray
+        # two interior samples join if their interior balls overlap, else if
+        # the point halfway is inside too (a gap between them is no join)
+        both = np.flatnonzero(inside[a] & inside[b])
+        gap = np.linalg.norm(where[a[both]] - where[b[both]], axis=1) - depth[a[both]] - depth[b[both]]
+        doubt = both[gap > 0]
+        if len(doubt):
+            mid = (where[a[doubt]] + where[b[doubt]]) / 2
+            both = np.concatenate([both[gap <= 0], doubt[field(mid, cell[a[doubt]]) < 0]])
+        joins = [pairs[both], _chain(seg_id) + n, np.stack([np.arange(n_pts) + n, seg_node], axis=1)]
+        j = np.concatenate(joins).astype(np.int64)
+        tent_graph = coo_matrix((np.ones(len(j)), (j[:, 0], j[:, 1])), shape=(n + n_pts, n + n_pts)).tocsr()
+        _, tent = connected_components(tent_graph, directed=False)
+        if level == levels:
+            # what is left in doubt is thinner than a finest box: pieces that
+            # still share a possible component are one
+            tent = np.concatenate([possible, possible[seg_node]])
+            settled = np.ones(n, bool)
+        else:
+            # pieces (tentative components) in each possible component
+            pieces_of = np.zeros(n and possible.max() + 1, np.int64)
+            owner = np.concatenate([np.where(inside, possible, -1), possible[seg_node]])
+            has = owner >= 0
+            if has.any():
+                span_t = int(tent.max()) + 1
+                pc = np.unique(owner[has] * span_t + tent[has])  # (possible, piece) pairs as one key
+                np.add.at(pieces_of, pc // span_t, 1)
+            k = pieces_of[possible] if n else np.zeros(0, np.int64)
+            split = k == 0  # no interior sample: a crumb could hide there
+            multi = k >= 2
+            if multi.any():
+                # each box's piece (its own, or its points'; two in one box: split it),
+                # then the nearest piece of every box, breadth first through
+                # touching boxes; split where two pieces meet
+                label = np.where(inside, tent[:n], -1)
+                lab_p = tent[n:]
+                lab_lo = np.full(n, np.iinfo(np.int64).max)
+                lab_hi = np.full(n, -1)
+                np.minimum.at(lab_lo, seg_node, lab_p)
+                np.maximum.at(lab_hi, seg_node, lab_p)
+                split |= multi & (lab_hi >= 0) & ((lab_lo != lab_hi) | ((label >= 0) & (lab_hi != label)))
+                label = np.where(label >= 0, label, np.where(lab_hi >= 0, lab_lo, -1))
+                src_nodes = np.flatnonzero(multi & (label >= 0))
+                _, _, src = dijkstra(graph, directed=False, indices=src_nodes, unweighted=True, min_only=True,
+                                     return_predecessors=True)  # fmt: skip
+                near_piece = np.where(src >= 0, label[np.maximum(src, 0)], -1)
+                meet = (near_piece[a] != near_piece[b]) & multi[a]
+                split[a[meet]] = True
+                split[b[meet]] = True
+            split &= vals > -lip * r  # never a box wholly inside
+            settled = k == 1
+            if not split.any():
+                settled[:] = True
+        # record the samples of settled components
+        s_box = settled & inside
+        s_pt = settled[seg_node]
+        out_pts += [centre[s_box], seg_pts[s_pt]]
+        out_half += [side[s_box] * unit / 2, np.zeros(int(s_pt.sum()))]
+        out_cell += [cell[s_box], seg_cell[s_pt]]
+        out_key += [offset + tent[:n][s_box], offset + tent[n:][s_pt]]
+        seg_key[seg_id[s_pt]] = offset + tent[n:][s_pt]
+        offset += n + n_pts
+        if settled.all():
+            break
+        # go on with the unsettled boxes only (a component's boxes touch only
+        # each other, so settled ones cannot change), splitting some
+        active = ~settled
+        sp = np.flatnonzero(split & active)
+        stay = np.flatnonzero(active & ~split)
+        half_side = side[sp] // 2
+        child_lo = (box_lo[sp][:, None, :] + _CHILDREN[None] * half_side[:, None, None]).reshape(-1, 3)
+        child_lev = np.repeat(lev[sp] + 1, 8)
+        child_cell = np.repeat(cell[sp], 8)
+        child_centre = origin + (child_lo + (1 << (levels - child_lev))[:, None] / 2) * unit
+        cell = np.concatenate([cell[stay], child_cell])
+        box_lo = np.concatenate([box_lo[stay], child_lo])
+        lev = np.concatenate([lev[stay], child_lev])
+        vals = np.concatenate([vals[stay], field(child_centre, child_cell)])
+        go = ~s_pt
+        seg_pts, seg_cell, seg_id, seg_q, seg_depth = (x[go] for x in (seg_pts, seg_cell, seg_id, seg_q, seg_depth))
+
+    # islands: the pieces, renumbered 0.. per cell
+    pts, half = np.concatenate(out_pts), np.concatenate(out_half)
+    cell, key = np.concatenate(out_cell).astype(np.int64), np.concatenate(out_key).astype(np.int64)
+    counts = np.zeros(n_cells, np.int64)
+    island = np.zeros(len(key), np.int64)
+    seg_island_all = np.full(n_segs, -1, np.int64)
+    if len(key):
+        span_k = int(key.max()) + 1
+        ukey, inv = np.unique(cell * span_k + key, return_inverse=True)  # (cell, piece) as one key
+        ucell = ukey // span_k
+        first = np.searchsorted(ucell, ucell)
+        number = np.arange(len(ukey)) - first
+        island = number[inv.reshape(-1)]
+        np.add.at(counts, ucell, 1)
+        has = seg_key >= 0
+        if has.any():
+            seg_cells = np.concatenate([np.full(len(f), c, np.int64) for c, f in enumerate(seg_firsts)])
+            seg_island_all[has] = number[np.searchsorted(ukey, seg_cells[has] * span_k + seg_key[has])]
+    return Islands(counts, pts, half, cell, island, evaluations,
+                   [seg_island_all[f] for f in seg_firsts] if segments is not None else None)  # fmt: skip
+
+
+def _locate(cell, lev, box_lo, q_cell, q, levels: int, span: int) -> np.ndarray:
+    """Index of the box of cell ``q_cell[k]`` that holds finest-lattice point
+    ``q[k]`` among boxes (``cell``, ``lev``, ``box_lo``); -1 where none does."""
+    out = np.full(len(q), -1, np.int64)
+    if len(q) == 0 or len(cell) == 0:
+        return out
+    group = cell * (levels + 1) + lev
+    ug, gi = np.unique(group, return_inverse=True)
+    if len(ug) * float(span) ** 3 >= 2.0**62:
+        raise ValueError("find_islands: too many boxes to index; lower base or levels")
+    node_key = gi.reshape(-1) * span**3 + (box_lo[:, 0] * span + box_lo[:, 1]) * span + box_lo[:, 2]
+    order = np.argsort(node_key)
+    sorted_key = node_key[order]
+    for lv in np.unique(lev):
+        side = 1 << (levels - int(lv))
+        g = np.searchsorted(ug, q_cell * (levels + 1) + lv)
+        ok = (g < len(ug)) & (ug[np.minimum(g, len(ug) - 1)] == q_cell * (levels + 1) + lv) & (out < 0)
+        ql = (q[ok] // side) * side
+        key = g[ok] * span**3 + (ql[:, 0] * span + ql[:, 1]) * span + ql[:, 2]
+        j = np.searchsorted(sorted_key, key)
+        hit = (j < len(sorted_key)) & (sorted_key[np.minimum(j, len(sorted_key) - 1)] == key)
+        idx = np.flatnonzero(ok)
+        out[idx[hit]] = order[j[hit]]
+    return out
+
+
+def _chain(seg_id: np.ndarray) -> np.ndarray:
+    """Edges (E, 2) between consecutive points of one ray segment (the chord
+    between them lies inside the fragment)."""
+    if len(seg_id) < 2:
+        return np.zeros((0, 2), np.int64)
+    k = np.flatnonzero(seg_id[1:] == seg_id[:-1])
+    return np.stack([k, k + 1], axis=1)
+
+
+def _touching(key: np.ndarray, lev: np.ndarray, levels: int) -> np.ndarray:
+    """Pairs (E, 2) of touching boxes of the same cell.  ``key``: (N, 4)
+    integer centres in half finest units and the cell times a stride larger
+    than any reach; ``lev``: each box's level (side ``2^(levels - lev)``
+    finest units).  Closed boxes touch when their centres are at most the
+    sum of their half sides apart along every axis."""
+    pairs = []
+    present = [int(v) for v in np.unique(lev)]
+    idx = {v: np.flatnonzero(lev == v) for v in present}
+    trees = {v: cKDTree(key[i].astype(np.float64)) for v, i in idx.items()}
+    for a_i, a in enumerate(present):
+        for b in present[a_i:]:
+            ia, ib = idx[a], idx[b]
+            reach = float((1 << (levels - a)) + (1 << (levels - b))) + 0.5
+            if a == b:
+                pr = trees[a].query_pairs(reach, p=np.inf, output_type="ndarray")
+                if len(pr):
+                    pairs.append(ia[pr])
+            else:
+                m = trees[a].sparse_distance_matrix(trees[b], reach, p=np.inf, output_type="ndarray")
+                if len(m):
+                    pairs.append(np.stack([ia[m["i"]], ib[m["j"]]], axis=1))
+    if not pairs:
+        return np.zeros((0, 2), np.int64)
+    return np.concatenate(pairs).astype(np.int64).reshape(-1, 2)

@@ -1,0 +1,81 @@
+"""Islands from the SDF (sampling/islands.py): necks thinner than a lattice
+box, gaps narrower than one, crumbs found by rays, Voronoi and other
+patterns, bad input."""
+
+import numpy as np
+import pytest
+
+import sdf_fracture as sf
+from sdf_fracture.sampling.islands import find_islands
+
+# one cell holds the whole object (the other seed is far away)
+WHOLE = sf.voronoi([[10.0, 10.0, 10.0], [11.0, 10.0, 10.0]])
+
+
+def _balls(gap: float) -> sf.SDF:
+    return sf.sphere(0.5, (-0.5 - gap / 2, 0, 0)) | sf.sphere(0.5, (0.5 + gap / 2, 0, 0))
+
+
+@pytest.mark.parametrize("base", [12, 16, 24, 32])
+def test_a_neck_thinner_than_a_lattice_box_joins_its_pieces(base):
+    # two balls joined by a rod of radius 0.015: 1/6 to 1/14 of a lattice box
+    shape = sf.sphere(0.5, (-0.8, 0, 0)) | sf.sphere(0.5, (0.8, 0, 0)) | sf.capsule((-0.8, 0.01, 0.007),
+                                                                                 (0.8, 0.01, 0.007), 0.015)  # fmt: skip
+    isl = find_islands(shape, WHOLE, base=base)
+    assert isl.counts.tolist() == [1, 0]
+    # without the rod: two
+    assert find_islands(sf.sphere(0.5, (-0.8, 0, 0)) | sf.sphere(0.5, (0.8, 0, 0)), WHOLE, base=base).counts[0] == 2
+
+
+@pytest.mark.parametrize("gap", [0.02, 0.05])
+def test_a_gap_narrower_than_a_lattice_box_keeps_pieces_apart(gap):
+    isl = find_islands(_balls(gap), WHOLE, base=16)  # lattice box 0.13 m
+    assert isl.counts[0] == 2
+    # labels follow the pieces
+    lab = isl.label(0, np.array([[-0.5 - gap / 2, 0, 0], [0.5 + gap / 2, 0, 0]]))
+    assert lab[0] != lab[1]
+    lo0, hi0 = isl.bounds(0, int(lab[0]))
+    assert hi0[0] <= 0.1 and lo0[0] >= -1.2
+
+
+def test_voronoi_cells_and_other_patterns_agree():
+    # a ring in the xy plane cut at x = -0.4, 0, 0.4: one arc in each end
+    # cell, two in each middle one (the hole parts them)
+    ring = sf.torus(0.6, 0.15)
+    seeds = np.array([[-0.6, 0, 0], [-0.2, 0, 0], [0.2, 0, 0], [0.6, 0, 0]])
+    assert find_islands(ring, sf.voronoi(seeds)).counts.tolist() == [1, 2, 2, 1]
+    # the same cuts as slabs (no Voronoi planes: each cell's own SDF)
+    slabs = find_islands(ring, sf.slices(4, 0.4, axis="x"))
+    assert sorted(slabs.counts.tolist()) == [1, 1, 2, 2]
+
+
+def test_ray_segments_find_a_crumb_between_lattice_samples():
+    # a flake 6 mm thick, 0.2 m from a large block: thinner than a lattice
+    # box, so the lattice alone may miss it; the rays do not
+    shape = sf.box((1.0, 1.0, 1.0)) | sf.box((0.006, 0.2, 0.2), (0.713, 0.0, 0.0))
+    plain = find_islands(shape, WHOLE, base=12, levels=2)
+    props = sf.fragment_mass_properties(shape, WHOLE, 1.0, rtol=1e-2, min_rays=4096, max_rays=4096, runs=4,
+                                        boundary_rays=4096)  # fmt: skip
+    segs = [s.ends for s in props.boundary_segments]
+    with_rays = find_islands(shape, WHOLE, segments=segs, base=12, levels=2)
+    assert with_rays.counts[0] == 2 and plain.counts[0] <= 2
+    lab = with_rays.segment_island[0]
+    assert lab.min() >= 0
+    # the flake's segments carry its own island
+    mid = segs[0].mean(axis=1)
+    flake = mid[:, 0] > 0.6
+    assert flake.any() and len(set(lab[flake].tolist())) == 1 and len(set(lab[~flake].tolist())) == 1
+    assert lab[flake][0] != lab[~flake][0]
+
+
+def test_bad_input_names_the_problem():
+    with pytest.raises(ValueError, match="base"):
+        find_islands(sf.sphere(1.0), WHOLE, base=1)
+    with pytest.raises(ValueError, match="levels"):
+        find_islands(sf.sphere(1.0), WHOLE, levels=-1)
+    with pytest.raises(ValueError, match="finite bounds"):
+        find_islands(sf.plane(), WHOLE)
+    with pytest.raises(ValueError, match="pattern"):
+        find_islands(sf.sphere(1.0), sf.sphere(1.0))
+    with pytest.raises(ValueError, match="one entry per cell"):
+        find_islands(sf.sphere(1.0), WHOLE, segments=[None])
