@@ -13,18 +13,24 @@ Nothing is computed before it is asked for, and each result is cached:
 2. ``.cells``: per-cell mass properties by sphere tracing
    (:func:`sf.fragment_mass_properties`); cells the rays find empty are
    culled too.  Enough for rendering (each cell's SDF is ``object ∩ cell``).
-3. ``.fragments``: the cells' meshes from one shared lattice
-   (:func:`sf.mesh_fragments`), split into islands; one :class:`Fragment`
-   per island, with its mass properties, mesh and SDF.  The exact corners
+3. ``.islands``: each cell's connected pieces, decided from the SDF and
+   the first ray level's chords (``sampling/islands.py``), whatever the
+   meshing resolution; pieces under ``MIN_ISLAND`` of the object join their
+   nearest piece (``island_report``).
+4. ``.fragments``: the cells' meshes from one shared lattice
+   (:func:`sf.mesh_fragments`), their mesh islands grouped by those pieces
+   (a neck the lattice cut stays whole; a crumb it missed is meshed apart);
+   one :class:`Fragment` per piece, with its mass properties, mesh and SDF.  The exact corners
    where several cells crowd into one meshing cell (``refine``) are left
    out by default: they move the volume by ~1e-5 and cost 4.5x to 14x the meshing.
-4. ``.bonds``: neighbouring fragments and their contact areas (m^2), from
+5. ``.bonds``: neighbouring fragments and their contact areas (m^2), from
    the shared seams.
 
-The real-time path, ``fracture(..., meshes=False)``, skips 3 and 4: a fixed
-ray budget gives the mass properties and, from the points where the rays
-enter and leave each cell's piece, its convex hull (mesh and collision
-shape), in about 0.1 s for 64 impact cells on one thread;
+The real-time path, ``fracture(..., meshes=False)``, skips the meshes and
+bonds: a fixed ray budget gives the islands, each piece's mass properties
+(from its own chords) and, from the points where the rays enter and leave
+it, its convex hull (mesh and collision shape), in 0.11-0.15 s for 64
+impact cells on one thread;
 :meth:`Fracture.meshed` gives the full fracture when export needs it.
 A cell too thin for the shared lattice is meshed on a finer lattice of its
 own (``remeshed``), so no cell with volume is lost.
@@ -91,8 +97,8 @@ class Fragment:
     """One connected piece: island ``island`` of ``object ∩ cell``.
 
     ``mass_properties``: volume (m^3), mass (kg), centre of mass (m) and
-    inertia about it (kg m^2), from sphere tracing (split between islands by
-    their mesh volumes where a cell holds several).  ``mesh``: closed,
+    inertia about it (kg m^2), from sphere tracing (split between the
+    pieces of a cell as the rays' chords split it).  ``mesh``: closed,
     outward triangle mesh in world coordinates with per-face materials.
     ``sdf``: the cell's SDF ``object ∩ cell`` (an island shares it with the
     other islands of its cell).  ``detached``: False for fragments glued to
@@ -338,8 +344,8 @@ class Fracture:
     @cached_property
     def fragments(self) -> list[Fragment]:
         """One :class:`Fragment` per island of every non-empty cell (with
-        ``meshes=False``: one per non-empty cell, its mesh the convex hull
-        of the rays' boundary points)."""
+        ``meshes=False``: its mesh the convex hull of its rays' boundary
+        points)."""
         if not self.meshes:
             return self._hull_fragments()
         cells = self.cells
@@ -635,8 +641,8 @@ def fracture(
     ``REALTIME_RUNS`` x ``REALTIME_RAYS`` rays (rtol is reported in
     ``cells.converged``, not pursued; measured worst 3e-2 and median 4e-3
     on the fragments of 64 impact cells above 1e-3 of the CSG scene), each
-    non-empty cell one fragment whose mesh and collision hull are the convex
-    hull of the rays' boundary points; no islands, no bonds (so no
+    piece of a non-empty cell one fragment whose mesh and collision hull
+    are the convex hull of its rays' boundary points; no bonds (so no
     ``partial_radius``); :meth:`Fracture.meshed` gives the full fracture.
     """
     if not isinstance(shape, SDF):

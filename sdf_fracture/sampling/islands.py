@@ -135,18 +135,22 @@ class _Cells:
                 self.normals[i, : len(v)] = nrm
                 self.offsets[i, : len(v)] = np.einsum("ij,ij->i", nrm, (seeds[v] + seeds[i]) / 2)
             self.tree = cKDTree(seeds)
+            self.counts = np.array([len(v) for v in nbrs])
 
     def values(self, pts: np.ndarray, cells: np.ndarray) -> np.ndarray:
         """SDF of cell ``cells[k]`` at ``pts[k]`` (m; exact inside, a bound outside)."""
         if len(pts) == 0:
             return np.zeros(0)
-        if self.voronoi:
-            out = np.full(len(pts), -1e300)
-            for a in range(0, len(pts), 65536):  # bounded temporaries
-                sl = slice(a, a + 65536)
-                c = cells[sl]
-                v = np.einsum("nkj,nj->nk", self.normals[c], pts[sl]) - self.offsets[c]
-                out[sl] = v.max(axis=1)
+        if self.voronoi:  # points grouped by cell: one small matrix product per cell
+            out = np.empty(len(pts))
+            order = np.argsort(cells, kind="stable")
+            sc = cells[order]
+            cuts = np.flatnonzero(np.diff(sc)) + 1
+            for lo, hi in zip(np.r_[0, cuts], np.r_[cuts, len(sc)], strict=True):
+                c = int(sc[lo])
+                m = int(self.counts[c])
+                sel = order[lo:hi]
+                out[sel] = (pts[sel] @ self.normals[c, :m].T - self.offsets[c, :m]).max(axis=1)
             return out
         out = np.empty(len(pts))
         for c in np.unique(cells):
@@ -278,7 +282,7 @@ def find_islands(
     keep_seg = wanted[seg_cell] if len(seg_cell) else np.zeros(0, bool)
     seg_pts, seg_cell, seg_id = seg_pts[keep_seg], seg_cell[keep_seg], seg_id[keep_seg]
     seg_q = np.clip(np.floor((seg_pts - origin) / unit).astype(np.int64), 0, span - 1)
-    seg_depth = np.maximum(-field(seg_pts, seg_cell) / lip, 0.0)  # radius of a ball inside about each point
+    seg_depth = np.full(len(seg_pts), np.nan)  # radius of a ball inside about each point, when first needed
 
     # samples of settled possible components: (centre, half side, cell, piece key)
     out_pts, out_half, out_cell, out_key = [], [], [], []
@@ -311,8 +315,11 @@ def find_islands(
             rep = np.full(n, n_pts, np.int64)
             np.minimum.at(rep, seg_node, np.arange(n_pts))
             by_ray = (rep < n_pts) & ~inside
-            where[by_ray] = seg_pts[rep[by_ray]]
-            depth[by_ray] = seg_depth[rep[by_ray]]
+            ri = rep[by_ray]
+            todo = ri[np.isnan(seg_depth[ri])]
+            seg_depth[todo] = np.maximum(-field(seg_pts[todo], seg_cell[todo]) / lip, 0.0)
+            where[by_ray] = seg_pts[ri]
+            depth[by_ray] = seg_depth[ri]
             inside |= by_ray
         # two interior samples join if their interior balls overlap, else if
         # the point halfway is inside too (a gap between them is no join)
@@ -460,15 +467,13 @@ def _touching(key: np.ndarray, lev: np.ndarray, levels: int) -> np.ndarray:
     pairs = []
     present = [int(v) for v in np.unique(lev)]
     idx = {v: np.flatnonzero(lev == v) for v in present}
-    trees = {v: cKDTree(key[i].astype(np.float64)) for v, i in idx.items()}
+    trees = {v: cKDTree(key[i].astype(np.float64)) for v, i in idx.items()} if len(present) > 1 else {}
     for a_i, a in enumerate(present):
         for b in present[a_i:]:
             ia, ib = idx[a], idx[b]
             reach = float((1 << (levels - a)) + (1 << (levels - b))) + 0.5
             if a == b:
-                pr = trees[a].query_pairs(reach, p=np.inf, output_type="ndarray")
-                if len(pr):
-                    pairs.append(ia[pr])
+                pairs.append(ia[_same_level_pairs(key[ia], 1 << (levels - a))])
             else:
                 m = trees[a].sparse_distance_matrix(trees[b], reach, p=np.inf, output_type="ndarray")
                 if len(m):
@@ -476,3 +481,29 @@ def _touching(key: np.ndarray, lev: np.ndarray, levels: int) -> np.ndarray:
     if not pairs:
         return np.zeros((0, 2), np.int64)
     return np.concatenate(pairs).astype(np.int64).reshape(-1, 2)
+
+
+_FORWARD = np.array([o for o in np.ndindex(3, 3, 3) if o > (1, 1, 1)], np.int64) - 1  # 13 of the 26 neighbours
+
+
+def _same_level_pairs(key: np.ndarray, side: int) -> np.ndarray:
+    """Touching pairs (E, 2) among boxes of one size (``side`` finest units;
+    ``key`` as :func:`_touching`'s), by hashing their lattice positions."""
+    if len(key) < 2:
+        return np.zeros((0, 2), np.int64)
+    ijk = (key[:, :3] - side) // (2 * side) + 1  # lattice position, 1-based: neighbours never wrap
+    dims = ijk.max(axis=0) + 2
+    cell = key[:, 3]
+    _, cell = np.unique(cell, return_inverse=True)
+    code = ((cell.reshape(-1) * dims[0] + ijk[:, 0]) * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+    order = np.argsort(code)
+    sorted_code = code[order]
+    out = []
+    for o in _FORWARD:
+        want = code + (o[0] * dims[1] + o[1]) * dims[2] + o[2]
+        j = np.searchsorted(sorted_code, want)
+        j = np.minimum(j, len(code) - 1)
+        hit = sorted_code[j] == want
+        out.append(np.stack([np.flatnonzero(hit), order[j[hit]]], axis=1))
+    return np.concatenate(out)
+

@@ -210,3 +210,30 @@ def test_the_real_time_path_has_hulls_from_the_rays_and_no_meshing():
         sf.fracture(shape, sf.voronoi(seeds), hit, 0.3, meshes=False)
     with pytest.raises(ValueError, match="meshes must be"):
         sf.fracture(shape, sf.voronoi(seeds), hit, meshes="no")
+
+
+def test_islands_match_the_exact_pipeline_with_and_without_meshes():
+    # the CSG scene in 32 uniform cells: at a lattice as coarse as 48 the
+    # meshes alone cut cell 4 in three at necks and miss cell 8's crumb;
+    # the islands come from the SDF and the rays, so each cell's count is
+    # manifold3d's connected pieces (a piece within 2x of MIN_ISLAND may go
+    # either way: crumbs below it join their nearest piece)
+    from sdf_fracture.fracture.pipeline import MIN_ISLAND
+
+    shape = sf.csg_scene()
+    lo, hi = shape.bounds
+    seeds = sf.uniform_seeds(32, lo, hi, seed=1)
+    solid = csg_scene_manifold(256)
+    thr = MIN_ISLAND * solid.volume()
+    vols = [[p.volume() for p in (solid ^ voronoi_cell_manifold(seeds, i)).decompose()] for i in range(32)]
+    least = [sum(v >= 2 * thr for v in vs) for vs in vols]
+    most = [sum(v >= thr / 2 for v in vs) for vs in vols]
+    assert max(most) >= 2  # a cell holds two pieces
+    for meshes in (True, False):
+        frac = sf.fracture(shape, sf.voronoi(seeds), resolution=48, rtol=1e-2, meshes=meshes)
+        count = Counter(f.cell for f in frac.fragments)
+        got = [count.get(i, 0) for i in range(32)]
+        assert all(a <= g <= b for a, g, b in zip(least, got, most, strict=True)), (meshes, got, least, most)
+        assert sum(f.volume for f in frac.fragments) == pytest.approx(frac.cells.total_volume, rel=1e-9)
+        assert frac.timings["islands_s"] > 0
+

@@ -215,3 +215,31 @@ def test_small_feature_is_found():
     mp = mass_properties(shape, rtol=1e-6)
     v = 4 / 3 * np.pi * (0.5**3 + 0.01**3)
     assert _rel(mp.volume, v) <= 2e-6
+
+
+def test_recorded_ray_pieces_carry_the_cells_moments():
+    # with every ray of the (single) level recorded, each cell's pieces give
+    # back its moments: the closed-form chord integrals of the kernel
+    from sdf_fracture.sampling.mass import segment_mass_properties
+
+    shape = sf.csg_scene()
+    lo, hi = shape.bounds
+    pattern = sf.voronoi(sf.uniform_seeds(8, lo, hi, seed=2))
+    props = fragment_mass_properties(shape, pattern, 700.0, rtol=1e-2, runs=4, min_rays=1024, max_rays=1024,
+                                     boundary_rays=1024)  # fmt: skip
+    assert len(props.boundary_segments) == len(props) == 8
+    for c in np.flatnonzero(~props.empty):
+        seg = props.boundary_segments[c]
+        assert seg.ends.shape == (len(seg), 2, 3) and set(np.unique(seg.run)) <= set(range(4))
+        assert np.allclose(props.boundary_points[c], seg.ends.reshape(-1, 3))
+        (whole,) = segment_mass_properties(seg, np.zeros(len(seg), np.int64), 1, 700.0, props.runs)
+        assert whole.volume == pytest.approx(props.volume[c], rel=1e-9)
+        assert whole.volume_stderr == pytest.approx(props.volume_stderr[c], rel=1e-6)
+        assert np.allclose(whole.center_of_mass, props.center_of_mass[c], rtol=0, atol=1e-9)
+        assert np.allclose(whole.inertia, props.inertia[c], rtol=1e-7, atol=1e-9 * np.abs(props.inertia[c]).max())
+        # split in two by a plane: the halves add up
+        halves = segment_mass_properties(seg, (seg.ends.mean(axis=1)[:, 0] > props.center_of_mass[c][0]).astype(int),
+                                         2, 700.0, props.runs)  # fmt: skip
+        assert sum(h.volume for h in halves) == pytest.approx(whole.volume, rel=1e-12)
+    with pytest.raises(ValueError, match="labels"):
+        segment_mass_properties(props.boundary_segments[0], np.zeros(3, np.int64), 1, 1.0, 4)
