@@ -21,11 +21,16 @@ mesh pipeline (manifold3d) measured in the same run.
    to the circle's area, the sphere to its volume), intersected with every
    convex cell, volumes.
 
-    python benchmarks/bench_speed.py [--quick | --full] [--sections import,cold,service,accuracy]
+    python benchmarks/bench_speed.py [--quick | --full] [--sections import,cold,service,accuracy,islands]
                                      [--optimize fast-compile|full]
 
+5. ``islands``: pieces per cell on the CSG scene (32 and 128 uniform cells,
+   64 impact cells) at the default resolution and in the real-time path,
+   against manifold3d's connected pieces, with the lattice's own mesh
+   islands beside them.
+
 writes benchmarks/results/speed_stages.csv (speed_stages_full.csv with
-``--optimize full``), speed_accuracy.csv and speed_accuracy.png.
+``--optimize full``), speed_accuracy.csv, speed_accuracy.png and speed_islands.csv.
 """
 
 from __future__ import annotations
@@ -239,6 +244,74 @@ def accuracy(quick: bool, full: bool) -> list[dict]:
     return rows
 
 
+def islands() -> list[dict]:
+    """Pieces per cell against manifold3d's connected pieces (CSG scene
+    tessellated with 512 segments), at the default resolution and in the
+    real-time path; the meshes' own islands (what the lattice alone says)
+    beside them."""
+    from collections import Counter
+
+    from references import csg_scene_manifold, voronoi_cell_manifold
+
+    import sdf_fracture as sf
+    from sdf_fracture.fracture.pipeline import MIN_ISLAND
+    from sdf_fracture.patterns.voronoi import voronoi_seeds
+
+    shape = sf.csg_scene()
+    lo, hi = shape.bounds
+    solid = csg_scene_manifold(512)
+    thr = MIN_ISLAND * solid.volume()
+    hit = sf.Impact((0.55, 0.2, 0.75), (0, 0, -1))
+    cases = [(f"uniform {n}, seeds {s}", sf.voronoi(sf.uniform_seeds(n, lo, hi, seed=s)), None)
+             for n in (32, 128) for s in (1, 2, 3)]  # fmt: skip
+    cases += [(f"impact 64, seeds {s}", sf.voronoi(sf.impact_seeds(64, 1.0, falloff=2.0, seed=s)), hit) for s in (0, 1)]
+    _ = sf.fracture(shape, cases[0][1], resolution=16, rtol=1e-2).fragments  # compile
+    rows = []
+    print("\nislands: pieces per cell against manifold3d's connected pieces (CSG scene)")
+    print(f"{'case':<22} {'exact':>6} {'>=min':>6} {'lattice':>8} {'off':>4} {'ours':>6} {'cells off':>9} {'rt':>5} "
+          f"{'rt off':>6} {'islands s':>9} {'rt islands s':>12}")  # fmt: skip
+    for name, pattern, impact in cases:
+        frac = sf.fracture(shape, pattern, impact, rtol=1e-2)
+        fast = sf.fracture(shape, pattern, impact, rtol=1e-2, meshes=False)
+        seeds = voronoi_seeds(frac.pattern)[0]
+        vols = [[p.volume() for p in (solid ^ voronoi_cell_manifold(seeds, i)).decompose() if p.volume() > 0]
+                for i in range(len(seeds))]  # fmt: skip
+        exact = np.array([len(v) for v in vols])
+        above = np.array([sum(x >= thr for x in v) for v in vols])
+        # a piece within 2x of MIN_ISLAND may go either way; a cell whose
+        # pieces are all below it is one fragment if the rays saw it
+        least = np.array([sum(x >= 2 * thr for x in v) for v in vols])
+        most = np.array([max(sum(x >= thr / 2 for x in v), int(len(v) > 0)) for v in vols])
+        lattice = np.zeros(len(seeds), int)
+        for fm in frac._meshes:
+            lattice[fm.cell] = fm.n_islands
+        off = []
+        for f in (frac, fast):
+            cnt = Counter(fr.cell for fr in f.fragments)
+            got = np.array([cnt.get(int(c), 0) for c in f.cell_ids])
+            bad = np.flatnonzero((got < least) | (got > most))  # by kept cell (the pattern's own index)
+            off.append(len(bad))
+            for i in bad:
+                print(f"    {'meshed' if f.meshes else 'real-time'} cell {int(f.cell_ids[i])}: {got[i]} pieces, "
+                      f"exact {sorted(vols[i], reverse=True)} m^3")  # fmt: skip
+        lattice_off = int(np.sum((lattice < least) | (lattice > most)))
+        n_ours = len(frac.fragments)
+        n_fast = len(fast.fragments)
+        print(f"{name:<22} {exact.sum():>6} {above.sum():>6} {lattice.sum():>8} {lattice_off:>4} {n_ours:>6} {off[0]:>9} {n_fast:>5} "
+              f"{off[1]:>6} {frac.timings['islands_s']:>9.3f} {fast.timings['islands_s']:>12.3f}")  # fmt: skip
+        rows.append(dict(case=name, exact_pieces=int(exact.sum()), pieces_above_min=int(above.sum()),
+                         lattice_islands=int(lattice.sum()), lattice_cells_off=lattice_off, ours=n_ours,
+                         cells_off=off[0], realtime=n_fast, realtime_cells_off=off[1],
+                         islands_s=round(frac.timings["islands_s"], 4),
+                         realtime_islands_s=round(fast.timings["islands_s"], 4),
+                         merged_crumbs=frac.island_report["merged"],
+                         meshed_apart=frac.island_report["meshed_apart"]))  # fmt: skip
+    print(f"(resolution {frac.resolution}; '>=min': pieces of at least MIN_ISLAND = {MIN_ISLAND:g} of the object; "
+          "'cells off': cells whose count is outside [pieces >= 2 min, pieces >= min / 2, or 1 for a cell "
+          "of crumbs])")  # fmt: skip
+    return rows
+
+
 def _ratios(rows: list[dict]) -> None:
     """At each error level, the time each method needs (log-log
     interpolation of its curve) and the peer's time over ours."""
@@ -303,11 +376,11 @@ def main() -> None:
     ap.add_argument("--full", action="store_true", help="also rtol 1e-4 (minutes per case)")
     ap.add_argument("--optimize", default="fast-compile", choices=("fast-compile", "full"),
                     help="sf.init(optimize=...) for the README example (full: Taichi's IR passes on)")  # fmt: skip
-    ap.add_argument("--sections", default="import,cold,service,accuracy",
-                    help="comma-separated: import, cold, service, accuracy")  # fmt: skip
+    ap.add_argument("--sections", default="import,cold,service,accuracy,islands",
+                    help="comma-separated: import, cold, service, accuracy, islands")  # fmt: skip
     args = ap.parse_args()
     sections = set(args.sections.split(","))
-    unknown = sections - {"import", "cold", "service", "accuracy"}
+    unknown = sections - {"import", "cold", "service", "accuracy", "islands"}
     if unknown:
         ap.error(f"unknown sections: {sorted(unknown)}")
     print("stage                                              seconds   target     status")
@@ -318,6 +391,8 @@ def main() -> None:
         acc = accuracy(args.quick, args.full)
         write_csv(OUT / "speed_accuracy.csv", acc)
         _plot(acc)
+    if "islands" in sections:
+        write_csv(OUT / "speed_islands.csv", islands())
 
 
 if __name__ == "__main__":
