@@ -594,7 +594,8 @@ class Fracture:
         regions meshing refined, timings."""
         frs = self.fragments
         return dict(
-            cells=self.culled, fragments=len(frs), remeshed=dict(self.remeshed), depth=self.depth,
+            cells=self.culled, fragments=len(frs), remeshed=dict(self.remeshed), islands=dict(self.island_report),
+            depth=self.depth,
             total_volume_m3=float(sum(f.volume for f in frs)), total_mass_kg=float(sum(f.mass for f in frs)),
             detached=int(sum(f.detached for f in frs)), bonds=len(self.bonds), refine=self.refine, meshes=self.meshes,
             refined_regions=int(self._meshes[0].metadata["refined_regions"]) if self.meshes and self._meshes else 0,
