@@ -83,7 +83,7 @@ THIN_CELL_RESOLUTION = 32
 """Lattice cells along the box of a cell too thin for the shared lattice."""
 ISLAND_RAYS = 4096
 """Rays per run of the first ray level that the islands reuse (a meshed fracture)."""
-ISLAND_BASE = 24
+ISLAND_BASE = 20
 """Lattice boxes along the object's longest side for the islands (``sampling/islands.py``)."""
 ISLAND_LEVELS = 4
 """Box splits at most below that lattice for the islands."""

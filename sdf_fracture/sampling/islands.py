@@ -278,7 +278,7 @@ def find_islands(
     box_lo = g[bi] * (1 << levels)
     lev = np.zeros(len(cell), np.int64)
 
-    seg_pts, seg_cell, seg_id, seg_firsts, n_segs = _segment_points(segments, h0)
+    seg_pts, seg_cell, seg_id, seg_firsts, n_segs = _segment_points(segments, 2 * h0)
     keep_seg = wanted[seg_cell] if len(seg_cell) else np.zeros(0, bool)
     seg_pts, seg_cell, seg_id = seg_pts[keep_seg], seg_cell[keep_seg], seg_id[keep_seg]
     seg_q = np.clip(np.floor((seg_pts - origin) / unit).astype(np.int64), 0, span - 1)
