@@ -300,16 +300,17 @@ class Fracture:
         self.timings["islands_s"] = time.perf_counter() - t0
         return out
 
-    def _cell_islands(self, c: int) -> tuple[int, np.ndarray, np.ndarray]:
+    def _cell_islands(self, c: int) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
         """(pieces of kept cell ``c`` after merging crumbs, the piece of each
-        of its ray segments, the merged piece of each island of ``islands``)."""
+        of its ray segments, the merged piece of each island of ``islands``,
+        which segments lie in a merged crumb)."""
         isl = self.islands
         segs = self.cells.boundary_segments
         seg = segs[c] if segs is not None else None
         n = int(isl.counts[c])
         m_seg = len(seg) if seg is not None else 0
         if n <= 1:
-            return 1, np.zeros(m_seg, np.int64), np.zeros(max(n, 1), np.int64)
+            return 1, np.zeros(m_seg, np.int64), np.zeros(max(n, 1), np.int64), np.zeros(m_seg, bool)
         lab = isl.segment_island[c].copy() if seg is not None else np.zeros(0, np.int64)
         lost = lab < 0
         if lost.any():
@@ -331,7 +332,7 @@ class Fracture:
             remap[k] = remap[which[keep_pts][j[int(np.argmin(d))]]]
             self.island_report["merged"] += 1
             self.island_report["merged_volume_m3"] += float(vol[k])
-        return int(big.sum()), remap[lab], remap
+        return int(big.sum()), remap[lab], remap, ~big[lab]
 
     # -- fragments: meshes and islands --------------------------------------
     @cached_property
@@ -389,7 +390,7 @@ class Fracture:
         missed is meshed on a finer lattice of its own."""
         c = fm.cell
         props = self.cells[c]
-        n, seg_lab, remap = self._cell_islands(c)
+        n, seg_lab, remap, _ = self._cell_islands(c)
         if n == 1:
             return [(fm.mesh, fm.material, fm.neighbor, fm.uv, props)]
         isl = self.islands
@@ -459,13 +460,14 @@ class Fracture:
         out: list[Fragment] = []
         floor = 1e-9 * float(np.max(np.ptp(self.shape.bounds, axis=0)))
         for c in np.flatnonzero(~cells.empty):
-            n, lab, _ = self._cell_islands(int(c))
+            n, lab, _, crumb = self._cell_islands(int(c))
             seg = cells.boundary_segments[c]
-            if n == 1:
+            if n == 1 and not crumb.any():
                 pieces = [(cells[c], cells.boundary_points[c])]
-            else:  # each piece's mass properties and hull from its own rays
-                parts = segment_mass_properties(seg, lab, n, self.density, cells.runs)
-                pieces = [(parts[k], seg.ends[lab == k].reshape(-1, 3)) for k in range(n)]
+            else:  # each piece's mass properties from its own rays, its hull without merged crumbs
+                parts = segment_mass_properties(seg, lab, n, self.density, cells.runs) if n > 1 else [cells[c]]
+                pieces = [(parts[k], seg.ends[(lab == k) & (~crumb if (~crumb[lab == k]).any() else True)]
+                           .reshape(-1, 3)) for k in range(n)]  # fmt: skip
             for k, (props, pts) in enumerate(pieces):
                 mesh = hull_mesh(extreme_points(pts))
                 if mesh is None:  # too few points: its equivalent box
