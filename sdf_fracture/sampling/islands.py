@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy.sparse import coo_matrix
@@ -47,7 +48,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
 from ..patterns.base import Pattern
-from ..patterns.voronoi import Voronoi, voronoi_seeds
+from ..patterns.voronoi import Voronoi, _neighbor_graph, voronoi_seeds
 from ..sdf.node import SDF
 
 BASE = 32
@@ -123,19 +124,20 @@ class _Cells:
         if self.voronoi:
             seeds = found[0]
             inner = pattern if isinstance(pattern, Voronoi) else pattern.children[0]
-            nbrs = [inner.neighbors(i) for i in range(self.n)]
-            k = max(len(v) for v in nbrs)
+            indptr, indices = _neighbor_graph(inner)  # Delaunay neighbours (CSR)
+            self.counts = np.diff(indptr)
+            k = int(self.counts.max())
+            row = np.repeat(np.arange(self.n), self.counts)
+            col = np.arange(len(indices)) - indptr[row]
+            e = seeds[indices] - seeds[row]
+            nrm = e / np.linalg.norm(e, axis=1, keepdims=True)
             self.nbrs = np.full((self.n, k), -1, np.int64)
             self.normals = np.zeros((self.n, k, 3))
             self.offsets = np.full((self.n, k), 1e300)  # padding: never the max
-            for i, v in enumerate(nbrs):
-                e = seeds[v] - seeds[i]
-                nrm = e / np.linalg.norm(e, axis=1, keepdims=True)
-                self.nbrs[i, : len(v)] = v
-                self.normals[i, : len(v)] = nrm
-                self.offsets[i, : len(v)] = np.einsum("ij,ij->i", nrm, (seeds[v] + seeds[i]) / 2)
+            self.nbrs[row, col] = indices
+            self.normals[row, col] = nrm
+            self.offsets[row, col] = np.einsum("ij,ij->i", nrm, (seeds[indices] + seeds[row]) / 2)
             self.tree = cKDTree(seeds)
-            self.counts = np.array([len(v) for v in nbrs])
 
     def values(self, pts: np.ndarray, cells: np.ndarray) -> np.ndarray:
         """SDF of cell ``cells[k]`` at ``pts[k]`` (m; exact inside, a bound outside)."""
@@ -188,6 +190,23 @@ class _Cells:
         close = pv < r
         idx = np.concatenate([np.arange(len(pts)), pi[close]])
         return idx, np.concatenate([own, pc[close]]), np.concatenate([val, pv[close]])
+
+
+@lru_cache(maxsize=4)
+def _lattice(shape: SDF, base: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Box indices (N, 3), centres (N, 3) and the object's SDF there for the
+    lattice of ``base`` boxes along the longest side of ``shape.bounds``
+    (read-only; cached, as a real-time loop breaks one object many times)."""
+    lo, hi = shape.bounds
+    h0 = float(np.max(hi - lo)) / base
+    dims = np.maximum(np.ceil((hi - lo) / h0 - 1e-9).astype(np.int64), 1)
+    origin = (lo + hi) / 2 - dims * h0 / 2
+    g = np.stack(np.meshgrid(*[np.arange(d) for d in dims], indexing="ij"), -1).reshape(-1, 3)
+    pts = origin + (g + 0.5) * h0
+    s = np.asarray(shape.evaluate(pts), np.float64)
+    for a in (g, pts, s):
+        a.setflags(write=False)
+    return g, pts, s
 
 
 def _segment_points(segments: list[np.ndarray | None] | None, spacing: float):
@@ -264,11 +283,10 @@ def find_islands(
             return np.zeros(0)
         return np.maximum(np.asarray(shape.evaluate(pts), np.float64), cellf.values(pts, cell))
 
-    # the lattice: the object's SDF at every box centre, the cells that may reach each box
-    g = np.stack(np.meshgrid(*[np.arange(d) for d in dims], indexing="ij"), -1).reshape(-1, 3)
-    pts = origin + (g + 0.5) * h0
+    # the lattice: the object's SDF at every box centre (the same for every
+    # fracture of one object), the cells that may reach each box
+    g, pts, s = _lattice(shape, base)
     evaluations += len(pts)
-    s = np.asarray(shape.evaluate(pts), np.float64)
     live = np.flatnonzero(s < lip * h0 * math.sqrt(3) / 2)
     bi, cell, cv = cellf.candidates(pts[live], h0 / 2)
     evaluations += len(cell)
