@@ -63,6 +63,7 @@ _EXPORTS: dict[str, str] = {
     "export_meshes": ".meshing",
     "fracture": ".fracture",
     "fragment_mass_properties": ".sampling",
+    "find_islands": ".sampling",
     "glsl_library": ".backends.glsl",
     "glsl_params": ".backends.glsl",
     "impact_seeds": ".patterns",
