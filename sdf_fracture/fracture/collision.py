@@ -68,7 +68,9 @@ def extreme_points(points: np.ndarray) -> np.ndarray:
     (for thousands of sampled points, qhull then costs a tenth)."""
     if len(points) <= EXTREME_DIRECTIONS:
         return points
-    return points[np.unique(np.argmax(points @ _EXTREME_DIRECTIONS.T, axis=0))]
+    # directions by points, reduced along the contiguous axis (the transposed
+    # product reduced down its columns is some 40x slower)
+    return points[np.unique(np.argmax(_EXTREME_DIRECTIONS @ points.T, axis=1))]
 
 
 def hull_mesh(points: np.ndarray) -> trimesh.Trimesh | None:
