@@ -83,10 +83,10 @@ THIN_CELL_RESOLUTION = 32
 """Lattice cells along the box of a cell too thin for the shared lattice."""
 ISLAND_RAYS = 4096
 """Rays per run of the first ray level that the islands reuse (a meshed fracture)."""
-ISLAND_BASE = 20
-"""Lattice boxes along the object's longest side for the islands (``sampling/islands.py``)."""
-ISLAND_LEVELS = 4
-"""Box splits at most below that lattice for the islands."""
+ISLAND_MAX_LIPSCHITZ = 2.0
+"""Above this Lipschitz bound of the object (noise displacement, say) the
+boxes certify too little for the islands, and each cell's pieces are its
+mesh's connected components (``meshes=False``: one fragment a cell)."""
 MIN_ISLAND = 1e-5
 """Pieces of one cell smaller than this fraction of the object's volume (by
 the rays) stay with the nearest larger piece of their cell."""
@@ -163,6 +163,14 @@ def _mass_of(v: float, c: np.ndarray, inertia: np.ndarray, density: float, like:
         inertia_stderr=like.inertia_stderr * v / max(like.volume, 1e-300), density=density, rays=like.rays,
         runs=like.runs, converged=like.converged, evaluations=0,
     )  # fmt: skip
+
+
+def _components(mesh: trimesh.Trimesh) -> list[np.ndarray]:
+    """Face indices of each edge-connected component of ``mesh``."""
+    lab = trimesh.graph.connected_component_labels(mesh.face_adjacency, node_count=len(mesh.faces))
+    order = np.argsort(lab, kind="stable")
+    cuts = np.flatnonzero(np.diff(lab[order])) + 1
+    return np.split(order, cuts)
 
 
 def _box_mesh(centre: np.ndarray, axes: np.ndarray, dims: np.ndarray, floor: float) -> trimesh.Trimesh:
@@ -295,18 +303,25 @@ class Fracture:
         t0 = time.perf_counter()
         segs = cells.boundary_segments
         out = find_islands(self.shape, self.pattern, cells=np.flatnonzero(~cells.empty),
-                           segments=[s.ends for s in segs] if segs is not None else None, base=ISLAND_BASE,
-                           levels=ISLAND_LEVELS)  # fmt: skip
+                           segments=[s.ends for s in segs] if segs is not None else None)  # fmt: skip
         self.timings["islands_s"] = time.perf_counter() - t0
         return out
+
+    @property
+    def _sdf_islands(self) -> bool:
+        """Whether the islands come from the SDF (its Lipschitz bound is tight enough)."""
+        return float(self.shape.lipschitz) * float(self.pattern.lipschitz) <= ISLAND_MAX_LIPSCHITZ
 
     def _cell_islands(self, c: int) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
         """(pieces of kept cell ``c`` after merging crumbs, the piece of each
         of its ray segments, the merged piece of each island of ``islands``,
         which segments lie in a merged crumb)."""
-        isl = self.islands
         segs = self.cells.boundary_segments
         seg = segs[c] if segs is not None else None
+        if not self._sdf_islands:
+            m_seg = len(seg) if seg is not None else 0
+            return 1, np.zeros(m_seg, np.int64), np.zeros(1, np.int64), np.zeros(m_seg, bool)
+        isl = self.islands
         n = int(isl.counts[c])
         m_seg = len(seg) if seg is not None else 0
         if n <= 1:
@@ -347,6 +362,7 @@ class Fracture:
         """One :class:`Fragment` per island of every non-empty cell (with
         ``meshes=False``: its mesh the convex hull of its rays' boundary
         points)."""
+        self.island_report = dict(merged=0, merged_volume_m3=0.0, meshed_apart=0)
         if not self.meshes:
             return self._hull_fragments()
         cells = self.cells
@@ -390,13 +406,25 @@ class Fracture:
         missed is meshed on a finer lattice of its own."""
         c = fm.cell
         props = self.cells[c]
+        if not self._sdf_islands:  # the mesh's connected components, shared by their volumes
+            faces_of = _components(fm.mesh)
+            meshes = [fm.mesh.submesh([f], append=True) for f in faces_of] if len(faces_of) > 1 else [fm.mesh]
+            vols = np.array([max(m.volume, 0.0) for m in meshes])
+            out = []
+            for f, m, v in zip(faces_of, meshes, vols, strict=True):
+                share = v / vols.sum() if vols.sum() > 0 else 1.0 / len(meshes)
+                mp = m.mass_properties if m.volume > 0 else None
+                com = np.asarray(mp["center_mass"]) if mp is not None else np.asarray(m.centroid)
+                inertia = np.asarray(mp["inertia"]) * self.density if mp is not None else np.zeros((3, 3))
+                p = props if len(meshes) == 1 else _mass_of(props.volume * share, com, inertia, self.density, props)
+                out.append((m, fm.material[f], fm.neighbor[f], fm.uv[f], p))
+            return out
         n, seg_lab, remap, _ = self._cell_islands(c)
         if n == 1:
             return [(fm.mesh, fm.material, fm.neighbor, fm.uv, props)]
         isl = self.islands
-        faces_of = [np.flatnonzero(fm.island == i) for i in range(fm.n_islands)] if fm.n_islands > 1 else [
-            np.arange(len(fm.mesh.faces))]  # fmt: skip
-        meshes = fm.islands() if fm.n_islands > 1 else [fm.mesh]
+        faces_of = _components(fm.mesh)  # debris the mesher left out of its islands too
+        meshes = [fm.mesh.submesh([f], append=True) for f in faces_of]
         group = np.array([np.bincount(remap[isl.label(c, m.vertices)], minlength=n).argmax() for m in meshes])
         seg = self.cells.boundary_segments[c]
         parts = segment_mass_properties(seg, seg_lab, n, self.density, self.cells.runs)
@@ -439,9 +467,8 @@ class Fracture:
                                                  refine=False) if fm.cell == c]  # fmt: skip
         if found:
             fm = found[0]
-            faces_of = [np.flatnonzero(fm.island == i) for i in range(fm.n_islands)] if fm.n_islands > 1 else [
-                np.arange(len(fm.mesh.faces))]  # fmt: skip
-            pieces = fm.islands() if fm.n_islands > 1 else [fm.mesh]
+            faces_of = _components(fm.mesh)
+            pieces = [fm.mesh.submesh([f], append=True) for f in faces_of]
             mine = [i for i, m in enumerate(pieces) if remap[np.bincount(isl.label(c, m.vertices)).argmax()] == k]
             if mine:
                 faces = np.concatenate([faces_of[i] for i in mine])

@@ -25,15 +25,23 @@ longest side and are split in eight only where the answer is in doubt:
   boxes are split;
 * a possible component holding two or more tentative components may join
   them at a neck: each of its boxes takes the nearest piece (breadth first
-  through touching boxes) and the boxes where two pieces meet are split;
-* a possible component with one piece: its boxes that touch no interior
-  sample (where a separate crumb could sit) are split.
+  through touching boxes) and the boxes where two pieces meet are split.
+
+Two interior samples in touching boxes join when their interior balls
+(radius ``-s / L``) overlap, else when the point halfway between them is
+inside too, so a gap narrower than a box still parts two pieces.  A crumb
+that falls between lattice samples is found by the rays: the chords of the
+mass-property rays (``segments``) lie inside the fragment, so each is a
+chain of interior samples, and the boxes it crosses join along it.
 
 After ``levels`` splits (boxes ``2^levels`` times smaller than the lattice's)
-the tentative components are the islands; what is left in doubt then is
-thinner than the finest box (1/1024 of the object at the defaults).  Cost:
-one evaluation per lattice box plus a few per box split, all in batches;
-measured in ``benchmarks/bench_speed.py`` (section ``islands``).
+pieces that still share a possible component are one; what is left in doubt
+then is about ``L`` finest boxes wide (1/320 of the object's longest side at
+the defaults and ``L = 1``).  With a loose bound (noise displacement:
+``L`` of 9 and more) little is certified empty and pieces merge; the
+fracture pipeline then takes each cell's pieces from its mesh instead.
+Cost: one evaluation per lattice box plus a few per box split, all in
+batches; measured in ``benchmarks/bench_speed.py`` (section ``islands``).
 """
 
 from __future__ import annotations
@@ -51,9 +59,9 @@ from ..patterns.base import Pattern
 from ..patterns.voronoi import Voronoi, _neighbor_graph, voronoi_seeds
 from ..sdf.node import SDF
 
-BASE = 32
+BASE = 20
 """Lattice boxes along the object's longest side before any split."""
-LEVELS = 5
+LEVELS = 4
 """Splits at most below the lattice (the finest box is ``2^-LEVELS`` of a lattice box)."""
 
 _CHILDREN = np.array([[(k >> a) & 1 for a in range(3)] for k in range(8)], np.int64)
@@ -167,6 +175,8 @@ class _Cells:
         """(point index, cell, cell value) for every cell whose SDF at a box
         centre is below the box's half-diagonal (boxes of half side ``half``)."""
         r = half * math.sqrt(3) * self.lipschitz
+        if len(pts) == 0:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
         if self.voronoi:
             own = self.tree.query(pts)[1]
             val = self.values(pts, own)
@@ -176,16 +186,36 @@ class _Cells:
             ok = pc >= 0
             pi, pc = pi[ok], pc[ok]
         else:
-            own, wall = self.pattern.evaluate(pts)
-            val = -wall
-            near = np.flatnonzero(wall < r)
-            corners = (_CHILDREN * 2 - 1) * half
-            pi = np.repeat(near, 8)
-            pc = np.concatenate([self.pattern.evaluate(pts[near] + c)[0][:, None] for c in corners], axis=1).reshape(-1)
-            pair = np.unique(np.stack([pi, pc], axis=1), axis=0)
-            pi, pc = pair[:, 0], pair[:, 1]
-            ok = pc != own[pi]
-            pi, pc = pi[ok], pc[ok]
+            # any kind of cell, however thin: each cell's own SDF, first at
+            # the centres of blocks of boxes (a block it cannot reach is
+            # skipped whole), then at the boxes of the blocks it may reach
+            idx, cc, vv = [], [], []
+            blk = np.floor((pts - pts.min(axis=0)) / (8 * half)).astype(np.int64)  # 4 boxes a block
+            _, inv = np.unique(blk, axis=0, return_inverse=True)
+            inv = inv.reshape(-1)
+            nb = int(inv.max()) + 1
+            lo_b = np.full((nb, 3), np.inf)
+            hi_b = np.full((nb, 3), -np.inf)
+            np.minimum.at(lo_b, inv, pts)
+            np.maximum.at(hi_b, inv, pts)
+            centre = (lo_b + hi_b) / 2
+            reach = np.linalg.norm(hi_b - lo_b, axis=1) / 2 + half * math.sqrt(3)
+            order = np.argsort(inv, kind="stable")
+            starts = np.searchsorted(inv[order], np.arange(nb + 1))
+            for c in range(self.n):
+                vb = self.values(centre, np.full(nb, c, np.int64))
+                near = np.flatnonzero(vb < reach * self.lipschitz)
+                if len(near) == 0:
+                    continue
+                members = np.concatenate([order[starts[b] : starts[b + 1]] for b in near])
+                v = self.values(pts[members], np.full(len(members), c, np.int64))
+                ok = v < r
+                idx.append(members[ok])
+                cc.append(np.full(int(ok.sum()), c, np.int64))
+                vv.append(v[ok])
+            if not idx:
+                return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
+            return np.concatenate(idx), np.concatenate(cc), np.concatenate(vv)
         pv = self.values(pts[pi], pc)
         close = pv < r
         idx = np.concatenate([np.arange(len(pts)), pi[close]])
@@ -264,7 +294,13 @@ def find_islands(
     if segments is not None and len(segments) != n_cells:
         raise ValueError(f"segments: expected one entry per cell ({n_cells}), got {len(segments)}")
     wanted = np.zeros(n_cells, bool)
-    wanted[np.arange(n_cells) if cells is None else np.asarray(cells, np.int64)] = True
+    if cells is None:
+        wanted[:] = True
+    else:
+        sel = np.asarray(cells)
+        if sel.ndim != 1 or (len(sel) and (sel.dtype.kind not in "iu" or sel.min() < 0 or sel.max() >= n_cells)):
+            raise ValueError(f"cells must be integer cell indices in [0, {n_cells}), got {cells!r}")
+        wanted[sel] = True
     lo, hi = shape.bounds
     ext = float(np.max(hi - lo))
     h0 = ext / base  # lattice box side

@@ -237,3 +237,30 @@ def test_islands_match_the_exact_pipeline_with_and_without_meshes():
         assert sum(f.volume for f in frac.fragments) == pytest.approx(frac.cells.total_volume, rel=1e-9)
         assert frac.timings["islands_s"] > 0
 
+
+
+def test_separate_parts_in_one_cell_become_one_fragment_each():
+    # 20 balls 0.1 m across in one cell, meshed at 32 (lattice cells of
+    # 0.06 m; the mesher counts 19 as debris): each is its own fragment,
+    # with its own mesh and centre
+    rng = np.random.default_rng(2)
+    centres = rng.uniform(-1, 1, (20, 3))
+    shape = sf.union(*[sf.sphere(0.05, tuple(p)) for p in centres])
+    frac = sf.fracture(shape, sf.voronoi([[0.0, 0, 0], [50.0, 0, 0]]), resolution=32, rtol=1e-2)
+    frs = frac.fragments
+    assert len(frs) == 20
+    near = [np.linalg.norm(centres - f.center_of_mass, axis=1).min() for f in frs]
+    assert max(near) < 0.02
+    assert all(len(f.mesh.split(only_watertight=False)) == 1 for f in frs)
+    fast = sf.fracture(shape, sf.voronoi([[0.0, 0, 0], [50.0, 0, 0]]), rtol=1e-2, meshes=False)
+    assert len(fast.fragments) == 20
+
+
+def test_a_loose_lipschitz_bound_takes_the_pieces_from_the_mesh():
+    shape = sf.displace(sf.torus(1.0, 0.3), sf.noise(scale=0.3, octaves=3, seed=1), 0.2)
+    assert shape.lipschitz > 2
+    pattern = sf.voronoi(np.random.default_rng(7).uniform(-1, 1, (6, 3)))
+    frac = sf.fracture(shape, pattern, resolution=24, rtol=1e-2)
+    frs = frac.fragments
+    assert "islands_s" not in frac.timings and len(frs) >= 6
+    assert sum(f.volume for f in frs) == pytest.approx(frac.cells.total_volume, rel=1e-9)

@@ -27,9 +27,9 @@ def test_a_neck_thinner_than_a_lattice_box_joins_its_pieces(base):
     assert find_islands(sf.sphere(0.5, (-0.8, 0, 0)) | sf.sphere(0.5, (0.8, 0, 0)), WHOLE, base=base).counts[0] == 2
 
 
-@pytest.mark.parametrize("gap", [0.02, 0.05])
+@pytest.mark.parametrize("gap", [0.03, 0.05])
 def test_a_gap_narrower_than_a_lattice_box_keeps_pieces_apart(gap):
-    isl = find_islands(_balls(gap), WHOLE, base=16)  # lattice box 0.13 m
+    isl = find_islands(_balls(gap), WHOLE, base=16)  # lattice box 0.13 m, finest 0.008 m
     assert isl.counts[0] == 2
     # labels follow the pieces
     lab = isl.label(0, np.array([[-0.5 - gap / 2, 0, 0], [0.5 + gap / 2, 0, 0]]))
@@ -79,3 +79,19 @@ def test_bad_input_names_the_problem():
         find_islands(sf.sphere(1.0), sf.sphere(1.0))
     with pytest.raises(ValueError, match="one entry per cell"):
         find_islands(sf.sphere(1.0), WHOLE, segments=[None])
+
+
+def test_thin_cells_of_any_pattern_are_one_piece_each():
+    # slabs 0.015 m thick (2.4 finest boxes), tilted: each is convex, so one
+    # island each; none missed between lattice points
+    isl = find_islands(sf.sphere(1.0), sf.slices(60, 0.015, tilt=0.5, seed=3))
+    assert isl.counts.tolist() == [1] * 60
+    radial = find_islands(sf.sphere(1.0), sf.radial(4, 32, radius=1.0, center_radius=0.1, jitter=0.3))
+    assert set(radial.counts.tolist()) == {1}
+
+
+def test_cells_must_name_cells():
+    for bad in ([-1], [0.5], [2]):
+        with pytest.raises(ValueError, match="cells must be"):
+            find_islands(sf.sphere(1.0), WHOLE, cells=bad)
+    assert find_islands(sf.sphere(1.0), WHOLE, cells=[1]).counts.tolist() == [0, 0]
