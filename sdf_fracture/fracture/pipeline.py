@@ -29,7 +29,7 @@ Nothing is computed before it is asked for, and each result is cached:
 The real-time path, ``fracture(..., meshes=False)``, skips the meshes and
 bonds: a fixed ray budget gives the islands, each piece's mass properties
 (from its own chords) and, from the points where the rays enter and leave
-it, its convex hull (mesh and collision shape), in 0.11-0.15 s for 64
+it, its convex hull (mesh and collision shape), in 0.10-0.12 s for 64
 impact cells on one thread;
 :meth:`Fracture.meshed` gives the full fracture when export needs it.
 A cell too thin for the shared lattice is meshed on a finer lattice of its
@@ -669,8 +669,9 @@ def fracture(
     export, 4.5x to 14x the meshing time).  ``meshes=False`` is the
     real-time path: mass properties from a fixed budget of
     ``REALTIME_RUNS`` x ``REALTIME_RAYS`` rays (rtol is reported in
-    ``cells.converged``, not pursued; measured worst 3e-2 and median 4e-3
-    on the fragments of 64 impact cells above 1e-3 of the CSG scene), each
+    ``cells.converged``, not pursued; measured worst 5e-2 and median 4e-3
+    on the fragments of 64 impact cells above 1e-3 of the CSG scene against
+    a meshed fracture at rtol 1e-4, pieces of split cells 2e-3 to 1.5e-2), each
     piece of a non-empty cell one fragment whose mesh and collision hull
     are the convex hull of its rays' boundary points; no bonds (so no
     ``partial_radius``); :meth:`Fracture.meshed` gives the full fracture.
