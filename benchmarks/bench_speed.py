@@ -120,8 +120,10 @@ from sdf_fracture.rendering.realtime import run_realtime
 if __name__ == "__main__":
     with tempfile.TemporaryDirectory() as tmp:
         s = run_realtime(size=(480, 360), offscreen=True, frames=5, out=tmp + "/last.png")
-    print("RESULT " + json.dumps(dict(latency_s=s["fracture_latency_seconds"], worker_s=s["fracture_seconds"],
-                                      fragments=s["fragments"], frame_ms_p50=s["frame_ms"]["p50"])))
+    print("RESULT " + json.dumps(dict(latency_s=s["first_frame_latency_seconds"],
+                                      switch_s=s["fracture_latency_seconds"], worker_s=s["fracture_seconds"],
+                                      fragments=s["fragments"], frame_ms_p50=s["frame_ms"]["p50"],
+                                      render_ms_p50=s["render_ms"]["p50"])))
 """
 
 
@@ -181,8 +183,8 @@ def stages(sections: set[str], optimize: str) -> list[dict]:
                 print(f"  real-time demo not measured: {str(exc).splitlines()[-1]}")
             else:
                 _row(rows, "demo: click to first fragment frame", demo["latency_s"], 0.25,
-                     f"worker {demo['worker_s']:.3f} s, {demo['fragments']} fragments, frame p50 "
-                     f"{demo['frame_ms_p50']:.0f} ms")  # fmt: skip
+                     f"switched in at {demo['switch_s']:.3f} s, worker {demo['worker_s']:.3f} s, "
+                     f"{demo['fragments']} fragments, render p50 {demo['render_ms_p50']:.0f} ms")  # fmt: skip
     return rows
 
 

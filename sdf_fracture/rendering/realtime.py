@@ -182,7 +182,8 @@ class _Demo:
         self.submitted_at = 0.0
         self.fragments = 0
         self.fracture_seconds: float | None = None
-        self.latency_seconds: float | None = None
+        self.latency_seconds: float | None = None  # click to the fragments switched in
+        self.frame_latency_seconds: float | None = None  # click to their first frame on screen
         self.status = "click the object to shoot it"
 
     def click(self, u: float, v: float) -> str:
@@ -339,11 +340,15 @@ def run_realtime(shape: SDF | None = None, pattern: Pattern | None = None, *, si
     the same for ``pending_frame_ms`` (frames drawn while the worker
     fractured), ``idle_frame_ms`` (the whole object, nothing pending; the
     first frame loads kernels), ``physics_frame_ms`` and ``physics_ms``
-    (frames with moving fragments) and ``render_ms``; ``switch_frame_ms``
+    (frames with moving fragments) and ``render_ms`` (frames that rendered:
+    a frame whose scene is the last one's, the whole object while a
+    fracture is pending, shows that image again and leaves the CPU to the
+    worker), ``rendered_frames``; ``switch_frame_ms``
     (the frame the fragments arrive in: unpickling, physics set-up and the
     first render of the fragments), ``pending_frames``, ``fracture_seconds``
-    (worker time, s) and ``fracture_latency_seconds`` (click to fragments on
-    screen, s).  The worker compiles its kernels on a warm-up fracture as
+    (worker time, s), ``fracture_latency_seconds`` (click to the fragments
+    switched in, s) and ``first_frame_latency_seconds`` (click to the end of
+    the first frame that shows them, s).  The worker compiles its kernels on a warm-up fracture as
     soon as the window opens; scripted clicks wait for it.
 
     The worker is a spawned process: a script that calls this needs the
@@ -381,7 +386,8 @@ def run_realtime(shape: SDF | None = None, pattern: Pattern | None = None, *, si
     scale = 1
     records: list[dict[str, Any]] = []
     service = window = demo = None
-    last_image = last_buffer = None
+    last_image = last_buffer = last_scene = None
+    last_scale = 0
     try:
         window = _open_window(wh, offscreen)  # first: a failure here should leave no worker behind
         canvas = window.get_canvas()
@@ -418,11 +424,21 @@ def run_realtime(shape: SDF | None = None, pattern: Pattern | None = None, *, si
             t1 = time.perf_counter()
             demo.step()
             t2 = time.perf_counter()
-            if scale not in renderers:
-                renderers[scale] = Renderer((-(-w // scale), -(-h // scale)))
-            image = renderers[scale].render(demo.scene, demo.camera)
-            if scale > 1:
-                image = np.repeat(np.repeat(image, scale, axis=0), scale, axis=1)[:h, :w]
+            # nothing moved (the whole object while a fracture is pending, say):
+            # the last frame again, and the CPU left to the fracture worker
+            # the frame the fragments arrive in renders at half resolution at
+            # most (it also sets up their physics): they show a frame sooner
+            now = max(scale, 2) if switched else scale
+            fresh = not (demo.scene is last_scene and now == last_scale and last_image is not None)
+            if fresh:
+                if now not in renderers:
+                    renderers[now] = Renderer((-(-w // now), -(-h // now)))
+                image = renderers[now].render(demo.scene, demo.camera)
+                if now > 1:
+                    image = np.repeat(np.repeat(image, now, axis=0), now, axis=1)[:h, :w]
+            else:
+                image = last_image
+            last_scene, last_scale = demo.scene, now
             t3 = time.perf_counter()
             canvas.set_image(np.ascontiguousarray(image[::-1].transpose(1, 0, 2)))
             pending_s = time.perf_counter() - demo.submitted_at if demo.pending is not None else None
@@ -432,13 +448,16 @@ def run_realtime(shape: SDF | None = None, pattern: Pattern | None = None, *, si
             else:
                 window.show()
             t4 = time.perf_counter()
+            if switched:
+                demo.frame_latency_seconds = t4 - demo.submitted_at
             last_image = image
             rec = dict(frame=frame, total_ms=1e3 * (t4 - t_start), render_ms=1e3 * (t3 - t2),
                        physics_ms=1e3 * (t2 - t1), poll_ms=1e3 * (t1 - t0), display_ms=1e3 * (t4 - t3),
-                       pending=pending, switched=switched, fragments=demo.fragments, scale=scale)  # fmt: skip
+                       pending=pending, switched=switched, fragments=demo.fragments, scale=now,
+                       rendered=fresh)  # fmt: skip
             records.append(rec)
             shown = rec
-            if max_render_ms is not None and frame > 0:  # frame 0 loads the kernels
+            if max_render_ms is not None and frame > 0 and fresh and not switched:  # frame 0 loads the kernels
                 scale = _next_scale(scale, rec["render_ms"], max_render_ms)
             if max_fps is not None:
                 rest = 1.0 / max_fps - (time.perf_counter() - t_start)
@@ -503,8 +522,10 @@ def _summary(records: list[dict[str, Any]], demo: _Demo, size: tuple[int, int], 
                 switch_frame_ms=next((r["total_ms"] for r in records if r["switched"]), None),
                 idle_frame_ms=ms("total_ms", lambda r: not r["pending"] and r["fragments"] == 0),
                 physics_frame_ms=ms("total_ms", lambda r: r["fragments"] > 0 and not r["switched"]),
-                render_ms=ms("render_ms", lambda r: True),
+                render_ms=ms("render_ms", lambda r: r["rendered"]),
+                rendered_frames=sum(1 for r in records if r["rendered"]),
                 physics_ms=ms("physics_ms", lambda r: r["fragments"] > 0 and not r["switched"]),
                 pending_frames=sum(1 for r in records if r["pending"] and not r["switched"]),
                 fracture_seconds=demo.fracture_seconds,
-                fracture_latency_seconds=demo.latency_seconds)  # fmt: skip
+                fracture_latency_seconds=demo.latency_seconds,
+                first_frame_latency_seconds=demo.frame_latency_seconds)  # fmt: skip

@@ -153,6 +153,7 @@ def test_offscreen_demo_fractures_while_drawing(ggui, tmp_path):
     assert summary["pending_frames"] == len(pending) and summary["pending_frame_ms"]["p50"] > 0
     assert summary["switch_frame_ms"] == frames[-5]["total_ms"]
     assert summary["fracture_seconds"] > 0 and summary["fracture_latency_seconds"] >= summary["fracture_seconds"]
+    assert summary["first_frame_latency_seconds"] > summary["fracture_latency_seconds"]
     for name in ("frame_ms", "pending_frame_ms", "physics_frame_ms"):
         s = summary[name]
         assert s["p50"] <= s["p95"] <= s["max"]
