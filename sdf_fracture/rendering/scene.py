@@ -43,6 +43,7 @@ from scipy.spatial import HalfspaceIntersection, QhullError
 
 from ..patterns.base import Pattern
 from ..patterns.kinds import IntervalBox
+from ..patterns.voronoi import Voronoi, voronoi_seeds
 from ..sdf.csg import Intersection
 from ..sdf.node import SDF
 from ..sdf.primitives import Everything, Plane
@@ -111,21 +112,30 @@ def convex_halfspaces(node: SDF) -> np.ndarray | None:
     return None
 
 
-def clip_polytope(planes: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+def clip_polytope(planes: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                  inside: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray] | None:  # fmt: skip
     """The polytope ``planes`` ∩ box ``lo..hi``: ``(vertices, active)`` where
     ``active`` flags the planes that carry a face of it, or None when it is
-    empty or thinner than 1e-9 of the box."""
+    empty or thinner than 1e-9 of the box.  ``inside``: a point known to lie
+    well inside it (a Voronoi cell's seed), which spares the linear program."""
     scale = float(np.linalg.norm(hi - lo))
     box = np.concatenate([np.column_stack([np.eye(3), hi]), np.column_stack([-np.eye(3), -lo])])
     allp = np.concatenate([planes, box])
     a = allp[:, :3]
-    # Chebyshev centre: maximise r subject to n.x + r |n| <= o
-    res = linprog(np.r_[0, 0, 0, -1.0], A_ub=np.column_stack([a, np.linalg.norm(a, axis=1)]), b_ub=allp[:, 3],
-                  bounds=[(None, None)] * 3 + [(0, None)], method="highs")  # fmt: skip
-    if res.status != 0 or res.x[3] <= 1e-9 * scale:
-        return None
+    centre = None
+    if inside is not None:
+        depth = np.min((allp[:, 3] - a @ inside) / np.linalg.norm(a, axis=1))
+        if depth > 1e-6 * scale:
+            centre = np.asarray(inside, float)
+    if centre is None:
+        # Chebyshev centre: maximise r subject to n.x + r |n| <= o
+        res = linprog(np.r_[0, 0, 0, -1.0], A_ub=np.column_stack([a, np.linalg.norm(a, axis=1)]), b_ub=allp[:, 3],
+                      bounds=[(None, None)] * 3 + [(0, None)], method="highs")  # fmt: skip
+        if res.status != 0 or res.x[3] <= 1e-9 * scale:
+            return None
+        centre = res.x[:3]
     try:
-        hs = HalfspaceIntersection(np.column_stack([a, -allp[:, 3]]), res.x[:3])
+        hs = HalfspaceIntersection(np.column_stack([a, -allp[:, 3]]), centre)
     except QhullError:
         return None
     v = hs.intersections
@@ -328,7 +338,18 @@ def _clip_rows(fr_pattern: Pattern, c: int, lo: np.ndarray, hi: np.ndarray, samp
                tighten: bool = False):
     """Half-spaces and a tight box of cell ``c`` within ``lo..hi``; None
     planes: the cell is generic (evaluate the pattern), "empty": nothing to draw."""
-    planes = convex_halfspaces(fr_pattern.cell(c))
+    seed = None
+    found = voronoi_seeds(fr_pattern) if fr_pattern.n_cells >= 2 else None
+    if found is not None:  # the bisector planes from the seeds at once (no SDF nodes to build)
+        seeds = found[0]
+        inner = fr_pattern if isinstance(fr_pattern, Voronoi) else fr_pattern.children[0]
+        nb = inner.neighbors(c)
+        e = seeds[nb] - seeds[c]
+        n = e / np.linalg.norm(e, axis=1, keepdims=True)
+        planes = np.column_stack([n, np.einsum("ij,ij->i", n, (seeds[nb] + seeds[c]) / 2)])
+        seed = seeds[c]
+    else:
+        planes = convex_halfspaces(fr_pattern.cell(c))
     if planes is None:
         box = sampled().get(c)
         if box is None:
@@ -336,7 +357,7 @@ def _clip_rows(fr_pattern: Pattern, c: int, lo: np.ndarray, hi: np.ndarray, samp
         return None, box[0], box[1]
     if len(planes) == 0:
         return planes, lo, hi
-    got = clip_polytope(planes, lo, hi)
+    got = clip_polytope(planes, lo, hi, seed)
     if got is None:
         return "empty", lo, hi
     v, active = got
