@@ -154,6 +154,11 @@ def test_offscreen_demo_fractures_while_drawing(ggui, tmp_path):
     assert summary["switch_frame_ms"] == frames[-5]["total_ms"]
     assert summary["fracture_seconds"] > 0 and summary["fracture_latency_seconds"] >= summary["fracture_seconds"]
     assert summary["first_frame_latency_seconds"] > summary["fracture_latency_seconds"]
+    # an unchanged scene is not rendered again (the whole object while pending); the
+    # fragments' first frame renders at half resolution at most, moving fragments every frame
+    assert all(not f["rendered"] for f in pending[1:])
+    assert frames[-5]["rendered"] and frames[-5]["scale"] >= 2 and all(f["rendered"] for f in frames[-4:])
+    assert summary["rendered_frames"] == sum(f["rendered"] for f in frames) < len(frames)
     for name in ("frame_ms", "pending_frame_ms", "physics_frame_ms"):
         s = summary[name]
         assert s["p50"] <= s["p95"] <= s["max"]
