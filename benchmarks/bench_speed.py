@@ -30,7 +30,8 @@ mesh pipeline (manifold3d) measured in the same run.
    islands beside them.
 
 writes benchmarks/results/speed_stages.csv (speed_stages_full.csv with
-``--optimize full``), speed_accuracy.csv, speed_accuracy.png and speed_islands.csv.
+``--optimize full``; speed_stages_partial.csv when only some of import, cold and
+service run), speed_accuracy.csv, speed_accuracy.png and speed_islands.csv.
 """
 
 from __future__ import annotations
@@ -388,7 +389,9 @@ def main() -> None:
     print("stage                                              seconds   target     status")
     rows = stages(sections, args.optimize)
     if rows:
-        write_csv(OUT / ("speed_stages.csv" if args.optimize == "fast-compile" else "speed_stages_full.csv"), rows)
+        # a run of some of the stage sections does not overwrite the whole table
+        name = "speed_stages" if {"import", "cold", "service"} <= sections else "speed_stages_partial"
+        write_csv(OUT / (name + (".csv" if args.optimize == "fast-compile" else "_full.csv")), rows)
     if "accuracy" in sections:
         acc = accuracy(args.quick, args.full)
         write_csv(OUT / "speed_accuracy.csv", acc)
