@@ -318,14 +318,11 @@ class Fracture:
         which segments lie in a merged crumb)."""
         segs = self.cells.boundary_segments
         seg = segs[c] if segs is not None else None
-        if not self._sdf_islands:
-            m_seg = len(seg) if seg is not None else 0
+        m_seg = len(seg) if seg is not None else 0
+        n = int(self.islands.counts[c]) if self._sdf_islands else 1
+        if n <= 1:
             return 1, np.zeros(m_seg, np.int64), np.zeros(1, np.int64), np.zeros(m_seg, bool)
         isl = self.islands
-        n = int(isl.counts[c])
-        m_seg = len(seg) if seg is not None else 0
-        if n <= 1:
-            return 1, np.zeros(m_seg, np.int64), np.zeros(max(n, 1), np.int64), np.zeros(m_seg, bool)
         lab = isl.segment_island[c].copy() if seg is not None else np.zeros(0, np.int64)
         lost = lab < 0
         if lost.any():
@@ -422,10 +419,8 @@ class Fracture:
         n, seg_lab, remap, _ = self._cell_islands(c)
         if n == 1:
             return [(fm.mesh, fm.material, fm.neighbor, fm.uv, props)]
-        isl = self.islands
         faces_of = _components(fm.mesh)  # debris the mesher left out of its islands too
-        meshes = [fm.mesh.submesh([f], append=True) for f in faces_of]
-        group = np.array([np.bincount(remap[isl.label(c, m.vertices)], minlength=n).argmax() for m in meshes])
+        group = self._piece_of(fm, faces_of, remap, n)
         seg = self.cells.boundary_segments[c]
         parts = segment_mass_properties(seg, seg_lab, n, self.density, self.cells.runs)
         share = np.array([p.volume for p in parts])
@@ -435,7 +430,7 @@ class Fracture:
             mine = np.flatnonzero(group == k)
             if len(mine):
                 faces = np.concatenate([faces_of[i] for i in mine])
-                mesh = fm.mesh.submesh([faces], append=True) if len(mine) < len(meshes) else fm.mesh
+                mesh = fm.mesh.submesh([faces], append=True) if len(mine) < len(faces_of) else fm.mesh
                 material, neighbor, uv = fm.material[faces], fm.neighbor[faces], fm.uv[faces]
             else:  # the lattice missed this piece
                 mesh, material, neighbor, uv = self._piece_mesh(c, k, remap, parts[k])
@@ -449,6 +444,24 @@ class Fracture:
             out.append((mesh, material, neighbor, uv, _mass_of(v, com, inertia, self.density, props)))
         return out
 
+    def _piece_of(self, fm: FragmentMesh, faces_of: list[np.ndarray], remap: np.ndarray, n: int) -> np.ndarray:
+        """The (merged) piece of kept cell ``fm.cell`` that each mesh
+        component ``faces_of`` belongs to: the one most of its vertices are nearest."""
+        verts = [fm.mesh.vertices[np.unique(fm.mesh.faces[f])] for f in faces_of]
+        return np.array([np.bincount(remap[self.islands.label(fm.cell, v)], minlength=n).argmax() for v in verts])
+
+    def _local_mesh(self, c: int, blo: np.ndarray, bhi: np.ndarray) -> FragmentMesh | None:
+        """Kept cell ``c`` meshed alone on a lattice of ``THIN_CELL_RESOLUTION``
+        over the box ``blo..bhi`` (the same compiled kernels as the shared
+        lattice), or None when that finds nothing of it."""
+        if not np.all(bhi > blo):
+            return None
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # a miss is the caller's to handle
+            found = [fm for fm in mesh_fragments(self.shape, self.pattern, THIN_CELL_RESOLUTION, bounds=(blo, bhi),
+                                                 refine=False) if fm.cell == c]  # fmt: skip
+        return found[0] if found else None
+
     def _piece_mesh(self, c: int, k: int, remap: np.ndarray, props: MassProperties) -> tuple[
             trimesh.Trimesh, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
         """Mesh, face materials, neighbours and UVs of piece ``k`` of kept
@@ -461,16 +474,11 @@ class Fracture:
         pad = 0.25 * float(np.max(bhi - blo)) + 1e-9
         lo, hi = self.shape.bounds
         blo, bhi = np.maximum(blo - pad, lo), np.minimum(bhi + pad, hi)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            found = [fm for fm in mesh_fragments(self.shape, self.pattern, THIN_CELL_RESOLUTION, bounds=(blo, bhi),
-                                                 refine=False) if fm.cell == c]  # fmt: skip
-        if found:
-            fm = found[0]
+        fm = self._local_mesh(c, blo, bhi)
+        if fm is not None:
             faces_of = _components(fm.mesh)
-            pieces = [fm.mesh.submesh([f], append=True) for f in faces_of]
-            mine = [i for i, m in enumerate(pieces) if remap[np.bincount(isl.label(c, m.vertices)).argmax()] == k]
-            if mine:
+            mine = np.flatnonzero(self._piece_of(fm, faces_of, remap, len(remap)) == k)
+            if len(mine):
                 faces = np.concatenate([faces_of[i] for i in mine])
                 mesh = fm.mesh.submesh([faces], append=True)
                 if mesh.is_watertight and mesh.volume > 0:
@@ -489,14 +497,13 @@ class Fracture:
         for c in np.flatnonzero(~cells.empty):
             n, lab, _, crumb = self._cell_islands(int(c))
             seg = cells.boundary_segments[c]
-            if n == 1 and not crumb.any():
-                pieces = [(cells[c], cells.boundary_points[c])]
-            else:  # each piece's mass properties from its own rays, its hull without merged crumbs
-                parts = segment_mass_properties(seg, lab, n, self.density, cells.runs) if n > 1 else [cells[c]]
-                pieces = [(parts[k], seg.ends[(lab == k) & (~crumb if (~crumb[lab == k]).any() else True)]
-                           .reshape(-1, 3)) for k in range(n)]  # fmt: skip
-            for k, (props, pts) in enumerate(pieces):
-                mesh = hull_mesh(extreme_points(pts))
+            # each piece's mass properties from its own rays, its hull without merged crumbs
+            parts = segment_mass_properties(seg, lab, n, self.density, cells.runs) if n > 1 else [cells[c]]
+            for k, props in enumerate(parts):
+                rays = (lab == k) & ~crumb
+                if not rays.any():
+                    rays = lab == k
+                mesh = hull_mesh(extreme_points(seg.ends[rays].reshape(-1, 3)))
                 if mesh is None:  # too few points: its equivalent box
                     mesh = _box_mesh(*equivalent_box(props), floor)
                 m = len(mesh.faces)
@@ -529,14 +536,9 @@ class Fracture:
         h = float(np.max(hi - lo)) / self.resolution
         half = np.abs(axes) @ dims + 2 * h  # world half extents of twice the box
         blo, bhi = np.maximum(com - half, lo), np.minimum(com + half, hi)
-        if np.all(bhi > blo):
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")  # a miss is handled below
-                found = [fm for fm in mesh_fragments(self.shape, self.pattern, THIN_CELL_RESOLUTION, bounds=(blo, bhi),
-                                                     refine=False) if fm.cell == c]  # fmt: skip
-            if found and found[0].mesh.is_watertight and found[0].mesh.volume > 0:
-                fm = found[0]
-                return fm.mesh, fm.material, fm.neighbor, fm.uv, False
+        fm = self._local_mesh(c, blo, bhi)
+        if fm is not None and fm.mesh.is_watertight and fm.mesh.volume > 0:
+            return fm.mesh, fm.material, fm.neighbor, fm.uv, False
         box = _box_mesh(com, axes, dims, 1e-6 * h)
         n = len(box.faces)
         return box, np.full(n, INTERIOR, np.int8), np.full(n, -1, np.int64), np.zeros((n, 3, 2), np.float32), True

@@ -53,7 +53,7 @@ def _job(shape: SDF, pattern: Pattern, impact: Impact | None, kwargs: dict[str, 
     frac = fracture(shape, pattern, impact, **kwargs)
     _ = frac.fragments, frac.bonds, frac.convex_parts()
     # the rays' pieces the islands and hulls were built from (1-5 MB) stay in the worker
-    frac.cells.boundary_points = frac.cells.boundary_segments = None
+    frac.cells.boundary_segments = None
     for fr in frac.fragments:
         # trimesh's caches (adjacency, areas, ...) would triple what crosses
         # the pipe and is unpickled while the caller's loop waits

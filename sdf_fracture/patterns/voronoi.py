@@ -166,3 +166,26 @@ def voronoi_seeds(pattern: Pattern) -> tuple[np.ndarray, Any] | None:
 
         return world, rebuild
     return None
+
+
+@lru_cache(maxsize=8)
+def bisector_planes(pattern: Pattern) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """The half-spaces of every cell of a Voronoi pattern, placed or not:
+    world seeds (n, 3), CSR row starts (n + 1,), and per row the neighbour
+    (m,), a unit normal (m, 3) and an offset (m,) (m), so that cell ``i`` is
+    ``{p : normal . p <= offset}`` over rows ``indptr[i]:indptr[i + 1]``
+    (its Delaunay neighbours' bisector planes, as :meth:`Voronoi.cell`).  None for other
+    kinds and for a single seed.  Read-only; cached per pattern."""
+    found = voronoi_seeds(pattern)
+    if found is None or pattern.n_cells < 2:
+        return None
+    seeds = found[0]
+    inner = pattern if isinstance(pattern, Voronoi) else pattern.children[0]
+    indptr, indices = _neighbor_graph(inner)
+    row = np.repeat(np.arange(len(seeds)), np.diff(indptr))
+    e = seeds[indices] - seeds[row]
+    normals = e / np.linalg.norm(e, axis=1, keepdims=True)
+    offsets = np.einsum("ij,ij->i", normals, (seeds[indices] + seeds[row]) / 2)
+    for a in (seeds, normals, offsets):
+        a.setflags(write=False)
+    return seeds, indptr, indices, normals, offsets

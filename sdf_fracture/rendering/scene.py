@@ -43,7 +43,7 @@ from scipy.spatial import HalfspaceIntersection, QhullError
 
 from ..patterns.base import Pattern
 from ..patterns.kinds import IntervalBox
-from ..patterns.voronoi import Voronoi, voronoi_seeds
+from ..patterns.voronoi import bisector_planes
 from ..sdf.csg import Intersection
 from ..sdf.node import SDF
 from ..sdf.primitives import Everything, Plane
@@ -339,14 +339,11 @@ def _clip_rows(fr_pattern: Pattern, c: int, lo: np.ndarray, hi: np.ndarray, samp
     """Half-spaces and a tight box of cell ``c`` within ``lo..hi``; None
     planes: the cell is generic (evaluate the pattern), "empty": nothing to draw."""
     seed = None
-    found = voronoi_seeds(fr_pattern) if fr_pattern.n_cells >= 2 else None
-    if found is not None:  # the bisector planes from the seeds at once (no SDF nodes to build)
-        seeds = found[0]
-        inner = fr_pattern if isinstance(fr_pattern, Voronoi) else fr_pattern.children[0]
-        nb = inner.neighbors(c)
-        e = seeds[nb] - seeds[c]
-        n = e / np.linalg.norm(e, axis=1, keepdims=True)
-        planes = np.column_stack([n, np.einsum("ij,ij->i", n, (seeds[nb] + seeds[c]) / 2)])
+    found = bisector_planes(fr_pattern)
+    if found is not None:  # Voronoi: the planes straight from the seeds (no SDF nodes to build)
+        seeds, indptr, _, normals, offsets = found
+        rows = slice(indptr[c], indptr[c + 1])
+        planes = np.column_stack([normals[rows], offsets[rows]])
         seed = seeds[c]
     else:
         planes = convex_halfspaces(fr_pattern.cell(c))

@@ -56,7 +56,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
 from ..patterns.base import Pattern
-from ..patterns.voronoi import Voronoi, _neighbor_graph, voronoi_seeds
+from ..patterns.voronoi import bisector_planes
 from ..sdf.node import SDF
 
 BASE = 20
@@ -127,24 +127,20 @@ class _Cells:
         self.n = pattern.n_cells
         self.lipschitz = float(pattern.lipschitz)
         self.nodes: dict[int, SDF] = {}
-        found = voronoi_seeds(pattern) if self.n >= 2 else None
+        found = bisector_planes(pattern)
         self.voronoi = found is not None
         if self.voronoi:
-            seeds = found[0]
-            inner = pattern if isinstance(pattern, Voronoi) else pattern.children[0]
-            indptr, indices = _neighbor_graph(inner)  # Delaunay neighbours (CSR)
+            seeds, indptr, indices, normals, offsets = found
             self.counts = np.diff(indptr)
             k = int(self.counts.max())
             row = np.repeat(np.arange(self.n), self.counts)
-            col = np.arange(len(indices)) - indptr[row]
-            e = seeds[indices] - seeds[row]
-            nrm = e / np.linalg.norm(e, axis=1, keepdims=True)
+            col = np.arange(len(normals)) - indptr[row]
             self.nbrs = np.full((self.n, k), -1, np.int64)
             self.normals = np.zeros((self.n, k, 3))
             self.offsets = np.full((self.n, k), 1e300)  # padding: never the max
             self.nbrs[row, col] = indices
-            self.normals[row, col] = nrm
-            self.offsets[row, col] = np.einsum("ij,ij->i", nrm, (seeds[indices] + seeds[row]) / 2)
+            self.normals[row, col] = normals
+            self.offsets[row, col] = offsets
             self.tree = cKDTree(seeds)
 
     def values(self, pts: np.ndarray, cells: np.ndarray) -> np.ndarray:
@@ -223,10 +219,11 @@ class _Cells:
 
 
 @lru_cache(maxsize=4)
-def _lattice(shape: SDF, base: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Box indices (N, 3), centres (N, 3) and the object's SDF there for the
-    lattice of ``base`` boxes along the longest side of ``shape.bounds``
-    (read-only; cached, as a real-time loop breaks one object many times)."""
+def _lattice(shape: SDF, base: int) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The lattice of ``base`` boxes along the longest side of
+    ``shape.bounds``: box side (m), boxes per axis, lowest corner (m), box
+    indices (N, 3), centres (N, 3) and the object's SDF there (read-only;
+    cached, as a real-time loop breaks one object many times)."""
     lo, hi = shape.bounds
     h0 = float(np.max(hi - lo)) / base
     dims = np.maximum(np.ceil((hi - lo) / h0 - 1e-9).astype(np.int64), 1)
@@ -234,9 +231,9 @@ def _lattice(shape: SDF, base: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     g = np.stack(np.meshgrid(*[np.arange(d) for d in dims], indexing="ij"), -1).reshape(-1, 3)
     pts = origin + (g + 0.5) * h0
     s = np.asarray(shape.evaluate(pts), np.float64)
-    for a in (g, pts, s):
+    for a in (dims, origin, g, pts, s):
         a.setflags(write=False)
-    return g, pts, s
+    return h0, dims, origin, g, pts, s
 
 
 def _segment_points(segments: list[np.ndarray | None] | None, spacing: float):
@@ -301,11 +298,9 @@ def find_islands(
         if sel.ndim != 1 or (len(sel) and (sel.dtype.kind not in "iu" or sel.min() < 0 or sel.max() >= n_cells)):
             raise ValueError(f"cells must be integer cell indices in [0, {n_cells}), got {cells!r}")
         wanted[sel] = True
-    lo, hi = shape.bounds
-    ext = float(np.max(hi - lo))
-    h0 = ext / base  # lattice box side
-    dims = np.maximum(np.ceil((hi - lo) / h0 - 1e-9).astype(np.int64), 1)
-    origin = (lo + hi) / 2 - dims * h0 / 2
+    # the lattice: the object's SDF at every box centre (the same for every
+    # fracture of one object), then the cells that may reach each box
+    h0, dims, origin, g, pts, s = _lattice(shape, base)
     unit = h0 / (1 << levels)  # finest box side
     span = int(dims.max()) << levels  # finest boxes along the longest side
     lip = max(float(shape.lipschitz), float(pattern.lipschitz))
@@ -319,9 +314,6 @@ def find_islands(
             return np.zeros(0)
         return np.maximum(np.asarray(shape.evaluate(pts), np.float64), cellf.values(pts, cell))
 
-    # the lattice: the object's SDF at every box centre (the same for every
-    # fracture of one object), the cells that may reach each box
-    g, pts, s = _lattice(shape, base)
     evaluations += len(pts)
     live = np.flatnonzero(s < lip * h0 * math.sqrt(3) / 2)
     bi, cell, cv = cellf.candidates(pts[live], h0 / 2)

@@ -121,7 +121,6 @@ class FragmentMassProperties:
     runs: int
     converged: bool
     evaluations: int = 0
-    boundary_points: list[np.ndarray] | None = None
     boundary_segments: list[RaySegments] | None = None
 
     def __len__(self) -> int:
@@ -142,6 +141,14 @@ class FragmentMassProperties:
             self.converged,
             self.evaluations,
         )
+
+    @property
+    def boundary_points(self) -> list[np.ndarray] | None:
+        """Per cell, where the recorded rays enter and leave its pieces
+        (M, 3) (world m; views of ``boundary_segments``), or None."""
+        if self.boundary_segments is None:
+            return None
+        return [s.ends.reshape(-1, 3) for s in self.boundary_segments]
 
     @property
     def total_volume(self) -> float:
@@ -676,7 +683,6 @@ def fragment_mass_properties(
         runs=runs,
         converged=converged,
         evaluations=evaluations,
-        boundary_points=[sg.ends.reshape(-1, 3) for sg in s["segments"]] if "segments" in s else None,
         boundary_segments=s.get("segments"),
     )
 
