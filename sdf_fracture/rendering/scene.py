@@ -38,16 +38,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.optimize import linprog
-from scipy.spatial import HalfspaceIntersection, QhullError
 
 from ..patterns.base import Pattern
-from ..patterns.kinds import IntervalBox
+from ..patterns.polytopes import clip_polytope, convex_halfspaces
 from ..patterns.voronoi import bisector_planes
-from ..sdf.csg import Intersection
 from ..sdf.node import SDF
-from ..sdf.primitives import Everything, Plane
-from ..sdf.transforms import Rotate, Scale, Translate
 
 PIECE_WIDTH = 24
 """Floats per piece row: R^T rows (9), t (3), local box lo (3) and hi (3),
@@ -69,82 +64,6 @@ DOP_DIRECTIONS = _dop_directions()
 """Normals of the 26-sided discrete oriented polytope that clips each island
 of a cell holding several (padded by a meshing cell, so it never cuts the
 island itself; bits of a sibling island inside it would show)."""
-
-
-def convex_halfspaces(node: SDF) -> np.ndarray | None:
-    """Half-spaces ``n . p <= o`` (rows ``(n, o)``, unit n) whose
-    intersection is the region ``node < 0``, or None when ``node`` is not
-    recognised as a convex polytope (see the module notes)."""
-    if isinstance(node, Plane):
-        return np.array([node.params], dtype=np.float64)
-    if isinstance(node, Everything):
-        return np.zeros((0, 4))
-    if isinstance(node, IntervalBox):
-        lo, hi = np.array(node.params[:3]), np.array(node.params[3:])
-        rows = []
-        for a in range(3):
-            e = np.eye(3)[a]
-            if np.isfinite(hi[a]) and hi[a] < 1e29:
-                rows.append((*e, hi[a]))
-            if np.isfinite(lo[a]) and lo[a] > -1e29:
-                rows.append((*(-e), -lo[a]))
-        return np.array(rows, dtype=np.float64).reshape(-1, 4)
-    if isinstance(node, Intersection) and not node.params:
-        parts = [convex_halfspaces(c) for c in node.children]
-        return None if any(p is None for p in parts) else np.concatenate(parts)
-    if isinstance(node, Translate):
-        inner = convex_halfspaces(node.children[0])
-        if inner is None:
-            return None
-        t = np.array(node.params)
-        return np.column_stack([inner[:, :3], inner[:, 3] + inner[:, :3] @ t])
-    if isinstance(node, Rotate):
-        inner = convex_halfspaces(node.children[0])
-        if inner is None:
-            return None
-        return np.column_stack([inner[:, :3] @ node.matrix.T, inner[:, 3]])
-    if isinstance(node, Scale):
-        s = np.array(node.params)
-        inner = convex_halfspaces(node.children[0])
-        if inner is None or not np.all(s == s[0]):
-            return None
-        return np.column_stack([inner[:, :3], inner[:, 3] * s[0]])
-    return None
-
-
-def clip_polytope(planes: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                  inside: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray] | None:  # fmt: skip
-    """The polytope ``planes`` ∩ box ``lo..hi``: ``(vertices, active)`` where
-    ``active`` flags the planes that carry a face of it, or None when it is
-    empty or thinner than 1e-9 of the box.  ``inside``: a point known to lie
-    well inside it (a Voronoi cell's seed), which spares the linear program."""
-    scale = float(np.linalg.norm(hi - lo))
-    box = np.concatenate([np.column_stack([np.eye(3), hi]), np.column_stack([-np.eye(3), -lo])])
-    allp = np.concatenate([planes, box])
-    a = allp[:, :3]
-    centre = None
-    if inside is not None:
-        depth = np.min((allp[:, 3] - a @ inside) / np.linalg.norm(a, axis=1))
-        if depth > 1e-6 * scale:
-            centre = np.asarray(inside, float)
-    if centre is None:
-        # Chebyshev centre: maximise r subject to n.x + r |n| <= o
-        res = linprog(np.r_[0, 0, 0, -1.0], A_ub=np.column_stack([a, np.linalg.norm(a, axis=1)]), b_ub=allp[:, 3],
-                      bounds=[(None, None)] * 3 + [(0, None)], method="highs")  # fmt: skip
-        if res.status != 0 or res.x[3] <= 1e-9 * scale:
-            return None
-        centre = res.x[:3]
-    try:
-        hs = HalfspaceIntersection(np.column_stack([a, -allp[:, 3]]), centre)
-    except QhullError:
-        return None
-    v = hs.intersections
-    v = v[np.all(np.isfinite(v), axis=1)]
-    if len(v) < 4:
-        return None
-    gap = planes[:, 3][None, :] - v @ planes[:, :3].T
-    active = np.any(np.abs(gap) <= 1e-7 * scale, axis=0)
-    return v, active
 
 
 def _tint(i: int) -> np.ndarray:

@@ -537,6 +537,7 @@ def _estimate(
     min_fraction: float,
     moment_rtol: float,
     boundary_rays: int = 0,
+    method: str = "auto",
 ) -> tuple[dict[str, np.ndarray], int, bool, int, float]:
     if not isinstance(shape, SDF):
         raise ValueError(f"mass_properties: expected an SDF shape, got {type(shape).__name__}")
@@ -554,8 +555,24 @@ def _estimate(
             raise ValueError(f"{name} must be an integer >= 16, got {value!r}")
     if not shape.bounded:
         raise ValueError("mass_properties needs a shape with finite bounds (intersect it with a box)")
-    est = _Estimator(shape, pattern, dtype, min_step)
+    if method not in ("auto", "trace", "chords"):
+        raise ValueError(f"method must be 'auto', 'trace' or 'chords', got {method!r}")
     rng = np.random.default_rng(seed)
+    if method != "trace":
+        from .chords import castable
+
+        polys = cell_polytopes(shape, pattern) if castable(shape.program()) else None
+        if polys is None and method == "chords":
+            raise ValueError("method='chords' needs hard CSG of spheres, sharp boxes, cylinders, half-spaces and "
+                             "ellipsoids under affine transforms, cut by convex cells; use 'auto' or 'trace'")  # fmt: skip
+        if polys is not None:
+            if dtype not in _DTYPES:
+                raise ValueError(f"dtype must be 'f32' or 'f64', got {dtype!r}")
+            summary, rays, converged, evaluations, worst = _estimate_chords(
+                shape, pattern, polys, rho, tol, runs, min_rays, max_rays, rng, dtype, frac, mtol, bool(boundary_rays)
+            )
+            return _finish(summary, rays, converged, evaluations, rho, worst, tol)
+    est = _Estimator(shape, pattern, dtype, min_step)
     rays = min(min_rays, max_rays)
     rate = 1.0  # assumed until two levels measure it: error ~ rays^-rate (module notes: rays^-1 to rays^-1.3)
     previous = None
@@ -574,17 +591,162 @@ def _estimate(
         previous = (rays, worst)
         grow = min(max(1.5 * worst ** (1.0 / rate), 2.0), 64.0)
         rays = min(int(rays * grow), max_rays)
+    if boundary_rays:
+        summary["segments"] = est.segments
+    return _finish(summary, rays, worst <= 1, evaluations, rho, worst, tol)
+
+
+def _finish(summary, rays, converged, evaluations, rho, worst, tol):
     if summary["volume"].sum() <= 0:
         raise ValueError("the shape has no volume inside its bounds (empty shape?)")
-    converged = worst <= 1
     if not converged:
         warnings.warn(
             f"mass_properties: rtol {tol} not met with {rays} rays per run ({worst * tol:.2g} reached); raise max_rays",
-            stacklevel=3,
+            stacklevel=4,
         )
-    if boundary_rays:
-        summary["segments"] = est.segments
     return summary, rays, converged, evaluations, rho
+
+
+MIN_CELL_RAYS = 64
+"""Least rays per run a cell's first lattice gets on the exact-chord path."""
+
+
+def cell_polytopes(shape: SDF, pattern: Pattern | None) -> tuple[list, list] | None:
+    """Every cell of ``pattern`` (one cell: the shape's bounds without one)
+    as a convex polytope clipped to the shape's bounds: per cell its
+    half-spaces (k, 4) (``n . p <= o``, world metres, the bounds' faces
+    included) and its vertices (world metres), or None where the cell
+    misses the bounds; None when some cell is not a convex polytope."""
+    from ..patterns.polytopes import clip_polytope, convex_halfspaces
+    from ..patterns.voronoi import bisector_planes
+
+    lo, hi = shape.bounds
+    box = np.concatenate([np.column_stack([np.eye(3), hi]), np.column_stack([-np.eye(3), -lo])])
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    if pattern is None:
+        return [box], [corners]
+    found = bisector_planes(pattern)
+    planes, verts = [], []
+    for c in range(pattern.n_cells):
+        seed = None
+        if found is not None:
+            seeds, indptr, _, normals, offsets = found
+            rows = slice(indptr[c], indptr[c + 1])
+            pl = np.column_stack([normals[rows], offsets[rows]])
+            seed = seeds[c]
+        else:
+            pl = convex_halfspaces(pattern.cell(c))
+            if pl is None:
+                return None
+        if len(pl) == 0:  # all of space
+            planes.append(box)
+            verts.append(corners)
+            continue
+        got = clip_polytope(pl, lo, hi, seed)
+        if got is None:
+            planes.append(None)
+            verts.append(None)
+            continue
+        v, active = got
+        planes.append(np.concatenate([pl[active], box]))
+        verts.append(v)
+    return planes, verts
+
+
+def _cell_ratios(summary: dict[str, np.ndarray], rtol: float, min_fraction: float, moment_rtol: float) -> np.ndarray:
+    """Per cell, its standard errors over what the tolerances allow (see
+    :func:`_worst`); a cell below ``min_fraction`` of the total answers for
+    its volume's error relative to that fraction of the total."""
+    vol = summary["volume"]
+    total = max(float(vol.sum()), 1e-300)
+    floor = min_fraction * total
+    ratio = summary["volume_stderr"] / (rtol * np.maximum(vol, floor))
+    big = vol >= floor
+    size = np.cbrt(np.where(big, vol, 1.0))
+    com = summary["com_stderr"].max(axis=1) / size / moment_rtol
+    scale_i = np.maximum(np.abs(summary["inertia"]).max(axis=(1, 2)), 1e-300)
+    inertia = summary["inertia_stderr"].max(axis=(1, 2)) / scale_i / moment_rtol
+    return np.where(big, np.maximum(ratio, np.maximum(com, inertia)), ratio)
+
+
+def _estimate_chords(shape: SDF, pattern: Pattern | None, polytopes: tuple[list, list], rho: float, tol: float,
+                     runs: int, min_rays: int, max_rays: int, rng: np.random.Generator, dtype: str, frac: float,
+                     mtol: float, record: bool):  # fmt: skip
+    """The exact-chord estimator (:mod:`.chords`): every convex cell its own
+    lattices, refined per cell; returns ``(summary, rays, converged,
+    evaluations, worst)``."""
+    from ..patterns.polytopes import polytope_moments
+    from .chords import ChordCaster, lattice_rays, recorded_segments
+
+    lo, hi = shape.bounds
+    centre = (lo + hi) / 2
+    ext = float(np.max(hi - lo))
+    half = np.maximum((hi - lo) / 2, 1e-9 * ext)
+    scale = float(np.linalg.norm(half))
+    planes, verts = polytopes
+    n = len(verts)
+    keep = np.array([v is not None for v in verts])
+    # cull cells the object cannot reach: f(centre) > L * radius
+    idx = np.nonzero(keep)[0]
+    if len(idx):
+        mid = np.array([verts[c].mean(axis=0) for c in idx])
+        rad = np.array([np.linalg.norm(verts[c] - m, axis=1).max() for c, m in zip(idx, mid, strict=True)])
+        away = shape(mid) > shape.lipschitz * rad * (1 + 1e-9) + 1e-12 * scale
+        keep[idx[away]] = False
+    idx = np.nonzero(keep)[0]
+    local_planes, local_verts, unit = [], [], []
+    for c in range(n):
+        if keep[c]:
+            pl = planes[c]
+            lp = np.column_stack([pl[:, :3], pl[:, 3] - pl[:, :3] @ centre])
+            local_planes.append(lp)
+            local_verts.append(verts[c] - centre)
+            unit.append(((verts[c] - centre) / scale, np.column_stack([lp[:, :3], lp[:, 3] / scale])))
+        else:
+            local_planes.append(np.zeros((0, 4)))
+            local_verts.append(None)
+    pstart = np.concatenate([[0], np.cumsum([len(p) for p in local_planes])])
+    caster = ChordCaster(shape.translate(-centre), np.concatenate(local_planes), pstart, local_verts, scale, dtype)
+    exact = np.zeros((n, 10))
+    area = np.zeros(n)
+    if len(idx):
+        m, a = polytope_moments(unit, tol=1e-7)
+        exact[idx] = m
+        area[idx] = a * scale**2
+    box_area = 2 * float((hi - lo)[0] * (hi - lo)[1] + (hi - lo)[1] * (hi - lo)[2] + (hi - lo)[0] * (hi - lo)[2])
+    rays = np.zeros(n, np.int64)
+    rays[idx] = np.minimum(lattice_rays(area[idx], box_area, min_rays, MIN_CELL_RAYS), max_rays)
+    mom = np.zeros((runs, n, 10))
+    pending = idx
+    evaluations = 0
+    segments = None
+    worst = 0.0
+    summary = _summarise(mom, scale, centre, rho)
+    while len(pending):
+        got, spent, rec = caster.level(pending, rays[pending], runs, rng, record and segments is None)
+        evaluations += spent
+        if rec is not None:
+            segments = recorded_segments(rec, n, centre, scale)
+        frag, poly = got[..., :10], got[..., 10:]
+        # control variate: a fragment filling most of its cell is its exact
+        # polytope less what the rays find missing
+        beta = frag[..., 0].mean(axis=0) > 0.5 * poly[..., 0].mean(axis=0)
+        mom[:, pending] = np.where(beta[None, :, None], frag + (exact[pending][None] - poly), frag)
+        summary = _summarise(mom, scale, centre, rho)
+        ratio = np.where(keep, _cell_ratios(summary, tol, frac, mtol), 0.0)
+        worst = float(ratio.max())
+        _LOG.info("mass properties (exact chords): %d cells re-sampled, %d rays a run, worst error %.3g of tolerance",
+                  len(pending), int(rays[pending].sum()), worst)  # fmt: skip
+        fail = (ratio > 1) & (rays < max_rays)
+        if not math.isfinite(worst):
+            break
+        pending = np.nonzero(fail)[0]
+        grow = np.clip(1.5 * ratio[pending], 2.0, 64.0)
+        rays[pending] = np.minimum((rays[pending] * grow).astype(np.int64), max_rays)
+    if record:
+        summary["segments"] = [RaySegments(*s) for s in segments] if segments is not None else [
+            RaySegments(np.zeros((0, 2, 3)), np.zeros(0, np.int64), np.zeros(0)) for _ in range(n)]
+    return summary, int(rays.sum()), worst <= 1, evaluations, worst
 
 
 def mass_properties(
@@ -598,6 +760,7 @@ def mass_properties(
     seed: int = 0,
     dtype: str = "f64",
     min_step: float | None = None,
+    method: str = "auto",
 ) -> MassProperties:
     """Volume (m^3), mass (kg), centre of mass (m) and inertia about it
     (kg m^2) of ``shape`` at ``density`` (kg/m^3), with standard errors.
@@ -610,7 +773,7 @@ def mass_properties(
     missed.  Same arguments and seed give bit-identical results.
     """
     s, rays, converged, evaluations, rho = _estimate(
-        shape, None, density, rtol, runs, min_rays, max_rays, seed, dtype, min_step, 1e-3, rtol
+        shape, None, density, rtol, runs, min_rays, max_rays, seed, dtype, min_step, 1e-3, rtol, 0, method
     )
     return MassProperties(
         volume=float(s["volume"][0]),
@@ -643,6 +806,7 @@ def fragment_mass_properties(
     dtype: str = "f64",
     min_step: float | None = None,
     boundary_rays: int = 0,
+    method: str = "auto",
 ) -> FragmentMassProperties:
     """Mass properties of every fragment ``shape ∩ cell i`` of ``pattern`` in
     one pass: each ray walks the cells inside the object (see the module
@@ -667,7 +831,7 @@ def fragment_mass_properties(
         raise ValueError(f"boundary_rays must be a non-negative integer, got {boundary_rays!r}")
     s, rays, converged, evaluations, rho = _estimate(
         shape, pattern, density, rtol, runs, min_rays, max_rays, seed, dtype, min_step, min_fraction,
-        1e-2 if moment_rtol is None else moment_rtol, boundary_rays,
+        1e-2 if moment_rtol is None else moment_rtol, boundary_rays, method,
     )  # fmt: skip
     return FragmentMassProperties(
         volume=s["volume"],

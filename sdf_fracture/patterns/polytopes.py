@@ -1,0 +1,157 @@
+"""Cells as convex polytopes: half-spaces, vertices and exact moments.
+
+Voronoi cells, slices, bricks and box cells are convex polytopes (hard
+intersections of planes, under rigid or uniformly scaled transforms).  Here
+they become explicit: the half-spaces of a cell, its vertices once clipped to
+a box, and the exact volume, first and second moments of the polytope, which
+the renderer (walls of a piece), the exact ray chords of the sampler and its
+control variate share.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import linprog
+from scipy.spatial import HalfspaceIntersection, QhullError
+
+from ..sdf.csg import Intersection
+from ..sdf.node import SDF
+from ..sdf.primitives import Everything, Plane
+from ..sdf.transforms import Rotate, Scale, Translate
+from .kinds import IntervalBox
+
+
+def convex_halfspaces(node: SDF) -> np.ndarray | None:
+    """Half-spaces ``n . p <= o`` (rows ``(n, o)``, unit n) whose
+    intersection is the region ``node < 0``, or None when ``node`` is not
+    recognised as a convex polytope (see the module notes)."""
+    if isinstance(node, Plane):
+        return np.array([node.params], dtype=np.float64)
+    if isinstance(node, Everything):
+        return np.zeros((0, 4))
+    if isinstance(node, IntervalBox):
+        lo, hi = np.array(node.params[:3]), np.array(node.params[3:])
+        rows = []
+        for a in range(3):
+            e = np.eye(3)[a]
+            if np.isfinite(hi[a]) and hi[a] < 1e29:
+                rows.append((*e, hi[a]))
+            if np.isfinite(lo[a]) and lo[a] > -1e29:
+                rows.append((*(-e), -lo[a]))
+        return np.array(rows, dtype=np.float64).reshape(-1, 4)
+    if isinstance(node, Intersection) and not node.params:
+        parts = [convex_halfspaces(c) for c in node.children]
+        return None if any(p is None for p in parts) else np.concatenate(parts)
+    if isinstance(node, Translate):
+        inner = convex_halfspaces(node.children[0])
+        if inner is None:
+            return None
+        t = np.array(node.params)
+        return np.column_stack([inner[:, :3], inner[:, 3] + inner[:, :3] @ t])
+    if isinstance(node, Rotate):
+        inner = convex_halfspaces(node.children[0])
+        if inner is None:
+            return None
+        return np.column_stack([inner[:, :3] @ node.matrix.T, inner[:, 3]])
+    if isinstance(node, Scale):
+        s = np.array(node.params)
+        inner = convex_halfspaces(node.children[0])
+        if inner is None or not np.all(s == s[0]):
+            return None
+        return np.column_stack([inner[:, :3], inner[:, 3] * s[0]])
+    return None
+
+
+def clip_polytope(planes: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                  inside: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray] | None:  # fmt: skip
+    """The polytope ``planes`` ∩ box ``lo..hi``: ``(vertices, active)`` where
+    ``active`` flags the planes that carry a face of it, or None when it is
+    empty or thinner than 1e-9 of the box.  ``inside``: a point known to lie
+    well inside it (a Voronoi cell's seed), which spares the linear program."""
+    scale = float(np.linalg.norm(hi - lo))
+    box = np.concatenate([np.column_stack([np.eye(3), hi]), np.column_stack([-np.eye(3), -lo])])
+    allp = np.concatenate([planes, box])
+    a = allp[:, :3]
+    centre = None
+    if inside is not None:
+        depth = np.min((allp[:, 3] - a @ inside) / np.linalg.norm(a, axis=1))
+        if depth > 1e-6 * scale:
+            centre = np.asarray(inside, float)
+    if centre is None:
+        # Chebyshev centre: maximise r subject to n.x + r |n| <= o
+        res = linprog(np.r_[0, 0, 0, -1.0], A_ub=np.column_stack([a, np.linalg.norm(a, axis=1)]), b_ub=allp[:, 3],
+                      bounds=[(None, None)] * 3 + [(0, None)], method="highs")  # fmt: skip
+        if res.status != 0 or res.x[3] <= 1e-9 * scale:
+            return None
+        centre = res.x[:3]
+    try:
+        hs = HalfspaceIntersection(np.column_stack([a, -allp[:, 3]]), centre)
+    except QhullError:
+        return None
+    v = hs.intersections
+    v = v[np.all(np.isfinite(v), axis=1)]
+    if len(v) < 4:
+        return None
+    gap = planes[:, 3][None, :] - v @ planes[:, :3].T
+    active = np.any(np.abs(gap) <= 1e-7 * scale, axis=0)
+    return v, active
+
+
+def polytope_moments(cells: list[tuple[np.ndarray, np.ndarray]], tol: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
+    """Exact moments of convex polytopes given as ``(vertices (k, 3),
+    planes (m, 4))`` pairs (``n . p <= o`` rows; vertices on the face of a
+    plane lie within ``tol`` of it, in the vertices' units): ``(m, area)``
+    with ``m`` (cells, 10) = volume, the integrals of x, y, z, of x^2, y^2,
+    z^2 and of xy, xz, yz, about the origin, and ``area`` (cells,) the
+    surface areas.  Each face's vertices are ordered by angle and fanned into
+    triangles, each triangle makes a tetrahedron with the cell's vertex mean,
+    and ``integral x x^T = V / 20 (sum_i v_i v_i^T + s s^T)`` over a
+    tetrahedron with vertices v_i summing to s.  All cells in one pass."""
+    pts, face, apex_of = [], [], []
+    nface = 0
+    for c, (v, planes) in enumerate(cells):
+        v = np.asarray(v, np.float64)
+        gap = np.abs(v @ planes[:, :3].T - planes[:, 3])  # (k, m)
+        i, j = np.nonzero(gap <= tol)
+        pts.append(v[i])
+        face.append(j + nface)
+        apex_of.append(np.full(len(planes), c))
+        nface += len(planes)
+    v = np.concatenate(pts)
+    f = np.concatenate(face)
+    cell_of_face = np.concatenate(apex_of)
+    normals = np.concatenate([np.asarray(pl, np.float64)[:, :3] for _, pl in cells])
+    count = np.bincount(f, minlength=nface)
+    centre = np.zeros((nface, 3))
+    np.add.at(centre, f, v)
+    centre /= np.maximum(count, 1)[:, None]
+    # an orthonormal basis of each face's plane
+    n = normals / np.linalg.norm(normals, axis=1, keepdims=True)
+    helper = np.where(np.abs(n[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
+    e1 = np.cross(n, helper)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(n, e1)
+    r = v - centre[f]
+    angle = np.arctan2(np.einsum("ij,ij->i", r, e2[f]), np.einsum("ij,ij->i", r, e1[f]))
+    order = np.lexsort((angle, f))
+    v, f = v[order], f[order]
+    first = np.searchsorted(f, f)  # index of each face's first vertex
+    rank = np.arange(len(f)) - first
+    fan = (rank >= 1) & (rank <= count[f] - 2)
+    k = np.nonzero(fan)[0]
+    tri = np.stack([v[first[k]], v[k], v[k + 1]], axis=1)  # (t, 3, 3)
+    tcell = cell_of_face[f[k]]
+    apex = np.stack([np.asarray(c[0], np.float64).mean(axis=0) for c in cells])[tcell]
+    e = tri - apex[:, None, :]
+    vol = np.abs(np.einsum("ij,ij->i", e[:, 0], np.cross(e[:, 1], e[:, 2]))) / 6.0
+    tarea = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    tet = np.concatenate([tri, apex[:, None, :]], axis=1)
+    s = tet.sum(axis=1)
+    outer = (np.einsum("tki,tkj->tij", tet, tet) + np.einsum("ti,tj->tij", s, s)) * (vol / 20.0)[:, None, None]
+    m = np.zeros((len(cells), 10))
+    np.add.at(m[:, 0], tcell, vol)
+    np.add.at(m[:, 1:4], tcell, s * (vol / 4.0)[:, None])
+    np.add.at(m[:, 4:7], tcell, outer[:, [0, 1, 2], [0, 1, 2]])
+    np.add.at(m[:, 7:10], tcell, outer[:, [0, 0, 1], [1, 2, 2]])
+    area = np.bincount(tcell, weights=tarea, minlength=len(cells))
+    return m, area

@@ -1,0 +1,455 @@
+"""Exact ray chords: CSG of analytic primitives cut by convex cells.
+
+Where an SDF graph is hard CSG (union, intersection, difference, negation)
+of primitives whose ray intersection has a closed form (sphere, box,
+cylinder, capped cylinder, half-space, ellipsoid, all of space) under affine
+point transforms (translate, rotate, scale, orient), a ray's inside intervals
+need no sphere tracing: each primitive gives one interval along the ray (they
+are convex; an affine map keeps a ray a ray with the same parameter t), and
+the inside set is the tree's boolean function of those intervals.  Between
+two consecutive interval ends every primitive's membership is constant, so
+the tree is evaluated once there, on membership values -1 (inside) and +1
+(outside), with the same min / max / difference instructions as the distance
+kernel.  A ray costs a few flops per primitive and per wall, and its chord
+is exact to rounding: no step size, no root tolerance, no missed thin parts.
+
+Cells that are convex polytopes (Voronoi cells, slices, bricks, box cells)
+clip each ray exactly by their half-spaces, so every cell gets its own rays:
+a randomly rotated and shifted lattice over the cell's own projection, with
+its own budget, refined only while that cell misses its tolerance.  The same
+rays measure the moments of the cell's polytope, whose exact moments are
+known (:func:`..patterns.polytopes.polytope_moments`): for a fragment that
+fills most of its cell the estimate is ``exact polytope - rays(polytope -
+fragment)`` (a control variate), so only the parts the object leaves out
+carry sampling error, and a cell wholly inside the object comes out exact.
+
+The lattice of each (cell, run) has a uniformly random rotation and shift,
+so every run is an unbiased estimate of every moment; runs give means and
+standard errors exactly as in :mod:`.mass`.  Rays are summed per chunk in
+the kernel's float type and added to 64-bit fixed-point accumulators, so
+results are bit-identical whatever the thread count.
+
+(No ``from __future__ import annotations`` here: Taichi reads the
+``ti.template()`` annotations at compile time.)
+"""
+
+import hashlib
+import linecache
+from typing import Any
+
+import numpy as np
+import taichi as ti
+
+from ..backends.taichi_backend import _DTYPES
+from ..sdf.program import INSTRUCTIONS, SCALAR, Program
+
+BIG = 1e30
+"""Stands for an unbounded interval end (metres along a ray)."""
+
+MAX_LEAVES = 32
+"""Primitives of the largest graph cast exactly (more: sphere tracing)."""
+
+CHUNK = 256
+"""Rays per kernel task (one fixed-point add per task and moment)."""
+
+MAX_PIECES = 8
+"""Pieces recorded per ray for :class:`..mass.RaySegments`."""
+
+_QUANTUM = 2.0**-50
+_KERNELS: dict[tuple, Any] = {}
+
+
+# ---------------------------------------------------------------------------
+# ray intervals of the primitives, in the primitive's frame (d need not be
+# unit: affine maps keep t).  Each returns (lo, hi); empty is (BIG, -BIG).
+# ---------------------------------------------------------------------------
+@ti.func
+def _quadric(a, b, c):
+    # roots of a t^2 + 2 b t + c = 0 as the interval where it is negative
+    lo = 0.0 * a + BIG  # typed like the kernel's floats
+    hi = -lo
+    disc = b * b - a * c
+    if a > 0 and disc > 0:
+        s = ti.sqrt(disc)
+        q = -(b + ti.select(b >= 0, s, -s))
+        r1 = q / a
+        r2 = c / q
+        lo = ti.min(r1, r2)
+        hi = ti.max(r1, r2)
+    elif a <= 0 and c < 0:  # the ray runs along the axis, inside
+        lo = -BIG
+        hi = BIG
+    return ti.Vector([lo, hi])
+
+
+@ti.func
+def R_sphere(o, d, c, r):
+    oc = o - c
+    return _quadric(d.dot(d), oc.dot(d), oc.dot(oc) - r * r)
+
+
+@ti.func
+def _slab(o, d, lo_b, hi_b, iv):
+    lo = iv[0]
+    hi = iv[1]
+    if d != 0:
+        ta = (lo_b - o) / d
+        tb = (hi_b - o) / d
+        lo = ti.max(lo, ti.min(ta, tb))
+        hi = ti.min(hi, ti.max(ta, tb))
+    elif o <= lo_b or o >= hi_b:
+        lo = BIG
+        hi = -BIG
+    return ti.Vector([lo, hi])
+
+
+@ti.func
+def R_round_box(o, d, c, h, r):
+    # r is 0 on this path (checked before the kernel runs)
+    z = 0.0 * r
+    iv = ti.Vector([z - BIG, z + BIG])
+    for k in ti.static(range(3)):
+        iv = _slab(o[k], d[k], c[k] - h[k], c[k] + h[k], iv)
+    if iv[0] >= iv[1]:
+        iv = ti.Vector([z + BIG, z - BIG])
+    return iv
+
+
+@ti.func
+def R_cylinder(o, d, r):
+    return _quadric(d[0] * d[0] + d[1] * d[1], o[0] * d[0] + o[1] * d[1], o[0] * o[0] + o[1] * o[1] - r * r)
+
+
+@ti.func
+def R_capped_cylinder(o, d, r, hh):
+    iv = _slab(o[2], d[2], -hh, hh, R_cylinder(o, d, r))
+    if iv[0] >= iv[1]:
+        iv = ti.Vector([0.0 * hh + BIG, 0.0 * hh - BIG])
+    return iv
+
+
+@ti.func
+def R_plane(o, d, n, offset):
+    nd = n.dot(d)
+    val = n.dot(o) - offset
+    z = 0.0 * val
+    iv = ti.Vector([z + BIG, z - BIG])
+    if nd > 0:
+        iv = ti.Vector([z - BIG, -val / nd])
+    elif nd < 0:
+        iv = ti.Vector([-val / nd, z + BIG])
+    elif val < 0:
+        iv = ti.Vector([z - BIG, z + BIG])
+    return iv
+
+
+@ti.func
+def R_ellipsoid(o, d, radii):
+    oe = o / radii
+    de = d / radii
+    return _quadric(de.dot(de), oe.dot(de), oe.dot(oe) - 1.0)
+
+
+@ti.func
+def R_constant(o, d, c):
+    z = 0.0 * o[0]
+    iv = ti.Vector([z + BIG, z - BIG])
+    if c < 0:
+        iv = ti.Vector([z - BIG, z + BIG])
+    return iv
+
+
+LEAVES = {"sphere", "round_box", "cylinder", "capped_cylinder", "plane", "ellipsoid", "constant"}
+POINT_OPS = {"translate", "linear", "mul_point", "permute"}
+BOOLEAN_OPS = {"min", "max", "sub", "neg", "mul"}
+
+
+def castable(program: Program) -> bool:
+    """Whether rays through ``program`` can be cast exactly (see the module
+    notes): hard CSG of the analytic primitives under affine transforms,
+    sharp boxes only, at most :data:`MAX_LEAVES` primitives."""
+    leaves = 0
+    for op in program.ops:
+        if op.name in LEAVES:
+            leaves += 1
+            if op.name == "round_box" and program.params[op.p0 + 6] != 0.0:
+                return False
+        elif op.name not in POINT_OPS and op.name not in BOOLEAN_OPS:
+            return False
+    return 0 < leaves <= MAX_LEAVES and program.kinds[program.output] == SCALAR
+
+
+def _param_exprs(op) -> list[str]:
+    ins = INSTRUCTIONS[op.name]
+    out, i = [], op.p0
+    for size in ins.params:
+        if size == 1:
+            out.append(f"prm[{i}]")
+        else:
+            out.append("ti.Vector([" + ", ".join(f"prm[{i + j}]" for j in range(size)) + "])")
+        i += size
+    return out
+
+
+def generate_source(program: Program) -> str:
+    """The chord kernel for ``program``'s structure (see the module notes)."""
+    leaf, events, classify = [], [], []
+    for op in program.ops:
+        args = [f"v{a}" for a in op.args]
+        prm = _param_exprs(op) + [str(s) for s in op.static]
+        if op.name in POINT_OPS:
+            a = op.args[0]
+            if op.name == "translate":
+                leaf.append(f"o{op.out} = o{a} - {prm[0]}")
+                leaf.append(f"d{op.out} = d{a}")
+            else:
+                leaf.append(f"o{op.out} = T_{op.name}({', '.join([f'o{a}', *prm])})")
+                leaf.append(f"d{op.out} = T_{op.name}({', '.join([f'd{a}', *prm])})")
+        elif op.name in LEAVES:
+            a = op.args[0]
+            leaf.append(f"iv{op.out} = R_{op.name}({', '.join([f'o{a}', f'd{a}', *prm])})")
+            events.append(f"tn = ti.min(tn, ti.select(iv{op.out}[0] > t, iv{op.out}[0], tn))")
+            events.append(f"tn = ti.min(tn, ti.select(iv{op.out}[1] > t, iv{op.out}[1], tn))")
+            classify.append(f"v{op.out} = ti.select((iv{op.out}[0] < tm) & (tm < iv{op.out}[1]), -1.0, 1.0)")
+        else:
+            classify.append(f"v{op.out} = T_{op.name}({', '.join(args + prm)})")
+
+    def block(lines: list[str], depth: int) -> str:
+        return "\n".join(" " * depth + s for s in lines)
+
+    return f'''
+@ti.func
+def mom(o, d, a, b):
+    ln = b - a
+    s1 = ln * (a + b) * 0.5
+    s2 = ln * (a * a + a * b + b * b) / 3.0
+    return ti.Vector([ln, ln * o[0] + s1 * d[0], ln * o[1] + s1 * d[1], ln * o[2] + s1 * d[2],
+                      ln * o[0] * o[0] + 2.0 * s1 * o[0] * d[0] + s2 * d[0] * d[0],
+                      ln * o[1] * o[1] + 2.0 * s1 * o[1] * d[1] + s2 * d[1] * d[1],
+                      ln * o[2] * o[2] + 2.0 * s1 * o[2] * d[2] + s2 * d[2] * d[2],
+                      ln * o[0] * o[1] + s1 * (o[0] * d[1] + d[0] * o[1]) + s2 * d[0] * d[1],
+                      ln * o[0] * o[2] + s1 * (o[0] * d[2] + d[0] * o[2]) + s2 * d[0] * d[2],
+                      ln * o[1] * o[2] + s1 * (o[1] * d[2] + d[1] * o[2]) + s2 * d[1] * d[2]])
+
+
+@ti.kernel
+def chords(prm: ti.types.ndarray(dtype=F, ndim=1), planes: ti.types.ndarray(dtype=F, ndim=2),
+           pstart: ti.types.ndarray(dtype=ti.i32, ndim=1), ff: ti.types.ndarray(dtype=F, ndim=2),
+           fi: ti.types.ndarray(dtype=ti.i32, ndim=2), tasks: ti.types.ndarray(dtype=ti.i32, ndim=2),
+           acc: ti.types.ndarray(dtype=ti.i64, ndim=3), rec: ti.types.ndarray(dtype=F, ndim=3),
+           cfg: ti.types.ndarray(dtype=F, ndim=1)):
+    inv_s = cfg[0]
+    q = cfg[1]
+    for k in range(tasks.shape[0]):
+        j = tasks[k, 0]
+        c = fi[j, 0]
+        r = fi[j, 1]
+        mu = fi[j, 2]
+        base = fi[j, 3]
+        corner = ti.Vector([ff[j, 0], ff[j, 1], ff[j, 2]])
+        hu = ti.Vector([ff[j, 3], ff[j, 4], ff[j, 5]])
+        hv = ti.Vector([ff[j, 6], ff[j, 7], ff[j, 8]])
+        v0 = ti.Vector([ff[j, 9], ff[j, 10], ff[j, 11]])
+        d0 = v0
+        w = ff[j, 12]
+        t_max = ff[j, 13]
+        mf = ti.Vector.zero(F, 10)
+        mp = ti.Vector.zero(F, 10)
+        walks = 0
+        for i in range(tasks[k, 1], tasks[k, 2]):
+            o0 = corner + ti.cast(i % mu, F) * hu + ti.cast(i // mu, F) * hv
+            t0 = 0.0 * inv_s
+            t1 = t_max
+            for pq in range(pstart[c], pstart[c + 1]):
+                nd = planes[pq, 0] * d0[0] + planes[pq, 1] * d0[1] + planes[pq, 2] * d0[2]
+                num = planes[pq, 3] - (planes[pq, 0] * o0[0] + planes[pq, 1] * o0[1] + planes[pq, 2] * o0[2])
+                if nd > 0:
+                    t1 = ti.min(t1, num / nd)
+                elif nd < 0:
+                    t0 = ti.max(t0, num / nd)
+                elif num < 0:
+                    t1 = -1.0
+            if t1 > t0:
+                on = o0 * inv_s
+                mp += w * mom(on, d0, t0 * inv_s, t1 * inv_s)
+{block(leaf, 16)}
+                t = t0
+                inside = False
+                start = t0
+                npc = 0
+                while t < t1:
+                    tn = t1
+{block(events, 20)}
+                    tm = 0.5 * (t + tn)
+{block(classify, 20)}
+                    now = v{program.output} < 0
+                    walks += 1
+                    if now and not inside:
+                        start = t
+                    close = inside and not now
+                    end = t
+                    if now and tn >= t1:
+                        close = True
+                        end = t1
+                    if close:
+                        mf += w * mom(on, d0, start * inv_s, end * inv_s)
+                        if base >= 0 and npc < rec.shape[1]:
+                            rec[base + i, npc, 0] = start
+                            rec[base + i, npc, 1] = end
+                        npc += 1
+                    inside = now
+                    t = tn
+        for e in ti.static(range(10)):
+            ti.atomic_add(acc[r, c, e], ti.cast(ti.round(mf[e] * q), ti.i64))
+            ti.atomic_add(acc[r, c, 10 + e], ti.cast(ti.round(mp[e] * q), ti.i64))
+        ti.atomic_add(acc[r, c, 20], ti.cast(walks, ti.i64))
+'''
+
+
+def _kernel(program: Program, dtype: str) -> Any:
+    key = (program.key, dtype)
+    hit = _KERNELS.get(key)
+    if hit is not None and hit[0] == _generation():
+        return hit[1]
+    source = generate_source(program)
+    digest = hashlib.sha1(source.encode()).hexdigest()[:16]
+    filename = f"<sdf_fracture-chords-{digest}-{dtype}>"
+    linecache.cache[filename] = (len(source), None, source.splitlines(True), filename)
+    ns: dict[str, Any] = {"ti": ti, "F": _DTYPES[dtype][0]}
+    ns.update({f"T_{name}": ins.taichi for name, ins in INSTRUCTIONS.items()})
+    ns.update({name: value for name, value in globals().items() if name.startswith("R_")})
+    exec(compile(source, filename, "exec", dont_inherit=True), ns)  # noqa: S102 - our own generated code
+    _KERNELS[key] = (_generation(), ns["chords"])
+    return ns["chords"]
+
+
+def _generation() -> int:
+    from .. import runtime
+
+    return runtime.ensure_init()
+
+
+def _random_rotations(rng: np.random.Generator, n: int) -> np.ndarray:
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
+
+
+class ChordCaster:
+    """One shape (in its local frame, metres) and its cells' polytopes,
+    with the compiled chord kernel.
+
+    ``planes`` (P, 4) and ``pstart`` (cells + 1,): each cell's half-spaces
+    ``n . x <= o`` in the local frame; ``vertices``: per cell its polytope's
+    vertices (k, 3), local metres (None: the cell is culled).
+    """
+
+    def __init__(self, local_shape, planes: np.ndarray, pstart: np.ndarray, vertices: list, scale: float,
+                 dtype: str) -> None:  # fmt: skip
+        self.program = local_shape.program()
+        self.dtype = dtype
+        self.np_dtype = _DTYPES[dtype][1]
+        self.kernel = _kernel(self.program, dtype)
+        self.prm = self.program.param_array(self.np_dtype)
+        self.planes = np.ascontiguousarray(planes, self.np_dtype).reshape(-1, 4)
+        if len(self.planes) == 0:
+            self.planes = np.zeros((1, 4), self.np_dtype)
+        self.pstart = np.ascontiguousarray(pstart, np.int32)
+        self.vertices = vertices
+        self.scale = scale
+        self.n_cells = len(vertices)
+
+    def level(self, cells: np.ndarray, rays: np.ndarray, runs: int, rng: np.random.Generator,
+              record: bool = False) -> tuple[np.ndarray, int, dict | None]:  # fmt: skip
+        """Per-run normalised moments (runs, len(cells), 20): the fragment's
+        10 and the polytope's 10, from a lattice of about ``rays[k]`` rays per
+        run over cell ``cells[k]``; the walk steps spent; with ``record``, the
+        pieces of every ray (dict of per-ray arrays)."""
+        nc = len(cells)
+        rot = _random_rotations(rng, nc * runs).reshape(nc, runs, 3, 3)
+        shift = rng.uniform(0.0, 1.0, (nc, runs, 2))
+        ff = np.zeros((nc, runs, 14))
+        fi = np.zeros((nc, runs, 4), np.int64)
+        for k, c in enumerate(cells):
+            v = self.vertices[c]
+            proj = np.einsum("kj,rji->rki", v, rot[k])  # (runs, verts, 3): coordinates along u, v, d
+            lo, hi = proj.min(axis=1), proj.max(axis=1)
+            ext = np.maximum(hi - lo, 1e-12 * self.scale)
+            h = np.sqrt(ext[:, 0] * ext[:, 1] / rays[k])
+            mu = np.floor(ext[:, 0] / h - shift[k, :, 0]).astype(np.int64) + 1
+            mv = np.floor(ext[:, 1] / h - shift[k, :, 1]).astype(np.int64) + 1
+            u, w, dd = rot[k][:, :, 0], rot[k][:, :, 1], rot[k][:, :, 2]
+            pad = 1e-6 * ext[:, 2] + 1e-9 * self.scale
+            start = ((lo[:, 0] + shift[k, :, 0] * h)[:, None] * u + (lo[:, 1] + shift[k, :, 1] * h)[:, None] * w
+                     + (lo[:, 2] - pad)[:, None] * dd)  # fmt: skip
+            ff[k, :, 0:3] = start
+            ff[k, :, 3:6] = h[:, None] * u
+            ff[k, :, 6:9] = h[:, None] * w
+            ff[k, :, 9:12] = dd
+            ff[k, :, 12] = h * h / self.scale**2
+            ff[k, :, 13] = ext[:, 2] + 2 * pad
+            fi[k, :, 0] = c
+            fi[k, :, 1] = np.arange(runs)
+            fi[k, :, 2] = mu
+            fi[k, :, 3] = mu * mv  # rays; turned into offsets below
+        ff = ff.reshape(-1, 14)
+        fi = fi.reshape(-1, 4)
+        n_rays = fi[:, 3].copy()
+        offsets = np.concatenate([[0], np.cumsum(n_rays)])
+        fi[:, 3] = offsets[:-1] if record else -1
+        # tasks: chunks of CHUNK rays of one frame
+        per = -(-n_rays // CHUNK)
+        frame = np.repeat(np.arange(len(n_rays)), per)
+        first = (np.arange(len(frame)) - np.repeat(np.cumsum(per) - per, per)) * CHUNK
+        last = np.minimum(first + CHUNK, n_rays[frame])
+        tasks = np.ascontiguousarray(np.column_stack([frame, first, last]), np.int32)
+        acc = np.zeros((runs, self.n_cells, 21), np.int64)
+        rec = np.full((int(offsets[-1]), MAX_PIECES, 2) if record else (1, 1, 2), np.nan, self.np_dtype)
+        cfg = np.array([1.0 / self.scale, 1.0 / _QUANTUM], self.np_dtype)
+        if len(tasks):
+            self.kernel(self.prm, self.planes, self.pstart, ff.astype(self.np_dtype), fi.astype(np.int32), tasks,
+                        acc, rec, cfg)  # fmt: skip
+        mom = acc[:, cells, :20].astype(np.float64) * _QUANTUM
+        walks = int(acc[:, :, 20].sum())
+        got = None
+        if record:
+            got = dict(ff=ff, fi=fi, n_rays=n_rays, offsets=offsets, rec=rec.astype(np.float64))
+        return mom, walks + int(n_rays.sum()), got
+
+
+def recorded_segments(got: dict, n_cells: int, centre: np.ndarray, scale: float):
+    """Per cell (world metres) the ends of the recorded pieces, their runs
+    and the cross-section each ray stands for (see ``RaySegments``)."""
+    ff, fi, offsets, rec = got["ff"], got["fi"], got["offsets"], got["rec"]
+    ray, piece = np.nonzero(np.isfinite(rec[..., 0]))
+    frame = np.searchsorted(offsets, ray, side="right") - 1
+    i = ray - offsets[frame]
+    mu = fi[frame, 2]
+    o = ff[frame, 0:3] + (i % mu)[:, None] * ff[frame, 3:6] + (i // mu)[:, None] * ff[frame, 6:9] + centre
+    d = ff[frame, 9:12]
+    a, b = rec[ray, piece, 0], rec[ray, piece, 1]
+    ends = np.stack([o + a[:, None] * d, o + b[:, None] * d], axis=1)
+    area = ff[frame, 12] * scale**2
+    cell = fi[frame, 0]
+    run = fi[frame, 1]
+    order = np.argsort(cell, kind="stable")
+    cuts = np.searchsorted(cell[order], np.arange(n_cells + 1))
+    return [(ends[order[cuts[c]:cuts[c + 1]]], run[order[cuts[c]:cuts[c + 1]]].astype(np.int64),
+             area[order[cuts[c]:cuts[c + 1]]]) for c in range(n_cells)]  # fmt: skip
+
+
+def lattice_rays(area_cell: np.ndarray, area_ref: float, min_rays: int, least: int) -> np.ndarray:
+    """First-level rays per run of each cell: the density of ``min_rays``
+    over a body of mean projected area ``area_ref`` (m^2), at least
+    ``least``; mean projected areas are a quarter of surface areas
+    (Cauchy's formula for convex bodies)."""
+    return np.maximum(np.ceil(min_rays * np.asarray(area_cell) / area_ref), least).astype(np.int64)
+
