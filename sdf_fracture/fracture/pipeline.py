@@ -498,7 +498,13 @@ class Fracture:
             n, lab, _, crumb = self._cell_islands(int(c))
             seg = cells.boundary_segments[c]
             # each piece's mass properties from its own rays, its hull without merged crumbs
-            parts = segment_mass_properties(seg, lab, n, self.density, cells.runs) if n > 1 else [cells[c]]
+            parts = [cells[c]]
+            if n > 1:  # shared as the rays share it, adding up to the cell's mass
+                parts = segment_mass_properties(seg, lab, n, self.density, cells.runs)
+                got = sum(p.volume for p in parts)
+                scale = cells.volume[c] / got if got > 0 else 1.0
+                parts = [_mass_of(p.volume * scale, p.center_of_mass, p.inertia * scale, self.density, p)
+                         for p in parts]  # fmt: skip
             for k, props in enumerate(parts):
                 rays = (lab == k) & ~crumb
                 if not rays.any():

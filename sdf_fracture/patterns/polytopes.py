@@ -74,9 +74,15 @@ def clip_polytope(planes: np.ndarray, lo: np.ndarray, hi: np.ndarray,
     a = allp[:, :3]
     centre = None
     if inside is not None:
-        depth = np.min((allp[:, 3] - a @ inside) / np.linalg.norm(a, axis=1))
-        if depth > 1e-6 * scale:
-            centre = np.asarray(inside, float)
+        # the point itself, else points from it (clamped into the box) towards
+        # the box's centre: most cells of seeds outside the box need no LP
+        mid = (lo + hi) / 2
+        near = np.clip(inside, lo + 1e-3 * (hi - lo), hi - 1e-3 * (hi - lo))
+        cand = np.vstack([inside, near + np.array([0.0, 0.1, 0.3, 0.6])[:, None] * (mid - near)])
+        depth = np.min((allp[:, 3][None, :] - cand @ a.T) / np.linalg.norm(a, axis=1), axis=1)
+        best = int(np.argmax(depth))
+        if depth[best] > 1e-6 * scale:
+            centre = cand[best]
     if centre is None:
         # Chebyshev centre: maximise r subject to n.x + r |n| <= o
         res = linprog(np.r_[0, 0, 0, -1.0], A_ub=np.column_stack([a, np.linalg.norm(a, axis=1)]), b_ub=allp[:, 3],

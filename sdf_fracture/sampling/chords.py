@@ -55,6 +55,11 @@ CHUNK = 256
 MAX_PIECES = 8
 """Pieces recorded per ray for :class:`..mass.RaySegments`."""
 
+CANDIDATES = 8
+"""Random rotations drawn per lattice; the one whose rays are farthest from
+lying in a face of the cell is used (the random shift alone makes a lattice
+unbiased, whatever its rotation)."""
+
 _QUANTUM = 2.0**-50
 _KERNELS: dict[tuple, Any] = {}
 
@@ -177,6 +182,45 @@ def castable(program: Program) -> bool:
         elif op.name not in POINT_OPS and op.name not in BOOLEAN_OPS:
             return False
     return 0 < leaves <= MAX_LEAVES and program.kinds[program.output] == SCALAR
+
+
+def flat_directions(program: Program) -> tuple[np.ndarray, np.ndarray]:
+    """Where rays along ``d`` meet the primitives' surfaces edge-on: unit
+    normals (k, 3) of their flat faces (boxes, half-spaces, cylinder caps; a
+    ray lying in such a face makes the chord jump across the lattice) and
+    unit axes (m, 3) of their cylinders (rays along an axis lie in the wall),
+    in the program's input frame."""
+    mats: dict[int, np.ndarray] = {0: np.eye(3)}
+    normals, axes = [], []
+    prm = np.asarray(program.params, np.float64)
+    for op in program.ops:
+        if op.name in POINT_OPS:
+            a = mats[op.args[0]]
+            if op.name == "translate":
+                m = a
+            elif op.name == "linear":
+                m = prm[op.p0:op.p0 + 9].reshape(3, 3) @ a
+            elif op.name == "mul_point":
+                m = np.diag(prm[op.p0:op.p0 + 3]) @ a
+            else:  # permute
+                m = np.eye(3)[[(1, 2, 0), (2, 0, 1), (0, 1, 2)][op.static[0]], :] @ a
+            mats[op.out] = m
+        elif op.name in LEAVES:
+            a = mats[op.args[0]]
+            if op.name == "round_box":
+                normals.extend(a)  # rows: A^T e_k
+            elif op.name == "plane":
+                normals.append(a.T @ prm[op.p0:op.p0 + 3])
+            elif op.name in ("cylinder", "capped_cylinder"):
+                axes.append(np.linalg.solve(a, [0.0, 0.0, 1.0]))
+                if op.name == "capped_cylinder":
+                    normals.append(a[2])
+
+    def unit(v: list) -> np.ndarray:
+        arr = np.asarray(v, np.float64).reshape(-1, 3)
+        return arr / np.maximum(np.linalg.norm(arr, axis=1, keepdims=True), 1e-300)
+
+    return unit(normals), unit(axes)
 
 
 def _param_exprs(op) -> list[str]:
@@ -359,6 +403,7 @@ class ChordCaster:
         self.np_dtype = _DTYPES[dtype][1]
         self.kernel = _kernel(self.program, dtype)
         self.prm = self.program.param_array(self.np_dtype)
+        self.flat_normals, self.axes = flat_directions(self.program)
         self.planes = np.ascontiguousarray(planes, self.np_dtype).reshape(-1, 4)
         if len(self.planes) == 0:
             self.planes = np.zeros((1, 4), self.np_dtype)
@@ -366,6 +411,18 @@ class ChordCaster:
         self.vertices = vertices
         self.scale = scale
         self.n_cells = len(vertices)
+        # per cell, its vertices and face normals padded to one length (repeats)
+        kv = max((len(v) for v in vertices if v is not None), default=1)
+        self.padded = np.zeros((self.n_cells, kv, 3))
+        kn = max(int(np.diff(self.pstart).max(initial=1)), 1)
+        self.normals = np.zeros((self.n_cells, kn, 3))
+        self.normals[..., 2] = 1.0
+        for c, v in enumerate(vertices):
+            if v is not None:
+                self.padded[c] = v[np.arange(kv) % len(v)]
+                rows = self.planes[self.pstart[c]:self.pstart[c + 1], :3].astype(np.float64)
+                if len(rows):
+                    self.normals[c] = rows[np.arange(kn) % len(rows)]
 
     def level(self, cells: np.ndarray, rays: np.ndarray, runs: int, rng: np.random.Generator,
               record: bool = False) -> tuple[np.ndarray, int, dict | None]:  # fmt: skip
@@ -374,32 +431,38 @@ class ChordCaster:
         run over cell ``cells[k]``; the walk steps spent; with ``record``, the
         pieces of every ray (dict of per-ray arrays)."""
         nc = len(cells)
-        rot = _random_rotations(rng, nc * runs).reshape(nc, runs, 3, 3)
+        rot = _random_rotations(rng, nc * runs * CANDIDATES).reshape(nc, runs, CANDIDATES, 3, 3)
+        # the ray direction (third column) farthest from lying in a face of the cell
+        score = np.abs(np.einsum("crai,cki->crak", rot[..., 2], self.normals[cells])).min(axis=3)
+        if len(self.flat_normals):
+            score = np.minimum(score, np.abs(rot[..., 2] @ self.flat_normals.T).min(axis=3))
+        if len(self.axes):
+            along = np.abs(rot[..., 2] @ self.axes.T).max(axis=3)
+            score = np.minimum(score, np.sqrt(np.maximum(1.0 - along**2, 0.0)))
+        pick = score.argmax(axis=2)
+        rot = np.take_along_axis(rot, pick[:, :, None, None, None], axis=2)[:, :, 0]  # (nc, runs, 3, 3)
         shift = rng.uniform(0.0, 1.0, (nc, runs, 2))
-        ff = np.zeros((nc, runs, 14))
-        fi = np.zeros((nc, runs, 4), np.int64)
-        for k, c in enumerate(cells):
-            v = self.vertices[c]
-            proj = np.einsum("kj,rji->rki", v, rot[k])  # (runs, verts, 3): coordinates along u, v, d
-            lo, hi = proj.min(axis=1), proj.max(axis=1)
-            ext = np.maximum(hi - lo, 1e-12 * self.scale)
-            h = np.sqrt(ext[:, 0] * ext[:, 1] / rays[k])
-            mu = np.floor(ext[:, 0] / h - shift[k, :, 0]).astype(np.int64) + 1
-            mv = np.floor(ext[:, 1] / h - shift[k, :, 1]).astype(np.int64) + 1
-            u, w, dd = rot[k][:, :, 0], rot[k][:, :, 1], rot[k][:, :, 2]
-            pad = 1e-6 * ext[:, 2] + 1e-9 * self.scale
-            start = ((lo[:, 0] + shift[k, :, 0] * h)[:, None] * u + (lo[:, 1] + shift[k, :, 1] * h)[:, None] * w
-                     + (lo[:, 2] - pad)[:, None] * dd)  # fmt: skip
-            ff[k, :, 0:3] = start
-            ff[k, :, 3:6] = h[:, None] * u
-            ff[k, :, 6:9] = h[:, None] * w
-            ff[k, :, 9:12] = dd
-            ff[k, :, 12] = h * h / self.scale**2
-            ff[k, :, 13] = ext[:, 2] + 2 * pad
-            fi[k, :, 0] = c
-            fi[k, :, 1] = np.arange(runs)
-            fi[k, :, 2] = mu
-            fi[k, :, 3] = mu * mv  # rays; turned into offsets below
+        proj = np.einsum("ckj,crji->crki", self.padded[cells], rot)  # coordinates along u, v, d
+        lo, hi = proj.min(axis=2), proj.max(axis=2)  # (nc, runs, 3)
+        ext = np.maximum(hi - lo, 1e-12 * self.scale)
+        h = np.sqrt(ext[..., 0] * ext[..., 1] / np.asarray(rays, np.float64)[:, None])
+        mu = np.floor(ext[..., 0] / h - shift[..., 0]).astype(np.int64) + 1
+        mv = np.floor(ext[..., 1] / h - shift[..., 1]).astype(np.int64) + 1
+        u, w, dd = rot[..., 0], rot[..., 1], rot[..., 2]
+        pad = 1e-6 * ext[..., 2] + 1e-9 * self.scale
+        ff = np.empty((nc, runs, 14))
+        ff[..., 0:3] = ((lo[..., 0] + shift[..., 0] * h)[..., None] * u + (lo[..., 1] + shift[..., 1] * h)[..., None] * w
+                        + (lo[..., 2] - pad)[..., None] * dd)  # fmt: skip
+        ff[..., 3:6] = h[..., None] * u
+        ff[..., 6:9] = h[..., None] * w
+        ff[..., 9:12] = dd
+        ff[..., 12] = h * h / self.scale**2
+        ff[..., 13] = ext[..., 2] + 2 * pad
+        fi = np.empty((nc, runs, 4), np.int64)
+        fi[..., 0] = np.asarray(cells)[:, None]
+        fi[..., 1] = np.arange(runs)[None, :]
+        fi[..., 2] = mu
+        fi[..., 3] = mu * mv  # rays; turned into offsets below
         ff = ff.reshape(-1, 14)
         fi = fi.reshape(-1, 4)
         n_rays = fi[:, 3].copy()

@@ -623,6 +623,7 @@ def cell_polytopes(shape: SDF, pattern: Pattern | None) -> tuple[list, list] | N
     lo, hi = shape.bounds
     box = np.concatenate([np.column_stack([np.eye(3), hi]), np.column_stack([-np.eye(3), -lo])])
     corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    size = float(np.linalg.norm(hi - lo))
     if pattern is None:
         return [box], [corners]
     found = bisector_planes(pattern)
@@ -648,7 +649,8 @@ def cell_polytopes(shape: SDF, pattern: Pattern | None) -> tuple[list, list] | N
             verts.append(None)
             continue
         v, active = got
-        planes.append(np.concatenate([pl[active], box]))
+        faces = np.any(np.abs(v @ box[:, :3].T - box[:, 3]) <= 1e-7 * size, axis=0)  # the box's faces it reaches
+        planes.append(np.concatenate([pl[active], box[faces]]))
         verts.append(v)
     return planes, verts
 
@@ -715,7 +717,7 @@ def _estimate_chords(shape: SDF, pattern: Pattern | None, polytopes: tuple[list,
         area[idx] = a * scale**2
     box_area = 2 * float((hi - lo)[0] * (hi - lo)[1] + (hi - lo)[1] * (hi - lo)[2] + (hi - lo)[0] * (hi - lo)[2])
     rays = np.zeros(n, np.int64)
-    rays[idx] = np.minimum(lattice_rays(area[idx], box_area, min_rays, MIN_CELL_RAYS), max_rays)
+    rays[idx] = lattice_rays(area[idx], box_area, min_rays, MIN_CELL_RAYS)
     mom = np.zeros((runs, n, 10))
     pending = idx
     evaluations = 0
@@ -737,12 +739,17 @@ def _estimate_chords(shape: SDF, pattern: Pattern | None, polytopes: tuple[list,
         worst = float(ratio.max())
         _LOG.info("mass properties (exact chords): %d cells re-sampled, %d rays a run, worst error %.3g of tolerance",
                   len(pending), int(rays[pending].sum()), worst)  # fmt: skip
-        fail = (ratio > 1) & (rays < max_rays)
+        # max_rays caps the rays a run spends over all cells, as on the traced path
+        fail = (ratio > 1) & (rays.sum() < max_rays)
         if not math.isfinite(worst):
             break
         pending = np.nonzero(fail)[0]
         grow = np.clip(1.5 * ratio[pending], 2.0, 64.0)
-        rays[pending] = np.minimum((rays[pending] * grow).astype(np.int64), max_rays)
+        more = (rays[pending] * (grow - 1)).astype(np.int64)
+        room = max_rays - rays.sum()
+        if more.sum() > room:
+            more = (more * (room / more.sum())).astype(np.int64)
+        rays[pending] += np.maximum(more, 1)
     if record:
         summary["segments"] = [RaySegments(*s) for s in segments] if segments is not None else [
             RaySegments(np.zeros((0, 2, 3)), np.zeros(0, np.int64), np.zeros(0)) for _ in range(n)]

@@ -44,7 +44,10 @@ def test_fragments_match_exact_polyhedra(csg):
             assert abs(vol / ref[i] - 1) <= 4 * 3e-4, i
         if ref[i] >= 1e-4 * total:
             assert len(frs) == len((solid ^ voronoi_cell_manifold(seeds, i)).decompose()), i
-    assert abs(sum(f.volume for f in frac.fragments) / sf.scenes.CSG_SCENE_VOLUME - 1) <= 1e-5
+    # the total within its error bars (4 sigma) and rtol
+    total_se = float(np.sqrt((frac.cells.volume_stderr**2).sum()))
+    miss = abs(sum(f.volume for f in frac.fragments) - sf.scenes.CSG_SCENE_VOLUME)
+    assert miss <= 4 * total_se + 1e-9 and miss <= 3e-4 * sf.scenes.CSG_SCENE_VOLUME
 
 
 def test_fragments_do_not_overlap(csg):
@@ -196,13 +199,17 @@ def test_the_real_time_path_has_hulls_from_the_rays_and_no_meshing():
     for f in frs:
         assert f.mesh.is_watertight and f.mesh.is_convex
         assert len(fast.collision_parts[f.index]) == 1
-        exact = hull_of[f.cell]
+        exact = hull_of.get(f.cell)
+        if exact is None:  # a crumb the exact chords found and the lattice at 96 did not
+            assert f.volume <= 1e-4 * cells.volume.sum(), f.cell
+            continue
         ratios.append(f.mesh.volume / exact)
         assert ratios[-1] <= 1.0 + 1e-3  # an island's hull lies inside its cell's
         if per_cell[f.cell] == 1 and f.volume >= 1e-2 * cells.volume.sum():
             # the rays' boundary points lie on the piece: their hull is inside its hull
             assert 0.7 <= ratios[-1] <= 1.0 + 1e-3, f.cell
-    assert np.median([r for r, f in zip(ratios, frs, strict=True) if per_cell[f.cell] == 1]) >= 0.85
+    single = [f.mesh.volume / hull_of[f.cell] for f in frs if per_cell[f.cell] == 1 and f.cell in hull_of]
+    assert np.median(single) >= 0.85
     assert abs(sum(f.volume for f in full.fragments) / sum(f.volume for f in frs) - 1) <= 2e-2
     sim = sf.simulate(fast, 0.2, 30)
     assert sim.n_frames == 7

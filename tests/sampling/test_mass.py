@@ -217,26 +217,35 @@ def test_small_feature_is_found():
     assert _rel(mp.volume, v) <= 2e-6
 
 
-def test_recorded_ray_pieces_carry_the_cells_moments():
+@pytest.mark.parametrize("method", ["trace", "chords"])
+def test_recorded_ray_pieces_carry_the_cells_moments(method):
     # with every ray of the (single) level recorded, each cell's pieces give
-    # back its moments: the closed-form chord integrals of the kernel
+    # back its moments: the closed-form chord integrals of the kernel (the
+    # exact-chord path corrects a full cell by its polytope's exact moments,
+    # so there the pieces agree within the error bars)
     from sdf_fracture.sampling.mass import segment_mass_properties
 
     shape = sf.csg_scene()
     lo, hi = shape.bounds
     pattern = sf.voronoi(sf.uniform_seeds(8, lo, hi, seed=2))
     props = fragment_mass_properties(shape, pattern, 700.0, rtol=1e-2, runs=4, min_rays=1024, max_rays=1024,
-                                     boundary_rays=1024)  # fmt: skip
+                                     boundary_rays=1024, method=method)  # fmt: skip
     assert len(props.boundary_segments) == len(props) == 8
     for c in np.flatnonzero(~props.empty):
         seg = props.boundary_segments[c]
         assert seg.ends.shape == (len(seg), 2, 3) and set(np.unique(seg.run)) <= set(range(4))
         assert np.allclose(props.boundary_points[c], seg.ends.reshape(-1, 3))
         (whole,) = segment_mass_properties(seg, np.zeros(len(seg), np.int64), 1, 700.0, props.runs)
-        assert whole.volume == pytest.approx(props.volume[c], rel=1e-9)
-        assert whole.volume_stderr == pytest.approx(props.volume_stderr[c], rel=1e-6)
-        assert np.allclose(whole.center_of_mass, props.center_of_mass[c], rtol=0, atol=1e-9)
-        assert np.allclose(whole.inertia, props.inertia[c], rtol=1e-7, atol=1e-9 * np.abs(props.inertia[c]).max())
+        if method == "trace":
+            assert whole.volume == pytest.approx(props.volume[c], rel=1e-9)
+            assert whole.volume_stderr == pytest.approx(props.volume_stderr[c], rel=1e-6)
+            assert np.allclose(whole.center_of_mass, props.center_of_mass[c], rtol=0, atol=1e-9)
+            assert np.allclose(whole.inertia, props.inertia[c], rtol=1e-7,
+                               atol=1e-9 * np.abs(props.inertia[c]).max())  # fmt: skip
+        else:
+            spread = 4 * np.hypot(whole.volume_stderr, props.volume_stderr[c]) + 1e-12
+            assert abs(whole.volume - props.volume[c]) <= spread
+            assert np.linalg.norm(whole.center_of_mass - props.center_of_mass[c]) <= 0.02 * np.cbrt(whole.volume)
         # split in two by a plane: the halves add up
         halves = segment_mass_properties(seg, (seg.ends.mean(axis=1)[:, 0] > props.center_of_mass[c][0]).astype(int),
                                          2, 700.0, props.runs)  # fmt: skip
