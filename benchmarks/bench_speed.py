@@ -12,14 +12,18 @@ mesh pipeline (manifold3d) measured in the same run.
    (resolution 48, rtol 3e-3; the first compiles in the worker), then, after
    ``warm_up``, real-time requests (``meshes=False``); and the offscreen
    real-time demo's click-to-fragments latency (needs GGUI, i.e. Vulkan).
-4. ``accuracy``: the CSG scene with 32 and 128 uniform Voronoi cells; the
-   worst relative fragment volume error (fragments above 1e-3 of the total,
-   against the Richardson-extrapolated exact reference of tests/references.py)
-   against wall time.  Ours: ``sf.fragment_mass_properties`` at several
-   rtol (kernels compiled beforehand).  Peer: the scene tessellated by
-   manifold3d with n segments (plain, and area-matched: each polygon scaled
-   to the circle's area, the sphere to its volume), intersected with every
-   convex cell, volumes.
+4. ``accuracy``: fragment volumes against time on five cases: the CSG scene
+   with 32 and 128 uniform Voronoi cells and with 64 impact cells (slivers
+   near the impact, seeds outside the object), a hollow sphere with a 3 cm
+   wall and a 12 mm glass pane, 32 cells each.  The worst relative fragment
+   volume error (fragments above 1e-3 of the total, against the
+   Richardson-extrapolated exact reference of tests/references.py; the pane's
+   is exact) against wall time.  Ours: ``sf.fragment_mass_properties`` at
+   several rtol, on the exact-chord path (the default for these scenes) and
+   the sphere tracer (``method="trace"``), kernels compiled beforehand.  Peer:
+   the scene tessellated by manifold3d with n segments (plain, and
+   area-matched: each polygon scaled to the circle's area, each sphere to its
+   volume), intersected with every convex cell, volumes.
 
     python benchmarks/bench_speed.py [--quick | --full] [--sections import,cold,service,accuracy,islands]
                                      [--optimize fast-compile|full]
@@ -190,17 +194,54 @@ def stages(sections: set[str], optimize: str) -> list[dict]:
 
 
 # -- accuracy against time ----------------------------------------------------
+def _m3_sphere(r: float, segments: int, area_matched: bool):
+    import manifold3d as m3
+
+    s = m3.Manifold.sphere(r, segments)
+    if area_matched:
+        s = s.scale(((4 / 3 * math.pi * r**3 / s.volume()) ** (1 / 3),) * 3)
+    return s
+
+
 def _scene_manifold(segments: int, area_matched: bool):
     import manifold3d as m3
 
     theta = 2 * math.pi / segments
     k = math.sqrt(theta / math.sin(theta)) if area_matched else 1.0
-    s = m3.Manifold.sphere(1.0, segments)
-    if area_matched:
-        s = s.scale(((4 / 3 * math.pi / s.volume()) ** (1 / 3),) * 3)
-    s = s ^ m3.Manifold.cube((1.5, 1.5, 1.5), True)
+    s = _m3_sphere(1.0, segments, area_matched) ^ m3.Manifold.cube((1.5, 1.5, 1.5), True)
     c = m3.Manifold.cylinder(4.0, 0.5 * k, 0.5 * k, segments, True)
     return s - (c + c.rotate((90, 0, 0)) + c.rotate((0, 90, 0)))
+
+
+def _hollow_manifold(segments: int, area_matched: bool):
+    return _m3_sphere(0.6, segments, area_matched) - _m3_sphere(0.57, segments, area_matched)
+
+
+def _pane_manifold(segments: int, area_matched: bool):
+    import manifold3d as m3
+
+    return m3.Manifold.cube((1.2, 0.9, 0.012), True)
+
+
+def _cases(quick: bool) -> list[tuple[str, object, np.ndarray, object, bool]]:
+    """(name, shape, seeds, manifold builder, curved) per accuracy case."""
+    import sdf_fracture as sf
+
+    csg = sf.csg_scene()
+    lo, hi = csg.bounds
+    cases = [("CSG scene, 32 cells", csg, sf.uniform_seeds(32, lo, hi, seed=1), _scene_manifold, True)]
+    if not quick:
+        impact = sf.impact_seeds(64, 1.0, falloff=2.0, seed=0) + np.array([0.55, 0.2, 0.75])
+        hollow = sf.sphere(0.6) - sf.sphere(0.57)
+        pane = sf.box((1.2, 0.9, 0.012))
+        cases += [
+            ("CSG scene, 128 cells", csg, sf.uniform_seeds(128, lo, hi, seed=1), _scene_manifold, True),
+            ("CSG scene, 64 impact cells (slivers)", csg, impact, _scene_manifold, True),
+            ("hollow sphere (3 cm wall), 32 cells", hollow, sf.uniform_seeds(32, *hollow.bounds, seed=2),
+             _hollow_manifold, True),
+            ("glass pane (12 mm), 32 cells", pane, sf.uniform_seeds(32, *pane.bounds, seed=3), _pane_manifold, False),
+        ]  # fmt: skip
+    return cases
 
 
 def _worst(vol: np.ndarray, ref: np.ndarray) -> float:
@@ -209,39 +250,39 @@ def _worst(vol: np.ndarray, ref: np.ndarray) -> float:
 
 
 def accuracy(quick: bool, full: bool) -> list[dict]:
-    from references import csg_scene_manifold, fragment_volumes, voronoi_cell_manifold
+    from references import fragment_volumes, voronoi_cell_manifold
 
     import sdf_fracture as sf
 
-    shape = sf.csg_scene()
-    lo, hi = shape.bounds
     rows = []
-    rtols = (1e-2, 3e-3, 1e-3) if quick else (1e-2, 3e-3, 1e-3, 3e-4) + ((1e-4,) if full else ())
+    chords = (1e-2, 1e-3, 1e-4) if quick else (1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5, 4e-6)
+    traced = (1e-2,) if quick else (1e-2, 3e-3, 1e-3) + ((3e-4,) if full else ())
     segs = (64, 128, 256) if quick else (64, 128, 256, 512, 1024, 2048)
-    for n_cells in (32,) if quick else (32, 128):
-        seeds = sf.uniform_seeds(n_cells, lo, hi, seed=1)
-        ref = fragment_volumes(csg_scene_manifold, seeds, (1024, 2048))
+    for case, shape, seeds, solid_of, curved in _cases(quick):
+        ref = fragment_volumes(lambda n, f=solid_of: f(n, False), seeds, (1024, 2048) if curved else (64, 128))
         pattern = sf.voronoi(seeds)
-        sf.fragment_mass_properties(shape, pattern, rtol=1e-1)  # compile
-        for rtol in rtols:
-            t = time.perf_counter()
-            m = sf.fragment_mass_properties(shape, pattern, rtol=rtol)
-            dt = time.perf_counter() - t
-            rows.append(dict(cells=n_cells, method="ours (sphere tracing)", setting=f"rtol {rtol:g}", seconds=dt,
-                             worst_rel_error=_worst(m.volume, ref)))  # fmt: skip
-            print(f"  {n_cells:4d} cells  {rows[-1]['method']:34s} {rows[-1]['setting']:14s} {dt:8.3f} s  "
-                  f"worst {rows[-1]['worst_rel_error']:.2e}", flush=True)  # fmt: skip
-        cells = [voronoi_cell_manifold(seeds, i) for i in range(n_cells)]
-        for matched in (False, True):
-            for n in segs:
+        for method, rtols in (("exact chords", chords), ("sphere tracing", traced)):
+            sf.fragment_mass_properties(shape, pattern, rtol=1e-1, method="trace" if method == "sphere tracing" else "auto")
+            for rtol in rtols:
                 t = time.perf_counter()
-                solid = _scene_manifold(n, matched)
+                m = sf.fragment_mass_properties(shape, pattern, rtol=rtol,
+                                                method="trace" if method == "sphere tracing" else "auto")  # fmt: skip
+                dt = time.perf_counter() - t
+                rows.append(dict(case=case, method=f"ours ({method})", setting=f"rtol {rtol:g}", seconds=dt,
+                                 worst_rel_error=_worst(m.volume, ref)))  # fmt: skip
+                print(f"  {case:40s} {rows[-1]['method']:26s} {rows[-1]['setting']:12s} {dt:8.3f} s  "
+                      f"worst {rows[-1]['worst_rel_error']:.2e}", flush=True)  # fmt: skip
+        cells = [voronoi_cell_manifold(seeds, i) for i in range(len(seeds))]
+        for matched in (False, True) if curved else (False,):
+            for n in segs if curved else (0,):
+                t = time.perf_counter()
+                solid = solid_of(n, matched)
                 vol = np.array([(solid ^ c).volume() for c in cells])
                 dt = time.perf_counter() - t
                 label = "manifold3d, area-matched" if matched else "manifold3d, plain"
-                rows.append(dict(cells=n_cells, method=label, setting=f"{n} segments", seconds=dt,
-                                 worst_rel_error=_worst(vol, ref)))  # fmt: skip
-                print(f"  {n_cells:4d} cells  {label:34s} {rows[-1]['setting']:14s} {dt:8.3f} s  "
+                rows.append(dict(case=case, method=label, setting=f"{n} segments" if curved else "exact polytopes",
+                                 seconds=dt, worst_rel_error=_worst(vol, ref)))  # fmt: skip
+                print(f"  {case:40s} {label:26s} {rows[-1]['setting']:12s} {dt:8.3f} s  "
                       f"worst {rows[-1]['worst_rel_error']:.2e}", flush=True)  # fmt: skip
     _ratios(rows)
     return rows
@@ -317,19 +358,18 @@ def islands() -> list[dict]:
 
 def _ratios(rows: list[dict]) -> None:
     """At each error level, the time each method needs (log-log
-    interpolation of its curve) and the peer's time over ours."""
-    print("\n  time to reach a worst error (interpolated on each curve); ratio = peer / ours")
-    for n_cells in sorted({r["cells"] for r in rows}):
+    interpolation of its curve) and the peer's time over ours (exact chords)."""
+    print("\n  time to reach a worst error (interpolated on each curve); ratio = other / ours (exact chords)")
+    for case in dict.fromkeys(r["case"] for r in rows):
         curves = {}
         for r in rows:
-            if r["cells"] == n_cells:
+            if r["case"] == case:
                 curves.setdefault(r["method"], []).append((r["worst_rel_error"], r["seconds"]))
         for level in (1e-3, 1e-4, 1e-5):
             need = {m: _time_for(pts, level) for m, pts in curves.items()}
-            ours = need.pop("ours (sphere tracing)", None)
-            text = ", ".join(f"{m}: {_fmt(t)}" for m, t in need.items())
-            ratio = ", ".join(f"{t / ours:.2g}x" if t and ours else "-" for t in need.values())
-            print(f"  {n_cells:4d} cells, error {level:g}: ours {_fmt(ours)}; {text}; ratios {ratio}")
+            ours = need.pop("ours (exact chords)", None)
+            text = "; ".join(f"{m}: {_fmt(t)}" + (f" ({t / ours:.2g}x)" if t and ours else "") for m, t in need.items())
+            print(f"  {case}, error {level:g}: ours {_fmt(ours)}; {text}")
 
 
 def _time_for(points: list[tuple[float, float]], level: float) -> float | None:
@@ -355,17 +395,22 @@ def _plot(rows: list[dict]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    cells = sorted({r["cells"] for r in rows})
-    fig, axes = plt.subplots(1, len(cells), figsize=(5.2 * len(cells), 3.8), squeeze=False)
-    for ax, n in zip(axes[0], cells, strict=True):
-        for method, style in (("ours (sphere tracing)", "o-"), ("manifold3d, plain", "s--"),
-                              ("manifold3d, area-matched", "^--")):  # fmt: skip
-            pts = [(r["seconds"], r["worst_rel_error"]) for r in rows if r["cells"] == n and r["method"] == method]
+    cases = list(dict.fromkeys(r["case"] for r in rows))
+    cols = min(len(cases), 3)
+    nrows = -(-len(cases) // cols)
+    fig, axes = plt.subplots(nrows, cols, figsize=(5.2 * cols, 3.9 * nrows), squeeze=False)
+    for ax in axes.flat[len(cases):]:
+        ax.set_visible(False)
+    for ax, case in zip(axes.flat, cases, strict=False):
+        for method, style in (("ours (exact chords)", "o-"), ("ours (sphere tracing)", "x:"),
+                              ("manifold3d, plain", "s--"), ("manifold3d, area-matched", "^--")):  # fmt: skip
+            pts = [(r["seconds"], max(r["worst_rel_error"], 1e-16)) for r in rows
+                   if r["case"] == case and r["method"] == method]  # fmt: skip
             if pts:
                 ax.loglog(*zip(*pts, strict=True), style, label=method)
         ax.set_xlabel("time (s, 2 CPU cores)")
         ax.set_ylabel("worst relative fragment volume error")
-        ax.set_title(f"CSG scene, {n} Voronoi cells")
+        ax.set_title(case, fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
     fig.tight_layout()
@@ -375,8 +420,8 @@ def _plot(rows: list[dict]) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--quick", action="store_true", help="fewer accuracy points (32 cells, rtol down to 1e-3)")
-    ap.add_argument("--full", action="store_true", help="also rtol 1e-4 (minutes per case)")
+    ap.add_argument("--quick", action="store_true", help="fewer accuracy points (32 cells, rtol down to 1e-4)")
+    ap.add_argument("--full", action="store_true", help="also the sphere tracer at rtol 3e-4 (minutes per case)")
     ap.add_argument("--optimize", default="fast-compile", choices=("fast-compile", "full"),
                     help="sf.init(optimize=...) for the README example (full: Taichi's IR passes on)")  # fmt: skip
     ap.add_argument("--sections", default="import,cold,service,accuracy,islands",

@@ -223,6 +223,43 @@ def flat_directions(program: Program) -> tuple[np.ndarray, np.ndarray]:
     return unit(normals), unit(axes)
 
 
+def leaf_modes(program: Program, verts: list, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """Per cell and primitive (cells, leaves) int32: 1 where the cell lies
+    wholly inside the primitive (every vertex inside; the primitives are
+    convex), 2 where wholly outside (its value at the cell's centre exceeds
+    ``|A| * radius``, A the affine map into the primitive's frame, where it is
+    1-Lipschitz), else 0 (cast the ray).  ``verts``: each cell's vertices
+    (k, 3), in the program's input frame."""
+    from ..backends.numpy_backend import param_groups
+
+    counts = [len(v) for v in verts]
+    pts = np.concatenate([*verts, centres]) if len(verts) else np.zeros((0, 3))
+    cell = np.repeat(np.arange(len(verts)), counts)
+    nv = len(cell)
+    params = np.asarray(program.params, np.float64)
+    values: dict[int, np.ndarray] = {0: pts}
+    mats: dict[int, np.ndarray] = {0: np.eye(3)}
+    modes = []
+    for op in program.ops:
+        ins = INSTRUCTIONS[op.name]
+        if op.name in POINT_OPS:
+            values[op.out] = ins.numpy(values[op.args[0]], *param_groups(program, op, params), *op.static)
+            a = mats[op.args[0]]
+            if op.name == "linear":
+                a = params[op.p0:op.p0 + 9].reshape(3, 3) @ a
+            elif op.name == "mul_point":
+                a = np.diag(params[op.p0:op.p0 + 3]) @ a
+            mats[op.out] = a
+        elif op.name in LEAVES:
+            f = ins.numpy(values[op.args[0]], *param_groups(program, op, params), *op.static)
+            inside = np.ones(len(verts), bool)
+            np.logical_and.at(inside, cell, f[:nv] <= 0)  # on the boundary counts: the closed set
+            norm = np.linalg.norm(mats[op.args[0]], 2)
+            outside = f[nv:] > norm * radii * (1 + 1e-9)
+            modes.append(np.where(inside, 1, np.where(outside, 2, 0)))
+    return np.ascontiguousarray(np.stack(modes, axis=1), np.int32) if modes else np.zeros((len(verts), 0), np.int32)
+
+
 def _param_exprs(op) -> list[str]:
     ins = INSTRUCTIONS[op.name]
     out, i = [], op.p0
@@ -238,6 +275,7 @@ def _param_exprs(op) -> list[str]:
 def generate_source(program: Program) -> str:
     """The chord kernel for ``program``'s structure (see the module notes)."""
     leaf, events, classify = [], [], []
+    nleaf = 0
     for op in program.ops:
         args = [f"v{a}" for a in op.args]
         prm = _param_exprs(op) + [str(s) for s in op.static]
@@ -251,7 +289,12 @@ def generate_source(program: Program) -> str:
                 leaf.append(f"d{op.out} = T_{op.name}({', '.join([f'd{a}', *prm])})")
         elif op.name in LEAVES:
             a = op.args[0]
-            leaf.append(f"iv{op.out} = R_{op.name}({', '.join([f'o{a}', f'd{a}', *prm])})")
+            leaf.append(f"iv{op.out} = ti.Vector([z + BIG, z - BIG])")
+            leaf.append(f"if lm[c, {nleaf}] == 0:")
+            leaf.append(f"    iv{op.out} = R_{op.name}({', '.join([f'o{a}', f'd{a}', *prm])})")
+            leaf.append(f"elif lm[c, {nleaf}] == 1:")
+            leaf.append(f"    iv{op.out} = ti.Vector([z - BIG, z + BIG])")
+            nleaf += 1
             events.append(f"tn = ti.min(tn, ti.select(iv{op.out}[0] > t, iv{op.out}[0], tn))")
             events.append(f"tn = ti.min(tn, ti.select(iv{op.out}[1] > t, iv{op.out}[1], tn))")
             classify.append(f"v{op.out} = ti.select((iv{op.out}[0] < tm) & (tm < iv{op.out}[1]), -1.0, 1.0)")
@@ -277,11 +320,11 @@ def mom(o, d, a, b):
 
 
 @ti.kernel
-def chords(prm: ti.types.ndarray(dtype=F, ndim=1), planes: ti.types.ndarray(dtype=F, ndim=2),
-           pstart: ti.types.ndarray(dtype=ti.i32, ndim=1), ff: ti.types.ndarray(dtype=F, ndim=2),
+def chords(prm: ti.types.ndarray(dtype=F, ndim=1), fp: ti.types.ndarray(dtype=F, ndim=3),
+           ff: ti.types.ndarray(dtype=F, ndim=2),
            fi: ti.types.ndarray(dtype=ti.i32, ndim=2), tasks: ti.types.ndarray(dtype=ti.i32, ndim=2),
            acc: ti.types.ndarray(dtype=ti.i64, ndim=3), rec: ti.types.ndarray(dtype=F, ndim=3),
-           cfg: ti.types.ndarray(dtype=F, ndim=1)):
+           lm: ti.types.ndarray(dtype=ti.i32, ndim=2), cfg: ti.types.ndarray(dtype=F, ndim=1)):
     inv_s = cfg[0]
     q = cfg[1]
     for k in range(tasks.shape[0]):
@@ -304,16 +347,19 @@ def chords(prm: ti.types.ndarray(dtype=F, ndim=1), planes: ti.types.ndarray(dtyp
             o0 = corner + ti.cast(i % mu, F) * hu + ti.cast(i // mu, F) * hv
             t0 = 0.0 * inv_s
             t1 = t_max
-            for pq in range(pstart[c], pstart[c + 1]):
-                nd = planes[pq, 0] * d0[0] + planes[pq, 1] * d0[1] + planes[pq, 2] * d0[2]
-                num = planes[pq, 3] - (planes[pq, 0] * o0[0] + planes[pq, 1] * o0[1] + planes[pq, 2] * o0[2])
-                if nd > 0:
-                    t1 = ti.min(t1, num / nd)
-                elif nd < 0:
-                    t0 = ti.max(t0, num / nd)
-                elif num < 0:
+            fu = ti.cast(i % mu, F)
+            fv = ti.cast(i // mu, F)
+            for kw in range(fi[j, 4]):
+                # the wall's crossing, linear in the lattice indices (precomputed per lattice)
+                val = fp[j, kw, 1] - fu * fp[j, kw, 2] - fv * fp[j, kw, 3]
+                if fp[j, kw, 0] > 0:
+                    t1 = ti.min(t1, val)
+                elif fp[j, kw, 0] < 0:
+                    t0 = ti.max(t0, val)
+                elif val < 0:
                     t1 = -1.0
             if t1 > t0:
+                z = 0.0 * t0
                 on = o0 * inv_s
                 mp += w * mom(on, d0, t0 * inv_s, t1 * inv_s)
 {block(leaf, 16)}
@@ -362,6 +408,7 @@ def _kernel(program: Program, dtype: str) -> Any:
     ns: dict[str, Any] = {"ti": ti, "F": _DTYPES[dtype][0]}
     ns.update({f"T_{name}": ins.taichi for name, ins in INSTRUCTIONS.items()})
     ns.update({name: value for name, value in globals().items() if name.startswith("R_")})
+    ns["BIG"] = BIG
     exec(compile(source, filename, "exec", dont_inherit=True), ns)  # noqa: S102 - our own generated code
     _KERNELS[key] = (_generation(), ns["chords"])
     return ns["chords"]
@@ -397,13 +444,15 @@ class ChordCaster:
     """
 
     def __init__(self, local_shape, planes: np.ndarray, pstart: np.ndarray, vertices: list, scale: float,
-                 dtype: str) -> None:  # fmt: skip
+                 dtype: str, modes: np.ndarray | None = None) -> None:  # fmt: skip
         self.program = local_shape.program()
         self.dtype = dtype
         self.np_dtype = _DTYPES[dtype][1]
         self.kernel = _kernel(self.program, dtype)
         self.prm = self.program.param_array(self.np_dtype)
         self.flat_normals, self.axes = flat_directions(self.program)
+        leaves = sum(op.name in LEAVES for op in self.program.ops)
+        self.modes = np.zeros((len(vertices), leaves), np.int32) if modes is None else modes
         self.planes = np.ascontiguousarray(planes, self.np_dtype).reshape(-1, 4)
         if len(self.planes) == 0:
             self.planes = np.zeros((1, 4), self.np_dtype)
@@ -415,14 +464,15 @@ class ChordCaster:
         kv = max((len(v) for v in vertices if v is not None), default=1)
         self.padded = np.zeros((self.n_cells, kv, 3))
         kn = max(int(np.diff(self.pstart).max(initial=1)), 1)
-        self.normals = np.zeros((self.n_cells, kn, 3))
-        self.normals[..., 2] = 1.0
+        self.wall = np.zeros((self.n_cells, kn, 4))  # each cell's walls (n, o), padded with repeats
+        self.wall[..., 2] = 1.0
         for c, v in enumerate(vertices):
             if v is not None:
                 self.padded[c] = v[np.arange(kv) % len(v)]
-                rows = self.planes[self.pstart[c]:self.pstart[c + 1], :3].astype(np.float64)
+                rows = self.planes[self.pstart[c]:self.pstart[c + 1]].astype(np.float64)
                 if len(rows):
-                    self.normals[c] = rows[np.arange(kn) % len(rows)]
+                    self.wall[c] = rows[np.arange(kn) % len(rows)]
+        self.normals = self.wall[..., :3]
 
     def level(self, cells: np.ndarray, rays: np.ndarray, runs: int, rng: np.random.Generator,
               record: bool = False) -> tuple[np.ndarray, int, dict | None]:  # fmt: skip
@@ -458,13 +508,22 @@ class ChordCaster:
         ff[..., 9:12] = dd
         ff[..., 12] = h * h / self.scale**2
         ff[..., 13] = ext[..., 2] + 2 * pad
-        fi = np.empty((nc, runs, 4), np.int64)
+        fi = np.empty((nc, runs, 5), np.int64)
         fi[..., 0] = np.asarray(cells)[:, None]
         fi[..., 1] = np.arange(runs)[None, :]
         fi[..., 2] = mu
         fi[..., 3] = mu * mv  # rays; turned into offsets below
+        fi[..., 4] = np.diff(self.pstart)[cells][:, None]
+        # each wall's crossing t = (o_w - n . o) / (n . d), o = corner + i_u hu + i_v hv: linear in (i_u, i_v)
+        pl = self.wall[cells]  # (nc, k, 4)
+        nd = np.einsum("ckx,crx->crk", pl[..., :3], dd)
+        num0 = pl[:, None, :, 3] - np.einsum("ckx,crx->crk", pl[..., :3], ff[..., 0:3])
+        au = np.einsum("ckx,crx->crk", pl[..., :3], ff[..., 3:6])
+        av = np.einsum("ckx,crx->crk", pl[..., :3], ff[..., 6:9])
+        div = np.where(nd != 0, nd, 1.0)
+        fp = np.stack([np.sign(nd), num0 / div, au / div, av / div], axis=-1).reshape(nc * runs, -1, 4)
         ff = ff.reshape(-1, 14)
-        fi = fi.reshape(-1, 4)
+        fi = fi.reshape(-1, 5)
         n_rays = fi[:, 3].copy()
         offsets = np.concatenate([[0], np.cumsum(n_rays)])
         fi[:, 3] = offsets[:-1] if record else -1
@@ -478,8 +537,8 @@ class ChordCaster:
         rec = np.full((int(offsets[-1]), MAX_PIECES, 2) if record else (1, 1, 2), np.nan, self.np_dtype)
         cfg = np.array([1.0 / self.scale, 1.0 / _QUANTUM], self.np_dtype)
         if len(tasks):
-            self.kernel(self.prm, self.planes, self.pstart, ff.astype(self.np_dtype), fi.astype(np.int32), tasks,
-                        acc, rec, cfg)  # fmt: skip
+            self.kernel(self.prm, np.ascontiguousarray(fp, self.np_dtype), ff.astype(self.np_dtype),
+                        fi.astype(np.int32), tasks, acc, rec, self.modes, cfg)  # fmt: skip
         mom = acc[:, cells, :20].astype(np.float64) * _QUANTUM
         walks = int(acc[:, :, 20].sum())
         got = None

@@ -33,6 +33,7 @@ import logging
 import math
 import warnings
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -616,11 +617,18 @@ def cell_polytopes(shape: SDF, pattern: Pattern | None) -> tuple[list, list] | N
     as a convex polytope clipped to the shape's bounds: per cell its
     half-spaces (k, 4) (``n . p <= o``, world metres, the bounds' faces
     included) and its vertices (world metres), or None where the cell
-    misses the bounds; None when some cell is not a convex polytope."""
+    misses the bounds; None when some cell is not a convex polytope.
+    Cached per pattern and bounds (read-only arrays)."""
+    lo, hi = shape.bounds
+    return _cell_polytopes(pattern, tuple(lo.tolist()), tuple(hi.tolist()))
+
+
+@lru_cache(maxsize=16)
+def _cell_polytopes(pattern: Pattern | None, lo_t: tuple, hi_t: tuple) -> tuple[list, list] | None:
     from ..patterns.polytopes import clip_polytope, convex_halfspaces
     from ..patterns.voronoi import bisector_planes
 
-    lo, hi = shape.bounds
+    lo, hi = np.array(lo_t), np.array(hi_t)
     box = np.concatenate([np.column_stack([np.eye(3), hi]), np.column_stack([-np.eye(3), -lo])])
     corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
     size = float(np.linalg.norm(hi - lo))
@@ -643,7 +651,9 @@ def cell_polytopes(shape: SDF, pattern: Pattern | None) -> tuple[list, list] | N
             planes.append(box)
             verts.append(corners)
             continue
-        got = clip_polytope(pl, lo, hi, seed)
+        # a wall with every corner of the bounds beyond it: the cell misses them (no LP)
+        got = None if np.any((corners @ pl[:, :3].T > pl[:, 3] + 1e-12 * size).all(axis=0)) else clip_polytope(
+            pl, lo, hi, seed)
         if got is None:
             planes.append(None)
             verts.append(None)
@@ -652,6 +662,9 @@ def cell_polytopes(shape: SDF, pattern: Pattern | None) -> tuple[list, list] | N
         faces = np.any(np.abs(v @ box[:, :3].T - box[:, 3]) <= 1e-7 * size, axis=0)  # the box's faces it reaches
         planes.append(np.concatenate([pl[active], box[faces]]))
         verts.append(v)
+    for a in planes + verts:
+        if a is not None:
+            a.setflags(write=False)
     return planes, verts
 
 
@@ -678,7 +691,7 @@ def _estimate_chords(shape: SDF, pattern: Pattern | None, polytopes: tuple[list,
     lattices, refined per cell; returns ``(summary, rays, converged,
     evaluations, worst)``."""
     from ..patterns.polytopes import polytope_moments
-    from .chords import ChordCaster, lattice_rays, recorded_segments
+    from .chords import LEAVES, ChordCaster, lattice_rays, recorded_segments
 
     lo, hi = shape.bounds
     centre = (lo + hi) / 2
@@ -708,7 +721,15 @@ def _estimate_chords(shape: SDF, pattern: Pattern | None, polytopes: tuple[list,
             local_planes.append(np.zeros((0, 4)))
             local_verts.append(None)
     pstart = np.concatenate([[0], np.cumsum([len(p) for p in local_planes])])
-    caster = ChordCaster(shape.translate(-centre), np.concatenate(local_planes), pstart, local_verts, scale, dtype)
+    from .chords import leaf_modes
+
+    local = shape.translate(-centre)
+    modes = np.zeros((n, sum(op.name in LEAVES for op in local.program().ops)), np.int32)
+    if len(idx):
+        lv = [local_verts[c] for c in idx]
+        modes[idx] = leaf_modes(local.program(), lv, np.array([v.mean(axis=0) for v in lv]),
+                                np.array([np.linalg.norm(v - v.mean(axis=0), axis=1).max() for v in lv]))  # fmt: skip
+    caster = ChordCaster(local, np.concatenate(local_planes), pstart, local_verts, scale, dtype, modes)
     exact = np.zeros((n, 10))
     area = np.zeros(n)
     if len(idx):
@@ -744,12 +765,13 @@ def _estimate_chords(shape: SDF, pattern: Pattern | None, polytopes: tuple[list,
         if not math.isfinite(worst):
             break
         pending = np.nonzero(fail)[0]
-        grow = np.clip(1.5 * ratio[pending], 2.0, 64.0)
-        more = (rays[pending] * (grow - 1)).astype(np.int64)
-        room = max_rays - rays.sum()
+        # error ~ rays^-1 on the lattices (silhouettes and edges): aim 20% below
+        grow = np.clip(1.2 * ratio[pending], 1.5, 64.0)
+        more = np.maximum((rays[pending] * (grow - 1)).astype(np.int64), 1)
+        room = max_rays - int(rays.sum())
         if more.sum() > room:
-            more = (more * (room / more.sum())).astype(np.int64)
-        rays[pending] += np.maximum(more, 1)
+            more = np.maximum((more * (room / more.sum())).astype(np.int64), 1)
+        rays[pending] += more
     if record:
         summary["segments"] = [RaySegments(*s) for s in segments] if segments is not None else [
             RaySegments(np.zeros((0, 2, 3)), np.zeros(0, np.int64), np.zeros(0)) for _ in range(n)]

@@ -70,7 +70,8 @@ def test_csg_scene_fragments_match_exact_polyhedral_references():
     assert _rel(fm.total_volume, sf.scenes.CSG_SCENE_VOLUME) <= 1e-5
     big = ref > 1e-3 * ref.sum()
     assert big.sum() >= 20
-    assert np.max(np.abs(fm.volume[big] / ref[big] - 1)) <= 1e-4
+    # rtol is each fragment's standard error: the worst of 30 lies within 3 of them
+    assert np.max(np.abs(fm.volume[big] / ref[big] - 1)) <= 3e-4
     # error bars on the fragments are of the right size
     z = (fm.volume - ref)[big] / fm.volume_stderr[big]
     assert np.mean(z**2) <= 4.0
