@@ -55,10 +55,15 @@ CHUNK = 256
 MAX_PIECES = 8
 """Pieces recorded per ray for :class:`..mass.RaySegments`."""
 
-CANDIDATES = 8
+CANDIDATES = 32
 """Random rotations drawn per lattice; the one whose rays are farthest from
 lying in a face of the cell is used (the random shift alone makes a lattice
 unbiased, whatever its rotation)."""
+
+SURFACE_QUANTILE = 0.02
+"""Of the normals the first rays met in a cell, the quantile of ``|n . d|``
+a ray direction d is scored by (the rays should cross the surface, not
+graze it)."""
 
 _QUANTUM = 2.0**-50
 _KERNELS: dict[tuple, Any] = {}
@@ -343,12 +348,13 @@ def chords(prm: ti.types.ndarray(dtype=F, ndim=1), fp: ti.types.ndarray(dtype=F,
         mf = ti.Vector.zero(F, 10)
         mp = ti.Vector.zero(F, 10)
         walks = 0
-        for i in range(tasks[k, 1], tasks[k, 2]):
-            o0 = corner + ti.cast(i % mu, F) * hu + ti.cast(i // mu, F) * hv
+        for i in range(tasks[k, 1] * mu, tasks[k, 2] * mu):  # whole rows of the lattice
+            iv = i // mu
+            fv = ti.cast(iv, F)
+            fu = ti.cast(i - iv * mu, F)
+            o0 = corner + fu * hu + fv * hv
             t0 = 0.0 * inv_s
             t1 = t_max
-            fu = ti.cast(i % mu, F)
-            fv = ti.cast(i // mu, F)
             for kw in range(fi[j, 4]):
                 # the wall's crossing, linear in the lattice indices (precomputed per lattice)
                 val = fp[j, kw, 1] - fu * fp[j, kw, 2] - fv * fp[j, kw, 3]
@@ -473,6 +479,39 @@ class ChordCaster:
                 if len(rows):
                     self.wall[c] = rows[np.arange(kn) % len(rows)]
         self.normals = self.wall[..., :3]
+        self.surface: np.ndarray | None = None  # per cell, normals the rays met (see :meth:`see_surfaces`)
+
+    def see_surfaces(self, shape, got: dict, centre: np.ndarray, most: int = 48) -> None:
+        """From recorded pieces (:meth:`level`), the object's unit normals
+        where the rays entered or left it inside each cell, at most ``most``
+        per cell (gradients of ``shape``, world frame, by central differences),
+        which later lattices of the cell keep from grazing."""
+        segs = recorded_segments(got, self.n_cells, centre, self.scale)
+        rng = np.random.default_rng(12345)  # which points: a fixed choice, not the estimate's randomness
+        out = np.zeros((self.n_cells, most, 3))
+        eps = 1e-6 * self.scale
+        pts, owner = [], []
+        for c, (ends, _, _) in enumerate(segs):
+            p = ends.reshape(-1, 3)
+            if len(p) > 4 * most:
+                p = p[rng.choice(len(p), 4 * most, replace=False)]
+            pts.append(p)
+            owner.append(np.full(len(p), c))
+        if not pts:
+            return
+        p = np.concatenate(pts)
+        owner = np.concatenate(owner)
+        f = shape(p)
+        on = np.abs(f) <= 1e-9 * self.scale  # on the object's surface, not on a wall inside it
+        p, owner = p[on], owner[on]
+        g = np.stack([shape(p + eps * e) - shape(p - eps * e) for e in np.eye(3)], axis=1)
+        g /= np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-300)
+        order = np.argsort(owner, kind="stable")
+        cuts = np.searchsorted(owner[order], np.arange(self.n_cells + 1))
+        for c in range(self.n_cells):
+            rows = g[order[cuts[c]:cuts[c + 1]]][:most]
+            out[c, :len(rows)] = rows
+        self.surface = out
 
     def level(self, cells: np.ndarray, rays: np.ndarray, runs: int, rng: np.random.Generator,
               record: bool = False) -> tuple[np.ndarray, int, dict | None]:  # fmt: skip
@@ -489,6 +528,14 @@ class ChordCaster:
         if len(self.axes):
             along = np.abs(rot[..., 2] @ self.axes.T).max(axis=3)
             score = np.minimum(score, np.sqrt(np.maximum(1.0 - along**2, 0.0)))
+        if self.surface is not None:
+            # and, where the rays met curved surfaces in the cell, from grazing them
+            # (a silhouette is where the chord has its square-root edge)
+            seen = self.surface[cells]  # (nc, m, 3), zero rows where nothing was seen
+            graze = np.abs(np.einsum("crai,cmi->cram", rot[..., 2], seen))
+            lowest = np.quantile(np.where(np.linalg.norm(seen, axis=2)[:, None, None, :] > 0, graze, np.inf),
+                                 SURFACE_QUANTILE, axis=3)  # fmt: skip
+            score = np.minimum(score, np.where(np.isfinite(lowest), lowest, 1.0))
         pick = score.argmax(axis=2)
         rot = np.take_along_axis(rot, pick[:, :, None, None, None], axis=2)[:, :, 0]  # (nc, runs, 3, 3)
         shift = rng.uniform(0.0, 1.0, (nc, runs, 2))
@@ -527,11 +574,13 @@ class ChordCaster:
         n_rays = fi[:, 3].copy()
         offsets = np.concatenate([[0], np.cumsum(n_rays)])
         fi[:, 3] = offsets[:-1] if record else -1
-        # tasks: chunks of CHUNK rays of one frame
-        per = -(-n_rays // CHUNK)
+        # tasks: runs of whole rows of one lattice, about CHUNK rays each
+        rows = np.maximum(CHUNK // fi[:, 2], 1)
+        n_rows = n_rays // fi[:, 2]
+        per = -(-n_rows // rows)
         frame = np.repeat(np.arange(len(n_rays)), per)
-        first = (np.arange(len(frame)) - np.repeat(np.cumsum(per) - per, per)) * CHUNK
-        last = np.minimum(first + CHUNK, n_rays[frame])
+        first = (np.arange(len(frame)) - np.repeat(np.cumsum(per) - per, per)) * rows[frame]
+        last = np.minimum(first + rows[frame], n_rows[frame])
         tasks = np.ascontiguousarray(np.column_stack([frame, first, last]), np.int32)
         acc = np.zeros((runs, self.n_cells, 21), np.int64)
         rec = np.full((int(offsets[-1]), MAX_PIECES, 2) if record else (1, 1, 2), np.nan, self.np_dtype)

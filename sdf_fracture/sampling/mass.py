@@ -745,10 +745,11 @@ def _estimate_chords(shape: SDF, pattern: Pattern | None, polytopes: tuple[list,
     segments = None
     worst = 0.0
     summary = _summarise(mom, scale, centre, rho)
+    first = True
     while len(pending):
-        got, spent, rec = caster.level(pending, rays[pending], runs, rng, record and segments is None)
+        got, spent, rec = caster.level(pending, rays[pending], runs, rng, first)
         evaluations += spent
-        if rec is not None:
+        if first and record:
             segments = recorded_segments(rec, n, centre, scale)
         frag, poly = got[..., :10], got[..., 10:]
         # control variate: a fragment filling most of its cell is its exact
@@ -765,6 +766,9 @@ def _estimate_chords(shape: SDF, pattern: Pattern | None, polytopes: tuple[list,
         if not math.isfinite(worst):
             break
         pending = np.nonzero(fail)[0]
+        if first and len(pending):
+            caster.see_surfaces(local, rec, np.zeros(3))  # later lattices cross the surfaces the first met
+        first = False
         # error ~ rays^-1 on the lattices (silhouettes and edges): aim 20% below
         grow = np.clip(1.2 * ratio[pending], 1.5, 64.0)
         more = np.maximum((rays[pending] * (grow - 1)).astype(np.int64), 1)
