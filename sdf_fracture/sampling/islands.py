@@ -357,6 +357,7 @@ def find_islands(
         # a box whose centre is outside but that a ray segment crosses is an
         # interior sample at its segment's (first) point
         where, depth = centre.copy(), -vals / lip
+        pt_join = np.zeros(0, np.int64)
         if n_pts:
             rep = np.full(n, n_pts, np.int64)
             np.minimum.at(rep, seg_node, np.arange(n_pts))
@@ -367,15 +368,32 @@ def find_islands(
             where[by_ray] = seg_pts[ri]
             depth[by_ray] = seg_depth[ri]
             inside |= by_ray
+            # a point joins its box's interior sample only where they are surely
+            # connected: on the sample's own chord, inside its ball, their balls
+            # overlapping, or the point halfway inside (points of two pieces that
+            # fall in one box then leave it two pieces, and it is split)
+            reach = np.linalg.norm(seg_pts - where[seg_node], axis=1)
+            sure = np.where(by_ray[seg_node], seg_id == seg_id[np.minimum(rep[seg_node], n_pts - 1)],
+                            reach <= depth[seg_node])  # fmt: skip
+            doubt_p = np.flatnonzero(~sure)
+            if len(doubt_p):
+                todo = doubt_p[np.isnan(seg_depth[doubt_p])]
+                seg_depth[todo] = np.maximum(-field(seg_pts[todo], seg_cell[todo]) / lip, 0.0)
+                ok = reach[doubt_p] <= seg_depth[doubt_p] + depth[seg_node[doubt_p]]
+                far = doubt_p[~ok]
+                if len(far):
+                    ok[~ok] = _inside_between(field, seg_pts[far], where[seg_node[far]], seg_cell[far])
+                sure[doubt_p] = ok
+            pt_join = np.flatnonzero(sure)
         # two interior samples join if their interior balls overlap, else if
         # the point halfway is inside too (a gap between them is no join)
         both = np.flatnonzero(inside[a] & inside[b])
         gap = np.linalg.norm(where[a[both]] - where[b[both]], axis=1) - depth[a[both]] - depth[b[both]]
         doubt = both[gap > 0]
         if len(doubt):
-            mid = (where[a[doubt]] + where[b[doubt]]) / 2
-            both = np.concatenate([both[gap <= 0], doubt[field(mid, cell[a[doubt]]) < 0]])
-        joins = [pairs[both], _chain(seg_id) + n, np.stack([np.arange(n_pts) + n, seg_node], axis=1)]
+            both = np.concatenate([both[gap <= 0], doubt[_inside_between(field, where[a[doubt]], where[b[doubt]],
+                                                                         cell[a[doubt]])]])  # fmt: skip
+        joins = [pairs[both], _chain(seg_id) + n, np.stack([pt_join + n, seg_node[pt_join]], axis=1)]
         j = np.concatenate(joins).astype(np.int64)
         tent_graph = coo_matrix((np.ones(len(j)), (j[:, 0], j[:, 1])), shape=(n + n_pts, n + n_pts)).tocsr()
         _, tent = connected_components(tent_graph, directed=False)
@@ -493,6 +511,20 @@ def _locate(cell, lev, box_lo, q_cell, q, levels: int, span: int) -> np.ndarray:
         idx = np.flatnonzero(ok)
         out[idx[hit]] = order[j[hit]]
     return out
+
+
+BETWEEN = 7
+"""Points along the segment between two interior samples that must all be
+inside for them to join (the point halfway alone joined two balls through a
+third one lying between them)."""
+
+
+def _inside_between(field, p: np.ndarray, q: np.ndarray, cell: np.ndarray) -> np.ndarray:
+    """Per pair, whether :data:`BETWEEN` evenly spaced points strictly
+    between ``p`` and ``q`` (N, 3) are all inside ``cell``'s piece."""
+    t = np.arange(1, BETWEEN + 1) / (BETWEEN + 1)
+    pts = (p[:, None, :] + t[None, :, None] * (q - p)[:, None, :]).reshape(-1, 3)
+    return (field(pts, np.repeat(cell, BETWEEN)) < 0).reshape(len(p), BETWEEN).all(axis=1)
 
 
 def _chain(seg_id: np.ndarray) -> np.ndarray:

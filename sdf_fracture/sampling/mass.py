@@ -611,6 +611,11 @@ def _finish(summary, rays, converged, evaluations, rho, worst, tol):
 MIN_CELL_RAYS = 64
 """Least rays per run a cell's first lattice gets on the exact-chord path."""
 
+SEE_SURFACES_RAYS = 1 << 20
+"""Rays (all runs) the levels after the first must need before the normals
+the first rays met are gathered to steer them (about 20 ms of numpy, which
+pays once the kernel runs for a tenth of a second)."""
+
 
 def cell_polytopes(shape: SDF, pattern: Pattern | None) -> tuple[list, list] | None:
     """Every cell of ``pattern`` (one cell: the shape's bounds without one)
@@ -766,11 +771,11 @@ def _estimate_chords(shape: SDF, pattern: Pattern | None, polytopes: tuple[list,
         if not math.isfinite(worst):
             break
         pending = np.nonzero(fail)[0]
-        if first and len(pending):
-            caster.see_surfaces(local, rec, np.zeros(3))  # later lattices cross the surfaces the first met
-        first = False
         # error ~ rays^-1 on the lattices (silhouettes and edges): aim 20% below
         grow = np.clip(1.2 * ratio[pending], 1.5, 64.0)
+        if first and len(pending) and (rays[pending] * grow).sum() * runs >= SEE_SURFACES_RAYS:
+            caster.see_surfaces(local, rec, np.zeros(3))  # later lattices cross the surfaces the first met
+        first = False
         more = np.maximum((rays[pending] * (grow - 1)).astype(np.int64), 1)
         room = max_rays - int(rays.sum())
         if more.sum() > room:
