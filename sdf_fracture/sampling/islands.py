@@ -382,17 +382,22 @@ def find_islands(
                 ok = reach[doubt_p] <= seg_depth[doubt_p] + depth[seg_node[doubt_p]]
                 far = doubt_p[~ok]
                 if len(far):
-                    ok[~ok] = _inside_between(field, seg_pts[far], where[seg_node[far]], seg_cell[far])
+                    ok[~ok] = _joined(field, seg_pts[far], where[seg_node[far]], seg_depth[far],
+                                      depth[seg_node[far]], seg_cell[far], lip)  # fmt: skip
                 sure[doubt_p] = ok
             pt_join = np.flatnonzero(sure)
         # two interior samples join if their interior balls overlap, else if
         # the point halfway is inside too (a gap between them is no join)
         both = np.flatnonzero(inside[a] & inside[b])
         gap = np.linalg.norm(where[a[both]] - where[b[both]], axis=1) - depth[a[both]] - depth[b[both]]
+        if n_pts:  # two samples on one ray segment are joined by its chord
+            sample_seg = np.where(by_ray, seg_id[np.minimum(rep, n_pts - 1)], -1)
+            gap[(sample_seg[a[both]] >= 0) & (sample_seg[a[both]] == sample_seg[b[both]])] = 0.0
         doubt = both[gap > 0]
         if len(doubt):
-            both = np.concatenate([both[gap <= 0], doubt[_inside_between(field, where[a[doubt]], where[b[doubt]],
-                                                                         cell[a[doubt]])]])  # fmt: skip
+            both = np.concatenate([both[gap <= 0], doubt[_joined(field, where[a[doubt]], where[b[doubt]],
+                                                                 depth[a[doubt]], depth[b[doubt]], cell[a[doubt]],
+                                                                 lip)]])  # fmt: skip
         joins = [pairs[both], _chain(seg_id) + n, np.stack([pt_join + n, seg_node[pt_join]], axis=1)]
         j = np.concatenate(joins).astype(np.int64)
         tent_graph = coo_matrix((np.ones(len(j)), (j[:, 0], j[:, 1])), shape=(n + n_pts, n + n_pts)).tocsr()
@@ -513,18 +518,37 @@ def _locate(cell, lev, box_lo, q_cell, q, levels: int, span: int) -> np.ndarray:
     return out
 
 
-BETWEEN = 7
-"""Points along the segment between two interior samples that must all be
-inside for them to join (the point halfway alone joined two balls through a
-third one lying between them)."""
+BETWEEN_LEVELS = 2
+"""Bisections that try to cover the segment between two interior samples
+with inside balls before they join (the point halfway alone joined two balls
+through a third one lying between them)."""
 
 
-def _inside_between(field, p: np.ndarray, q: np.ndarray, cell: np.ndarray) -> np.ndarray:
-    """Per pair, whether :data:`BETWEEN` evenly spaced points strictly
-    between ``p`` and ``q`` (N, 3) are all inside ``cell``'s piece."""
-    t = np.arange(1, BETWEEN + 1) / (BETWEEN + 1)
-    pts = (p[:, None, :] + t[None, :, None] * (q - p)[:, None, :]).reshape(-1, 3)
-    return (field(pts, np.repeat(cell, BETWEEN)) < 0).reshape(len(p), BETWEEN).all(axis=1)
+def _joined(field, p: np.ndarray, q: np.ndarray, dp: np.ndarray, dq: np.ndarray, cell: np.ndarray,
+            lip: float) -> np.ndarray:  # fmt: skip
+    """Per pair of interior samples ``p``, ``q`` (N, 3) with inside balls of
+    radius ``dp``, ``dq`` (m), whether the segment between them lies inside
+    ``cell``'s piece: its uncovered middle is probed at its midpoint, whose
+    ball (``-field / lip``) covers part of it; what is left is bisected up to
+    :data:`BETWEEN_LEVELS` times.  A probe outside: no join; all probes
+    inside but a gap uncovered: join (as a probe at every step would)."""
+    length = np.linalg.norm(q - p, axis=1)
+    unit = (q - p) / np.maximum(length, 1e-300)[:, None]
+    ok = np.ones(len(p), bool)
+    owner = np.arange(len(p))
+    lo, hi = dp.copy(), length - dq  # uncovered stretch along each segment (m from p)
+    for _ in range(BETWEEN_LEVELS):
+        live = (hi > lo) & ok[owner]
+        owner, lo, hi = owner[live], lo[live], hi[live]
+        if not len(owner):
+            break
+        mid = (lo + hi) / 2
+        f = field(p[owner] + mid[:, None] * unit[owner], cell[owner])
+        ok[owner[f >= 0]] = False
+        r = np.maximum(-f, 0.0) / lip
+        owner = np.concatenate([owner, owner])
+        lo, hi = np.concatenate([lo, mid + r]), np.concatenate([mid - r, hi])
+    return ok
 
 
 def _chain(seg_id: np.ndarray) -> np.ndarray:
