@@ -1,6 +1,15 @@
-"""Mass properties by sphere-traced parallel rays, with error bars.
+"""Mass properties by parallel rays, with error bars.
 
-One *run* sends parallel rays in a random direction (a uniformly random
+Two paths share the estimator (runs of randomly rotated, shifted lattices,
+means and standard errors, refinement until ``rtol``).  Where the SDF graph
+is hard CSG of analytic primitives and the pattern's cells are convex
+polytopes (Voronoi cells, slices, bricks, box cells), rays are cast exactly
+(:mod:`.chords`): every cell gets its own lattices, refined per cell, and a
+control variate from its polytope's exact moments.  Everything else (smooth
+blends, noise, twists, tori, radial or warped cells) is sphere traced, as
+described below; ``method="trace"`` asks for the tracer everywhere.
+
+Sphere tracing: one *run* sends parallel rays in a random direction (a uniformly random
 rotation) on a regular grid with a random shift, across the shape's bounds.
 Along each ray the inside intervals are found by sphere tracing and refined
 by regula falsi far below the step size, and the moments of 1, x and x x^T over
@@ -778,7 +787,7 @@ def _estimate_chords(shape: SDF, pattern: Pattern | None, polytopes: tuple[list,
         first = False
         more = np.maximum((rays[pending] * (grow - 1)).astype(np.int64), 1)
         room = max_rays - int(rays.sum())
-        if more.sum() > room:
+        if len(more) and more.sum() > room:
             more = np.maximum((more * (room / more.sum())).astype(np.int64), 1)
         rays[pending] += more
     if record:
@@ -808,7 +817,10 @@ def mass_properties(
     meet ``rtol``, or ``max_rays`` rays per run (then warns and returns
     ``converged=False``).  ``min_step`` (metres, default 1e-4 of the bounds'
     diagonal) is the smallest tracing step: features thinner than it may be
-    missed.  Same arguments and seed give bit-identical results.
+    missed.  ``method``: ``"auto"`` (exact chords where the graph allows, see
+    the module notes; else sphere tracing), ``"chords"`` (ValueError where it
+    does not) or ``"trace"``.  On the exact path ``max_rays`` caps a run's
+    rays over all cells.  Same arguments and seed give bit-identical results.
     """
     s, rays, converged, evaluations, rho = _estimate(
         shape, None, density, rtol, runs, min_rays, max_rays, seed, dtype, min_step, 1e-3, rtol, 0, method
@@ -860,8 +872,11 @@ def fragment_mass_properties(
     pieces of each cell they cross (``boundary_segments``) and the points
     where they enter and leave them (``boundary_points``: on the piece's
     surface or its walls, so their hull approaches the piece's convex hull
-    from inside; a collision hull with no mesh).  Other options as
-    :func:`mass_properties`.
+    from inside; a collision hull with no mesh); on the exact-chord path
+    every ray of the first level is kept, cell by cell, and a cell that
+    fills most of its polytope takes the polytope's exact moments less what
+    the rays find missing, so its pieces agree with it to within the error
+    bars rather than to rounding.  Other options as :func:`mass_properties`.
     """
     if not isinstance(pattern, Pattern):
         raise ValueError(f"expected a pattern (sf.voronoi(...), ...), got {type(pattern).__name__}")
