@@ -272,12 +272,9 @@ class Fracture:
         else:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # a fixed budget: ``converged`` says whether rtol was met
-                # the sphere tracer: at this fixed budget its kernel (~35 ms) beats the exact
-                # chords' set-up (their kernel takes ~3 ms, but every cell's polytope ~0.6 ms)
                 out = fragment_mass_properties(self.shape, self.pattern, density=self.density, rtol=self.rtol,
                                                seed=self.seed, runs=REALTIME_RUNS, min_rays=REALTIME_RAYS,
-                                               max_rays=REALTIME_RAYS, boundary_rays=REALTIME_RAYS,
-                                               method="trace")  # fmt: skip
+                                               max_rays=REALTIME_RAYS, boundary_rays=REALTIME_RAYS)  # fmt: skip
         self.timings["mass_properties_s"] = time.perf_counter() - t0
         log.info(
             "fracture: mass properties of %d cells in %.2f s", len(self.cell_ids), self.timings["mass_properties_s"]

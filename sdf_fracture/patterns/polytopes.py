@@ -10,6 +10,9 @@ control variate share.
 
 from __future__ import annotations
 
+from functools import lru_cache
+from itertools import combinations
+
 import numpy as np
 from scipy.optimize import linprog
 from scipy.spatial import HalfspaceIntersection, QhullError
@@ -63,11 +66,13 @@ def convex_halfspaces(node: SDF) -> np.ndarray | None:
 
 
 def clip_polytope(planes: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                  inside: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray] | None:  # fmt: skip
+                  inside: np.ndarray | None = None, lp: bool = True) -> tuple[np.ndarray, np.ndarray] | str | None:  # fmt: skip
     """The polytope ``planes`` ∩ box ``lo..hi``: ``(vertices, active)`` where
     ``active`` flags the planes that carry a face of it, or None when it is
     empty or thinner than 1e-9 of the box.  ``inside``: a point known to lie
-    well inside it (a Voronoi cell's seed), which spares the linear program."""
+    well inside it (a Voronoi cell's seed), which spares the linear program;
+    with ``lp=False`` a cell that would need it returns ``"lp"`` instead
+    (:func:`clip_polytopes` takes such cells in one batch)."""
     scale = float(np.linalg.norm(hi - lo))
     box = np.concatenate([np.column_stack([np.eye(3), hi]), np.column_stack([-np.eye(3), -lo])])
     allp = np.concatenate([planes, box])
@@ -83,6 +88,8 @@ def clip_polytope(planes: np.ndarray, lo: np.ndarray, hi: np.ndarray,
         best = int(np.argmax(depth))
         if depth[best] > 1e-6 * scale:
             centre = cand[best]
+    if centre is None and not lp:
+        return "lp"  # no interior point known (see ``lp``)
     if centre is None:
         # Chebyshev centre: maximise r subject to n.x + r |n| <= o
         res = linprog(np.r_[0, 0, 0, -1.0], A_ub=np.column_stack([a, np.linalg.norm(a, axis=1)]), b_ub=allp[:, 3],
@@ -161,3 +168,51 @@ def polytope_moments(cells: list[tuple[np.ndarray, np.ndarray]], tol: float = 1e
     np.add.at(m[:, 7:10], tcell, outer[:, [0, 0, 1], [1, 2, 2]])
     area = np.bincount(tcell, weights=tarea, minlength=len(cells))
     return m, area
+
+
+@lru_cache(maxsize=64)
+def _triples(m: int) -> np.ndarray:
+    """Every triple (i < j < k) of m indices, (C(m, 3), 3)."""
+    return np.array(list(combinations(range(m), 3)), np.int64).reshape(-1, 3)
+
+
+def clip_polytopes(planes: list[np.ndarray], lo: np.ndarray, hi: np.ndarray,
+                   tol: float = 1e-9) -> list[tuple[np.ndarray, np.ndarray] | None]:  # fmt: skip
+    """:func:`clip_polytope` for many cells at once, by vertex enumeration:
+    every triple of a cell's planes and the box's faces meets in a point,
+    which is a vertex when no plane has it outside (``tol``, relative to the
+    box's diagonal).  Per cell ``(vertices, active)`` (vertices may repeat
+    where more than three planes meet), or None when it misses the box.
+    Cells are grouped by their plane count, so the cost is about the sum of
+    their triples: fast for the ten to thirty walls of Voronoi cells, where
+    one qhull call per cell costs more than the arithmetic."""
+    scale = float(np.linalg.norm(hi - lo))
+    box = np.concatenate([np.column_stack([np.eye(3), hi]), np.column_stack([-np.eye(3), -lo])])
+    out: list[tuple[np.ndarray, np.ndarray] | None] = [None] * len(planes)
+    sizes = np.array([len(p) for p in planes])
+    for m in np.unique(sizes):
+        cells = np.flatnonzero(sizes == m)
+        allp = np.stack([np.concatenate([planes[c], box]) for c in cells])  # (C, M, 4)
+        allp[..., :3] /= np.linalg.norm(allp[..., :3], axis=2, keepdims=True)
+        t = _triples(m + 6)
+        for part in np.array_split(np.arange(len(cells)), max(1, len(cells) * len(t) * (m + 6) // 4_000_000)):
+            p = allp[part]
+            n1, n2, n3 = p[:, t[:, 0], :3], p[:, t[:, 1], :3], p[:, t[:, 2], :3]
+            c23, c31, c12 = np.cross(n2, n3), np.cross(n3, n1), np.cross(n1, n2)
+            det = np.einsum("ckx,ckx->ck", n1, c23)
+            ok = np.abs(det) > 1e-9
+            v = (p[:, t[:, 0], 3:] * c23 + p[:, t[:, 1], 3:] * c31 + p[:, t[:, 2], 3:] * c12) / np.where(
+                ok, det, 1.0)[..., None]
+            slack = np.einsum("ckx,cmx->ckm", v, p[..., :3]) - p[:, None, :, 3]
+            ok &= (slack <= tol * scale).all(axis=2)
+            for row, c in enumerate(cells[part]):
+                keep = np.flatnonzero(ok[row])
+                if len(keep) < 4:
+                    continue
+                vert = v[row, keep]
+                if np.ptp(vert, axis=0).min() <= 1e-9 * scale:
+                    continue
+                on = np.zeros(m + 6, bool)
+                on[t[keep].reshape(-1)] = True
+                out[c] = (vert, on[:m])
+    return out

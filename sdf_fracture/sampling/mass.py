@@ -639,7 +639,7 @@ def cell_polytopes(shape: SDF, pattern: Pattern | None) -> tuple[list, list] | N
 
 @lru_cache(maxsize=16)
 def _cell_polytopes(pattern: Pattern | None, lo_t: tuple, hi_t: tuple) -> tuple[list, list] | None:
-    from ..patterns.polytopes import clip_polytope, convex_halfspaces
+    from ..patterns.polytopes import clip_polytope, clip_polytopes, convex_halfspaces
     from ..patterns.voronoi import bisector_planes
 
     lo, hi = np.array(lo_t), np.array(hi_t)
@@ -649,7 +649,7 @@ def _cell_polytopes(pattern: Pattern | None, lo_t: tuple, hi_t: tuple) -> tuple[
     if pattern is None:
         return [box], [corners]
     found = bisector_planes(pattern)
-    planes, verts = [], []
+    planes, verts, later = [], [], []
     for c in range(pattern.n_cells):
         seed = None
         if found is not None:
@@ -667,7 +667,12 @@ def _cell_polytopes(pattern: Pattern | None, lo_t: tuple, hi_t: tuple) -> tuple[
             continue
         # a wall with every corner of the bounds beyond it: the cell misses them (no LP)
         got = None if np.any((corners @ pl[:, :3].T > pl[:, 3] + 1e-12 * size).all(axis=0)) else clip_polytope(
-            pl, lo, hi, seed)
+            pl, lo, hi, seed, lp=False)
+        if isinstance(got, str):  # no interior point at hand: by vertex enumeration, below
+            later.append((c, pl))
+            planes.append(None)
+            verts.append(None)
+            continue
         if got is None:
             planes.append(None)
             verts.append(None)
@@ -676,6 +681,13 @@ def _cell_polytopes(pattern: Pattern | None, lo_t: tuple, hi_t: tuple) -> tuple[
         faces = np.any(np.abs(v @ box[:, :3].T - box[:, 3]) <= 1e-7 * size, axis=0)  # the box's faces it reaches
         planes.append(np.concatenate([pl[active], box[faces]]))
         verts.append(v)
+    if later:
+        for (c, pl), got in zip(later, clip_polytopes([pl for _, pl in later], lo, hi), strict=True):
+            if got is not None:
+                v, active = got
+                faces = np.any(np.abs(v @ box[:, :3].T - box[:, 3]) <= 1e-7 * size, axis=0)
+                planes[c] = np.concatenate([pl[active], box[faces]])
+                verts[c] = v
     for a in planes + verts:
         if a is not None:
             a.setflags(write=False)

@@ -179,3 +179,26 @@ def test_same_seed_same_bits_and_bad_input():
         mass_properties(shape, method="exact")
     with pytest.raises(ValueError, match="method='chords' needs"):
         fragment_mass_properties(shape, sf.radial(3, 8), method="chords")
+
+
+def test_batch_enumeration_matches_qhull_on_cells_outside_the_box():
+    # impact seeds partly outside the object's bounds: the cells no seed
+    # lies in go through vertex enumeration, and agree with qhull and the LP
+    from sdf_fracture.patterns.polytopes import clip_polytopes
+    from sdf_fracture.patterns.voronoi import bisector_planes
+
+    lo, hi = np.full(3, -0.75), np.full(3, 0.75)
+    seeds = sf.impact_seeds(48, 1.0, falloff=2.0, seed=3) + np.array([0.55, 0.2, 0.75])
+    s, indptr, _, normals, offsets = bisector_planes(sf.voronoi(seeds))
+    rows = [np.column_stack([normals[indptr[c]:indptr[c + 1]], offsets[indptr[c]:indptr[c + 1]]]) for c in range(48)]
+    box = np.concatenate([np.column_stack([np.eye(3), hi]), np.column_stack([-np.eye(3), -lo])])
+    fast = clip_polytopes(rows, lo, hi)
+    for c in range(48):
+        slow = clip_polytope(rows[c], lo, hi, s[c])
+        assert (slow is None) == (fast[c] is None), c
+        if slow is not None:
+            assert np.array_equal(slow[1], fast[c][1]), c
+            (a,), _ = polytope_moments([(slow[0], np.concatenate([rows[c][slow[1]], box]))])
+            (b,), _ = polytope_moments([(fast[c][0], np.concatenate([rows[c][fast[c][1]], box]))])
+            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-14)
+    assert sum(f is not None for f in fast) >= 20
