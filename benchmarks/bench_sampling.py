@@ -102,13 +102,14 @@ def main() -> None:
     for name, shape, pat, ref in cases:
         lo, hi = shape.bounds
         # warm every kernel so timings are of work, not compilation
-        (sf.fragment_mass_properties(shape, pat, rtol=1e-2) if pat else sf.mass_properties(shape, rtol=1e-2))
+        (sf.fragment_mass_properties(shape, pat, rtol=1e-2, method="trace") if pat
+         else sf.mass_properties(shape, rtol=1e-2, method="trace"))  # fmt: skip
         _monte_carlo(shape, pat, 1000, lo, hi, "taichi")
         _voxels(shape, pat, 16, lo, hi)
         for rays in ray_counts:
             if pat is not None and rays > 4**9:
                 continue  # 2^20 rays x 8 runs through 32 fragments: minutes here
-            opts = dict(rtol=1e-12, min_rays=rays, max_rays=rays)  # a fixed grid: no refinement
+            opts = dict(rtol=1e-12, min_rays=rays, max_rays=rays, method="trace")  # a fixed grid: no refinement
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # "rtol not met" is the point here
                 res, t = _timed(
@@ -146,9 +147,9 @@ def main() -> None:
             ("csg_32_fragments", sf.csg_scene(), pattern, frag_ref, 1e-4),
         ):
             res, t = _timed(
-                lambda s=shape, p=pat, r=rtol: sf.fragment_mass_properties(s, p, rtol=r)
+                lambda s=shape, p=pat, r=rtol: sf.fragment_mass_properties(s, p, rtol=r, method="trace")
                 if p
-                else sf.mass_properties(s, rtol=r)
+                else sf.mass_properties(s, rtol=r, method="trace")
             )  # fmt: skip
             vols = res.volume if pat else np.array([res.volume])
             total = float(vols.sum() / sf.scenes.CSG_SCENE_VOLUME - 1)
