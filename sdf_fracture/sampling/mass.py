@@ -717,7 +717,7 @@ def _estimate_chords(shape: SDF, pattern: Pattern | None, polytopes: tuple[list,
     lattices, refined per cell; returns ``(summary, rays, converged,
     evaluations, worst)``."""
     from ..patterns.polytopes import polytope_moments
-    from .chords import LEAVES, ChordCaster, lattice_rays, recorded_segments
+    from .chords import LEAVES, ChordCaster, lattice_rays, leaf_modes, recorded_segments
 
     lo, hi = shape.bounds
     centre = (lo + hi) / 2
@@ -747,8 +747,6 @@ def _estimate_chords(shape: SDF, pattern: Pattern | None, polytopes: tuple[list,
             local_planes.append(np.zeros((0, 4)))
             local_verts.append(None)
     pstart = np.concatenate([[0], np.cumsum([len(p) for p in local_planes])])
-    from .chords import leaf_modes
-
     local = shape.translate(-centre)
     modes = np.zeros((n, sum(op.name in LEAVES for op in local.program().ops)), np.int32)
     if len(idx):
