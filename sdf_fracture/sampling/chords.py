@@ -2,7 +2,7 @@
 
 Where an SDF graph is hard CSG (union, intersection, difference, negation)
 of primitives whose ray intersection has a closed form (sphere, box,
-cylinder, capped cylinder, half-space, ellipsoid, all of space) under affine
+cylinder, capped cylinder, capsule, half-space, ellipsoid, all of space) under affine
 point transforms (translate, rotate, scale, orient), a ray's inside intervals
 need no sphere tracing: each primitive gives one interval along the ray (they
 are convex; an affine map keeps a ray a ray with the same parameter t), and
@@ -139,6 +139,27 @@ def R_capped_cylinder(o, d, r, hh):
 
 
 @ti.func
+def R_capsule(o, d, a, bb, r):
+    # convex: one interval, the hull of the wall's (a cylinder about a-b, cut
+    # to the segment) and the two end balls'
+    ba = bb - a
+    ln = ti.sqrt(ba.dot(ba))
+    u = ba / ti.max(ln, 1e-300)
+    oa = o - a
+    dp = d - d.dot(u) * u
+    op = oa - oa.dot(u) * u
+    wall = _slab(oa.dot(u), d.dot(u), 0.0 * r, ln, _quadric(dp.dot(dp), op.dot(dp), op.dot(op) - r * r))
+    end_a = R_sphere(o, d, a, r)
+    end_b = R_sphere(o, d, bb, r)
+    lo = ti.min(end_a[0], end_b[0])
+    hi = ti.max(end_a[1], end_b[1])
+    if wall[0] < wall[1]:
+        lo = ti.min(lo, wall[0])
+        hi = ti.max(hi, wall[1])
+    return ti.Vector([lo, hi])
+
+
+@ti.func
 def R_plane(o, d, n, offset):
     nd = n.dot(d)
     val = n.dot(o) - offset
@@ -169,7 +190,7 @@ def R_constant(o, d, c):
     return iv
 
 
-LEAVES = {"sphere", "round_box", "cylinder", "capped_cylinder", "plane", "ellipsoid", "constant"}
+LEAVES = {"sphere", "round_box", "cylinder", "capped_cylinder", "capsule", "plane", "ellipsoid", "constant"}
 POINT_OPS = {"translate", "linear", "mul_point", "permute"}
 BOOLEAN_OPS = {"min", "max", "sub", "neg", "mul"}
 
@@ -216,6 +237,8 @@ def flat_directions(program: Program) -> tuple[np.ndarray, np.ndarray]:
                 normals.extend(a)  # rows: A^T e_k
             elif op.name == "plane":
                 normals.append(a.T @ prm[op.p0:op.p0 + 3])
+            elif op.name == "capsule":
+                axes.append(np.linalg.solve(a, prm[op.p0 + 3:op.p0 + 6] - prm[op.p0:op.p0 + 3]))
             elif op.name in ("cylinder", "capped_cylinder"):
                 axes.append(np.linalg.solve(a, [0.0, 0.0, 1.0]))
                 if op.name == "capped_cylinder":

@@ -24,6 +24,7 @@ def test_which_graphs_are_cast_exactly():
         sf.capped_cylinder(0.3, 0.8, axis="x") | sf.ellipsoid((0.5, 0.3, 0.2)).translate((1, 0, 0)),
         sf.sphere(1.0) & sf.plane((0, 0, 1), 0.2),
         sf.sphere(1.0).scale((1.0, 2.0, 0.5)),
+        sf.capsule((0, 0, 0), (1, 0, 0), 0.2) - sf.box(0.3),
     ]
     no = [
         sf.torus(0.6, 0.2),
@@ -68,6 +69,8 @@ def _box_inertia(sides, m):
          0.5 * np.diag([1 / 12 + 1 / 48, 1 / 12 + 1 / 48, 1 / 6])),
         ("box minus cylinder", sf.box(1.0) - sf.cylinder(0.25), 1 - np.pi / 16, (0, 0, 0), None),
         ("scaled sphere", sf.sphere(0.5).scale((1.0, 2.0, 0.5)), 4 / 3 * np.pi / 8, (0, 0, 0), None),
+        ("capsule", sf.capsule((-0.3, 0.1, 0.0), (0.4, -0.2, 0.3), 0.2),
+         np.pi * 0.04 * np.sqrt(0.49 + 0.09 + 0.09) + 4 / 3 * np.pi * 0.008, (0.05, -0.05, 0.15), None),
     ],
 )
 def test_primitives_and_transforms_against_analytic_values(name, shape, volume, centre, inertia):
