@@ -573,7 +573,7 @@ def _estimate(
 
         polys = cell_polytopes(shape, pattern) if castable(shape.program()) else None
         if polys is None and method == "chords":
-            raise ValueError("method='chords' needs hard CSG of spheres, sharp boxes, cylinders, half-spaces and "
+            raise ValueError("method='chords' needs hard CSG of spheres, sharp boxes, cylinders, capsules, half-spaces and "
                              "ellipsoids under affine transforms, cut by convex cells; use 'auto' or 'trace'")  # fmt: skip
         if polys is not None:
             if dtype not in _DTYPES:
