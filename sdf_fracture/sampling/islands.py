@@ -357,7 +357,8 @@ def find_islands(
         # a box whose centre is outside but that a ray segment crosses is an
         # interior sample at its segment's (first) point
         where, depth = centre.copy(), -vals / lip
-        pt_join = np.zeros(0, np.int64)
+        sure = np.zeros(0, bool)
+        doubt_p = np.zeros(0, np.int64)
         if n_pts:
             rep = np.full(n, n_pts, np.int64)
             np.minimum.at(rep, seg_node, np.arange(n_pts))
@@ -370,12 +371,29 @@ def find_islands(
             inside |= by_ray
             # a point joins its box's interior sample only where they are surely
             # connected: on the sample's own chord, inside its ball, their balls
-            # overlapping, or the point halfway inside (points of two pieces that
-            # fall in one box then leave it two pieces, and it is split)
+            # overlapping, or the segment between them probed inside (points of
+            # two pieces that fall in one box then leave it two pieces, and it is split)
             reach = np.linalg.norm(seg_pts - where[seg_node], axis=1)
             sure = np.where(by_ray[seg_node], seg_id == seg_id[np.minimum(rep[seg_node], n_pts - 1)],
                             reach <= depth[seg_node])  # fmt: skip
             doubt_p = np.flatnonzero(~sure)
+        # two interior samples join if their interior balls overlap, else if
+        # the segment between them is probed inside (a gap between them is no join)
+        both = np.flatnonzero(inside[a] & inside[b])
+        gap = np.linalg.norm(where[a[both]] - where[b[both]], axis=1) - depth[a[both]] - depth[b[both]]
+        if n_pts:  # two samples on one ray segment are joined by its chord
+            sample_seg = np.where(by_ray, seg_id[np.minimum(rep, n_pts - 1)], -1)
+            gap[(sample_seg[a[both]] >= 0) & (sample_seg[a[both]] == sample_seg[b[both]])] = 0.0
+        doubt = both[gap > 0]
+        both = both[gap <= 0]
+        # the sure joins first: a doubtful one whose two ends they already connect
+        # changes nothing, so only the others are probed (the same components)
+        sure_pt = np.flatnonzero(sure)
+        edges = [pairs[both], _chain(seg_id) + n, np.stack([sure_pt + n, seg_node[sure_pt]], axis=1)]
+        tent = _components(n + n_pts, edges)
+        if len(doubt) or len(doubt_p):
+            doubt = doubt[tent[a[doubt]] != tent[b[doubt]]]
+            doubt_p = doubt_p[tent[doubt_p + n] != tent[seg_node[doubt_p]]]
             if len(doubt_p):
                 todo = doubt_p[np.isnan(seg_depth[doubt_p])]
                 seg_depth[todo] = np.maximum(-field(seg_pts[todo], seg_cell[todo]) / lip, 0.0)
@@ -384,24 +402,13 @@ def find_islands(
                 if len(far):
                     ok[~ok] = _joined(field, seg_pts[far], where[seg_node[far]], seg_depth[far],
                                       depth[seg_node[far]], seg_cell[far], lip)  # fmt: skip
-                sure[doubt_p] = ok
-            pt_join = np.flatnonzero(sure)
-        # two interior samples join if their interior balls overlap, else if
-        # the point halfway is inside too (a gap between them is no join)
-        both = np.flatnonzero(inside[a] & inside[b])
-        gap = np.linalg.norm(where[a[both]] - where[b[both]], axis=1) - depth[a[both]] - depth[b[both]]
-        if n_pts:  # two samples on one ray segment are joined by its chord
-            sample_seg = np.where(by_ray, seg_id[np.minimum(rep, n_pts - 1)], -1)
-            gap[(sample_seg[a[both]] >= 0) & (sample_seg[a[both]] == sample_seg[b[both]])] = 0.0
-        doubt = both[gap > 0]
-        if len(doubt):
-            both = np.concatenate([both[gap <= 0], doubt[_joined(field, where[a[doubt]], where[b[doubt]],
-                                                                 depth[a[doubt]], depth[b[doubt]], cell[a[doubt]],
-                                                                 lip)]])  # fmt: skip
-        joins = [pairs[both], _chain(seg_id) + n, np.stack([pt_join + n, seg_node[pt_join]], axis=1)]
-        j = np.concatenate(joins).astype(np.int64)
-        tent_graph = coo_matrix((np.ones(len(j)), (j[:, 0], j[:, 1])), shape=(n + n_pts, n + n_pts)).tocsr()
-        _, tent = connected_components(tent_graph, directed=False)
+                doubt_p = doubt_p[ok]
+            if len(doubt):
+                doubt = doubt[_joined(field, where[a[doubt]], where[b[doubt]], depth[a[doubt]], depth[b[doubt]],
+                                      cell[a[doubt]], lip)]  # fmt: skip
+            if len(doubt) or len(doubt_p):
+                tent = _components(n + n_pts, [*edges, pairs[doubt], np.stack([doubt_p + n, seg_node[doubt_p]], axis=1)])
+        both = np.concatenate([both, doubt])
         if level == levels:
             # what is left in doubt is thinner than a finest box: pieces that
             # still share a possible component are one
@@ -549,6 +556,14 @@ def _joined(field, p: np.ndarray, q: np.ndarray, dp: np.ndarray, dq: np.ndarray,
         owner = np.concatenate([owner, owner])
         lo, hi = np.concatenate([lo, mid + r]), np.concatenate([mid - r, hi])
     return ok
+
+
+def _components(size: int, edges: list[np.ndarray]) -> np.ndarray:
+    """Connected-component label of each of ``size`` nodes under the union
+    of the edge lists (each (E, 2))."""
+    j = np.concatenate([e.reshape(-1, 2) for e in edges]).astype(np.int64)
+    graph = coo_matrix((np.ones(len(j)), (j[:, 0], j[:, 1])), shape=(size, size)).tocsr()
+    return connected_components(graph, directed=False)[1]
 
 
 def _chain(seg_id: np.ndarray) -> np.ndarray:
