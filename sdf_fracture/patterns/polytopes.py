@@ -21,7 +21,9 @@ from ..sdf.csg import Intersection
 from ..sdf.node import SDF
 from ..sdf.primitives import Everything, Plane
 from ..sdf.transforms import Rotate, Scale, Translate
+from .base import Pattern
 from .kinds import IntervalBox
+from .voronoi import bisector_planes
 
 
 def convex_halfspaces(node: SDF) -> np.ndarray | None:
@@ -65,6 +67,24 @@ def convex_halfspaces(node: SDF) -> np.ndarray | None:
     return None
 
 
+def box_halfspaces(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The six faces of the box ``lo..hi`` as half-space rows ``(n, o)``."""
+    return np.concatenate([np.column_stack([np.eye(3), hi]), np.column_stack([-np.eye(3), -lo])])
+
+
+def cell_halfspaces(pattern: Pattern, c: int) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Cell ``c``'s half-spaces (rows ``(n, o)``, world metres) and a point
+    well inside it: a Voronoi cell's bisector planes straight from the seeds
+    (no SDF nodes to build) and its seed; otherwise :func:`convex_halfspaces`
+    of the cell (None where it is not a polytope) and no point."""
+    found = bisector_planes(pattern)
+    if found is None:
+        return convex_halfspaces(pattern.cell(c)), None
+    seeds, indptr, _, normals, offsets = found
+    rows = slice(indptr[c], indptr[c + 1])
+    return np.column_stack([normals[rows], offsets[rows]]), seeds[c]
+
+
 def clip_polytope(planes: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                   inside: np.ndarray | None = None, lp: bool = True) -> tuple[np.ndarray, np.ndarray] | str | None:  # fmt: skip
     """The polytope ``planes`` ∩ box ``lo..hi``: ``(vertices, active)`` where
@@ -74,8 +94,7 @@ def clip_polytope(planes: np.ndarray, lo: np.ndarray, hi: np.ndarray,
     with ``lp=False`` a cell that would need it returns ``"lp"`` instead
     (:func:`clip_polytopes` takes such cells in one batch)."""
     scale = float(np.linalg.norm(hi - lo))
-    box = np.concatenate([np.column_stack([np.eye(3), hi]), np.column_stack([-np.eye(3), -lo])])
-    allp = np.concatenate([planes, box])
+    allp = np.concatenate([planes, box_halfspaces(lo, hi)])
     a = allp[:, :3]
     centre = None
     if inside is not None:
@@ -187,7 +206,7 @@ def clip_polytopes(planes: list[np.ndarray], lo: np.ndarray, hi: np.ndarray,
     their triples: fast for the ten to thirty walls of Voronoi cells, where
     one qhull call per cell costs more than the arithmetic."""
     scale = float(np.linalg.norm(hi - lo))
-    box = np.concatenate([np.column_stack([np.eye(3), hi]), np.column_stack([-np.eye(3), -lo])])
+    box = box_halfspaces(lo, hi)
     out: list[tuple[np.ndarray, np.ndarray] | None] = [None] * len(planes)
     sizes = np.array([len(p) for p in planes])
     for m in np.unique(sizes):

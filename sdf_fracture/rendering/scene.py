@@ -40,8 +40,7 @@ from typing import Any
 import numpy as np
 
 from ..patterns.base import Pattern
-from ..patterns.polytopes import clip_polytope, convex_halfspaces
-from ..patterns.voronoi import bisector_planes
+from ..patterns.polytopes import cell_halfspaces, clip_polytope
 from ..sdf.node import SDF
 
 PIECE_WIDTH = 24
@@ -257,15 +256,7 @@ def _clip_rows(fr_pattern: Pattern, c: int, lo: np.ndarray, hi: np.ndarray, samp
                tighten: bool = False):
     """Half-spaces and a tight box of cell ``c`` within ``lo..hi``; None
     planes: the cell is generic (evaluate the pattern), "empty": nothing to draw."""
-    seed = None
-    found = bisector_planes(fr_pattern)
-    if found is not None:  # Voronoi: the planes straight from the seeds (no SDF nodes to build)
-        seeds, indptr, _, normals, offsets = found
-        rows = slice(indptr[c], indptr[c + 1])
-        planes = np.column_stack([normals[rows], offsets[rows]])
-        seed = seeds[c]
-    else:
-        planes = convex_halfspaces(fr_pattern.cell(c))
+    planes, seed = cell_halfspaces(fr_pattern, c)
     if planes is None:
         box = sampled().get(c)
         if box is None:

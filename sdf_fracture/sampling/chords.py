@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 import taichi as ti
 
-from ..backends.taichi_backend import _DTYPES
+from ..backends.taichi_backend import _DTYPES, _param_exprs
 from ..sdf.program import INSTRUCTIONS, SCALAR, Program
 
 BIG = 1e30
@@ -286,18 +286,6 @@ def leaf_modes(program: Program, verts: list, centres: np.ndarray, radii: np.nda
             outside = f[nv:] > norm * radii * (1 + 1e-9)
             modes.append(np.where(inside, 1, np.where(outside, 2, 0)))
     return np.ascontiguousarray(np.stack(modes, axis=1), np.int32) if modes else np.zeros((len(verts), 0), np.int32)
-
-
-def _param_exprs(op) -> list[str]:
-    ins = INSTRUCTIONS[op.name]
-    out, i = [], op.p0
-    for size in ins.params:
-        if size == 1:
-            out.append(f"prm[{i}]")
-        else:
-            out.append("ti.Vector([" + ", ".join(f"prm[{i + j}]" for j in range(size)) + "])")
-        i += size
-    return out
 
 
 def generate_source(program: Program) -> str:

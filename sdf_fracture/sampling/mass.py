@@ -639,28 +639,19 @@ def cell_polytopes(shape: SDF, pattern: Pattern | None) -> tuple[list, list] | N
 
 @lru_cache(maxsize=16)
 def _cell_polytopes(pattern: Pattern | None, lo_t: tuple, hi_t: tuple) -> tuple[list, list] | None:
-    from ..patterns.polytopes import clip_polytope, clip_polytopes, convex_halfspaces
-    from ..patterns.voronoi import bisector_planes
+    from ..patterns.polytopes import box_halfspaces, cell_halfspaces, clip_polytope, clip_polytopes
 
     lo, hi = np.array(lo_t), np.array(hi_t)
-    box = np.concatenate([np.column_stack([np.eye(3), hi]), np.column_stack([-np.eye(3), -lo])])
+    box = box_halfspaces(lo, hi)
     corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
     size = float(np.linalg.norm(hi - lo))
     if pattern is None:
         return [box], [corners]
-    found = bisector_planes(pattern)
     planes, verts, later = [], [], []
     for c in range(pattern.n_cells):
-        seed = None
-        if found is not None:
-            seeds, indptr, _, normals, offsets = found
-            rows = slice(indptr[c], indptr[c + 1])
-            pl = np.column_stack([normals[rows], offsets[rows]])
-            seed = seeds[c]
-        else:
-            pl = convex_halfspaces(pattern.cell(c))
-            if pl is None:
-                return None
+        pl, seed = cell_halfspaces(pattern, c)
+        if pl is None:
+            return None
         if len(pl) == 0:  # all of space
             planes.append(box)
             verts.append(corners)
@@ -729,12 +720,12 @@ def _estimate_chords(shape: SDF, pattern: Pattern | None, polytopes: tuple[list,
     keep = np.array([v is not None for v in verts])
     # cull cells the object cannot reach: f(centre) > L * radius
     idx = np.nonzero(keep)[0]
+    mid = np.array([verts[c].mean(axis=0) for c in idx]).reshape(-1, 3)
+    rad = np.array([np.linalg.norm(verts[c] - m, axis=1).max() for c, m in zip(idx, mid, strict=True)])
     if len(idx):
-        mid = np.array([verts[c].mean(axis=0) for c in idx])
-        rad = np.array([np.linalg.norm(verts[c] - m, axis=1).max() for c, m in zip(idx, mid, strict=True)])
-        away = shape(mid) > shape.lipschitz * rad * (1 + 1e-9) + 1e-12 * scale
-        keep[idx[away]] = False
-    idx = np.nonzero(keep)[0]
+        near = shape(mid) <= shape.lipschitz * rad * (1 + 1e-9) + 1e-12 * scale
+        keep[idx[~near]] = False
+        idx, mid, rad = idx[near], mid[near], rad[near]
     local_planes, local_verts, unit = [], [], []
     for c in range(n):
         if keep[c]:
@@ -750,9 +741,7 @@ def _estimate_chords(shape: SDF, pattern: Pattern | None, polytopes: tuple[list,
     local = shape.translate(-centre)
     modes = np.zeros((n, sum(op.name in LEAVES for op in local.program().ops)), np.int32)
     if len(idx):
-        lv = [local_verts[c] for c in idx]
-        modes[idx] = leaf_modes(local.program(), lv, np.array([v.mean(axis=0) for v in lv]),
-                                np.array([np.linalg.norm(v - v.mean(axis=0), axis=1).max() for v in lv]))  # fmt: skip
+        modes[idx] = leaf_modes(local.program(), [local_verts[c] for c in idx], mid - centre, rad)
     caster = ChordCaster(local, np.concatenate(local_planes), pstart, local_verts, scale, dtype, modes)
     exact = np.zeros((n, 10))
     area = np.zeros(n)
