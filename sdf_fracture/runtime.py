@@ -14,14 +14,27 @@ fracture again in the process (cells, fragments, hulls) took 2.7 s with them
 and 3.1-3.4 s without, within this machine's noise.  So
 ``optimize="fast-compile"`` is the default; ``"full"`` restores Taichi's
 passes for long offline runs.
+
+Frontend.  Before any pass, Taichi turns each kernel's Python into IR in every
+new process, offline cache or not, and for every AST node it formats an
+error-message snippet (the source line with a ``^^^`` marker, wrapped by
+``textwrap``) whether or not an error comes: about half of that step on our
+meshing kernels.  Taichi also re-reads the source of a ``ti.func`` at each of
+its call sites.  Unless ``debug=True``, :func:`init` swaps in a short snippet
+(file, line, function and the line itself) and remembers each function's
+source lines.  ``python benchmarks/bench_speed.py --sections cold`` gives the
+effect (BENCHMARKS.md, "speed").
 """
 
 from __future__ import annotations
 
 import threading
+import weakref
 from typing import Any
 
 import taichi as ti
+from taichi.lang import kernel_impl as _kernel_impl
+from taichi.lang.ast import ast_transformer_utils as _ast_utils
 
 _ARCHES = {
     "cpu": lambda: ti.cpu,
@@ -38,6 +51,44 @@ _OPTIMIZE = {
 }
 
 _state: dict[str, Any] = {"arch": None, "thread": None, "generation": 0}
+
+_TAICHI_FRONTEND = dict(
+    get_pos_info=getattr(_ast_utils.ASTTransformerContext, "get_pos_info", None),
+    getsourcelines=getattr(_kernel_impl, "getsourcelines", None),
+)
+_SOURCES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _short_pos_info(self, node) -> str:
+    """Where an AST node is, for Taichi's error messages: file, line,
+    function and the source line (Taichi's own adds a wrapped ``^^^`` marker
+    line, formatted for every node of every kernel)."""
+    line = node.lineno - 1
+    text = self.src[line] if 0 <= line < len(self.src) else ""
+    return f'File "{self.file}", line {node.lineno + self.lineno_offset}, in {self.func.func.__name__}:\n{text}\n'
+
+
+def _cached_sourcelines(obj):
+    """Taichi's ``getsourcelines``, once per function object."""
+    try:
+        hit = _SOURCES.get(obj)
+    except TypeError:  # not weakly referenceable
+        return _TAICHI_FRONTEND["getsourcelines"](obj)
+    if hit is None:
+        lines, start = _TAICHI_FRONTEND["getsourcelines"](obj)
+        hit = (tuple(lines), start)
+        _SOURCES[obj] = hit
+    return list(hit[0]), hit[1]
+
+
+def _fast_frontend(enable: bool) -> None:
+    """Swap Taichi's per-node error snippets and source reads for cheap
+    ones (``enable``) or put Taichi's own back.  Only Taichi 1.7's frontend
+    is known; with another one nothing is changed."""
+    if None in _TAICHI_FRONTEND.values() or tuple(ti.__version__[:2]) != (1, 7):
+        return
+    _ast_utils.ASTTransformerContext.get_pos_info = _short_pos_info if enable else _TAICHI_FRONTEND["get_pos_info"]
+    _kernel_impl.getsourcelines = _cached_sourcelines if enable else _TAICHI_FRONTEND["getsourcelines"]
 
 
 def init(
@@ -75,6 +126,7 @@ def init(
     if optimize not in _OPTIMIZE:
         raise ValueError(f"unknown optimize {optimize!r}: expected one of {sorted(_OPTIMIZE)}")
     kwargs = {**_OPTIMIZE[optimize], **kwargs}
+    _fast_frontend(not debug)
     ti.init(
         arch=_ARCHES[name](),
         default_fp=ti.f32,
