@@ -28,6 +28,8 @@ effect (BENCHMARKS.md, "speed").
 
 from __future__ import annotations
 
+import ast
+import textwrap
 import threading
 import weakref
 from typing import Any
@@ -54,7 +56,10 @@ _state: dict[str, Any] = {"arch": None, "thread": None, "generation": 0}
 
 _TAICHI_FRONTEND = dict(
     get_pos_info=getattr(_ast_utils.ASTTransformerContext, "get_pos_info", None),
+    get_tree_and_ctx=getattr(_kernel_impl, "_get_tree_and_ctx", None),
     getsourcelines=getattr(_kernel_impl, "getsourcelines", None),
+    getsourcefile=getattr(_kernel_impl, "getsourcefile", None),
+    get_global_vars=getattr(_kernel_impl, "_get_global_vars", None),
 )
 _SOURCES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
@@ -68,17 +73,57 @@ def _short_pos_info(self, node) -> str:
     return f'File "{self.file}", line {node.lineno + self.lineno_offset}, in {self.func.func.__name__}:\n{text}\n'
 
 
-def _cached_sourcelines(obj):
-    """Taichi's ``getsourcelines``, once per function object."""
+def _source(func) -> tuple[str, list[str], int, str]:
+    """File, tab-expanded source lines, first line number and dedented text
+    of ``func``, as Taichi reads them, once per function object."""
     try:
-        hit = _SOURCES.get(obj)
+        hit = _SOURCES.get(func)
     except TypeError:  # not weakly referenceable
-        return _TAICHI_FRONTEND["getsourcelines"](obj)
+        hit = None
     if hit is None:
-        lines, start = _TAICHI_FRONTEND["getsourcelines"](obj)
-        hit = (tuple(lines), start)
-        _SOURCES[obj] = hit
-    return list(hit[0]), hit[1]
+        file = _TAICHI_FRONTEND["getsourcefile"](func)
+        lines, start = _TAICHI_FRONTEND["getsourcelines"](func)
+        src = [textwrap.fill(line, tabsize=4, width=9999) for line in lines]
+        hit = (file, tuple(src), start, textwrap.dedent("\n".join(src)))
+        try:
+            _SOURCES[func] = hit
+        except TypeError:
+            pass
+    return hit[0], list(hit[1]), hit[2], hit[3]
+
+
+def _tree_and_ctx(
+    self,
+    excluded_parameters=(),
+    is_kernel=True,
+    arg_features=None,
+    args=None,
+    ast_builder=None,
+    is_real_function=False,
+):
+    """Taichi 1.7's ``_get_tree_and_ctx`` with the source read once per
+    function (the tree is parsed anew: Taichi writes into it)."""
+    file, src, start_lineno, text = _source(self.func)
+    tree = ast.parse(text)
+    tree.body[0].decorator_list = []
+    global_vars = _TAICHI_FRONTEND["get_global_vars"](self.func)
+    if is_kernel or is_real_function:
+        # inject template parameters into globals
+        for i in self.template_slot_locations:
+            global_vars[self.arguments[i].name] = args[i]
+    return tree, _ast_utils.ASTTransformerContext(
+        excluded_parameters=excluded_parameters,
+        is_kernel=is_kernel,
+        func=self,
+        arg_features=arg_features,
+        global_vars=global_vars,
+        argument_data=args,
+        src=src,
+        start_lineno=start_lineno,
+        file=file,
+        ast_builder=ast_builder,
+        is_real_function=is_real_function,
+    )
 
 
 def _fast_frontend(enable: bool) -> None:
@@ -88,7 +133,7 @@ def _fast_frontend(enable: bool) -> None:
     if None in _TAICHI_FRONTEND.values() or tuple(ti.__version__[:2]) != (1, 7):
         return
     _ast_utils.ASTTransformerContext.get_pos_info = _short_pos_info if enable else _TAICHI_FRONTEND["get_pos_info"]
-    _kernel_impl.getsourcelines = _cached_sourcelines if enable else _TAICHI_FRONTEND["getsourcelines"]
+    _kernel_impl._get_tree_and_ctx = _tree_and_ctx if enable else _TAICHI_FRONTEND["get_tree_and_ctx"]
 
 
 def init(

@@ -3,19 +3,27 @@ still name the file, line and source of an error."""
 
 import pytest
 import taichi as ti
+from taichi.lang import kernel_impl
 from taichi.lang.ast import ast_transformer_utils as ast_utils
 
 from sdf_fracture import runtime
 
 
-def test_init_swaps_in_the_short_error_snippets_and_debug_puts_taichis_back():
-    assert ast_utils.ASTTransformerContext.get_pos_info is runtime._short_pos_info
+def test_init_swaps_in_the_short_frontend_and_debug_puts_taichis_back():
+    def swapped() -> bool:
+        return (
+            ast_utils.ASTTransformerContext.get_pos_info is runtime._short_pos_info
+            and kernel_impl._get_tree_and_ctx is runtime._tree_and_ctx
+        )
+
+    assert swapped()
     runtime._fast_frontend(False)
     try:
         assert ast_utils.ASTTransformerContext.get_pos_info is runtime._TAICHI_FRONTEND["get_pos_info"]
+        assert kernel_impl._get_tree_and_ctx is runtime._TAICHI_FRONTEND["get_tree_and_ctx"]
     finally:
         runtime._fast_frontend(True)
-    assert ast_utils.ASTTransformerContext.get_pos_info is runtime._short_pos_info
+    assert swapped()
 
 
 @ti.func
@@ -38,13 +46,13 @@ def test_a_compile_error_names_file_line_and_source():
     assert 'Name "not_defined_anywhere" is not defined' in msg
 
 
-def test_source_lines_are_read_once_per_function():
+def test_source_is_read_once_per_function():
     def f(x):
         return x + 1
 
-    a = runtime._cached_sourcelines(f)
-    b = runtime._cached_sourcelines(f)
-    assert a == b and a[0][0].strip().startswith("def f")
+    a = runtime._source(f)
+    b = runtime._source(f)
+    assert a == b and a[3].startswith("def f(x):")
     assert f in runtime._SOURCES
-    a[0].append("mutated")  # callers get a copy
-    assert runtime._cached_sourcelines(f)[0] == b[0]
+    a[1].append("mutated")  # callers get a copy of the lines
+    assert runtime._source(f)[1] == b[1]
