@@ -119,10 +119,13 @@ def project(sdf: Callable[[np.ndarray], np.ndarray], points: np.ndarray, steps: 
     would make a hull poke through the ground or a neighbour)."""
     p = np.array(points, float)
     eps = 1e-6 * max(float(np.ptp(p, axis=0).max()), 1e-9)
-    k = np.eye(3) * eps
+    # the point and its six central-difference neighbours in one evaluation
+    k = np.concatenate([np.zeros((1, 3)), np.eye(3) * eps, -np.eye(3) * eps])
+    n = len(p)
     for _ in range(steps):
-        f = sdf(p)
-        g = np.stack([(sdf(p + k[i]) - sdf(p - k[i])) / (2 * eps) for i in range(3)], 1)
+        v = np.asarray(sdf((p[None] + k[:, None]).reshape(-1, 3)), float).reshape(7, n)
+        f = v[0]
+        g = ((v[1:4] - v[4:7]) / (2 * eps)).T
         g2 = np.einsum("ij,ij->i", g, g)
         ok = g2 > 1e-12
         p[ok] -= (f[ok] / g2[ok])[:, None] * g[ok]
@@ -282,9 +285,13 @@ def convex_parts(
     outward mesh: its hull (vertices projected onto ``sdf`` when given: the
     SDF of this piece alone), or :func:`convex_decomposition` when the hull
     is more than ``tolerance`` larger than the mesh."""
-    hull = mesh.convex_hull
+    verts = np.asarray(mesh.vertices, float)
+    try:
+        hull = ConvexHull(verts)
+    except (QhullError, ValueError):  # flat, or fewer than four points
+        return [verts]
     if hull.volume <= (1.0 + tolerance) * max(mesh.volume, 1e-30):
-        v = np.asarray(hull.vertices, float)
+        v = verts[hull.vertices]
         return [project(sdf, v) if sdf is not None else v]
     return convex_decomposition(mesh, tolerance)
 
