@@ -28,8 +28,13 @@ longest side and are split in eight only where the answer is in doubt:
   through touching boxes) and the boxes where two pieces meet are split.
 
 Two interior samples in touching boxes join when their interior balls
-(radius ``-s / L``) overlap, else when the point halfway between them is
-inside too, so a gap narrower than a box still parts two pieces.  A crumb
+(radius ``-s / L``) overlap, else when the segment between them is probed
+inside too (bisected, each probe's ball covering part of it), so a gap
+narrower than a box still parts two pieces.  In a convex cell (Voronoi,
+placed or not) the segment between two points of the cell stays in it, so
+only the object's own field decides: the balls are the object's
+(``-s_object / L_object``, larger than the fragment's near a wall) and the
+probes evaluate the object alone.  A crumb
 that falls between lattice samples is found by the rays: the chords of the
 mass-property rays (``segments``) lie inside the fragment, so each is a
 chain of interior samples, and the boxes it crosses join along it.
@@ -307,12 +312,30 @@ def find_islands(
     cellf = _Cells(pattern)
     evaluations = 0
 
-    def field(pts: np.ndarray, cell: np.ndarray) -> np.ndarray:
+    def fields(pts: np.ndarray, cell: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The object's SDF and the fragment's (``max`` of it and the cell's)."""
         nonlocal evaluations
         evaluations += len(pts)
         if len(pts) == 0:
-            return np.zeros(0)
-        return np.maximum(np.asarray(shape.evaluate(pts), np.float64), cellf.values(pts, cell))
+            return np.zeros(0), np.zeros(0)
+        obj = np.asarray(shape.evaluate(pts), np.float64)
+        return obj, np.maximum(obj, cellf.values(pts, cell))
+
+    def field(pts: np.ndarray, cell: np.ndarray) -> np.ndarray:
+        return fields(pts, cell)[1]
+
+    # what decides whether the segment between two interior samples of a cell
+    # lies inside: in a convex cell the object alone (balls and probes)
+    convex = cellf.voronoi
+    if convex:
+        lip_join = float(shape.lipschitz)
+
+        def join_field(pts: np.ndarray, cell: np.ndarray) -> np.ndarray:
+            nonlocal evaluations
+            evaluations += len(pts)
+            return np.asarray(shape.evaluate(pts), np.float64) if len(pts) else np.zeros(0)
+    else:
+        lip_join, join_field = lip, field
 
     evaluations += len(pts)
     live = np.flatnonzero(s < lip * h0 * math.sqrt(3) / 2)
@@ -321,6 +344,7 @@ def find_islands(
     sel = wanted[cell]
     bi, cell = live[bi[sel]], cell[sel]
     vals = np.maximum(s[bi], cv[sel])
+    objv = s[bi].astype(np.float64)  # the object's SDF alone at each box centre
     box_lo = g[bi] * (1 << levels)
     lev = np.zeros(len(cell), np.int64)
 
@@ -338,7 +362,7 @@ def find_islands(
         side = (1 << (levels - lev)).astype(np.int64)
         r = side * unit * math.sqrt(3) / 2
         keep = vals < lip * r
-        cell, box_lo, lev, vals, side, r = (a[keep] for a in (cell, box_lo, lev, vals, side, r))
+        cell, box_lo, lev, vals, objv, side, r = (a[keep] for a in (cell, box_lo, lev, vals, objv, side, r))
         n = len(cell)
         centre = origin + (box_lo + side[:, None] / 2) * unit
         inside = vals < 0
@@ -356,7 +380,7 @@ def find_islands(
         a, b = pairs[:, 0], pairs[:, 1]
         # a box whose centre is outside but that a ray segment crosses is an
         # interior sample at its segment's (first) point
-        where, depth = centre.copy(), -vals / lip
+        where, depth = centre.copy(), -(objv if convex else vals) / lip_join
         sure = np.zeros(0, bool)
         doubt_p = np.zeros(0, np.int64)
         if n_pts:
@@ -365,7 +389,7 @@ def find_islands(
             by_ray = (rep < n_pts) & ~inside
             ri = rep[by_ray]
             todo = ri[np.isnan(seg_depth[ri])]
-            seg_depth[todo] = np.maximum(-field(seg_pts[todo], seg_cell[todo]) / lip, 0.0)
+            seg_depth[todo] = np.maximum(-join_field(seg_pts[todo], seg_cell[todo]) / lip_join, 0.0)
             where[by_ray] = seg_pts[ri]
             depth[by_ray] = seg_depth[ri]
             inside |= by_ray
@@ -396,16 +420,16 @@ def find_islands(
             doubt_p = doubt_p[tent[doubt_p + n] != tent[seg_node[doubt_p]]]
             if len(doubt_p):
                 todo = doubt_p[np.isnan(seg_depth[doubt_p])]
-                seg_depth[todo] = np.maximum(-field(seg_pts[todo], seg_cell[todo]) / lip, 0.0)
+                seg_depth[todo] = np.maximum(-join_field(seg_pts[todo], seg_cell[todo]) / lip_join, 0.0)
                 ok = reach[doubt_p] <= seg_depth[doubt_p] + depth[seg_node[doubt_p]]
                 far = doubt_p[~ok]
                 if len(far):
-                    ok[~ok] = _joined(field, seg_pts[far], where[seg_node[far]], seg_depth[far],
-                                      depth[seg_node[far]], seg_cell[far], lip)  # fmt: skip
+                    ok[~ok] = _joined(join_field, seg_pts[far], where[seg_node[far]], seg_depth[far],
+                                      depth[seg_node[far]], seg_cell[far], lip_join)  # fmt: skip
                 doubt_p = doubt_p[ok]
             if len(doubt):
-                doubt = doubt[_joined(field, where[a[doubt]], where[b[doubt]], depth[a[doubt]], depth[b[doubt]],
-                                      cell[a[doubt]], lip)]  # fmt: skip
+                doubt = doubt[_joined(join_field, where[a[doubt]], where[b[doubt]], depth[a[doubt]],
+                                      depth[b[doubt]], cell[a[doubt]], lip_join)]  # fmt: skip
             if len(doubt) or len(doubt_p):
                 tent = _components(n + n_pts, [*edges, pairs[doubt], np.stack([doubt_p + n, seg_node[doubt_p]], axis=1)])
         both = np.concatenate([both, doubt])
@@ -473,7 +497,9 @@ def find_islands(
         cell = np.concatenate([cell[stay], child_cell])
         box_lo = np.concatenate([box_lo[stay], child_lo])
         lev = np.concatenate([lev[stay], child_lev])
-        vals = np.concatenate([vals[stay], field(child_centre, child_cell)])
+        child_obj, child_vals = fields(child_centre, child_cell)
+        vals = np.concatenate([vals[stay], child_vals])
+        objv = np.concatenate([objv[stay], child_obj])
         go = ~s_pt
         seg_pts, seg_cell, seg_id, seg_q, seg_depth = (x[go] for x in (seg_pts, seg_cell, seg_id, seg_q, seg_depth))
 
