@@ -244,26 +244,22 @@ def _lattice(shape: SDF, base: int) -> tuple[float, np.ndarray, np.ndarray, np.n
 def _segment_points(segments: list[np.ndarray | None] | None, spacing: float):
     """Points inside each ray segment (ends excluded), at most ``spacing``
     apart: (points (P, 3), cell (P,), segment (P,), per cell the segments' global ids)."""
-    pts, cells, ids, firsts = [], [], [], []
-    base = 0
-    for c, seg in enumerate(segments or []):
-        if seg is None or len(seg) == 0:
-            firsts.append(np.zeros(0, np.int64))
-            continue
-        seg = np.asarray(seg, np.float64).reshape(-1, 2, 3)
-        a, b = seg[:, 0], seg[:, 1]
-        n = np.clip(np.ceil(np.linalg.norm(b - a, axis=1) / spacing), 1, 256).astype(np.int64)
-        sid = np.repeat(np.arange(len(seg)), n)
-        k = np.arange(len(sid)) - np.repeat(np.cumsum(n) - n, n)
-        t = ((k + 0.5) / n[sid])[:, None]
-        pts.append(a[sid] + t * (b - a)[sid])
-        cells.append(np.full(len(sid), c, np.int64))
-        ids.append(sid + base)
-        firsts.append(np.arange(len(seg)) + base)
-        base += len(seg)
-    if not pts:
+    segs = [] if segments is None else [np.zeros((0, 2, 3)) if g is None else np.asarray(g, np.float64).reshape(-1, 2, 3)
+                                        for g in segments]  # fmt: skip
+    per_cell = np.array([len(g) for g in segs], np.int64)
+    starts = np.cumsum(per_cell) - per_cell
+    firsts = [np.arange(st, st + k, dtype=np.int64) for st, k in zip(starts.tolist(), per_cell.tolist(), strict=True)]
+    total = int(per_cell.sum())
+    if total == 0:
         return np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0, np.int64), firsts, 0
-    return np.concatenate(pts), np.concatenate(cells), np.concatenate(ids), firsts, base
+    seg = np.concatenate(segs)
+    seg_cell = np.repeat(np.arange(len(segs)), per_cell)
+    a, b = seg[:, 0], seg[:, 1]
+    n = np.clip(np.ceil(np.linalg.norm(b - a, axis=1) / spacing), 1, 256).astype(np.int64)
+    sid = np.repeat(np.arange(total), n)
+    k = np.arange(len(sid)) - np.repeat(np.cumsum(n) - n, n)
+    t = ((k + 0.5) / n[sid])[:, None]
+    return a[sid] + t * (b - a)[sid], seg_cell[sid], sid, firsts, total
 
 
 def find_islands(
