@@ -288,6 +288,61 @@ def leaf_modes(program: Program, verts: list, centres: np.ndarray, radii: np.nda
     return np.ascontiguousarray(np.stack(modes, axis=1), np.int32) if modes else np.zeros((len(verts), 0), np.int32)
 
 
+EMPTY, WHOLE, CONVEX, UNKNOWN = 0, 1, 2, 3
+"""What :func:`cell_shapes` says of ``shape ∩ cell``: nothing of the shape,
+the whole cell, a convex part of it, or any set."""
+
+
+def _meet(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Intersection of two such sets, per cell."""
+    both_convex = ((a == CONVEX) | (a == WHOLE)) & ((b == CONVEX) | (b == WHOLE))
+    out = np.where(both_convex, CONVEX, UNKNOWN)
+    out = np.where(a == WHOLE, b, np.where(b == WHOLE, a, out))
+    return np.where((a == EMPTY) | (b == EMPTY), EMPTY, out)
+
+
+def _complement(a: np.ndarray) -> np.ndarray:
+    return np.where(a == WHOLE, EMPTY, np.where(a == EMPTY, WHOLE, UNKNOWN))
+
+
+def cell_shapes(program: Program, modes: np.ndarray) -> np.ndarray:
+    """Per cell (a row of :func:`leaf_modes`' ``modes``), what the cell
+    holds of the castable ``program``'s shape, certain from the modes alone:
+    :data:`EMPTY`, :data:`WHOLE` (the cell lies inside the shape),
+    :data:`CONVEX` (a convex set: the cell meets only primitives it does not
+    lie wholly inside or outside of under intersections, and every primitive
+    is convex, as are the cells and their affine images) or :data:`UNKNOWN`.
+    A convex fragment is one piece, so the islands need not look for more."""
+    n = len(modes)
+    vals: dict[int, np.ndarray] = {}
+    k = 0
+    for op in program.ops:
+        if op.name in POINT_OPS:
+            continue  # affine point maps keep every one of these answers
+        if op.name in LEAVES:
+            if op.name == "constant":  # all of space or nothing
+                v = np.full(n, WHOLE if program.params[op.p0] <= 0 else EMPTY)
+            else:
+                m = modes[:, k]
+                v = np.where(m == 1, WHOLE, np.where(m == 2, EMPTY, CONVEX))
+            k += 1
+        elif op.name == "mul":  # a positive scale of the distance: the same set
+            v = vals[op.args[0]]
+        elif op.name == "neg":
+            v = _complement(vals[op.args[0]])
+        elif op.name == "max":
+            v = _meet(vals[op.args[0]], vals[op.args[1]])
+        elif op.name == "sub":
+            v = _meet(vals[op.args[0]], _complement(vals[op.args[1]]))
+        elif op.name == "min":  # union: a convex set only where one side is whole or empty
+            a, b = vals[op.args[0]], vals[op.args[1]]
+            v = np.where((a == WHOLE) | (b == WHOLE), WHOLE, np.where(a == EMPTY, b, np.where(b == EMPTY, a, UNKNOWN)))
+        else:
+            raise ValueError(f"cell_shapes: {op.name!r} is not cast exactly (check castable first)")
+        vals[op.out] = v
+    return np.asarray(vals[program.output], np.int64)
+
+
 def generate_source(program: Program) -> str:
     """The chord kernel for ``program``'s structure (see the module notes)."""
     leaf, events, classify = [], [], []

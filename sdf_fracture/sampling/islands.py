@@ -39,6 +39,14 @@ that falls between lattice samples is found by the rays: the chords of the
 mass-property rays (``segments``) lie inside the fragment, so each is a
 chain of interior samples, and the boxes it crosses join along it.
 
+Some cells need no boxes: where the object is hard CSG of analytic
+primitives and the cells are convex polytopes (the exact-chord case of
+:mod:`.chords`), each primitive that a cell lies wholly inside or outside of
+drops out, and a cell left meeting only an intersection of primitives holds a
+convex set, one piece (:func:`.chords.cell_shapes`); a cell wholly inside
+the object is its polytope, one wholly outside holds nothing.  Only the
+other cells are searched.
+
 After ``levels`` splits (boxes ``2^levels`` times smaller than the lattice's)
 pieces that still share a possible component are one; what is left in doubt
 then is about ``L`` finest boxes wide (1/320 of the object's longest side at
@@ -63,6 +71,8 @@ from scipy.spatial import cKDTree
 from ..patterns.base import Pattern
 from ..patterns.voronoi import bisector_planes
 from ..sdf.node import SDF
+from .chords import CONVEX, EMPTY, WHOLE, castable, cell_shapes, leaf_modes
+from .mass import cell_polytopes
 
 BASE = 20
 """Lattice boxes along the object's longest side before any split."""
@@ -299,6 +309,14 @@ def find_islands(
         if sel.ndim != 1 or (len(sel) and (sel.dtype.kind not in "iu" or sel.min() < 0 or sel.max() >= n_cells)):
             raise ValueError(f"cells must be integer cell indices in [0, {n_cells}), got {cells!r}")
         wanted[sel] = True
+    # cells whose answer is certain from the primitives alone: one piece (the
+    # whole cell, or a convex part that a ray segment shows is not empty) or none
+    known, cell_verts = _known_cells(shape, pattern)
+    one = np.zeros(n_cells, bool)
+    if known is not None:
+        has_seg = np.array([g is not None and len(g) > 0 for g in segments]) if segments is not None else one
+        one = wanted & ((known == WHOLE) | ((known == CONVEX) & has_seg))
+        wanted &= ~(one | (known == EMPTY))
     # the lattice: the object's SDF at every box centre (the same for every
     # fracture of one object), then the cells that may reach each box
     h0, dims, origin, g, pts, s = _lattice(shape, base)
@@ -499,6 +517,21 @@ def find_islands(
         go = ~s_pt
         seg_pts, seg_cell, seg_id, seg_q, seg_depth = (x[go] for x in (seg_pts, seg_cell, seg_id, seg_q, seg_depth))
 
+    # the cells known to be one piece: a sample at each segment's middle (or
+    # at the polytope's vertex mean), all one island
+    for c in np.flatnonzero(one):
+        seg = segments[c] if segments is not None else None
+        if seg is not None and len(seg):
+            p = np.asarray(seg, np.float64).reshape(-1, 2, 3).mean(axis=1)
+            seg_key[seg_firsts[c]] = offset
+        else:
+            p = cell_verts[c].mean(axis=0, keepdims=True)
+        out_pts.append(p)
+        out_half.append(np.zeros(len(p)))
+        out_cell.append(np.full(len(p), c, np.int64))
+        out_key.append(np.full(len(p), offset, np.int64))
+        offset += 1
+
     # islands: the pieces, renumbered 0.. per cell
     pts, half = np.concatenate(out_pts), np.concatenate(out_half)
     cell, key = np.concatenate(out_cell).astype(np.int64), np.concatenate(out_key).astype(np.int64)
@@ -519,6 +552,26 @@ def find_islands(
             seg_island_all[has] = number[np.searchsorted(ukey, seg_cells[has] * span_k + seg_key[has])]
     return Islands(counts, pts, half, cell, island, evaluations,
                    [seg_island_all[f] for f in seg_firsts] if segments is not None else None)  # fmt: skip
+
+
+def _known_cells(shape: SDF, pattern: Pattern) -> tuple[np.ndarray | None, list]:
+    """Per cell of ``pattern``, what it holds of ``shape`` for certain
+    (:func:`.chords.cell_shapes`; a cell that misses the shape's bounds is
+    empty) and the cells' polytope vertices, or (None, []) where the shape is
+    not cast exactly or some cell is not a convex polytope."""
+    if not castable(shape.program()):
+        return None, []
+    polytopes = cell_polytopes(shape, pattern)
+    if polytopes is None:
+        return None, []
+    verts = polytopes[1]
+    known = np.full(pattern.n_cells, EMPTY, np.int64)
+    idx = [c for c, v in enumerate(verts) if v is not None]
+    if idx:
+        mid = np.array([verts[c].mean(axis=0) for c in idx])
+        rad = np.array([np.linalg.norm(verts[c] - m, axis=1).max() for c, m in zip(idx, mid, strict=True)])
+        known[idx] = cell_shapes(shape.program(), leaf_modes(shape.program(), [verts[c] for c in idx], mid, rad))
+    return known, verts
 
 
 def _locate(cell, lev, box_lo, q_cell, q, levels: int, span: int) -> np.ndarray:

@@ -205,3 +205,30 @@ def test_batch_enumeration_matches_qhull_on_cells_outside_the_box():
             (b,), _ = polytope_moments([(fast[c][0], np.concatenate([rows[c][fast[c][1]], box]))])
             np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-14)
     assert sum(f is not None for f in fast) >= 20
+
+
+def test_cell_shapes_follow_the_tree():
+    from sdf_fracture.sampling.chords import CONVEX, EMPTY, UNKNOWN, WHOLE, cell_shapes, leaf_modes
+
+    shape = sf.box((2.0, 2.0, 2.0)) - sf.cylinder(0.2)  # a cube with a bore along z
+    prog = shape.program()
+
+    def cube(centre, half):
+        c = np.asarray(centre, float)
+        return c + half * np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+
+    cells = [cube((0.6, 0.6, 0.0), 0.1),  # inside the cube, away from the bore
+             cube((0.95, 0.6, 0.0), 0.1),  # across the cube's face, away from the bore
+             cube((0.0, 0.0, 0.0), 0.3),  # around the bore
+             cube((0.0, 0.0, 0.0), 0.1),  # inside the bore
+             cube((3.0, 0.0, 0.0), 0.1)]  # outside  # fmt: skip
+    mid = np.array([v.mean(axis=0) for v in cells])
+    rad = np.array([np.linalg.norm(v - m, axis=1).max() for v, m in zip(cells, mid, strict=True)])
+    got = cell_shapes(prog, leaf_modes(prog, cells, mid, rad))
+    assert got.tolist() == [WHOLE, CONVEX, UNKNOWN, EMPTY, EMPTY]
+    # a union is convex only where one side is whole or empty
+    two = sf.sphere(0.5, (-1, 0, 0)) | sf.sphere(0.5, (1, 0, 0))
+    cells = [cube((-1.0, 0.0, 0.0), 0.6), cube((0.0, 0.0, 0.0), 1.2)]
+    mid = np.array([v.mean(axis=0) for v in cells])
+    rad = np.array([np.linalg.norm(v - m, axis=1).max() for v, m in zip(cells, mid, strict=True)])
+    assert cell_shapes(two.program(), leaf_modes(two.program(), cells, mid, rad)).tolist() == [CONVEX, UNKNOWN]

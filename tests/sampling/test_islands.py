@@ -95,3 +95,26 @@ def test_cells_must_name_cells():
         with pytest.raises(ValueError, match="cells must be"):
             find_islands(sf.sphere(1.0), WHOLE, cells=bad)
     assert find_islands(sf.sphere(1.0), WHOLE, cells=[1]).counts.tolist() == [0, 0]
+
+
+def test_cells_known_to_hold_one_convex_piece_need_no_boxes(monkeypatch):
+    from sdf_fracture.sampling import islands
+
+    # a slab with a bore: cells away from the bore hold convex pieces
+    shape = sf.box((2.0, 2.0, 0.5)) - sf.cylinder(0.15)
+    pattern = sf.voronoi(sf.uniform_seeds(24, (-1, -1, -0.25), (1, 1, 0.25), seed=3))
+    props = sf.fragment_mass_properties(shape, pattern, 1.0, rtol=1e-2, min_rays=2048, max_rays=2048, runs=4,
+                                        boundary_rays=2048)  # fmt: skip
+    segs = [s.ends for s in props.boundary_segments]
+    known, _ = islands._known_cells(shape, pattern)
+    assert np.count_nonzero((known == islands.CONVEX) | (known == islands.WHOLE)) >= 12
+    fast = find_islands(shape, pattern, segments=segs)
+    monkeypatch.setattr(islands, "_known_cells", lambda shape, pattern: (None, []))
+    plain = find_islands(shape, pattern, segments=segs)
+    assert fast.counts.tolist() == plain.counts.tolist()
+    assert fast.evaluations < 0.8 * plain.evaluations
+    # every segment of a known cell lies in its one island, and labels still work there
+    for c in np.flatnonzero((known == islands.CONVEX) | (known == islands.WHOLE)):
+        if len(segs[c]):
+            assert fast.counts[c] == 1 and np.all(fast.segment_island[c] == 0)
+            assert np.all(fast.label(c, segs[c].reshape(-1, 2, 3).mean(axis=1)) == 0)
