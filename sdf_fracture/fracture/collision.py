@@ -88,7 +88,10 @@ def hull_mesh(points: np.ndarray) -> trimesh.Trimesh | None:
     remap[hull.vertices] = np.arange(len(hull.vertices))
     faces = remap[hull.simplices]
     a, b, c = (verts[faces[:, k]] for k in range(3))
-    flip = np.einsum("ij,ij->i", np.cross(b - a, c - a), hull.equations[:, :3]) < 0
+    u, v, nrm = b - a, c - a, hull.equations[:, :3]
+    # (u x v) . n, written out (np.cross costs more than qhull on small hulls)
+    flip = (nrm[:, 0] * (u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]) + nrm[:, 1] * (u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2])
+            + nrm[:, 2] * (u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0])) < 0  # fmt: skip
     faces[flip] = faces[flip][:, ::-1]
     return trimesh.Trimesh(verts, faces, process=False)
 
