@@ -656,9 +656,20 @@ def _cell_polytopes(pattern: Pattern | None, lo_t: tuple, hi_t: tuple) -> tuple[
             planes.append(box)
             verts.append(corners)
             continue
-        # a wall with every corner of the bounds beyond it: the cell misses them (no LP)
-        got = None if np.any((corners @ pl[:, :3].T > pl[:, 3] + 1e-12 * size).all(axis=0)) else clip_polytope(
-            pl, lo, hi, seed, lp=False)
+        # a wall with every corner of the bounds beyond it: the cell misses them
+        # (no LP); one with every corner behind it cuts nothing inside them (dropped:
+        # the clipping below costs about the cube of the walls left)
+        beyond = corners @ pl[:, :3].T - pl[:, 3]
+        if np.any((beyond > 1e-12 * size).all(axis=0)):
+            planes.append(None)
+            verts.append(None)
+            continue
+        pl = pl[~(beyond <= 1e-12 * size).all(axis=0)]
+        if len(pl) == 0:  # the cell holds the whole box
+            planes.append(box)
+            verts.append(corners)
+            continue
+        got = clip_polytope(pl, lo, hi, seed, lp=False)
         if isinstance(got, str):  # no interior point at hand: by vertex enumeration, below
             later.append((c, pl))
             planes.append(None)
