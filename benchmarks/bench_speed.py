@@ -28,6 +28,11 @@ mesh pipeline (manifold3d) measured in the same run.
     python benchmarks/bench_speed.py [--quick | --full] [--sections import,cold,service,accuracy,islands]
                                      [--optimize fast-compile|full]
 
+6. ``frontend`` (not in the default run): Taichi's Python-to-IR step of the
+   README fracture's kernels in a new process with a warm cache, on Taichi's
+   own frontend and on the one ``sf.init`` sets up (``runtime.py``), two runs
+   each, alternating.
+
 5. ``islands``: pieces per cell on the CSG scene (32 and 128 uniform cells,
    64 impact cells) at the default resolution and in the real-time path,
    against manifold3d's connected pieces, with the lattice's own mesh
@@ -95,6 +100,38 @@ _, again = run(1)
 print("RESULT " + json.dumps(dict(first=first, again=again, fragments=len(frac.fragments))))
 """
 
+# the README fracture (cells, fragments) with Taichi's Python-to-IR step timed
+# (``Kernel.materialize``), on Taichi's own frontend or on sf.init's
+_FRONTEND = r"""
+import json, os, time
+from taichi.lang import kernel_impl
+import sdf_fracture as sf
+if os.environ["SDF_FRACTURE_BENCH_FRONTEND"] == "taichi":
+    sf.runtime._fast_frontend = lambda enable: None
+ir = [0.0]
+materialize = kernel_impl.Kernel.materialize
+def timed(self, *args, **kwargs):
+    t = time.perf_counter()
+    try:
+        return materialize(self, *args, **kwargs)
+    finally:
+        ir[0] += time.perf_counter() - t
+kernel_impl.Kernel.materialize = timed
+sf.init("cpu")
+shape = sf.csg_scene()
+seeds = sf.impact_seeds(32, 1.0, falloff=1.5, inner_radius=0.1, seed=0)
+hit = sf.Impact(point=(0.55, 0.2, 0.75), direction=(0, 0, -1), energy=150.0)
+frac = sf.fracture(shape, sf.voronoi(seeds), hit, resolution=64, density=2500.0, rtol=1e-3, seed=0)
+t = time.perf_counter()
+_ = frac.cells
+cells = time.perf_counter() - t
+ir_cells = ir[0]
+t = time.perf_counter()
+_ = frac.fragments
+print("RESULT " + json.dumps(dict(cells=cells, fragments=time.perf_counter() - t, ir_cells=ir_cells,
+                                  ir_fragments=ir[0] - ir_cells)))
+"""
+
 _SERVICE = r"""
 import json, time
 import sdf_fracture as sf
@@ -132,8 +169,8 @@ if __name__ == "__main__":
 """
 
 
-def _child(code: str, cache: str, timeout: float = 1800, optimize: str = "fast-compile") -> dict:
-    env = dict(os.environ, TI_OFFLINE_CACHE_FILE_PATH=cache, SDF_FRACTURE_BENCH_OPTIMIZE=optimize)
+def _child(code: str, cache: str, timeout: float = 1800, optimize: str = "fast-compile", **env_extra: str) -> dict:
+    env = dict(os.environ, TI_OFFLINE_CACHE_FILE_PATH=cache, SDF_FRACTURE_BENCH_OPTIMIZE=optimize, **env_extra)
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT,
                        timeout=timeout)  # fmt: skip
     line = next((ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")), None)
@@ -170,6 +207,23 @@ def stages(sections: set[str], optimize: str) -> list[dict]:
         a = warm["again"]
         _row(rows, "same fracture again in-process (cells+frags+hulls)", a["cells"] + a["fragments"] + a["hulls"], 0.5,
              f"cells {a['cells']:.3f}, fragments {a['fragments']:.3f}, hulls {a['hulls']:.3f}")  # fmt: skip
+    if "frontend" in sections:
+        # each frontend warms its own cache first (the error snippets may enter
+        # Taichi's cache keys), then the two run alternately, twice each
+        with tempfile.TemporaryDirectory() as c_taichi, tempfile.TemporaryDirectory() as c_ours:
+            caches = dict(taichi=c_taichi, ours=c_ours)
+            for mode, cache in caches.items():
+                _child(_FRONTEND, cache, SDF_FRACTURE_BENCH_FRONTEND=mode)
+            got: dict[str, list[dict]] = dict(taichi=[], ours=[])
+            for _ in range(2):
+                for mode, cache in caches.items():
+                    got[mode].append(_child(_FRONTEND, cache, SDF_FRACTURE_BENCH_FRONTEND=mode))
+        for mode, label in (("taichi", "Taichi's own"), ("ours", "sf.init's")):
+            ir, fr, ic = ([f"{r[k]:.2f}" for r in got[mode]] for k in ("ir_fragments", "fragments", "ir_cells"))
+            _row(rows, f"frontend {label}: meshing IR step (warm cache)", min(r["ir_fragments"] for r in got[mode]),
+                 None, f"runs {', '.join(ir)} s; fragments {', '.join(fr)} s; cells' IR {', '.join(ic)} s")  # fmt: skip
+        ratio = min(r["ir_fragments"] for r in got["taichi"]) / min(r["ir_fragments"] for r in got["ours"])
+        print(f"  Taichi's frontend over sf.init's (meshing IR step, best of two): {ratio:.2f}x")
     if "service" in sections:
         with tempfile.TemporaryDirectory() as cache:
             res = _child(_SERVICE, cache)
@@ -425,10 +479,10 @@ def main() -> None:
     ap.add_argument("--optimize", default="fast-compile", choices=("fast-compile", "full"),
                     help="sf.init(optimize=...) for the README example (full: Taichi's IR passes on)")  # fmt: skip
     ap.add_argument("--sections", default="import,cold,service,accuracy,islands",
-                    help="comma-separated: import, cold, service, accuracy, islands")  # fmt: skip
+                    help="comma-separated: import, cold, service, accuracy, islands, frontend")  # fmt: skip
     args = ap.parse_args()
     sections = set(args.sections.split(","))
-    unknown = sections - {"import", "cold", "service", "accuracy", "islands"}
+    unknown = sections - {"import", "cold", "service", "accuracy", "islands", "frontend"}
     if unknown:
         ap.error(f"unknown sections: {sorted(unknown)}")
     print("stage                                              seconds   target     status")

@@ -22,8 +22,9 @@ error-message snippet (the source line with a ``^^^`` marker, wrapped by
 meshing kernels.  Taichi also re-reads the source of a ``ti.func`` at each of
 its call sites.  Unless ``debug=True``, :func:`init` swaps in a short snippet
 (file, line, function and the line itself) and remembers each function's
-source lines.  ``python benchmarks/bench_speed.py --sections cold`` gives the
-effect (BENCHMARKS.md, "speed").
+source lines.  ``python benchmarks/bench_speed.py --sections frontend`` times
+both on the README fracture's kernels: 2.55x less time in that step
+(BENCHMARKS.md, "speed").
 """
 
 from __future__ import annotations
