@@ -18,7 +18,7 @@ passes for long offline runs.
 Frontend.  Before any pass, Taichi turns each kernel's Python into IR in every
 new process, offline cache or not, and for every AST node it formats an
 error-message snippet (the source line with a ``^^^`` marker, wrapped by
-``textwrap``) whether or not an error comes: about half of that step on our
+``textwrap``) whether or not an error comes: more than half of that step on our
 meshing kernels.  Taichi also re-reads the source of a ``ti.func`` at each of
 its call sites.  Unless ``debug=True``, :func:`init` swaps in a short snippet
 (file, line, function and the line itself) and remembers each function's
