@@ -2,7 +2,7 @@
 
 Run:  python benchmarks/bench_core.py [--quick]
 
-1. Evaluations per second on the CSG scene of DESIGN.md (256^3 grid and 2^24
+1. Evaluations per second on the CSG scene of docs/DESIGN.md (256^3 grid and 2^24
    random points) for numpy float64, Taichi float32 / float64, side by side
    in one run, with ratios to numpy.
 2. Compile time for random trees of about 5, 50 and 500 nodes: cold (fresh

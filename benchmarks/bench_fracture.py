@@ -1,7 +1,7 @@
 """The fracture pipeline end to end, broad-phase culling, and a 60 Hz loop
 calling the fracture service; peers in the same run.
 
-1. End to end on the CSG scene (DESIGN.md) with 8, 32 and 128 uniform
+1. End to end on the CSG scene (docs/DESIGN.md) with 8, 32 and 128 uniform
    Voronoi seeds: volumes (sphere tracing at ``rtol``) + meshes at 128 +
    convex hulls, against an exact mesh pipeline (manifold3d: the scene
    tessellated with 512 segments, intersected with each convex cell, then

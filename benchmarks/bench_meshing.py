@@ -3,7 +3,7 @@ nets (ours) against dense peers, side by side in one run.
 
 Peers: sdf-fork (batched numpy + marching cubes, ``pip install sdf-fork``; skipped
 with a note when absent) and scikit-image marching cubes on a dense grid
-evaluated by this library's Taichi kernel.  All on the DESIGN.md domain
+evaluated by this library's Taichi kernel.  All on the CSG scene's domain (docs/DESIGN.md)
 [-0.825, 0.825]^3 at equal resolution (cells along the side).  Columns:
 time (best of 5 warm runs, 2 at 512), relative volume error against 0.98878955720,
 max |SDF(vertex)|, field evaluations per output triangle, peak memory

@@ -1,13 +1,13 @@
 """Mass properties: sphere-traced ray grids against plain Monte Carlo and voxel
 counting, side by side in one run, as error against time.
 
-Cases: the sphere (r = 0.5), the CSG scene of ../shared/DESIGN.md, and its 32
+Cases: the sphere (r = 0.5), the CSG scene (docs/DESIGN.md), and its 32
 Voronoi fragments (seeds uniform in its bounds, seed 1; reference volumes from
 manifold3d, Richardson-extrapolated tessellations, see tests/references.py).
 Error is the relative volume error against the reference (for fragments: the
 largest over fragments above 1e-3 of the total).
 
-Peers: Monte Carlo with the numpy float64 evaluator (as DESIGN.md measured
+Peers: Monte Carlo with the numpy float64 evaluator (as docs/DESIGN.md records
 it) and with this library's Taichi float32 evaluator (same kernels as ours,
 so the ratio isolates the estimator), and voxel counting on an n^3 grid of
 cell centres (Taichi grid evaluation).  The headline: the time at which this

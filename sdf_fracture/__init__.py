@@ -91,7 +91,7 @@ _EXPORTS: dict[str, str] = {
     "simulate": ".fracture",
     "slices": ".patterns",
     "sphere": ".sdf",
-    "to_glsl": ".backends.glsl",
+    "to_glsl": ".rendering.shader",
     "torus": ".sdf",
     "translate": ".sdf",
     "twist": ".sdf",

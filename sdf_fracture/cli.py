@@ -262,7 +262,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for name, text in (("fracture", "break a scene with a pattern; write fragment meshes and a JSON summary"),
                        ("simulate", "break a scene and animate the fragments; write an animated GLB and poses")):  # fmt: skip
         p = sub.add_parser(name, help=text)
-        p.add_argument("scene", help="'csg' (the DESIGN.md scene) or a .py file defining shape() or shape")
+        p.add_argument("scene", help="'csg' (sf.csg_scene()) or a .py file defining shape() or shape")
         p.add_argument("--pattern", required=True, help="a pattern .json (sf.save_pattern) or a .py defining pattern()")
         p.add_argument("--out", type=Path, required=True, help="output folder")
         p.add_argument("--impact", type=float, nargs=3, metavar=("X", "Y", "Z"), help="impact point (m)")

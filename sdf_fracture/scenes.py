@@ -5,7 +5,7 @@ from __future__ import annotations
 from .sdf import SDF, box, cylinder, sphere
 
 CSG_SCENE_VOLUME = 0.98878955720
-"""Volume of :func:`csg_scene` (m^3, by quadrature; ../shared/DESIGN.md)."""
+"""Volume of :func:`csg_scene` (m^3, by quadrature; docs/DESIGN.md)."""
 
 CSG_SCENE_DOMAIN = ((-0.825, -0.825, -0.825), (0.825, 0.825, 0.825))
 """The evaluation domain the peers were measured on (metres)."""

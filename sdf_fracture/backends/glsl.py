@@ -13,7 +13,6 @@ import re
 import sys
 from functools import cache
 from pathlib import Path
-from typing import Any
 
 from ..sdf.node import Node
 from ..sdf.program import CELL, INSTRUCTIONS, SCALAR, VEC, Program
@@ -62,7 +61,8 @@ def _pattern_functions() -> tuple[str, ...]:
     return tuple(re.findall(r"^\w+\s+(\w+)\s*\(", _pattern_library_text(), flags=re.MULTILINE))
 
 
-def _literal(v: float) -> str:
+def literal(v: float) -> str:
+    """``v`` as a GLSL float literal (ValueError for inf or nan)."""
     s = f"{v:.9g}"
     if s in ("inf", "-inf", "nan"):
         raise ValueError(f"cannot emit non-finite parameter {v} to GLSL")
@@ -73,7 +73,7 @@ def _literal(v: float) -> str:
 
 def _function(program: Program, name: str, params: str) -> str:
     def prm(i: int) -> str:
-        return f"{name}_params[{i}]" if params == "uniform" else _literal(program.params[i])
+        return f"{name}_params[{i}]" if params == "uniform" else literal(program.params[i])
 
     specialised = set(_pattern_functions())
 
@@ -83,13 +83,8 @@ def _function(program: Program, name: str, params: str) -> str:
     for op in program.ops:
         ins = INSTRUCTIONS[op.name]
         args = [f"v{a}" for a in op.args]
-        i = op.p0
-        for size in ins.params:
-            if size == 1:
-                args.append(prm(i))
-            else:
-                args.append(f"vec{size}(" + ", ".join(prm(i + j) for j in range(size)) + ")")
-            i += size
+        args += [prm(i) if size == 1 else f"vec{size}(" + ", ".join(prm(i + j) for j in range(size)) + ")"
+                 for i, size in op.param_groups()]  # fmt: skip
         args += [str(s) for s in op.static]
         kind = types[ins.result]
         fn = f"{ins.glsl}_{name}" if ins.glsl in specialised else ins.glsl
@@ -99,15 +94,8 @@ def _function(program: Program, name: str, params: str) -> str:
     return "\n".join(lines)
 
 
-def to_glsl(shape: Node, name: str = "sdf", *, params: str = "inline", library: bool = True, shadertoy: bool = False,
-            camera: Any = None, **render_options: Any) -> str:  # fmt: skip
+def to_glsl(shape: Node, name: str = "sdf", *, params: str = "inline", library: bool = True) -> str:
     """GLSL source defining ``float <name>(vec3 p)`` for ``shape``.
-
-    With ``shadertoy=True``, ``shape`` may also be a Fracture or a render
-    Scene, and the result is a complete Shadertoy fragment shader (camera,
-    sphere tracer, the shading of :func:`sf.render`; ``camera`` and
-    ``render_options`` as there): paste it into Shadertoy, or wrap it with
-    ``sdf_fracture.rendering.shader.complete`` for GL 3.3 / WebGL2.
 
     Parameters
     ----------
@@ -124,16 +112,11 @@ def to_glsl(shape: Node, name: str = "sdf", *, params: str = "inline", library: 
         emitted with it.
 
     A pattern compiles to ``vec2 <name>(vec3 p)`` returning (cell id, wall
-    distance).
+    distance).  The whole renderer as one shader is the rendering layer's
+    (``sf.to_glsl(..., shadertoy=True)``, ``rendering/shader.py``).
     """
-    if shadertoy:
-        from ..rendering.shader import shadertoy as _shadertoy
-
-        return _shadertoy(shape, camera, **render_options)
-    if camera is not None or render_options:
-        raise ValueError("camera and render options apply with shadertoy=True")
     if not isinstance(shape, Node):
-        raise ValueError(f"to_glsl: a {type(shape).__name__} compiles only to a full shader: pass shadertoy=True")
+        raise ValueError(f"to_glsl: expected an SDF or a pattern, got {type(shape).__name__}")
     if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", name) or name.startswith("gl_") or "__" in name:
         raise ValueError(f"{name!r} is not a valid GLSL function name")
     if params not in ("inline", "uniform"):
@@ -152,7 +135,7 @@ def to_glsl(shape: Node, name: str = "sdf", *, params: str = "inline", library: 
         if params == "uniform":
             parts.append(f"uniform float {name}_params[{n}];")
         else:
-            values = ", ".join(_literal(v) for v in program.params)
+            values = ", ".join(literal(v) for v in program.params)
             parts.append(f"const float {name}_params[{n}] = float[]({values});")
     if program.kinds[program.output] == CELL or program.tables:
         parts.append(pattern_library(name))

@@ -7,19 +7,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..sdf.node import Node
+from ..sdf.node import Node, register_backend
 from ..sdf.program import INSTRUCTIONS, Program
 
 
 def param_groups(program: Program, op, params: np.ndarray) -> list:
-    """Split an instruction's parameters into its groups (float or vec3)."""
-    ins = INSTRUCTIONS[op.name]
-    out = []
-    i = op.p0
-    for size in ins.params:
-        out.append(float(params[i]) if size == 1 else params[i : i + size])
-        i += size
-    return out
+    """An instruction's parameter values by group (a float, or a vector)."""
+    return [float(params[i]) if size == 1 else params[i : i + size] for i, size in op.param_groups()]
 
 
 def run_program(program: Program, points: np.ndarray) -> np.ndarray:
@@ -49,3 +43,6 @@ def evaluate_numpy(node: Node, points: np.ndarray, chunk: int = 1 << 20) -> np.n
     if len(points) <= chunk:
         return run_program(program, points)
     return np.concatenate([run_program(program, points[i : i + chunk]) for i in range(0, len(points), chunk)])
+
+
+register_backend("numpy", lambda node, points, dtype: evaluate_numpy(node, points))

@@ -1,6 +1,6 @@
 """Taichi backend: kernels generated from the lowered program.
 
-Strategy (measured in ../shared/DESIGN.md, 256^3 grid): generated source with
+Strategy (measured on a 256^3 grid, docs/DESIGN.md): generated source with
 every number in a parameter ndarray compiled in 0.09 / 0.41 / 11.7 s and ran in
 0.18 / 0.64 / 4.8 s for 5 / 50 / 500 nodes, against 0.15-0.19 s compile and
 0.18 / 1.26 / 14.1 s runs for a tape interpreter.  Fracture scenes are a few
@@ -25,7 +25,7 @@ import numpy as np
 import taichi as ti
 
 from .. import runtime
-from ..sdf.node import Node
+from ..sdf.node import Node, register_backend
 from ..sdf.program import CELL, INSTRUCTIONS, SCALAR, Program
 
 _DTYPES = {"f32": (ti.f32, np.float32), "f64": (ti.f64, np.float64)}
@@ -63,15 +63,9 @@ _STATS = {"builds": 0}
 
 
 def _param_exprs(op) -> list[str]:
-    ins = INSTRUCTIONS[op.name]
-    out, i = [], op.p0
-    for size in ins.params:
-        if size == 1:
-            out.append(f"prm[{i}]")
-        else:
-            out.append("ti.Vector([" + ", ".join(f"prm[{i + j}]" for j in range(size)) + "])")
-        i += size
-    return out
+    """Taichi expressions of an instruction's parameter groups (``prm[i]``, or a vector of them)."""
+    return [f"prm[{i}]" if size == 1 else "ti.Vector([" + ", ".join(f"prm[{i + j}]" for j in range(size)) + "])"
+            for i, size in op.param_groups()]  # fmt: skip
 
 
 def generate_source(program: Program, dtype: str = "f32") -> str:
@@ -188,3 +182,10 @@ def evaluate_grid_taichi(
         raise ValueError(f"out must be a C-contiguous {np.dtype(np_dtype).name} array of shape {tuple(shape)}")
     entry.grid_kernel(out, entry.params(node.program()), geo)
     return out
+
+
+register_backend(
+    "taichi",
+    lambda node, points, dtype: evaluate_taichi(node, points, dtype=dtype),
+    lambda node, lo, hi, shape, dtype, out: evaluate_grid_taichi(node, lo, hi, shape, dtype=dtype, out=out),
+)

@@ -4,7 +4,7 @@ Each fragment is a body whose frame sits at its centre of mass along its
 principal axes, so pybullet's diagonal inertia is exact.  Its collision
 shape is its convex hull, inset by the collision margin (pybullet pads every
 hull by about a millimetre: fragments that touch exactly would start 2 mm
-interpenetrated and be pushed apart faster than free fall, DESIGN.md); a
+interpenetrated and be pushed apart faster than free fall, docs/DESIGN.md); a
 fragment whose hull is more than ``concave_tolerance`` larger than itself is
 cut into convex parts first (``collision.py``).
 

@@ -1,7 +1,7 @@
 """A fracture service for real-time loops.
 
 Requests return futures at once; one worker process owns all Taichi work
-(DESIGN.md: kernels must compile on the thread that initialised Taichi, and
+(docs/DESIGN.md: kernels must compile on the thread that initialised Taichi, and
 a worker thread would also share the interpreter lock with the caller's
 frame loop).  The worker computes the fragments, their bonds and their
 convex collision parts, so the caller only has to create bodies.

@@ -23,10 +23,7 @@ class IntervalBox(SDF):
     """Axis-aligned box with possibly unbounded sides (+-BIG).  Exact."""
 
     __slots__ = ()
-    op = "interval_box"
-
-    def exit(self, b, p, values):
-        return b.emit("interval_box", [p], self.params)
+    emits = "interval_box"
 
     def _metadata(self):
         lo = np.array(self.params[:3])
@@ -38,10 +35,7 @@ class Sector(SDF):
     """Annular sector r_in <= rho < r_out, a0 <= angle < a0 + span, extruded along z.  Exact."""
 
     __slots__ = ()
-    op = "sector"
-
-    def exit(self, b, p, values):
-        return b.emit("sector", [p], self.params)
+    emits = "sector"
 
     def _metadata(self):
         r_out = self.params[1]

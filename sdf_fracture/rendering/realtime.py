@@ -22,7 +22,7 @@ late).  The last frame read back, GUI included, becomes the ``out`` PNG.
 Interactive mode needs a display: without one GGUI prints "cannot
 initialize GLFW" and exits the process, so on Linux the demo checks DISPLAY
 / WAYLAND_DISPLAY first and raises instead.  GGUI needs Vulkan even when
-Taichi runs on the CPU (DESIGN.md); it takes images as (width, height,
+Taichi runs on the CPU (docs/DESIGN.md); it takes images as (width, height,
 channels) with y up, the transpose of the renderer's top-down (height,
 width, 3) images.
 

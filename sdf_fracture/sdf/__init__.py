@@ -1,4 +1,10 @@
-"""The SDF graph: nodes, the instruction table and the lowered program."""
+"""The SDF graph: nodes, the instruction table and the lowered program.
+
+The graph's modules import no evaluator: each backend registers itself
+(:func:`.node.register_backend`) and :meth:`SDF.evaluate` dispatches by name.
+This package wires the two point evaluators in (last, below), so that
+``shape(points)`` works wherever the graph is imported.
+"""
 
 from .csg import complement, difference, intersection, union
 from .modifiers import displace, round_, shell, warp
@@ -53,3 +59,7 @@ __all__ = [
     "union",
     "warp",
 ]
+
+# the evaluators register themselves with the graph
+from ..backends import numpy_backend as _numpy_backend  # noqa: E402,F401
+from ..backends import taichi_backend as _taichi_backend  # noqa: E402,F401

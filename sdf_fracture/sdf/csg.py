@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import taichi as ti
 
-from .node import SDF, box_expand, box_intersection, box_union, check_scalar
+from .node import SDF, box_expand, box_intersection, box_union, check_scalar, sdf_methods
 from .program import SCALAR, Builder, instruction
 
 
@@ -107,7 +107,6 @@ class Union(SDF):
     """min over children (params: () hard, (k,) smooth)."""
 
     __slots__ = ()
-    op = "union"
 
     def exit(self, b, p, values):
         return _fold(b, "smin" if self.params else "min", values, self.params)
@@ -126,7 +125,6 @@ class Intersection(SDF):
     """max over children (params: () hard, (k,) smooth)."""
 
     __slots__ = ()
-    op = "intersection"
 
     def exit(self, b, p, values):
         return _fold(b, "smax" if self.params else "max", values, self.params)
@@ -144,7 +142,6 @@ class Difference(SDF):
     """First child minus the others: max(a, -b, -c, ...)."""
 
     __slots__ = ()
-    op = "difference"
 
     def exit(self, b, p, values):
         return _fold(b, "ssub" if self.params else "sub", values, self.params)
@@ -230,7 +227,6 @@ class Complement(SDF):
     """-child: everything outside the child."""
 
     __slots__ = ()
-    op = "complement"
 
     def exit(self, b, p, values):
         return b.emit("neg", values)
@@ -244,3 +240,8 @@ def complement(shape: SDF) -> SDF:
     """Everything outside ``shape`` (the SDF negated).  Exact when ``shape`` is."""
     (s,) = _shapes("complement", (shape,))
     return s.children[0] if isinstance(s, Complement) else Complement((s,))
+
+
+# ``a | b``, ``a & b``, ``a - b`` and ``a.union(b, c, k=...)``
+sdf_methods(__or__=union, __and__=intersection, __sub__=difference, union=union, intersection=intersection,
+            difference=difference)  # fmt: skip

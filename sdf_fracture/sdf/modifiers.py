@@ -11,7 +11,7 @@ import math
 import numpy as np
 import taichi as ti
 
-from .node import SDF, Field, box_expand, check_scalar
+from .node import SDF, Field, box_expand, check_scalar, sdf_methods
 from .noise import Noise
 from .program import SCALAR, VEC, instruction
 
@@ -66,7 +66,6 @@ class Round(SDF):
     """Child minus r: the surface offset outward by r (params: r)."""
 
     __slots__ = ()
-    op = "round"
 
     def exit(self, b, p, values):
         return b.emit("offset", values, self.params)
@@ -80,7 +79,6 @@ class Shell(SDF):
     """|child| - h: a shell of thickness 2h about the surface (params: h)."""
 
     __slots__ = ()
-    op = "shell"
 
     def exit(self, b, p, values):
         return b.emit("shell", values, self.params)
@@ -94,7 +92,6 @@ class Displace(SDF):
     """child + a * noise (children: shape, noise; params: a)."""
 
     __slots__ = ()
-    op = "displace"
 
     def exit(self, b, p, values):
         return b.emit("add_scaled", values, self.params)
@@ -109,7 +106,6 @@ class Warp(SDF):
     """child(p + a * noise3(p)) (children: shape, noise; params: a)."""
 
     __slots__ = ()
-    op = "warp"
 
     def enter(self, b, p):
         shape, n = self.children
@@ -162,3 +158,6 @@ def warp(shape: SDF, noise: Field, amplitude: float) -> SDF:
     _check("warp", shape)
     _check_noise("warp", noise)
     return Warp((shape, noise), (check_scalar("amplitude", amplitude),))
+
+
+sdf_methods(round=round_, shell=shell, displace=displace, warp=warp)

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 import weakref
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
@@ -147,14 +147,41 @@ def box_expand(box: tuple[np.ndarray, np.ndarray], d: float) -> tuple[np.ndarray
 # ---------------------------------------------------------------------------
 # Nodes
 # ---------------------------------------------------------------------------
+# ---------------------------------------------------------------------------
+# Evaluators register themselves here (``backends/``); the graph only
+# dispatches, so it imports none of them.
+# ---------------------------------------------------------------------------
+_BACKENDS: dict[str, dict[str, Callable[..., np.ndarray]]] = {}
+
+
+def register_backend(
+    name: str,
+    points: Callable[..., np.ndarray],
+    grid: Callable[..., np.ndarray] | None = None,
+) -> None:
+    """Make ``name`` a value of ``backend=`` in :meth:`SDF.evaluate` and
+    :meth:`SDF.evaluate_grid`.  ``points(node, pts (N, 3) float64, dtype)``
+    returns the N values; ``grid(node, lo, hi, shape, dtype, out)`` the
+    values on the grid (without it, grids are evaluated as points)."""
+    _BACKENDS[name] = {"points": points, **({"grid": grid} if grid is not None else {})}
+
+
+def _backend(name: str) -> dict[str, Callable[..., np.ndarray]]:
+    hit = _BACKENDS.get(name)
+    if hit is None:
+        raise ValueError(f"unknown backend {name!r}: expected one of {sorted(_BACKENDS)}")
+    return hit
+
+
 class Node:
     """Base of SDF nodes and scalar fields (noise).  Immutable and interned.
 
-    Subclasses set ``op`` and implement ``enter``/``exit`` (lowering, see
-    :func:`sdf_fracture.sdf.program.lower`) and ``_metadata``.
+    Subclasses implement ``exit`` (a leaf may name the instruction it
+    ``emits`` instead) and, where they transform their children's input,
+    ``enter`` (lowering, see :func:`sdf_fracture.sdf.program.lower`), and
+    ``_metadata``.
     """
 
-    op: ClassVar[str] = "node"
     __slots__ = ("children", "params", "static", "_key", "__weakref__", "_meta", "_program")
 
     children: tuple[Node, ...]
@@ -189,8 +216,13 @@ class Node:
     def enter(self, b: Builder, p: int) -> list[tuple[Node, int]]:
         return [(c, p) for c in self.children]
 
+    emits: ClassVar[str | None] = None
+    """The instruction a leaf emits, fed its ``params`` (the default :meth:`exit`)."""
+
     def exit(self, b: Builder, p: int, values: list[int]) -> int:
-        raise TypeError(f"{type(self).__name__} must implement exit()")
+        if self.emits is None:
+            raise TypeError(f"{type(self).__name__} must implement exit() or name the instruction it emits")
+        return b.emit(self.emits, [p], self.params)
 
     def program(self) -> Program:
         """The lowered program (cached on the node)."""
@@ -234,9 +266,7 @@ class Field(Node):
         raise TypeError(f"{type(self).__name__} must implement amplitude")
 
     def __call__(self, points: Any) -> np.ndarray:
-        from ..backends.numpy_backend import evaluate_numpy
-
-        return evaluate_numpy(self, check_points(points))
+        return _backend("numpy")["points"](self, check_points(points), "f64")
 
 
 class SDF(Node):
@@ -312,9 +342,7 @@ class SDF(Node):
     # Evaluation ----------------------------------------------------------------
     def __call__(self, points: Any) -> np.ndarray:
         """Signed distance at ``points`` (N, 3) with numpy float64 -> (N,)."""
-        from ..backends.numpy_backend import evaluate_numpy
-
-        return evaluate_numpy(self, check_points(points))
+        return _backend("numpy")["points"](self, check_points(points), "f64")
 
     def evaluate(self, points: Any, backend: str = "numpy", dtype: str = "f32") -> np.ndarray:
         """Evaluate at ``points`` (N, 3).
@@ -327,16 +355,8 @@ class SDF(Node):
         dtype:
             ``"f32"`` or ``"f64"`` for the Taichi backend.
         """
-        pts = check_points(points)
-        if backend == "numpy":
-            from ..backends.numpy_backend import evaluate_numpy
-
-            return evaluate_numpy(self, pts)
-        if backend == "taichi":
-            from ..backends.taichi_backend import evaluate_taichi
-
-            return evaluate_taichi(self, pts, dtype=dtype).astype(np.float64)
-        raise ValueError(f"unknown backend {backend!r}: expected 'numpy' or 'taichi'")
+        fn = _backend(backend)["points"]
+        return np.asarray(fn(self, check_points(points), dtype), np.float64)
 
     def evaluate_grid(
         self,
@@ -361,118 +381,26 @@ class SDF(Node):
             raise ValueError(f"grid shape must be >= 1 in every axis, got {shp.tolist()}")
         if np.any(hi < lo):
             raise ValueError(f"grid hi must be >= lo, got lo={lo.tolist()} hi={hi.tolist()}")
-        if backend == "taichi":
-            from ..backends.taichi_backend import evaluate_grid_taichi
+        impl = _backend(backend)
+        dims = tuple(int(s) for s in shp)
+        if "grid" in impl:
+            return impl["grid"](self, lo, hi, dims, dtype, out)
+        axes = [np.linspace(lo[a], hi[a], dims[a]) for a in range(3)]
+        pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        return impl["points"](self, pts, dtype).reshape(dims)
 
-            return evaluate_grid_taichi(self, lo, hi, tuple(int(s) for s in shp), dtype=dtype, out=out)
-        if backend == "numpy":
-            axes = [np.linspace(lo[a], hi[a], int(shp[a])) for a in range(3)]
-            pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-            return self(pts).reshape(tuple(int(s) for s in shp))
-        raise ValueError(f"unknown backend {backend!r}: expected 'numpy' or 'taichi'")
-
-    # CSG operators ---------------------------------------------------------------
-    def __or__(self, other: SDF) -> SDF:
-        from .csg import union
-
-        return union(self, other)
-
-    def __and__(self, other: SDF) -> SDF:
-        from .csg import intersection
-
-        return intersection(self, other)
-
-    def __sub__(self, other: SDF) -> SDF:
-        from .csg import difference
-
-        return difference(self, other)
-
-    def union(self, *others: SDF, k: float = 0.0) -> SDF:
-        from .csg import union
-
-        return union(self, *others, k=k)
-
-    def intersection(self, *others: SDF, k: float = 0.0) -> SDF:
-        from .csg import intersection
-
-        return intersection(self, *others, k=k)
-
-    def difference(self, *others: SDF, k: float = 0.0) -> SDF:
-        from .csg import difference
-
-        return difference(self, *others, k=k)
-
-    # Transforms (see transforms.py) -------------------------------------------------
-    def translate(self, offset: Vec3) -> SDF:
-        """Move the shape by ``offset`` (metres)."""
-        from .transforms import translate
-
-        return translate(self, offset)
-
-    def rotate(
-        self, angle: float | None = None, axis: Vec3 | str = "z", *, quaternion: Vec3 | None = None, matrix: Any = None
-    ) -> SDF:
-        """Rotate by ``angle`` radians (right-handed) about ``axis``, or by a
-        unit ``quaternion`` (w, x, y, z), or by a 3x3 rotation ``matrix``."""
-        from .transforms import rotate
-
-        return rotate(self, angle, axis, quaternion=quaternion, matrix=matrix)
-
-    def scale(self, factor: float | Vec3) -> SDF:
-        """Scale about the origin: uniform (exact) or per-axis (a bound)."""
-        from .transforms import scale
-
-        return scale(self, factor)
-
-    def orient(self, axis: str) -> SDF:
-        """Map the shape's z axis onto ``axis`` (``"x"``, ``"y"`` or ``"z"``)."""
-        from .transforms import orient
-
-        return orient(self, axis)
-
-    def twist(self, rate: float) -> SDF:
-        """Twist about z by ``rate`` radians per metre (a bound)."""
-        from .transforms import twist
-
-        return twist(self, rate)
-
-    def bend(self, rate: float) -> SDF:
-        """Bend in the xy plane, rotating by ``rate * x`` radians (a bound)."""
-        from .transforms import bend
-
-        return bend(self, rate)
-
-    def repeat(self, period: float | Vec3, count: int | Vec3 | None = None) -> SDF:
-        """Domain repetition with cell size ``period``; ``count`` copies per side
-        (``None``: infinite).  The shape must fit in one cell."""
-        from .transforms import repeat
-
-        return repeat(self, period, count)
-
-    # Modifiers (see modifiers.py) -----------------------------------------------------
-    def round(self, radius: float) -> SDF:
-        """Offset the surface outward by ``radius`` (rounds convex edges)."""
-        from .modifiers import round_
-
-        return round_(self, radius)
-
-    def shell(self, thickness: float) -> SDF:
-        """Hollow shell of total ``thickness`` centred on the surface."""
-        from .modifiers import shell
-
-        return shell(self, thickness)
-
-    def displace(self, noise: Field, amplitude: float) -> SDF:
-        """Add ``amplitude * noise(p)`` to the distance (a bound)."""
-        from .modifiers import displace
-
-        return displace(self, noise, amplitude)
-
-    def warp(self, noise: Field, amplitude: float) -> SDF:
-        """Evaluate at ``p + amplitude * vector_noise(p)`` (domain warp; a bound)."""
-        from .modifiers import warp
-
-        return warp(self, noise, amplitude)
+    # The CSG operators (``|``, ``&``, ``-``, :meth:`union`, ...), transforms
+    # (:meth:`translate`, :meth:`rotate`, ...) and modifiers (:meth:`round`,
+    # :meth:`shell`, ...) are attached by the modules that define them
+    # (``csg.py``, ``transforms.py``, ``modifiers.py``) with :func:`sdf_methods`.
 
     def __repr__(self) -> str:
         return f"<{type(self).__name__} nodes={self.node_count()} L={self.lipschitz:.3g} exact={self.exact}>"
+
+
+def sdf_methods(**methods: Callable[..., Any]) -> None:
+    """Attach operation functions to :class:`SDF` as methods: after
+    ``sdf_methods(translate=translate)``, ``shape.translate(offset)`` calls
+    ``translate(shape, offset)``.  Each operation module attaches its own."""
+    for name, fn in methods.items():
+        setattr(SDF, name, fn)

@@ -184,7 +184,6 @@ class Noise(Field):
     ``amplitude`` (max |value|) and ``lipschitz`` (max |gradient|, 1/m)."""
 
     __slots__ = ()
-    op = "noise"
 
     def exit(self, b, p, values):
         return b.emit("fbm", [p], self.params, self.static)

@@ -43,10 +43,7 @@ class Sphere(SDF):
     """Ball of radius r about c.  Exact."""
 
     __slots__ = ()
-    op = "sphere"
-
-    def exit(self, b: Builder, p: int, values: list[int]) -> int:
-        return b.emit("sphere", [p], self.params)
+    emits = "sphere"
 
     def _metadata(self):
         c = np.array(self.params[:3])
@@ -86,10 +83,7 @@ class Box(SDF):
     """Axis-aligned box (centre, half extents, corner radius).  Exact."""
 
     __slots__ = ()
-    op = "box"
-
-    def exit(self, b: Builder, p: int, values: list[int]) -> int:
-        return b.emit("round_box", [p], self.params)
+    emits = "round_box"
 
     def _metadata(self):
         c = np.array(self.params[:3])
@@ -148,7 +142,6 @@ class Orient(SDF):
     ``axis``.  Exact when the child is."""
 
     __slots__ = ()
-    op = "orient"
 
     def enter(self, b: Builder, p: int):
         q = b.emit("permute", [p], static=[self.static[0]])
@@ -192,10 +185,7 @@ class Cylinder(SDF):
     """Infinite cylinder of radius r along z.  Exact."""
 
     __slots__ = ()
-    op = "cylinder"
-
-    def exit(self, b, p, values):
-        return b.emit("cylinder", [p], self.params)
+    emits = "cylinder"
 
     def _metadata(self):
         r = self.params[0]
@@ -232,10 +222,7 @@ class CappedCylinder(SDF):
     """Cylinder of radius r and half-height hh along z, centred.  Exact."""
 
     __slots__ = ()
-    op = "capped_cylinder"
-
-    def exit(self, b, p, values):
-        return b.emit("capped_cylinder", [p], self.params)
+    emits = "capped_cylinder"
 
     def _metadata(self):
         r, hh = self.params
@@ -278,10 +265,7 @@ class Capsule(SDF):
     """Points within r of the segment a-b.  Exact."""
 
     __slots__ = ()
-    op = "capsule"
-
-    def exit(self, b, p, values):
-        return b.emit("capsule", [p], self.params)
+    emits = "capsule"
 
     def _metadata(self):
         a = np.array(self.params[:3])
@@ -322,10 +306,7 @@ class Torus(SDF):
     self-intersecting spindle torus (r > R) is exact only outside."""
 
     __slots__ = ()
-    op = "torus"
-
-    def exit(self, b, p, values):
-        return b.emit("torus", [p], self.params)
+    emits = "torus"
 
     def _metadata(self):
         big, small = self.params
@@ -362,10 +343,7 @@ class Plane(SDF):
     """Half-space ``n . p < offset`` (unit n).  Exact."""
 
     __slots__ = ()
-    op = "plane"
-
-    def exit(self, b, p, values):
-        return b.emit("plane", [p], self.params)
+    emits = "plane"
 
     def _metadata(self):
         n = np.array(self.params[:3])
@@ -411,10 +389,7 @@ class Ellipsoid(SDF):
     1-Lipschitz bound (never above the true distance), not exact."""
 
     __slots__ = ()
-    op = "ellipsoid"
-
-    def exit(self, b, p, values):
-        return b.emit("ellipsoid", [p], self.params)
+    emits = "ellipsoid"
 
     def _metadata(self):
         r = np.array(self.params)
@@ -475,10 +450,7 @@ class Cone(SDF):
     """Capped cone along z: radius r1 at z = -hh, r2 at z = +hh.  Exact."""
 
     __slots__ = ()
-    op = "cone"
-
-    def exit(self, b, p, values):
-        return b.emit("cone", [p], self.params)
+    emits = "cone"
 
     def _metadata(self):
         r1, r2, hh = self.params
@@ -518,7 +490,6 @@ class Everything(SDF):
     """All of space: the constant -2^99 (no surface anywhere)."""
 
     __slots__ = ()
-    op = "everything"
 
     def exit(self, b, p, values):
         return b.emit("constant", [p], (EVERYTHING,))

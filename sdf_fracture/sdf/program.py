@@ -115,6 +115,16 @@ class Op:
     p0: int
     static: tuple[int, ...]
 
+    def param_groups(self) -> list[tuple[int, int]]:
+        """``(first index into Program.params, size)`` of each of the
+        instruction's parameter groups, in order: size 1 a float, 2 or 3 a
+        vector.  Every backend's emitter reads parameters through this."""
+        out, i = [], self.p0
+        for size in INSTRUCTIONS[self.name].params:
+            out.append((i, size))
+            i += size
+        return out
+
 
 @dataclass
 class Program:

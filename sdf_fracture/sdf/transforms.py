@@ -18,6 +18,7 @@ from .node import (
     check_axis,
     check_scalar,
     check_vec3,
+    sdf_methods,
     unit_vector,
 )
 from .primitives import Orient
@@ -76,7 +77,6 @@ instruction("mul", args=[SCALAR], params=[1], numpy=_np_mul, taichi=ti_mul, glsl
 # ---------------------------------------------------------------------------
 class Translate(SDF):
     __slots__ = ()
-    op = "translate"
 
     def enter(self, b: Builder, p: int):
         return [(self.children[0], b.emit("translate", [p], self.params))]
@@ -155,7 +155,6 @@ class Rotate(SDF):
     """Child evaluated at ``R^T p`` (params: the rows of R^T)."""
 
     __slots__ = ()
-    op = "rotate"
 
     @property
     def matrix(self) -> np.ndarray:
@@ -206,7 +205,6 @@ class Scale(SDF):
     constant, since ``|grad| <= L min(s) / min(s)``."""
 
     __slots__ = ()
-    op = "scale"
 
     def enter(self, b, p):
         s = np.array(self.params)
@@ -349,13 +347,11 @@ class _RadialWarp(SDF):
 
 class Twist(_RadialWarp):
     __slots__ = ()
-    op = "twist"
     point_op = "twist"
 
 
 class Bend(_RadialWarp):
     __slots__ = ()
-    op = "bend"
     point_op = "bend"
 
 
@@ -432,7 +428,6 @@ class Repeat(SDF):
     mask of repeated axes."""
 
     __slots__ = ()
-    op = "repeat"
 
     def enter(self, b, p):
         mask = self.static[0]
@@ -492,3 +487,6 @@ def repeat(shape: SDF, period: float | Vec3, count: int | Vec3 | None = None) ->
 def _check_shape(what: str, shape: Any) -> None:
     if not isinstance(shape, SDF):
         raise ValueError(f"{what}: expected an SDF shape, got {type(shape).__name__}")
+
+
+sdf_methods(translate=translate, rotate=rotate, scale=scale, orient=orient, twist=twist, bend=bend, repeat=repeat)

@@ -20,7 +20,7 @@ def test_resting_slab_stays_at_rest(slab):
     sim = sf.simulate(slab, 1.0, 60)
     speed = np.linalg.norm(np.diff(sim.positions, axis=0), axis=2) * sim.fps
     t = sim.times[1:, None]
-    # v / (g t) > 1 would mean something pushed a fragment (DESIGN.md)
+    # v / (g t) > 1 would mean something pushed a fragment (docs/DESIGN.md)
     assert (speed / (9.81 * t)).max() < 1.0
     assert np.abs(sim.positions[-1]).max() < 0.01
 
