@@ -28,7 +28,39 @@ from .. import runtime
 from ..sdf.node import Node, register_backend
 from ..sdf.program import CELL, INSTRUCTIONS, SCALAR, Program
 
-_DTYPES = {"f32": (ti.f32, np.float32), "f64": (ti.f64, np.float64)}
+DTYPES = {"f32": (ti.f32, np.float32), "f64": (ti.f64, np.float64)}
+"""Kernel dtype name -> (Taichi type, numpy type), for every kernel of the package."""
+
+
+class KernelCache:
+    """Compiled kernels (or sets of them) by key, valid for one Taichi
+    initialisation: :meth:`get` misses once :func:`sdf_fracture.init` has
+    run again (its kernels are gone).  One instance, :data:`KERNELS`, serves
+    every kernel module; keys start with the module's own tag."""
+
+    def __init__(self) -> None:
+        self._entries: dict[tuple, tuple[int, Any]] = {}
+
+    def get(self, key: tuple) -> Any | None:
+        """The value stored under ``key`` in this initialisation, else None
+        (initialises Taichi on the CPU if nobody has)."""
+        hit = self._entries.get(key)
+        if hit is None or hit[0] != runtime.ensure_init():
+            return None
+        return hit[1]
+
+    def put(self, key: tuple, value: Any) -> Any:
+        """Store ``value`` under ``key`` for this initialisation; returns it."""
+        self._entries[key] = (runtime.ensure_init(), value)
+        return value
+
+    def values(self, tag: str) -> list[Any]:
+        """The values of this initialisation whose key starts with ``tag``."""
+        now = runtime.ensure_init()
+        return [v for k, (g, v) in self._entries.items() if k[0] == tag and g == now]
+
+
+KERNELS = KernelCache()
 
 
 @dataclass
@@ -55,10 +87,9 @@ class CompiledSDF:
         return self.namespace["eval_grid"]
 
     def params(self, program: Program) -> np.ndarray:
-        return program.param_array(_DTYPES[self.dtype][1])
+        return program.param_array(DTYPES[self.dtype][1])
 
 
-_CACHE: dict[tuple, CompiledSDF] = {}
 _STATS = {"builds": 0}
 
 
@@ -107,28 +138,26 @@ def generate_source(program: Program, dtype: str = "f32") -> str:
 def compiled(node: Node, dtype: str = "f32") -> CompiledSDF:
     """The compiled form of ``node``'s structure (built once per structure,
     dtype and Taichi initialisation)."""
-    if dtype not in _DTYPES:
+    if dtype not in DTYPES:
         raise ValueError(f"unknown dtype {dtype!r}: expected 'f32' or 'f64'")
     generation = runtime.ensure_init()
     program = node.program()
     if program.kinds[program.output] not in (SCALAR, CELL):
         raise ValueError("only distance- or cell-valued graphs compile to Taichi")
     cache_key = (program.key, dtype)
-    hit = _CACHE.get(cache_key)
-    if hit is not None and hit.generation == generation:
+    hit = KERNELS.get(("sdf", *cache_key))
+    if hit is not None:
         return hit
     source = generate_source(program, dtype)
     digest = hashlib.sha1(source.encode()).hexdigest()[:16]
     filename = f"<sdf_fracture-kernel-{digest}-{dtype}>"
     # Taichi reads kernel source through inspect/linecache
     linecache.cache[filename] = (len(source), None, source.splitlines(True), filename)
-    namespace: dict[str, Any] = {"ti": ti, "F": _DTYPES[dtype][0]}
+    namespace: dict[str, Any] = {"ti": ti, "F": DTYPES[dtype][0]}
     namespace.update({f"T_{name}": ins.taichi for name, ins in INSTRUCTIONS.items()})
     exec(compile(source, filename, "exec", dont_inherit=True), namespace)  # noqa: S102 - our own generated code
-    entry = CompiledSDF(cache_key, dtype, source, namespace, generation)
-    _CACHE[cache_key] = entry
     _STATS["builds"] += 1
-    return entry
+    return KERNELS.put(("sdf", *cache_key), CompiledSDF(cache_key, dtype, source, namespace, generation))
 
 
 def kernel_stats() -> dict[str, int]:
@@ -138,19 +167,20 @@ def kernel_stats() -> dict[str, int]:
     ``compiled``: Taichi kernel instances actually JIT-compiled so far.
     """
     compiled_instances = 0
-    for entry in _CACHE.values():
+    entries = KERNELS.values("sdf")
+    for entry in entries:
         for name in ("eval_points", "eval_grid"):
             primal = getattr(entry.namespace[name], "_primal", None)
             if primal is not None:
                 compiled_instances += len(primal.compiled_kernels)
-    return {"builds": _STATS["builds"], "compiled": compiled_instances, "cached_structures": len(_CACHE)}
+    return {"builds": _STATS["builds"], "compiled": compiled_instances, "cached_structures": len(entries)}
 
 
 def evaluate_taichi(node: Node, points: np.ndarray, dtype: str = "f32") -> np.ndarray:
     """Evaluate at validated (N, 3) points -> (N,) distances or (N, 2) cell
     values, in the kernel's dtype (callers widen what they keep)."""
     entry = compiled(node, dtype)
-    np_dtype = _DTYPES[dtype][1]
+    np_dtype = DTYPES[dtype][1]
     pts = np.ascontiguousarray(points, dtype=np_dtype)
     program = node.program()
     width = (2,) if program.kinds[program.output] == CELL else ()
@@ -172,7 +202,7 @@ def evaluate_grid_taichi(
     C-contiguous array of ``shape`` and the kernel's dtype, is reused if given
     (a fresh 256^3 array costs more in page faults than the evaluation)."""
     entry = compiled(node, dtype)
-    np_dtype = _DTYPES[dtype][1]
+    np_dtype = DTYPES[dtype][1]
     n = np.asarray(shape, dtype=np.float64)
     step = np.where(n > 1, (hi - lo) / np.maximum(n - 1, 1), 0.0)
     geo = np.concatenate([lo, step]).astype(np_dtype)

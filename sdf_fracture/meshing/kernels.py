@@ -22,11 +22,10 @@ from typing import Any
 import numpy as np
 import taichi as ti
 
-from ..backends.taichi_backend import _DTYPES, compiled
+from ..backends.taichi_backend import DTYPES, KERNELS, compiled
 from ..sampling.roots import bracketed_root, cell_sampler, sign_sampler
 from . import tables
 
-_KERNELS: dict[tuple, Any] = {}
 SUB = 4  # lattice points per sub-block side
 TOP = 8  # sub-blocks per top-block side
 OCTANT_RADIUS = (3**0.5 / 2 + 1) * 1.001  # reach (cells) of an octant's points and their edges
@@ -138,10 +137,10 @@ def ring_cell(q, a, r):
 
 def _common(dtype: str) -> dict[str, Any]:
     """The kernels that never evaluate the field, one set per dtype."""
-    hit = _KERNELS.get(dtype)
+    hit = KERNELS.get(("meshing.common", dtype))
     if hit is not None:
         return hit
-    F = _DTYPES[dtype][0]
+    F = DTYPES[dtype][0]
     V3 = ti.types.vector(3, F)
     mt = tables.MAX_TRIS
 
@@ -707,8 +706,7 @@ def _common(dtype: str) -> dict[str, Any]:
     out = dict(classify=classify, write_edges=write_edges, mark_cells=mark_cells, count_cells=count_cells,
                write_vertices=write_vertices, write_quads=write_quads, write_mc=write_mc,
                funcs=dict(solve=solve, cell_labels=cell_labels, crowded=crowded))  # fmt: skip
-    _KERNELS[dtype] = out
-    return out
+    return KERNELS.put(("meshing.common", dtype), out)
 
 
 def build(shape, pattern, dtype: str) -> dict[str, Any]:
@@ -717,11 +715,11 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
     structure, the rest once per dtype."""
     entry = compiled(shape, dtype)
     pentry = compiled(pattern, dtype) if pattern is not None else None
-    key = (entry.key, entry.generation, dtype) + ((pentry.key, pentry.generation) if pentry else (None,))
-    hit = _KERNELS.get(key)
+    key = ("meshing", entry.key, dtype, pentry.key if pentry else None)
+    hit = KERNELS.get(key)
     if hit is not None:
         return hit
-    F = _DTYPES[dtype][0]
+    F = DTYPES[dtype][0]
     V3 = ti.types.vector(3, F)
     f = entry.func
     has_pattern = pentry is not None
@@ -1269,5 +1267,4 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
     out = dict(
         _common(dtype), octants=octants, sample=sample, edge_points=edge_points, project=project, complete=complete
     )
-    _KERNELS[key] = out
-    return out
+    return KERNELS.put(key, out)

@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..backends.taichi_backend import _DTYPES, compiled, evaluate_taichi
+from ..backends.taichi_backend import DTYPES, compiled, evaluate_taichi
 from ..patterns.base import Pattern
 from ..sdf.node import SDF
 from . import kernels
@@ -203,7 +203,7 @@ class Lattice:
             ok = tslot >= 0
             nlb = nb[ok] - ntb[ok] * TOP
             nbr[ok] = subs[tslot[ok] * TOP**3 + (nlb[:, 0] * TOP + nlb[:, 1]) * TOP + nlb[:, 2]]
-        F = _DTYPES[self.dtype][1]
+        F = DTYPES[self.dtype][1]
         vals = _SCRATCH.get("vals", len(blocks) * 64, F)
         labs = _SCRATCH.get("labs", len(blocks) * 64, np.int32)
         self.k = kernels.build(self.shape, self.pattern, self.dtype)
@@ -229,7 +229,7 @@ class Lattice:
 
     def _params(self) -> tuple[np.ndarray, np.ndarray]:
         """Parameter arrays of the shape and the pattern (a dummy without one)."""
-        F = _DTYPES[self.dtype][1]
+        F = DTYPES[self.dtype][1]
         prm = compiled(self.shape, self.dtype).params(self.shape.program())
         if self.pattern is not None:
             pprm = compiled(self.pattern, self.dtype).params(self.pattern.program())
@@ -256,7 +256,7 @@ class Lattice:
         a.update(cases=cases, tris=tris)
         base = _exclusive_cumsum(counts, "edge_base")
         e = int(base[-1])
-        F = _DTYPES[self.dtype][1]
+        F = DTYPES[self.dtype][1]
         epoint = _SCRATCH.get("epoint", m * 64, np.int32)
         eq = _SCRATCH.get("eq", (e, 3), np.int32)
         eax = _SCRATCH.get("eax", e, np.int32)
@@ -299,7 +299,7 @@ class Lattice:
         a = self.arrays
         blocks, m, top, subs, ntop = self._grid()
         t = kernels.table_arrays()
-        F = _DTYPES[self.dtype][1]
+        F = DTYPES[self.dtype][1]
         missing = np.zeros(1, np.int32)
         stats = np.zeros(2, np.int32)
         base = self._cell_base()

@@ -11,14 +11,11 @@ moving pieces or the camera never recompiles.  The GLSL twin
 No ``from __future__ import annotations`` here: Taichi reads the annotations.
 """
 
-from typing import Any
 
 import taichi as ti
 
-from ..backends.taichi_backend import _DTYPES, compiled
+from ..backends.taichi_backend import DTYPES, KERNELS, compiled
 from . import look
-
-_KERNELS: dict[tuple, Any] = {}
 
 # cfg layout (shared with tracer.py)
 C_EYE, C_FWD, C_RIGHT, C_UP = 0, 3, 6, 9
@@ -35,11 +32,11 @@ def kernel(shape, pattern, dtype: str = "f32"):
     clipped by the pattern function)."""
     obj = compiled(shape, dtype)
     pat = compiled(pattern, dtype) if pattern is not None else None
-    key = (obj.key, None if pat is None else pat.key, dtype, obj.generation)
-    hit = _KERNELS.get(key)
+    key = ("render", obj.key, None if pat is None else pat.key, dtype)
+    hit = KERNELS.get(key)
     if hit is not None:
         return obj, pat, hit
-    F = _DTYPES[dtype][0]
+    F = DTYPES[dtype][0]
     f_obj = obj.func
     has_pat = pat is not None
     f_pat = pat.func if has_pat else obj.func
@@ -414,5 +411,4 @@ def kernel(shape, pattern, dtype: str = "f32"):
             out[i] = ti.Vector([d, k, inter, ev])
 
     render.scene_distance = distance  # the scene function at points (tests, picking)
-    _KERNELS[key] = render
-    return obj, pat, render
+    return obj, pat, KERNELS.put(key, render)

@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 import taichi as ti
 
-from ..backends.taichi_backend import _DTYPES, _param_exprs
+from ..backends.taichi_backend import DTYPES, KERNELS, _param_exprs
 from ..sdf.program import INSTRUCTIONS, SCALAR, Program
 
 BIG = 1e30
@@ -66,7 +66,6 @@ a ray direction d is scored by (the rays should cross the surface, not
 graze it)."""
 
 _QUANTUM = 2.0**-50
-_KERNELS: dict[tuple, Any] = {}
 
 
 # ---------------------------------------------------------------------------
@@ -469,27 +468,20 @@ def chords(prm: ti.types.ndarray(dtype=F, ndim=1), fp: ti.types.ndarray(dtype=F,
 
 
 def _kernel(program: Program, dtype: str) -> Any:
-    key = (program.key, dtype)
-    hit = _KERNELS.get(key)
-    if hit is not None and hit[0] == _generation():
-        return hit[1]
+    key = ("chords", program.key, dtype)
+    hit = KERNELS.get(key)
+    if hit is not None:
+        return hit
     source = generate_source(program)
     digest = hashlib.sha1(source.encode()).hexdigest()[:16]
     filename = f"<sdf_fracture-chords-{digest}-{dtype}>"
     linecache.cache[filename] = (len(source), None, source.splitlines(True), filename)
-    ns: dict[str, Any] = {"ti": ti, "F": _DTYPES[dtype][0]}
+    ns: dict[str, Any] = {"ti": ti, "F": DTYPES[dtype][0]}
     ns.update({f"T_{name}": ins.taichi for name, ins in INSTRUCTIONS.items()})
     ns.update({name: value for name, value in globals().items() if name.startswith("R_")})
     ns["BIG"] = BIG
     exec(compile(source, filename, "exec", dont_inherit=True), ns)  # noqa: S102 - our own generated code
-    _KERNELS[key] = (_generation(), ns["chords"])
-    return ns["chords"]
-
-
-def _generation() -> int:
-    from .. import runtime
-
-    return runtime.ensure_init()
+    return KERNELS.put(key, ns["chords"])
 
 
 def _random_rotations(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -519,7 +511,7 @@ class ChordCaster:
                  dtype: str, modes: np.ndarray | None = None) -> None:  # fmt: skip
         self.program = local_shape.program()
         self.dtype = dtype
-        self.np_dtype = _DTYPES[dtype][1]
+        self.np_dtype = DTYPES[dtype][1]
         self.kernel = _kernel(self.program, dtype)
         self.prm = self.program.param_array(self.np_dtype)
         self.flat_normals, self.axes = flat_directions(self.program)

@@ -43,12 +43,11 @@ import math
 import warnings
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any
 
 import numpy as np
 import taichi as ti
 
-from ..backends.taichi_backend import _DTYPES, compiled
+from ..backends.taichi_backend import DTYPES, KERNELS, compiled
 from ..patterns.base import Pattern
 from ..sdf.node import SDF, check_scalar, check_seed
 from .roots import bracketed_root, cell_sampler, sign_sampler
@@ -59,7 +58,6 @@ _QUANTUM = 2.0**-50
 MAX_PIECES = 8
 """Pieces (cells crossed inside the object) kept per recorded ray for boundary points."""
 
-_KERNELS: dict[tuple, Any] = {}
 _LOG = logging.getLogger("sdf_fracture.sampling")
 
 
@@ -185,12 +183,12 @@ def equivalent_box(props: MassProperties) -> tuple[np.ndarray, np.ndarray, np.nd
 def _kernel(shape: SDF, pattern: Pattern | None, dtype: str):
     entry = compiled(shape, dtype)
     pentry = compiled(pattern, dtype) if pattern is not None else None
-    key = (entry.key, entry.generation, dtype) + ((pentry.key, pentry.generation) if pentry else (None,))
-    kernel = _KERNELS.get(key)
+    key = ("mass", entry.key, dtype, pentry.key if pentry else None)
+    kernel = KERNELS.get(key)
     if kernel is not None:
         return entry, pentry, kernel
     f = entry.func
-    F = _DTYPES[dtype][0]
+    F = DTYPES[dtype][0]
     has_pattern = pentry is not None
     g = pentry.func if has_pattern else f
 
@@ -352,8 +350,7 @@ def _kernel(shape: SDF, pattern: Pattern | None, dtype: str):
                 if t < t_max:
                     stats[r, 1] += 1
 
-    _KERNELS[key] = moments
-    return entry, pentry, moments
+    return entry, pentry, KERNELS.put(key, moments)
 
 
 # ---------------------------------------------------------------------------
@@ -376,7 +373,7 @@ class _Estimator:
     """Shape (and pattern) in the local frame, with its compiled kernel."""
 
     def __init__(self, shape: SDF, pattern: Pattern | None, dtype: str, min_step: float | None):
-        if dtype not in _DTYPES:
+        if dtype not in DTYPES:
             raise ValueError(f"dtype must be 'f32' or 'f64', got {dtype!r}")
         lo, hi = shape.bounds
         self.centre = (lo + hi) / 2
@@ -392,7 +389,7 @@ class _Estimator:
         floor = (4e-7 if dtype == "f32" else 1e-15) * size
         self.tol = max(1e-6 * self.min_step, floor)
         self.entry, self.pentry, self.kernel = _kernel(self.local, self.pattern, dtype)
-        np_dtype = _DTYPES[dtype][1]
+        np_dtype = DTYPES[dtype][1]
         self.prm = self.entry.params(self.local.program())
         self.pprm = self.pentry.params(self.pattern.program()) if self.pattern is not None else np.zeros(1, np_dtype)
         self.inv_l = 1.0 / shape.lipschitz
@@ -403,7 +400,7 @@ class _Estimator:
         ``keep_rays``, the ends of the pieces of the first ``keep_rays``
         rays of each run (all of them when ``keep_rays >= rays``) are kept in
         ``self.segments`` (per cell)."""
-        np_dtype = _DTYPES[self.dtype][1]
+        np_dtype = DTYPES[self.dtype][1]
         frames = np.zeros((runs, 5, 3))
         grids = np.zeros((runs, 2), np.int32)
         ext = np.zeros(runs)  # half extent of the bounds along each run's rays
@@ -576,7 +573,7 @@ def _estimate(
             raise ValueError("method='chords' needs hard CSG of spheres, sharp boxes, cylinders, capsules, half-spaces and "
                              "ellipsoids under affine transforms, cut by convex cells; use 'auto' or 'trace'")  # fmt: skip
         if polys is not None:
-            if dtype not in _DTYPES:
+            if dtype not in DTYPES:
                 raise ValueError(f"dtype must be 'f32' or 'f64', got {dtype!r}")
             summary, rays, converged, evaluations, worst = _estimate_chords(
                 shape, pattern, polys, rho, tol, runs, min_rays, max_rays, rng, dtype, frac, mtol, bool(boundary_rays)

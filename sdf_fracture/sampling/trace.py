@@ -20,11 +20,9 @@ from typing import Any
 import numpy as np
 import taichi as ti
 
-from ..backends.taichi_backend import _DTYPES, compiled
+from ..backends.taichi_backend import DTYPES, KERNELS, compiled
 from ..sdf.node import SDF, check_scalar
 from .roots import bracketed_root, sign_sampler
-
-_KERNELS: dict[tuple, Any] = {}
 
 
 @dataclass
@@ -65,12 +63,12 @@ class Hits:
 
 def _kernel(shape: SDF, dtype: str, max_intervals: int):
     entry = compiled(shape, dtype)
-    key = (entry.key, dtype, max_intervals, entry.generation)
-    kernel = _KERNELS.get(key)
+    key = ("trace", entry.key, dtype, max_intervals)
+    kernel = KERNELS.get(key)
     if kernel is not None:
         return entry, kernel
     f = entry.func
-    F = _DTYPES[dtype][0]
+    F = DTYPES[dtype][0]
     K = max_intervals
 
     crossing = bracketed_root(sign_sampler(f))
@@ -136,8 +134,7 @@ def _kernel(shape: SDF, dtype: str, max_intervals: int):
             info[i, 2] = 1 if t >= t_max else 0
             info[i, 3] = steps
 
-    _KERNELS[key] = trace
-    return entry, trace
+    return entry, KERNELS.put(key, trace)
 
 
 def _rays(origins: Any, directions: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -194,7 +191,7 @@ def inside_intervals(
     if not isinstance(max_steps, int) or max_steps < 2:
         raise ValueError(f"max_steps must be an integer >= 2, got {max_steps!r}")
     entry, kernel = _kernel(shape, dtype, max_intervals)
-    np_dtype = _DTYPES[dtype][1]
+    np_dtype = DTYPES[dtype][1]
     n = len(o)
     starts = np.zeros((n, max_intervals), np_dtype)
     ends = np.zeros((n, max_intervals), np_dtype)

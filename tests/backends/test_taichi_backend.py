@@ -55,3 +55,25 @@ def test_generated_source_holds_no_numbers_but_indices():
     a = generate_source(sf.sphere(0.123456).program())
     assert "0.123456" not in a and "prm[3]" in a
     assert compiled(sf.sphere(0.2)) is compiled(sf.sphere(0.9))
+
+
+_REINIT = r"""
+import numpy as np, sdf_fracture as sf
+from sdf_fracture.backends.taichi_backend import KERNELS
+sf.init("cpu")
+a = sf.mesh(sf.sphere(0.5), resolution=12)
+n = len(KERNELS.values("meshing.common"))
+sf.init("cpu")  # every compiled kernel is gone: the cache must not hand them out
+assert KERNELS.values("meshing.common") == [] and KERNELS.get(("meshing.common", "f32")) is None
+b = sf.mesh(sf.sphere(0.5), resolution=12)
+assert n == 1 and len(a.faces) == len(b.faces) > 0
+print("OK")
+"""
+
+
+def test_kernels_are_rebuilt_after_taichi_is_initialised_again():
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-c", _REINIT], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0 and "OK" in proc.stdout, proc.stderr[-2000:]
