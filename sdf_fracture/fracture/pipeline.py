@@ -156,15 +156,6 @@ class Bond:
     area: float
 
 
-def _mass_of(v: float, c: np.ndarray, inertia: np.ndarray, density: float, like: MassProperties) -> MassProperties:
-    return MassProperties(
-        volume=v, volume_stderr=like.volume_stderr * v / max(like.volume, 1e-300), mass=density * v,
-        center_of_mass=c, center_of_mass_stderr=like.center_of_mass_stderr, inertia=inertia,
-        inertia_stderr=like.inertia_stderr * v / max(like.volume, 1e-300), density=density, rays=like.rays,
-        runs=like.runs, converged=like.converged, evaluations=0,
-    )  # fmt: skip
-
-
 def _components(mesh: trimesh.Trimesh) -> list[np.ndarray]:
     """Face indices of each edge-connected component of ``mesh``."""
     lab = trimesh.graph.connected_component_labels(mesh.face_adjacency, node_count=len(mesh.faces))
@@ -413,7 +404,7 @@ class Fracture:
                 mp = m.mass_properties if m.volume > 0 else None
                 com = np.asarray(mp["center_mass"]) if mp is not None else np.asarray(m.centroid)
                 inertia = np.asarray(mp["inertia"]) * self.density if mp is not None else np.zeros((3, 3))
-                p = props if len(meshes) == 1 else _mass_of(props.volume * share, com, inertia, self.density, props)
+                p = props if len(meshes) == 1 else props.part(props.volume * share, com, inertia)
                 out.append((m, fm.material[f], fm.neighbor[f], fm.uv[f], p))
             return out
         n, seg_lab, remap, _ = self._cell_islands(c)
@@ -441,7 +432,7 @@ class Fracture:
                 com, inertia = np.asarray(mp["center_mass"]), np.asarray(mp["inertia"]) * self.density * v / mesh.volume
             else:  # from the piece's rays
                 com, inertia = parts[k].center_of_mass, parts[k].inertia * v / max(parts[k].volume, 1e-300)
-            out.append((mesh, material, neighbor, uv, _mass_of(v, com, inertia, self.density, props)))
+            out.append((mesh, material, neighbor, uv, props.part(v, com, inertia)))
         return out
 
     def _piece_of(self, fm: FragmentMesh, faces_of: list[np.ndarray], remap: np.ndarray, n: int) -> np.ndarray:
@@ -503,7 +494,7 @@ class Fracture:
                 parts = segment_mass_properties(seg, lab, n, self.density, cells.runs)
                 got = sum(p.volume for p in parts)
                 scale = cells.volume[c] / got if got > 0 else 1.0
-                parts = [_mass_of(p.volume * scale, p.center_of_mass, p.inertia * scale, self.density, p)
+                parts = [p.part(p.volume * scale, p.center_of_mass, p.inertia * scale)
                          for p in parts]  # fmt: skip
             for k, props in enumerate(parts):
                 rays = (lab == k) & ~crumb

@@ -88,6 +88,19 @@ class MassProperties:
     converged: bool
     evaluations: int = 0
 
+    def part(self, volume: float, center_of_mass: np.ndarray, inertia: np.ndarray) -> "MassProperties":
+        """A part of this solid (one island of a fragment): its ``volume``
+        (m^3), ``center_of_mass`` (m) and ``inertia`` (kg m^2, about that
+        centre), with this solid's density, rays and runs, its volume and
+        inertia errors scaled to the part's share and its centre's error kept."""
+        whole = max(self.volume, 1e-300)
+        return MassProperties(
+            volume=volume, volume_stderr=self.volume_stderr * volume / whole, mass=self.density * volume,
+            center_of_mass=center_of_mass, center_of_mass_stderr=self.center_of_mass_stderr, inertia=inertia,
+            inertia_stderr=self.inertia_stderr * volume / whole, density=self.density, rays=self.rays,
+            runs=self.runs, converged=self.converged, evaluations=0,
+        )  # fmt: skip
+
 
 @dataclass
 class RaySegments:
@@ -458,7 +471,37 @@ class _Estimator:
         return out
 
 
-def _summarise(mom: np.ndarray, scale: float, centre: np.ndarray, rho: float) -> dict[str, np.ndarray]:
+@dataclass
+class _Summary:
+    """Per-cell estimates and their standard errors: volumes (m^3), centres
+    of mass (m), inertia tensors about the centres (kg m^2), which cells the
+    rays found empty, and the recorded ray segments (when asked for)."""
+
+    volume: np.ndarray
+    volume_stderr: np.ndarray
+    com: np.ndarray
+    com_stderr: np.ndarray
+    inertia: np.ndarray
+    inertia_stderr: np.ndarray
+    empty: np.ndarray
+    segments: list[RaySegments] | None = None
+
+
+@dataclass
+class _Estimate:
+    """What an estimator returns: the summary, the rays per run it used, whether
+    it met the tolerances, the field evaluations it spent, its worst standard
+    error over what the tolerances allow, and the density (kg/m^3)."""
+
+    summary: _Summary
+    rays: int
+    converged: bool
+    evaluations: int
+    worst: float
+    density: float
+
+
+def _summarise(mom: np.ndarray, scale: float, centre: np.ndarray, rho: float) -> _Summary:
     """Means, values and delta-method standard errors from per-run normalised
     moments (runs, cells, 10)."""
     runs = mom.shape[0]
@@ -497,36 +540,35 @@ def _summarise(mom: np.ndarray, scale: float, centre: np.ndarray, rho: float) ->
         return np.sqrt((x**2).sum(axis=0) / (runs - 1) / runs)
 
     s3, s5 = scale**3, scale**5
-    out = {
-        "volume": vol * s3,
-        "volume_stderr": err(dv) * s3,
-        "com": np.where(empty[:, None], 0.0, c * scale + centre),
-        "com_stderr": np.where(empty[:, None], 0.0, err(dcom) * scale),
-        "inertia": np.where(empty[:, None, None], 0.0, inertia * s5),
-        "inertia_stderr": np.where(empty[:, None, None], 0.0, err(di) * s5),
-        "empty": empty,
-    }
-    return out
+    return _Summary(
+        volume=vol * s3,
+        volume_stderr=err(dv) * s3,
+        com=np.where(empty[:, None], 0.0, c * scale + centre),
+        com_stderr=np.where(empty[:, None], 0.0, err(dcom) * scale),
+        inertia=np.where(empty[:, None, None], 0.0, inertia * s5),
+        inertia_stderr=np.where(empty[:, None, None], 0.0, err(di) * s5),
+        empty=empty,
+    )
 
 
-def _worst(summary: dict[str, np.ndarray], rtol: float, min_fraction: float, moment_rtol: float) -> float:
+def _worst(summary: _Summary, rtol: float, min_fraction: float, moment_rtol: float) -> float:
     """Largest ratio of a standard error to what the tolerances allow: the
     total volume relative to itself (``rtol``), and for every fragment of at
     least ``min_fraction`` of the total its volume relative to itself
     (``rtol``), its centre relative to its size (cube root of its volume) and
     its inertia relative to its largest entry (``moment_rtol``).  Smaller
     fragments count only through the total."""
-    vol = summary["volume"]
+    vol = summary.volume
     total = vol.sum()
     if total <= 0:
         return math.inf
-    ratios = [math.sqrt(float((summary["volume_stderr"] ** 2).sum())) / total / rtol]
+    ratios = [math.sqrt(float((summary.volume_stderr ** 2).sum())) / total / rtol]
     big = vol >= min_fraction * total
-    ratios.append(float(np.max(summary["volume_stderr"][big] / vol[big])) / rtol)
+    ratios.append(float(np.max(summary.volume_stderr[big] / vol[big])) / rtol)
     size = np.cbrt(vol[big])
-    ratios.append(float(np.max(summary["com_stderr"][big].max(axis=1) / size)) / moment_rtol)
-    scale_i = np.abs(summary["inertia"][big]).max(axis=(1, 2))
-    ratios.append(float(np.max(summary["inertia_stderr"][big].max(axis=(1, 2)) / scale_i)) / moment_rtol)
+    ratios.append(float(np.max(summary.com_stderr[big].max(axis=1) / size)) / moment_rtol)
+    scale_i = np.abs(summary.inertia[big]).max(axis=(1, 2))
+    ratios.append(float(np.max(summary.inertia_stderr[big].max(axis=(1, 2)) / scale_i)) / moment_rtol)
     return max(ratios)
 
 
@@ -545,7 +587,7 @@ def _estimate(
     moment_rtol: float,
     boundary_rays: int = 0,
     method: str = "auto",
-) -> tuple[dict[str, np.ndarray], int, bool, int, float]:
+) -> _Estimate:
     if not isinstance(shape, SDF):
         raise ValueError(f"mass_properties: expected an SDF shape, got {type(shape).__name__}")
     if pattern is not None and not isinstance(pattern, Pattern):
@@ -575,10 +617,8 @@ def _estimate(
         if polys is not None:
             if dtype not in DTYPES:
                 raise ValueError(f"dtype must be 'f32' or 'f64', got {dtype!r}")
-            summary, rays, converged, evaluations, worst = _estimate_chords(
-                shape, pattern, polys, rho, tol, runs, min_rays, max_rays, rng, dtype, frac, mtol, bool(boundary_rays)
-            )
-            return _finish(summary, rays, converged, evaluations, rho, worst, tol)
+            return _finish(_estimate_chords(shape, pattern, polys, rho, tol, runs, min_rays, max_rays, rng, dtype, frac,
+                                            mtol, bool(boundary_rays)), tol)  # fmt: skip
     est = _Estimator(shape, pattern, dtype, min_step)
     rays = min(min_rays, max_rays)
     rate = 1.0  # assumed until two levels measure it: error ~ rays^-rate (module notes: rays^-1 to rays^-1.3)
@@ -599,19 +639,20 @@ def _estimate(
         grow = min(max(1.5 * worst ** (1.0 / rate), 2.0), 64.0)
         rays = min(int(rays * grow), max_rays)
     if boundary_rays:
-        summary["segments"] = est.segments
-    return _finish(summary, rays, worst <= 1, evaluations, rho, worst, tol)
+        summary.segments = est.segments
+    return _finish(_Estimate(summary, rays, worst <= 1, evaluations, worst, rho), tol)
 
 
-def _finish(summary, rays, converged, evaluations, rho, worst, tol):
-    if summary["volume"].sum() <= 0:
+def _finish(est: _Estimate, tol: float) -> _Estimate:
+    if est.summary.volume.sum() <= 0:
         raise ValueError("the shape has no volume inside its bounds (empty shape?)")
-    if not converged:
+    if not est.converged:
         warnings.warn(
-            f"mass_properties: rtol {tol} not met with {rays} rays per run ({worst * tol:.2g} reached); raise max_rays",
+            f"mass_properties: rtol {tol} not met with {est.rays} rays per run ({est.worst * tol:.2g} reached); "
+            "raise max_rays",
             stacklevel=4,
         )
-    return summary, rays, converged, evaluations, rho
+    return est
 
 
 MIN_CELL_RAYS = 64
@@ -693,28 +734,27 @@ def _cell_polytopes(pattern: Pattern | None, lo_t: tuple, hi_t: tuple) -> tuple[
     return planes, verts
 
 
-def _cell_ratios(summary: dict[str, np.ndarray], rtol: float, min_fraction: float, moment_rtol: float) -> np.ndarray:
+def _cell_ratios(summary: _Summary, rtol: float, min_fraction: float, moment_rtol: float) -> np.ndarray:
     """Per cell, its standard errors over what the tolerances allow (see
     :func:`_worst`); a cell below ``min_fraction`` of the total answers for
     its volume's error relative to that fraction of the total."""
-    vol = summary["volume"]
+    vol = summary.volume
     total = max(float(vol.sum()), 1e-300)
     floor = min_fraction * total
-    ratio = summary["volume_stderr"] / (rtol * np.maximum(vol, floor))
+    ratio = summary.volume_stderr / (rtol * np.maximum(vol, floor))
     big = vol >= floor
     size = np.cbrt(np.where(big, vol, 1.0))
-    com = summary["com_stderr"].max(axis=1) / size / moment_rtol
-    scale_i = np.maximum(np.abs(summary["inertia"]).max(axis=(1, 2)), 1e-300)
-    inertia = summary["inertia_stderr"].max(axis=(1, 2)) / scale_i / moment_rtol
+    com = summary.com_stderr.max(axis=1) / size / moment_rtol
+    scale_i = np.maximum(np.abs(summary.inertia).max(axis=(1, 2)), 1e-300)
+    inertia = summary.inertia_stderr.max(axis=(1, 2)) / scale_i / moment_rtol
     return np.where(big, np.maximum(ratio, np.maximum(com, inertia)), ratio)
 
 
 def _estimate_chords(shape: SDF, pattern: Pattern | None, polytopes: tuple[list, list], rho: float, tol: float,
                      runs: int, min_rays: int, max_rays: int, rng: np.random.Generator, dtype: str, frac: float,
-                     mtol: float, record: bool):  # fmt: skip
+                     mtol: float, record: bool) -> _Estimate:  # fmt: skip
     """The exact-chord estimator (:mod:`.chords`): every convex cell its own
-    lattices, refined per cell; returns ``(summary, rays, converged,
-    evaluations, worst)``."""
+    lattices, refined per cell."""
     from ..patterns.polytopes import polytope_moments
     from .chords import LEAVES, ChordCaster, lattice_rays, leaf_modes, recorded_segments
 
@@ -798,9 +838,9 @@ def _estimate_chords(shape: SDF, pattern: Pattern | None, polytopes: tuple[list,
             more = np.maximum((more * (room / more.sum())).astype(np.int64), 1)
         rays[pending] += more
     if record:
-        summary["segments"] = [RaySegments(*s) for s in segments] if segments is not None else [
+        summary.segments = [RaySegments(*s) for s in segments] if segments is not None else [
             RaySegments(np.zeros((0, 2, 3)), np.zeros(0, np.int64), np.zeros(0)) for _ in range(n)]
-    return summary, int(rays.sum()), worst <= 1, evaluations, worst
+    return _Estimate(summary, int(rays.sum()), worst <= 1, evaluations, worst, rho)
 
 
 def mass_properties(
@@ -829,22 +869,21 @@ def mass_properties(
     does not) or ``"trace"``.  On the exact path ``max_rays`` caps a run's
     rays over all cells.  Same arguments and seed give bit-identical results.
     """
-    s, rays, converged, evaluations, rho = _estimate(
-        shape, None, density, rtol, runs, min_rays, max_rays, seed, dtype, min_step, 1e-3, rtol, 0, method
-    )
+    est = _estimate(shape, None, density, rtol, runs, min_rays, max_rays, seed, dtype, min_step, 1e-3, rtol, 0, method)
+    s, rho = est.summary, est.density
     return MassProperties(
-        volume=float(s["volume"][0]),
-        volume_stderr=float(s["volume_stderr"][0]),
-        mass=rho * float(s["volume"][0]),
-        center_of_mass=s["com"][0],
-        center_of_mass_stderr=s["com_stderr"][0],
-        inertia=s["inertia"][0],
-        inertia_stderr=s["inertia_stderr"][0],
+        volume=float(s.volume[0]),
+        volume_stderr=float(s.volume_stderr[0]),
+        mass=rho * float(s.volume[0]),
+        center_of_mass=s.com[0],
+        center_of_mass_stderr=s.com_stderr[0],
+        inertia=s.inertia[0],
+        inertia_stderr=s.inertia_stderr[0],
         density=rho,
-        rays=rays,
+        rays=est.rays,
         runs=runs,
-        converged=converged,
-        evaluations=evaluations,
+        converged=est.converged,
+        evaluations=est.evaluations,
     )
 
 
@@ -889,25 +928,24 @@ def fragment_mass_properties(
         raise ValueError(f"expected a pattern (sf.voronoi(...), ...), got {type(pattern).__name__}")
     if not isinstance(boundary_rays, int) or isinstance(boundary_rays, bool) or boundary_rays < 0:
         raise ValueError(f"boundary_rays must be a non-negative integer, got {boundary_rays!r}")
-    s, rays, converged, evaluations, rho = _estimate(
-        shape, pattern, density, rtol, runs, min_rays, max_rays, seed, dtype, min_step, min_fraction,
-        1e-2 if moment_rtol is None else moment_rtol, boundary_rays, method,
-    )  # fmt: skip
+    est = _estimate(shape, pattern, density, rtol, runs, min_rays, max_rays, seed, dtype, min_step, min_fraction,
+                    1e-2 if moment_rtol is None else moment_rtol, boundary_rays, method)  # fmt: skip
+    s, rho = est.summary, est.density
     return FragmentMassProperties(
-        volume=s["volume"],
-        volume_stderr=s["volume_stderr"],
-        mass=rho * s["volume"],
-        center_of_mass=s["com"],
-        center_of_mass_stderr=s["com_stderr"],
-        inertia=s["inertia"],
-        inertia_stderr=s["inertia_stderr"],
-        empty=s["empty"],
+        volume=s.volume,
+        volume_stderr=s.volume_stderr,
+        mass=rho * s.volume,
+        center_of_mass=s.com,
+        center_of_mass_stderr=s.com_stderr,
+        inertia=s.inertia,
+        inertia_stderr=s.inertia_stderr,
+        empty=s.empty,
         density=rho,
-        rays=rays,
+        rays=est.rays,
         runs=runs,
-        converged=converged,
-        evaluations=evaluations,
-        boundary_segments=s.get("segments"),
+        converged=est.converged,
+        evaluations=est.evaluations,
+        boundary_segments=s.segments,
     )
 
 
@@ -939,7 +977,7 @@ def segment_mass_properties(segments: RaySegments, labels: np.ndarray, n: int, d
     np.add.at(mom, (segments.run[ok], lab[ok]), m[ok])
     # each run's sum is one estimate, as the kernel's per-run moments
     s = _summarise(mom, 1.0, centre, rho)
-    return [MassProperties(float(s["volume"][k]), float(s["volume_stderr"][k]), rho * float(s["volume"][k]),
-                           s["com"][k], s["com_stderr"][k], s["inertia"][k], s["inertia_stderr"][k], rho, 0, runs,
+    return [MassProperties(float(s.volume[k]), float(s.volume_stderr[k]), rho * float(s.volume[k]),
+                           s.com[k], s.com_stderr[k], s.inertia[k], s.inertia_stderr[k], rho, 0, runs,
                            True, 0) for k in range(n)]  # fmt: skip
 

@@ -253,3 +253,14 @@ def test_recorded_ray_pieces_carry_the_cells_moments(method):
         assert sum(h.volume for h in halves) == pytest.approx(whole.volume, rel=1e-12)
     with pytest.raises(ValueError, match="labels"):
         segment_mass_properties(props.boundary_segments[0], np.zeros(3, np.int64), 1, 1.0, 4)
+
+
+def test_a_part_keeps_the_density_and_scales_the_errors_to_its_share():
+    whole = sf.mass_properties(sf.sphere(0.5), density=800.0, rtol=1e-2, seed=3)
+    half = whole.part(whole.volume / 2, np.array([0.1, 0.0, 0.0]), whole.inertia / 2)
+    assert half.volume == whole.volume / 2 and half.mass == 800.0 * whole.volume / 2
+    assert half.density == 800.0 and half.rays == whole.rays and half.runs == whole.runs
+    np.testing.assert_allclose(half.volume_stderr, whole.volume_stderr / 2)
+    np.testing.assert_allclose(half.inertia_stderr, whole.inertia_stderr / 2)
+    np.testing.assert_array_equal(half.center_of_mass_stderr, whole.center_of_mass_stderr)
+    np.testing.assert_array_equal(half.center_of_mass, [0.1, 0.0, 0.0])
