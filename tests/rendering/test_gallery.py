@@ -44,3 +44,18 @@ def test_gallery_page_loads_cleanly_in_chromium(small_gallery, tmp_path):
 def test_bad_gallery_arguments():
     with pytest.raises(ValueError, match="frames"):
         gallery.build_gallery("unused", frames=1)
+
+
+def test_the_committed_gallery_shows_the_benchmarks_current_plots():
+    # the gallery copies benchmarks/results/*.png into gallery/bench; a bench
+    # rerun without `make gallery` would leave the page showing stale plots
+    root = gallery.ROOT
+    shown = sorted((root / "gallery" / "bench").glob("*.png"))
+    if not shown:
+        pytest.skip("no committed gallery")
+    plots = sorted(p.name for p in (root / "benchmarks" / "results").glob("*.png"))
+    assert [p.name for p in shown] == plots, "the gallery misses a benchmark plot: run `make gallery`"
+    for p in shown:
+        source = root / "benchmarks" / "results" / p.name
+        assert source.is_file(), f"{p.name}: no such plot in benchmarks/results"
+        assert p.read_bytes() == source.read_bytes(), f"gallery/bench/{p.name} is stale: run `make gallery`"
