@@ -60,7 +60,7 @@ from scipy.spatial import cKDTree
 
 from ..meshing.fragments import EXTERIOR, INTERIOR, FragmentMesh, mesh_fragments
 from ..patterns.base import Pattern
-from ..patterns.voronoi import voronoi_seeds
+from ..patterns.voronoi import cull_cells
 from ..sampling.islands import Islands, find_islands
 from ..sampling.mass import (
     FragmentMassProperties,
@@ -170,42 +170,6 @@ def _box_mesh(centre: np.ndarray, axes: np.ndarray, dims: np.ndarray, floor: flo
     box = trimesh.creation.box(np.maximum(dims, floor))
     box.apply_transform(np.block([[axes, centre[:, None]], [np.zeros((1, 3)), np.ones((1, 1))]]))
     return box
-
-
-def cull_cells(pattern: Pattern, lo: np.ndarray, hi: np.ndarray) -> tuple[Pattern, np.ndarray]:
-    """The pattern reduced to the cells that can meet the box ``[lo, hi]``,
-    and the original id of each kept cell.  Exact for Voronoi patterns (the
-    partition inside the box is unchanged); other kinds are returned whole."""
-    found = voronoi_seeds(pattern)
-    if found is None or pattern.n_cells < 2:
-        return pattern, np.arange(pattern.n_cells)
-    seeds, rebuild = found
-    tree = cKDTree(seeds)
-    k = 12
-    axes = [np.linspace(a, b, k) for a, b in zip(lo, hi, strict=True)]
-    probe = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
-    spacing = (hi - lo) / (k - 1)
-    # the nearest-seed distance is 1-Lipschitz: the probes bound it everywhere
-    cover = float(tree.query(probe)[0].max() + 0.5 * np.linalg.norm(spacing))
-    gap = np.linalg.norm(np.maximum(np.maximum(lo - seeds, seeds - hi), 0.0), axis=1)
-    keep = np.flatnonzero(gap <= cover)
-    # and only if, against each of a few witness seeds near the box, some
-    # corner of the box is closer to it than to the witness (the half-space
-    # of points nearer seed i must meet the box)
-    corners = np.array([[(lo, hi)[(i >> k) & 1][k] for k in range(3)] for i in range(8)])
-    witnesses = tree.query((lo + hi) / 2, k=min(8, len(seeds)))[1]
-    for w in np.atleast_1d(witnesses):
-        sw = seeds[w]
-        si = seeds[keep]
-        # |x - si|^2 <= |x - sw|^2  <=>  2 x.(sw - si) <= |sw|^2 - |si|^2
-        lhs = 2.0 * corners @ (sw - si).T  # (8, k)
-        rhs = sw @ sw - np.einsum("ij,ij->i", si, si)
-        keep = keep[np.any(lhs <= rhs[None] + 1e-12 * (1 + np.abs(rhs[None])), axis=0)]
-    if len(keep) == len(seeds):
-        return pattern, keep
-    if len(keep) == 0:
-        raise ValueError("fracture: no cell of the pattern touches the object")
-    return rebuild(seeds[keep]), keep
 
 
 class Fracture:
