@@ -23,6 +23,7 @@ __version__ = "0.1.0"
 # so ``import sdf_fracture`` is cheap and a script pays only for the stages
 # it reaches (Taichi for evaluation, trimesh for meshes, pybullet for physics).
 _EXPORTS: dict[str, str] = {
+    "ArgumentTypeError": ".sdf",
     "Bond": ".fracture",
     "Camera": ".rendering",
     "Field": ".sdf",

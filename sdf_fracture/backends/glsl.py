@@ -14,7 +14,7 @@ import sys
 from functools import cache
 from pathlib import Path
 
-from ..sdf.node import Node
+from ..sdf.node import ArgumentTypeError, Node
 from ..sdf.program import CELL, INSTRUCTIONS, SCALAR, VEC, Program
 
 _LIBRARY_FILES = ("sdf.glsl",)
@@ -116,7 +116,7 @@ def to_glsl(shape: Node, name: str = "sdf", *, params: str = "inline", library: 
     (``sf.to_glsl(..., shadertoy=True)``, ``rendering/shader.py``).
     """
     if not isinstance(shape, Node):
-        raise ValueError(f"to_glsl: expected an SDF or a pattern, got {type(shape).__name__}")
+        raise ArgumentTypeError(f"to_glsl: expected an SDF or a pattern, got {type(shape).__name__}")
     if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", name) or name.startswith("gl_") or "__" in name:
         raise ValueError(f"{name!r} is not a valid GLSL function name")
     if params not in ("inline", "uniform"):

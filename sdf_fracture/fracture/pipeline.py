@@ -69,7 +69,7 @@ from ..sampling.mass import (
     fragment_mass_properties,
     segment_mass_properties,  # fmt: skip
 )
-from ..sdf.node import SDF, check_scalar, check_seed
+from ..sdf.node import SDF, ArgumentTypeError, check_scalar, check_seed
 from .collision import CONCAVE_TOLERANCE, collision_parts, extreme_points, hull_mesh
 from .impact import Impact
 
@@ -640,11 +640,11 @@ def fracture(
     ``partial_radius``); :meth:`Fracture.meshed` gives the full fracture.
     """
     if not isinstance(shape, SDF):
-        raise ValueError(f"fracture: expected an SDF shape, got {type(shape).__name__}")
+        raise ArgumentTypeError(f"fracture: expected an SDF shape, got {type(shape).__name__}")
     if not isinstance(pattern, Pattern):
-        raise ValueError(f"fracture: expected a pattern (sf.voronoi(...), ...), got {type(pattern).__name__}")
+        raise ArgumentTypeError(f"fracture: expected a pattern (sf.voronoi(...), ...), got {type(pattern).__name__}")
     if impact is not None and not isinstance(impact, Impact):
-        raise ValueError(f"fracture: impact must be an sf.Impact, got {type(impact).__name__}")
+        raise ArgumentTypeError(f"fracture: impact must be an sf.Impact, got {type(impact).__name__}")
     if not shape.bounded:
         raise ValueError("fracture: the shape is unbounded; intersect it with a bounded shape first")
     density = check_scalar("density", density, positive=True)

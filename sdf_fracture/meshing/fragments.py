@@ -45,7 +45,7 @@ import trimesh
 from scipy.sparse.csgraph import connected_components
 
 from ..patterns.base import Pattern
-from ..sdf.node import SDF
+from ..sdf.node import SDF, ArgumentTypeError
 from .junctions import split_junction_cells
 from .kernels import SUB
 from .refine import refine_crowded
@@ -132,9 +132,9 @@ def mesh_fragments(
     ``pattern_evaluations``, ``cell_size`` and ``refined_regions``.
     """
     if not isinstance(shape, SDF):
-        raise ValueError(f"mesh_fragments: expected an SDF shape, got {type(shape).__name__}")
+        raise ArgumentTypeError(f"mesh_fragments: expected an SDF shape, got {type(shape).__name__}")
     if not isinstance(pattern, Pattern):
-        raise ValueError(f"mesh_fragments: expected a pattern (sf.voronoi(...), ...), got {type(pattern).__name__}")
+        raise ArgumentTypeError(f"mesh_fragments: expected a pattern (sf.voronoi(...), ...), got {type(pattern).__name__}")
     if method not in ("dc", "nets"):
         raise ValueError(
             f"mesh_fragments: method must be 'dc' or 'nets' (marching cubes cannot share seams), got {method!r}"

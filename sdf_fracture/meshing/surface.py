@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 import trimesh
 
-from ..sdf.node import SDF
+from ..sdf.node import SDF, ArgumentTypeError
 from ..sdf.primitives import box
 from .sparse import SUB, Lattice
 
@@ -105,7 +105,7 @@ def mesh(
     warning.
     """
     if not isinstance(shape, SDF):
-        raise ValueError(f"mesh: expected an SDF shape, got {type(shape).__name__}")
+        raise ArgumentTypeError(f"mesh: expected an SDF shape, got {type(shape).__name__}")
     if method not in METHODS:
         raise ValueError(f"mesh: method must be one of {METHODS}, got {method!r}")
     resolution = check_resolution(resolution)

@@ -20,7 +20,18 @@ from typing import Any
 import numpy as np
 
 from ..sdf.csg import intersection
-from ..sdf.node import SDF, Field, Node, Vec3, check_points, check_scalar, check_seed, check_vec3, unit_vector
+from ..sdf.node import (
+    SDF,
+    ArgumentTypeError,
+    Field,
+    Node,
+    Vec3,
+    check_points,
+    check_scalar,
+    check_seed,
+    check_vec3,
+    unit_vector,
+)
 from ..sdf.noise import Noise
 from ..sdf.transforms import rotation_matrix
 from .cells import NO_WALL
@@ -109,7 +120,7 @@ class Pattern(Node):
         boundary distance becomes a bound: it is divided by the warp's
         Lipschitz constant ``1 + amplitude * sqrt(3) * noise.lipschitz``."""
         if not isinstance(noise, Noise):
-            raise ValueError(f"warp: expected a noise field (sf.noise(...)), got {type(noise).__name__}")
+            raise ArgumentTypeError(f"warp: expected a noise field (sf.noise(...)), got {type(noise).__name__}")
         a = check_scalar("amplitude", amplitude)
         return Warped((self, noise), (a, 1.0 + abs(a) * math.sqrt(3.0) * noise.lipschitz))
 
@@ -117,7 +128,7 @@ class Pattern(Node):
         """Cells of this pattern inside ``region``; everything outside is one
         more cell, id ``n_cells`` (the basis of partial fracture)."""
         if not isinstance(region, SDF):
-            raise ValueError(f"within: expected an SDF region, got {type(region).__name__}")
+            raise ArgumentTypeError(f"within: expected an SDF region, got {type(region).__name__}")
         return Within((self, region), (1.0 / region.lipschitz, float(self.n_cells)))
 
     def refine(self, cells: int | Sequence[int], subpattern: Pattern) -> Pattern:
@@ -125,7 +136,7 @@ class Pattern(Node):
         frame).  Ids stay stable: sub-cell 0 of cell c keeps id c, the others
         get new ids from ``n_cells`` up.  Refinements nest to any depth."""
         if not isinstance(subpattern, Pattern):
-            raise ValueError(f"refine: expected a pattern, got {type(subpattern).__name__}")
+            raise ArgumentTypeError(f"refine: expected a pattern, got {type(subpattern).__name__}")
         cells = [cells] if isinstance(cells, (int, np.integer)) else list(cells)
         chosen = sorted({self._check_cell(c) for c in cells})
         if not chosen:

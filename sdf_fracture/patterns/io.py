@@ -24,7 +24,7 @@ import numpy as np
 
 from .._files import atomic_write
 from ..sdf import csg, modifiers, primitives, transforms
-from ..sdf.node import SDF, Field, Node
+from ..sdf.node import SDF, ArgumentTypeError, Field, Node
 from ..sdf.noise import MAX_SEED, Noise
 from . import base, kinds
 from .base import Pattern
@@ -295,7 +295,7 @@ def _check_derived(name: str, node: Node) -> None:
 def save_pattern(pattern: Pattern, path: str | os.PathLike) -> Path:
     """Write ``pattern`` to a JSON file atomically (no half-written file on failure)."""
     if not isinstance(pattern, Pattern):
-        raise ValueError(f"save_pattern: expected a pattern, got {type(pattern).__name__}")
+        raise ArgumentTypeError(f"save_pattern: expected a pattern, got {type(pattern).__name__}")
     return atomic_write(path, json.dumps(to_json(pattern)).encode())
 
 
@@ -333,6 +333,6 @@ def load_pattern(path: str | os.PathLike, **params: Any) -> Pattern:
             raise ValueError(f"{path.name}: unknown parameter(s) {unknown}; accepted: {list(accepted)}")
         result = make(**params)
         if not isinstance(result, Pattern):
-            raise ValueError(f"{path.name}: pattern() returned {type(result).__name__}, not a pattern")
+            raise ArgumentTypeError(f"{path.name}: pattern() returned {type(result).__name__}, not a pattern")
         return result
     raise ValueError(f"unknown pattern file type {path.suffix!r}: expected .json or .py")

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..sdf.node import SDF, Vec3, check_scalar, check_seed, check_vec3
+from ..sdf.node import SDF, ArgumentTypeError, Vec3, check_scalar, check_seed, check_vec3
 
 
 def _n(count) -> int:
@@ -29,7 +29,7 @@ def seeds_in(region: SDF, count: int, seed: int = 0, max_tries: int = 200) -> np
     by rejection sampling in its bounding box."""
     n = _n(count)
     if not isinstance(region, SDF):
-        raise ValueError(f"region must be an SDF, got {type(region).__name__}")
+        raise ArgumentTypeError(f"region must be an SDF, got {type(region).__name__}")
     if not region.bounded:
         raise ValueError("seeds_in needs a region with finite bounds")
     lo, hi = region.bounds

@@ -45,7 +45,7 @@ import numpy as np
 
 from .._files import atomic_write
 from ..patterns.base import Pattern
-from ..sdf.node import SDF, check_scalar
+from ..sdf.node import SDF, ArgumentTypeError, check_scalar
 from .camera import Camera
 from .scene import Scene, fracture_scene, shape_scene
 from .tracer import Renderer, _check_size, default_camera
@@ -377,7 +377,7 @@ def run_realtime(shape: SDF | None = None, pattern: Pattern | None = None, *, si
     if pattern is None:
         pattern = voronoi(impact_seeds(24, 1.0, falloff=1.5, inner_radius=0.1, seed=seed))
     if not isinstance(pattern, Pattern):
-        raise ValueError(f"pattern must be an sf pattern (sf.voronoi(...), ...), got {type(pattern).__name__}")
+        raise ArgumentTypeError(f"pattern must be an sf pattern (sf.voronoi(...), ...), got {type(pattern).__name__}")
     script = None if clicks is None else _check_clicks(clicks, wh)
 
     _ensure_runtime(arch)

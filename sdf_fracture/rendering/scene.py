@@ -41,7 +41,7 @@ import numpy as np
 
 from ..patterns.base import Pattern
 from ..patterns.polytopes import cell_halfspaces, clip_polytope
-from ..sdf.node import SDF
+from ..sdf.node import SDF, ArgumentTypeError
 
 PIECE_WIDTH = 24
 """Floats per piece row: R^T rows (9), t (3), local box lo (3) and hi (3),
@@ -208,7 +208,7 @@ def _row(rot_t: np.ndarray, t: np.ndarray, lo: np.ndarray, hi: np.ndarray, tint,
 def shape_scene(shape: SDF, *, bounds=None, ground: float | None | str = "auto") -> Scene:
     """One piece: ``shape`` at rest (its bounds, or ``bounds``, must be finite)."""
     if not isinstance(shape, SDF):
-        raise ValueError(f"expected an SDF shape, got {type(shape).__name__}")
+        raise ArgumentTypeError(f"expected an SDF shape, got {type(shape).__name__}")
     lo, hi = shape.bounds if bounds is None else (np.asarray(bounds[0], float), np.asarray(bounds[1], float))
     if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
         raise ValueError("shape is unbounded: pass bounds=(lo, hi) to render it")
@@ -381,4 +381,4 @@ def scene_of(scene: Any, **kwargs: Any) -> Scene:
         if extra:
             raise ValueError(f"options {sorted(extra)} apply to fractures, not to a plain shape")
         return shape_scene(scene, **kwargs)
-    raise ValueError(f"cannot render a {type(scene).__name__}: expected an SDF, a Fracture or a Scene")
+    raise ArgumentTypeError(f"cannot render a {type(scene).__name__}: expected an SDF, a Fracture or a Scene")

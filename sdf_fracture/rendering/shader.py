@@ -17,7 +17,7 @@ import numpy as np
 
 from ..backends.glsl import literal, shader_dir
 from ..backends.glsl import to_glsl as glsl_function
-from ..sdf.node import Node
+from ..sdf.node import ArgumentTypeError, Node
 from . import kernels as K
 from . import look
 from .camera import Camera
@@ -132,5 +132,5 @@ def to_glsl(shape: Any, name: str = "sdf", *, params: str = "inline", library: b
     if camera is not None or render_options:
         raise ValueError("camera and render options apply with shadertoy=True")
     if not isinstance(shape, Node):
-        raise ValueError(f"to_glsl: a {type(shape).__name__} compiles only to a full shader: pass shadertoy=True")
+        raise ArgumentTypeError(f"to_glsl: a {type(shape).__name__} compiles only to a full shader: pass shadertoy=True")
     return glsl_function(shape, name, params=params, library=library)

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from ..sdf.node import check_scalar
+from ..sdf.node import ArgumentTypeError, check_scalar
 from . import kernels as K
 from . import look
 from .camera import Camera
@@ -88,12 +88,12 @@ class Renderer:
         8-bit rounding (still gamma encoded).  ``spp``: samples per pixel
         (a fixed R2 sequence: deterministic)."""
         if not isinstance(scene, Scene):
-            raise ValueError(f"expected a Scene (see sf.render for shapes and fractures), got {type(scene).__name__}")
+            raise ArgumentTypeError(f"expected a Scene (see sf.render for shapes and fractures), got {type(scene).__name__}")
         if not isinstance(spp, int) or not 1 <= spp <= 64:
             raise ValueError(f"spp must be an integer in 1..64, got {spp!r}")
         camera = camera or default_camera(scene)
         if not isinstance(camera, Camera):
-            raise ValueError(f"camera must be an sf.Camera, got {type(camera).__name__}")
+            raise ArgumentTypeError(f"camera must be an sf.Camera, got {type(camera).__name__}")
         obj, pat, kern = K.kernel(scene.shape, scene.pattern, self.dtype)
         pieces, planes, nodes, prm_p = self._tables(scene, pat)
         cfg = self.config(scene, camera, shadows=shadows, ao=ao, ground=ground, spp=spp).astype(self._np)

@@ -70,7 +70,7 @@ from scipy.spatial import cKDTree
 
 from ..patterns.base import Pattern
 from ..patterns.voronoi import bisector_planes
-from ..sdf.node import SDF
+from ..sdf.node import SDF, ArgumentTypeError
 from .chords import CONVEX, EMPTY, WHOLE, castable, cell_shapes, leaf_modes
 from .mass import cell_polytopes
 
@@ -294,7 +294,7 @@ def find_islands(
     if not isinstance(shape, SDF) or not shape.bounded:
         raise ValueError("find_islands needs an SDF shape with finite bounds")
     if not isinstance(pattern, Pattern):
-        raise ValueError(f"find_islands: expected a pattern, got {type(pattern).__name__}")
+        raise ArgumentTypeError(f"find_islands: expected a pattern, got {type(pattern).__name__}")
     for name, v, least, most in (("base", base, 2, 256), ("levels", levels, 0, 8)):
         if not isinstance(v, int) or isinstance(v, bool) or not least <= v <= most:
             raise ValueError(f"{name} must be an integer in [{least}, {most}], got {v!r}")

@@ -49,7 +49,7 @@ import taichi as ti
 
 from ..backends.taichi_backend import DTYPES, KERNELS, compiled
 from ..patterns.base import Pattern
-from ..sdf.node import SDF, check_scalar, check_seed
+from ..sdf.node import SDF, ArgumentTypeError, check_scalar, check_seed
 from .roots import bracketed_root, cell_sampler, sign_sampler
 
 _QUANTUM = 2.0**-50
@@ -589,9 +589,9 @@ def _estimate(
     method: str = "auto",
 ) -> _Estimate:
     if not isinstance(shape, SDF):
-        raise ValueError(f"mass_properties: expected an SDF shape, got {type(shape).__name__}")
+        raise ArgumentTypeError(f"mass_properties: expected an SDF shape, got {type(shape).__name__}")
     if pattern is not None and not isinstance(pattern, Pattern):
-        raise ValueError(f"expected a pattern (sf.voronoi(...), ...), got {type(pattern).__name__}")
+        raise ArgumentTypeError(f"expected a pattern (sf.voronoi(...), ...), got {type(pattern).__name__}")
     rho = check_scalar("density", density, positive=True)
     tol = check_scalar("rtol", rtol, positive=True)
     frac = check_scalar("min_fraction", min_fraction, positive=True)
@@ -925,7 +925,7 @@ def fragment_mass_properties(
     bars rather than to rounding.  Other options as :func:`mass_properties`.
     """
     if not isinstance(pattern, Pattern):
-        raise ValueError(f"expected a pattern (sf.voronoi(...), ...), got {type(pattern).__name__}")
+        raise ArgumentTypeError(f"expected a pattern (sf.voronoi(...), ...), got {type(pattern).__name__}")
     if not isinstance(boundary_rays, int) or isinstance(boundary_rays, bool) or boundary_rays < 0:
         raise ValueError(f"boundary_rays must be a non-negative integer, got {boundary_rays!r}")
     est = _estimate(shape, pattern, density, rtol, runs, min_rays, max_rays, seed, dtype, min_step, min_fraction,

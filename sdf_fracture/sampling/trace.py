@@ -21,7 +21,7 @@ import numpy as np
 import taichi as ti
 
 from ..backends.taichi_backend import DTYPES, KERNELS, compiled
-from ..sdf.node import SDF, check_scalar
+from ..sdf.node import SDF, ArgumentTypeError, check_scalar
 from .roots import bracketed_root, sign_sampler
 
 
@@ -180,7 +180,7 @@ def inside_intervals(
     entry (used by :func:`first_hit`).
     """
     if not isinstance(shape, SDF):
-        raise ValueError(f"expected an SDF shape, got {type(shape).__name__}")
+        raise ArgumentTypeError(f"expected an SDF shape, got {type(shape).__name__}")
     o, d = _rays(origins, directions)
     tm = check_scalar("t_max", t_max, positive=True)
     ms = check_scalar("min_step", min_step if min_step is not None else 1e-4 * tm, positive=True)

@@ -8,7 +8,7 @@ This package wires the two point evaluators in (last, below), so that
 
 from .csg import complement, difference, intersection, union
 from .modifiers import displace, round_, shell, warp
-from .node import SDF, Field, Node
+from .node import SDF, ArgumentTypeError, Field, Node
 from .noise import Noise, noise
 from .primitives import (
     box,
@@ -26,6 +26,7 @@ from .primitives import (
 from .transforms import bend, orient, repeat, rotate, rotation_matrix, scale, translate, twist
 
 __all__ = [
+    "ArgumentTypeError",
     "SDF",
     "Field",
     "Node",

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import taichi as ti
 
-from .node import SDF, box_expand, box_intersection, box_union, check_scalar, sdf_methods
+from .node import SDF, ArgumentTypeError, box_expand, box_intersection, box_union, check_scalar, sdf_methods
 from .program import SCALAR, Builder, instruction
 
 
@@ -159,7 +159,7 @@ def _shapes(name: str, shapes: tuple[Any, ...]) -> list[SDF]:
         raise ValueError(f"{name} needs at least one shape")
     for i, s in enumerate(shapes):
         if not isinstance(s, SDF):
-            raise ValueError(f"{name}: argument {i + 1} is {type(s).__name__}, expected an SDF shape")
+            raise ArgumentTypeError(f"{name}: argument {i + 1} is {type(s).__name__}, expected an SDF shape")
     return list(shapes)
 
 

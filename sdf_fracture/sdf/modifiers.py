@@ -11,7 +11,7 @@ import math
 import numpy as np
 import taichi as ti
 
-from .node import SDF, Field, box_expand, check_scalar, sdf_methods
+from .node import SDF, ArgumentTypeError, Field, box_expand, check_scalar, sdf_methods
 from .noise import Noise
 from .program import SCALAR, VEC, instruction
 
@@ -126,7 +126,7 @@ class Warp(SDF):
 
 def _check(what: str, shape) -> None:
     if not isinstance(shape, SDF):
-        raise ValueError(f"{what}: expected an SDF shape, got {type(shape).__name__}")
+        raise ArgumentTypeError(f"{what}: expected an SDF shape, got {type(shape).__name__}")
 
 
 def round_(shape: SDF, radius: float) -> SDF:
@@ -143,7 +143,7 @@ def shell(shape: SDF, thickness: float) -> SDF:
 
 def _check_noise(what: str, noise) -> None:
     if not isinstance(noise, Noise):
-        raise ValueError(f"{what}: expected a noise field (sf.noise(...)), got {type(noise).__name__}")
+        raise ArgumentTypeError(f"{what}: expected a noise field (sf.noise(...)), got {type(noise).__name__}")
 
 
 def displace(shape: SDF, noise: Field, amplitude: float) -> SDF:

@@ -41,6 +41,12 @@ AXES = {"x": 0, "y": 1, "z": 2}
 # Validation helpers: every public constructor checks its numbers here so bad
 # input raises a ValueError that names the parameter.
 # ---------------------------------------------------------------------------
+class ArgumentTypeError(TypeError, ValueError):
+    """An argument of the wrong type (an SDF expected, a number given, ...).
+    A TypeError; also a ValueError, which is what the library raised for
+    every bad argument before, so ``except ValueError`` still catches it."""
+
+
 def check_scalar(name: str, value: Any, *, positive: bool = False, nonneg: bool = False) -> float:
     """Return ``value`` as a finite float or raise ValueError naming ``name``."""
     try:

@@ -14,6 +14,7 @@ import taichi as ti
 
 from .node import (
     SDF,
+    ArgumentTypeError,
     Vec3,
     check_axis,
     check_scalar,
@@ -486,7 +487,7 @@ def repeat(shape: SDF, period: float | Vec3, count: int | Vec3 | None = None) ->
 
 def _check_shape(what: str, shape: Any) -> None:
     if not isinstance(shape, SDF):
-        raise ValueError(f"{what}: expected an SDF shape, got {type(shape).__name__}")
+        raise ArgumentTypeError(f"{what}: expected an SDF shape, got {type(shape).__name__}")
 
 
 sdf_methods(translate=translate, rotate=rotate, scale=scale, orient=orient, twist=twist, bend=bend, repeat=repeat)

@@ -138,3 +138,14 @@ def test_single_point_and_empty_input():
     assert s([0, 0, 0]).shape == (1,)
     assert s(np.zeros((0, 3))).shape == (0,)
     assert s.evaluate(np.zeros((0, 3)), backend="taichi").shape == (0,)
+
+
+def test_a_wrong_type_is_a_type_error_and_still_a_value_error():
+    for call in (lambda: sf.sphere(1) | "box", lambda: sf.fracture("shape", sf.voronoi([[0, 0, 0], [1, 0, 0]])),
+                 lambda: sf.mesh(3.0), lambda: sf.mass_properties(None, 1.0)):  # fmt: skip
+        with pytest.raises(TypeError) as err:
+            call()
+        assert isinstance(err.value, ValueError) and isinstance(err.value, sf.ArgumentTypeError)
+    with pytest.raises(ValueError) as err:  # a wrong value stays a ValueError only
+        sf.sphere(-1.0)
+    assert not isinstance(err.value, TypeError)
