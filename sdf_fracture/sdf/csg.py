@@ -242,6 +242,11 @@ def complement(shape: SDF) -> SDF:
     return s.children[0] if isinstance(s, Complement) else Complement((s,))
 
 
+def _not_a_shape(shape: SDF, other: Any) -> SDF:
+    """``other | shape`` (or ``&``, ``-``) with ``other`` no SDF."""
+    raise ArgumentTypeError(f"CSG needs an SDF shape on both sides, got {type(other).__name__}")
+
+
 # ``a | b``, ``a & b``, ``a - b`` and ``a.union(b, c, k=...)``
 sdf_methods(__or__=union, __and__=intersection, __sub__=difference, union=union, intersection=intersection,
-            difference=difference)  # fmt: skip
+            difference=difference, __ror__=_not_a_shape, __rand__=_not_a_shape, __rsub__=_not_a_shape)  # fmt: skip

@@ -43,8 +43,8 @@ AXES = {"x": 0, "y": 1, "z": 2}
 # ---------------------------------------------------------------------------
 class ArgumentTypeError(TypeError, ValueError):
     """An argument of the wrong type (an SDF expected, a number given, ...).
-    A TypeError; also a ValueError, which is what the library raised for
-    every bad argument before, so ``except ValueError`` still catches it."""
+    A TypeError, and a ValueError too: callers that catch every bad argument
+    with ``except ValueError`` (wrong values raise ValueError) catch it."""
 
 
 def check_scalar(name: str, value: Any, *, positive: bool = False, nonneg: bool = False) -> float:
@@ -151,9 +151,6 @@ def box_expand(box: tuple[np.ndarray, np.ndarray], d: float) -> tuple[np.ndarray
 
 
 # ---------------------------------------------------------------------------
-# Nodes
-# ---------------------------------------------------------------------------
-# ---------------------------------------------------------------------------
 # Evaluators register themselves here (``backends/``); the graph only
 # dispatches, so it imports none of them.
 # ---------------------------------------------------------------------------
@@ -166,9 +163,17 @@ def register_backend(
     grid: Callable[..., np.ndarray] | None = None,
 ) -> None:
     """Make ``name`` a value of ``backend=`` in :meth:`SDF.evaluate` and
-    :meth:`SDF.evaluate_grid`.  ``points(node, pts (N, 3) float64, dtype)``
-    returns the N values; ``grid(node, lo, hi, shape, dtype, out)`` the
-    values on the grid (without it, grids are evaluated as points)."""
+    :meth:`SDF.evaluate_grid`.
+
+    ``points(node, pts, dtype)`` gets validated (N, 3) float64 points (m)
+    and ``dtype`` (``"f32"`` or ``"f64"``, a hint the backend may ignore) and
+    returns the N values (a pattern's: (N, 2), cell id and wall distance);
+    ``evaluate`` widens them to float64.  ``grid(node, lo, hi, shape, dtype,
+    out)`` returns the values on the grid as the backend computes them (not
+    widened); without it, grids are evaluated as points.  A name registered
+    twice raises ValueError."""
+    if name in _BACKENDS:
+        raise ValueError(f"backend {name!r} is registered already")
     _BACKENDS[name] = {"points": points, **({"grid": grid} if grid is not None else {})}
 
 
@@ -179,13 +184,16 @@ def _backend(name: str) -> dict[str, Callable[..., np.ndarray]]:
     return hit
 
 
+# ---------------------------------------------------------------------------
+# Nodes
+# ---------------------------------------------------------------------------
 class Node:
     """Base of SDF nodes and scalar fields (noise).  Immutable and interned.
 
     Subclasses implement ``exit`` (a leaf may name the instruction it
     ``emits`` instead) and, where they transform their children's input,
-    ``enter`` (lowering, see :func:`sdf_fracture.sdf.program.lower`), and
-    ``_metadata``.
+    ``enter`` (lowering, see :func:`sdf_fracture.sdf.program.lower`); SDF
+    nodes also ``_metadata``, fields ``lipschitz`` and ``amplitude``.
     """
 
     __slots__ = ("children", "params", "static", "_key", "__weakref__", "_meta", "_program")
@@ -220,12 +228,18 @@ class Node:
 
     # Lowering ---------------------------------------------------------------
     def enter(self, b: Builder, p: int) -> list[tuple[Node, int]]:
+        """The children to lower and the point value each reads (default: all
+        of them at this node's point ``p``)."""
         return [(c, p) for c in self.children]
 
     emits: ClassVar[str | None] = None
-    """The instruction a leaf emits, fed its ``params`` (the default :meth:`exit`)."""
+    """The instruction a leaf emits: the default :meth:`exit` is
+    ``b.emit(emits, [p], self.params)`` (the point, then every parameter, no
+    static argument)."""
 
     def exit(self, b: Builder, p: int, values: list[int]) -> int:
+        """Emit this node's instruction(s) given its point ``p`` and its
+        children's ``values``; returns the value id of its result."""
         if self.emits is None:
             raise TypeError(f"{type(self).__name__} must implement exit() or name the instruction it emits")
         return b.emit(self.emits, [p], self.params)
@@ -404,9 +418,24 @@ class SDF(Node):
         return f"<{type(self).__name__} nodes={self.node_count()} L={self.lipschitz:.3g} exact={self.exact}>"
 
 
+_ATTACHED: set[str] = set()
+
+
 def sdf_methods(**methods: Callable[..., Any]) -> None:
     """Attach operation functions to :class:`SDF` as methods: after
     ``sdf_methods(translate=translate)``, ``shape.translate(offset)`` calls
-    ``translate(shape, offset)``.  Each operation module attaches its own."""
+    ``translate(shape, offset)``.  Each operation module attaches its own;
+    a name the class defines itself raises ValueError."""
     for name, fn in methods.items():
-        setattr(SDF, name, fn)
+        if name in vars(SDF) and name not in _ATTACHED:
+            raise ValueError(f"sdf_methods: SDF.{name} is defined by the class itself")
+
+        def method(self: SDF, *args: Any, _fn: Callable[..., Any] = fn, **kwargs: Any) -> Any:
+            return _fn(self, *args, **kwargs)
+
+        target = f"sdf_fracture.{fn.__name__}"
+        method.__name__, method.__qualname__ = name, f"SDF.{name}"
+        method.__doc__ = f"Method form of :func:`{target}` (the shape is its first argument).\n\n{fn.__doc__ or ''}"
+        method.__wrapped__ = fn  # inspect.signature and help show the function's parameters
+        setattr(SDF, name, method)
+        _ATTACHED.add(name)

@@ -149,3 +149,17 @@ def test_a_wrong_type_is_a_type_error_and_still_a_value_error():
     with pytest.raises(ValueError) as err:  # a wrong value stays a ValueError only
         sf.sphere(-1.0)
     assert not isinstance(err.value, TypeError)
+
+
+def test_fluent_methods_name_their_function_and_never_shadow_the_class():
+    import inspect
+
+    from sdf_fracture.sdf.node import sdf_methods
+
+    assert sf.SDF.translate.__name__ == "translate" and "sdf_fracture.translate" in sf.SDF.translate.__doc__
+    assert list(inspect.signature(sf.SDF.translate).parameters)[:2] == ["shape", "offset"]
+    np.testing.assert_allclose(sf.sphere(1).translate((1, 0, 0))([[1.0, 0, 0]]), [-1.0])
+    with pytest.raises(ValueError, match="evaluate"):
+        sdf_methods(evaluate=lambda shape: shape)
+    with pytest.raises(TypeError):
+        _ = "box" | sf.sphere(1)
