@@ -100,7 +100,7 @@ def demo_frames(size: tuple[int, int], n_frames: int) -> tuple[list[dict], dict 
     """The offscreen demo in a subprocess (GGUI may abort its process)."""
     with tempfile.TemporaryDirectory() as tmp:
         stats = Path(tmp) / "stats.json"
-        code = ("from sdf_fracture.rendering.realtime import run_realtime\n"
+        code = ("from sdf_fracture.apps.realtime import run_realtime\n"
                 f"run_realtime(offscreen=True, size={tuple(size)!r}, frames={n_frames}, out={str(Path(tmp) / 'f.png')!r}, "
                 f"stats={str(stats)!r})\n")  # fmt: skip
         proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=900)

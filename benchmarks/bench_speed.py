@@ -157,7 +157,7 @@ if __name__ == "__main__":
 
 _DEMO = r"""
 import json, sys, tempfile
-from sdf_fracture.rendering.realtime import run_realtime
+from sdf_fracture.apps.realtime import run_realtime
 
 if __name__ == "__main__":
     with tempfile.TemporaryDirectory() as tmp:

@@ -289,7 +289,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(json.dumps({k: v for k, v in summary.items() if not k.endswith("_list")}, indent=2))
         return 0
     if args.command == "gallery":
-        from .rendering.gallery import build_gallery
+        from .apps.gallery import build_gallery
 
         try:
             path = build_gallery(args.out, size=tuple(args.size), frames=args.frames, spp=args.spp)
@@ -299,7 +299,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"wrote {path}")
         return 0
     if args.command == "demo" and (args.realtime or args.offscreen):
-        from .rendering.realtime import run_realtime
+        from .apps.realtime import run_realtime
 
         if args.offscreen and args.out is None:
             print("sdf-fracture demo: error: --offscreen needs --out FILE.png", file=sys.stderr)

@@ -89,3 +89,11 @@ def test_the_graph_layer_imports_no_evaluator():
     for m in graph:
         if m.startswith("sdf_fracture.sdf.") and m != "sdf_fracture.sdf":
             assert not any(t.startswith("sdf_fracture.backends") for t in graph[m]), m
+
+
+def test_the_library_imports_no_app():
+    graph = import_graph()
+    for m, targets in graph.items():
+        if m.startswith("sdf_fracture.apps") or m == "sdf_fracture.cli":
+            continue
+        assert not any(t.startswith("sdf_fracture.apps") for t in targets), m

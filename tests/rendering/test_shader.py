@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 import sdf_fracture as sf
+from sdf_fracture.apps import gallery
 from sdf_fracture.backends import gl
-from sdf_fracture.rendering import gallery
 from sdf_fracture.rendering.scene import scene_of
 from sdf_fracture.rendering.shader import complete, shadertoy
 from sdf_fracture.rendering.tracer import default_camera

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import sdf_fracture as sf
-from sdf_fracture.rendering.realtime import _next_scale, cursor_ray, pick, pixel_of_box_centre, run_realtime
+from sdf_fracture.apps.realtime import _next_scale, cursor_ray, pick, pixel_of_box_centre, run_realtime
 from sdf_fracture.rendering.scene import shape_scene
 from sdf_fracture.rendering.tracer import default_camera
 
@@ -31,7 +31,7 @@ _PROBE = textwrap.dedent("""
 
 _DEMO = textwrap.dedent("""
     import json, sys
-    from sdf_fracture.rendering.realtime import run_realtime
+    from sdf_fracture.apps.realtime import run_realtime
     summary = run_realtime(size=(240, 180), offscreen=True, frames=5, out=sys.argv[1], stats=sys.argv[2],
                            seconds_timeout=150.0)
     print("SUMMARY " + json.dumps(summary))

@@ -4,8 +4,8 @@ draws something, and broken shaders or files are reported."""
 import numpy as np
 import pytest
 
-from sdf_fracture.rendering.browser import check_page, find_chromium
-from sdf_fracture.rendering.page import write_index
+from sdf_fracture.apps.browser import check_page, find_chromium
+from sdf_fracture.apps.page import write_index
 
 imageio = pytest.importorskip("imageio.v3")
 

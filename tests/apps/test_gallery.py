@@ -4,7 +4,7 @@ errors, every image present and the live WebGL2 canvas drawn."""
 import numpy as np
 import pytest
 
-from sdf_fracture.rendering import browser, gallery
+from sdf_fracture.apps import browser, gallery
 
 
 @pytest.fixture(scope="module")

@@ -45,10 +45,10 @@ import numpy as np
 
 from .._files import atomic_write
 from ..patterns.base import Pattern
+from ..rendering.camera import Camera
+from ..rendering.scene import Scene, fracture_scene, shape_scene
+from ..rendering.tracer import Renderer, _check_size, default_camera
 from ..sdf.node import SDF, ArgumentTypeError, check_scalar
-from .camera import Camera
-from .scene import Scene, fracture_scene, shape_scene
-from .tracer import Renderer, _check_size, default_camera
 
 __all__ = ["cursor_ray", "pick", "pixel_of_box_centre", "run_realtime"]
 

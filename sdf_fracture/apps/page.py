@@ -2,7 +2,7 @@
 an optional live WebGL2 canvas that runs a Shadertoy-form fragment shader.
 
 The page reports on itself through ``<body>`` data attributes so that a
-headless browser (``sdf_fracture.rendering.browser.check_page``) can tell whether
+headless browser (``sdf_fracture.apps.browser.check_page``) can tell whether
 it worked: ``data-images="<loaded>/<total>"`` once every image has finished
 loading, and ``data-canvas`` (``"rendered"`` with ``data-canvas-std``, the
 standard deviation of the canvas luminance in [0, 1], or ``"error"`` with

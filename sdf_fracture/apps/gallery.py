@@ -23,9 +23,9 @@ from typing import Any
 import numpy as np
 
 from .._files import atomic_write
+from ..rendering.camera import Camera
 from ..sdf import box, capped_cylinder, noise, sphere
 from ..sdf.node import SDF
-from .camera import Camera
 
 ROOT = Path(__file__).resolve().parents[2]
 """The checkout (patterns/, benchmarks/ and gallery/ live beside the package)."""
@@ -96,9 +96,9 @@ def break_animation(size: tuple[int, int], frames: int, *, spp: int = 1, seconds
     from ..fracture.pipeline import fracture
     from ..patterns.seeds import impact_seeds
     from ..patterns.voronoi import voronoi
+    from ..rendering.scene import fracture_scene
+    from ..rendering.tracer import Renderer, scene_and_camera
     from ..scenes import csg_scene
-    from .scene import fracture_scene
-    from .tracer import Renderer, scene_and_camera
 
     shape = csg_scene()
     seeds = impact_seeds(32, 1.0, falloff=1.5, inner_radius=0.1, seed=0)
@@ -123,10 +123,10 @@ def build_gallery(out: str | Path = "gallery", *, size: tuple[int, int] = (480, 
     ``spp``: samples per pixel of the stills."""
     import imageio.v3 as iio
 
+    from ..rendering.scene import scene_of
+    from ..rendering.shader import shadertoy
+    from ..rendering.tracer import Renderer
     from .page import write_index
-    from .scene import scene_of
-    from .shader import shadertoy
-    from .tracer import Renderer
 
     if not isinstance(frames, int) or frames < 2:
         raise ValueError(f"frames must be an integer >= 2, got {frames!r}")
