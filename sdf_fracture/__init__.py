@@ -29,6 +29,7 @@ _EXPORTS: dict[str, str] = {
     "Field": ".sdf",
     "Fracture": ".fracture",
     "FractureEvent": ".fracture",
+    "FractureOptions": ".fracture",
     "FractureService": ".fracture",
     "Fragment": ".fracture",
     "FragmentMassProperties": ".sampling",

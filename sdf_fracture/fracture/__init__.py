@@ -6,9 +6,9 @@ non-blocking service for real-time loops (``service.py``)."""
 from .animation import export_animation
 from .impact import Impact
 from .physics import PhysicsWorld, Simulation, simulate
-from .pipeline import Bond, Fracture, Fragment, cull_cells, fracture
+from .pipeline import Bond, Fracture, FractureOptions, Fragment, cull_cells, fracture
 from .service import FractureEvent, FractureService
 
-__all__ = ["Bond", "Fracture", "FractureEvent", "FractureService", "Fragment", "Impact", "PhysicsWorld", "Simulation",
+__all__ = ["Bond", "Fracture", "FractureEvent", "FractureOptions", "FractureService", "Fragment", "Impact", "PhysicsWorld", "Simulation",
            "cull_cells",
            "export_animation", "fracture", "simulate"]  # fmt: skip

@@ -48,7 +48,7 @@ import logging
 import time
 import warnings
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Any
 
@@ -172,43 +172,52 @@ def _box_mesh(centre: np.ndarray, axes: np.ndarray, dims: np.ndarray, floor: flo
     return box
 
 
+@dataclass(frozen=True)
+class FractureOptions:
+    """How a fracture is computed (:func:`fracture` checks them):
+    ``resolution`` (meshing cells along the object's longest side),
+    ``density`` (kg/m^3), ``rtol`` (relative accuracy of the volumes),
+    ``seed``, ``refine`` (exact crowded corners), ``meshes`` (False: the
+    real-time path), ``partial_radius`` (m: only fragments this close to the
+    impact detach; None: all) and ``depth`` (0 for a first fracture, one more
+    for each re-fracture)."""
+
+    resolution: int = 96
+    density: float = 1000.0
+    rtol: float = 1e-3
+    seed: int = 0
+    refine: bool = False
+    meshes: bool = True
+    partial_radius: float | None = None
+    depth: int = 0
+
+
 class Fracture:
     """The result of :func:`fracture` (see the module notes); every stage is
-    computed on first access and cached."""
+    computed on first access and cached.  Its :class:`FractureOptions` are
+    ``options`` and read as attributes too (``frac.resolution``, ...)."""
 
-    def __init__(
-        self,
-        shape: SDF,
-        pattern: Pattern,
-        cell_ids: np.ndarray,
-        impact: Impact | None,
-        partial_radius: float | None,
-        resolution: int,
-        density: float,
-        rtol: float,
-        seed: int,
-        depth: int,
-        n_cells_total: int,
-        refine: bool = False,
-        meshes: bool = True,
-    ):
+    def __init__(self, shape: SDF, pattern: Pattern, cell_ids: np.ndarray, impact: Impact | None,
+                 n_cells_total: int, options: FractureOptions):  # fmt: skip
         self.shape = shape
         self.pattern = pattern
         self.cell_ids = cell_ids
         self.impact = impact
-        self.partial_radius = partial_radius
-        self.resolution = resolution
-        self.density = density
-        self.rtol = rtol
-        self.seed = seed
-        self.depth = depth
         self.n_cells_total = n_cells_total
-        self.refine = refine
-        self.meshes = meshes
+        self.options = options
         self.timings: dict[str, float] = {}
         self.remeshed: dict[str, Any] = dict(cells=[], boxes=0, volume_m3=0.0)
         self.island_report: dict[str, Any] = dict(merged=0, merged_volume_m3=0.0, meshed_apart=0)
         self._parts: dict[float, list[list[np.ndarray]]] = {}
+
+    resolution = property(lambda self: self.options.resolution, doc="Meshing cells along the longest side.")
+    density = property(lambda self: self.options.density, doc="Density (kg/m^3).")
+    rtol = property(lambda self: self.options.rtol, doc="Relative accuracy of the volumes.")
+    seed = property(lambda self: self.options.seed, doc="Randomness of the ray grids and the pattern's rotation.")
+    refine = property(lambda self: self.options.refine, doc="Whether crowded corners are meshed exactly.")
+    meshes = property(lambda self: self.options.meshes, doc="False on the real-time path.")
+    partial_radius = property(lambda self: self.options.partial_radius, doc="Detach radius (m), or None.")
+    depth = property(lambda self: self.options.depth, doc="0 for a first fracture, one more per re-fracture.")
 
     @property
     def culled_broad_phase(self) -> int:
@@ -480,10 +489,9 @@ class Fracture:
         """The same fracture (pattern, kept cells, impact) with meshes, islands
         and bonds, and volumes to ``rtol`` (default this one's): for export
         after a real-time ``meshes=False`` fracture."""
-        return Fracture(self.shape, self.pattern, self.cell_ids, self.impact, self.partial_radius,
-                        self.resolution if resolution is None else int(resolution), self.density,
-                        self.rtol if rtol is None else float(rtol), self.seed, self.depth, self.n_cells_total,
-                        self.refine, True)  # fmt: skip
+        options = replace(self.options, meshes=True, rtol=self.rtol if rtol is None else float(rtol),
+                          resolution=self.resolution if resolution is None else int(resolution))  # fmt: skip
+        return Fracture(self.shape, self.pattern, self.cell_ids, self.impact, self.n_cells_total, options)
 
     def _thin_cell_mesh(self, c: int, props: MassProperties) -> tuple[trimesh.Trimesh, np.ndarray, np.ndarray,
                                                                       np.ndarray, bool]:  # fmt: skip
@@ -674,8 +682,9 @@ def fracture(
     n_total = pattern.n_cells
     reduced, keep = cull_cells(pattern, lo, hi)
     log.info("fracture: broad phase kept %d of %d cells", len(keep), n_total)
-    return Fracture(shape, reduced, keep, impact, partial_radius, int(resolution), density, float(rtol), seed, _depth,
-                    n_total, bool(refine), bool(meshes))  # fmt: skip
+    options = FractureOptions(int(resolution), density, float(rtol), seed, bool(refine), bool(meshes), partial_radius,
+                              _depth)  # fmt: skip
+    return Fracture(shape, reduced, keep, impact, n_total, options)
 
 
-__all__ = ["Bond", "Fracture", "Fragment", "Impact", "cull_cells", "fracture"]
+__all__ = ["Bond", "Fracture", "FractureOptions", "Fragment", "Impact", "cull_cells", "fracture"]

@@ -271,3 +271,14 @@ def test_a_loose_lipschitz_bound_takes_the_pieces_from_the_mesh():
     frs = frac.fragments
     assert "islands_s" not in frac.timings and len(frs) >= 6
     assert sum(f.volume for f in frs) == pytest.approx(frac.cells.total_volume, rel=1e-9)
+
+
+def test_options_travel_together_and_read_as_attributes():
+    shape = sf.box((1.0, 1.0, 0.2))
+    frac = sf.fracture(shape, sf.voronoi([[-0.2, 0, 0], [0.2, 0, 0]]), resolution=16, rtol=1e-2, seed=4, meshes=False)
+    assert frac.options == sf.FractureOptions(resolution=16, rtol=1e-2, seed=4, meshes=False)
+    assert (frac.resolution, frac.rtol, frac.seed, frac.meshes, frac.depth) == (16, 1e-2, 4, False, 0)
+    again = frac.meshed(rtol=5e-3)
+    assert again.options == frac.options.__class__(resolution=16, rtol=5e-3, seed=4, meshes=True)
+    with pytest.raises(AttributeError):
+        frac.rtol = 1e-4  # options are fixed once the fracture is made
