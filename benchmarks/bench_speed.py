@@ -64,17 +64,22 @@ from common import write_csv  # noqa: E402
 OUT = Path(__file__).resolve().parent / "results"
 ROOT = Path(__file__).resolve().parents[1]
 
-# README's "Break something", with a clock around each stage; then the same
-# fracture with another seed in the same process
+# README's "Break something": the object, its impact seeds and the hit
+_SCENE = r"""
+shape = sf.csg_scene()
+seeds = sf.impact_seeds(32, 1.0, falloff=1.5, inner_radius=0.1, seed=0)
+hit = sf.Impact(point=(0.55, 0.2, 0.75), direction=(0, 0, -1), energy=150.0)
+"""
+
+# that example with a clock around each stage; then the same fracture with
+# another seed in the same process
 _README = r"""
 import json, os, time
 t0 = time.perf_counter()
 import sdf_fracture as sf
 t_import = time.perf_counter() - t0
 sf.init("cpu", optimize=os.environ.get("SDF_FRACTURE_BENCH_OPTIMIZE", "fast-compile"))
-shape = sf.csg_scene()
-seeds = sf.impact_seeds(32, 1.0, falloff=1.5, inner_radius=0.1, seed=0)
-hit = sf.Impact(point=(0.55, 0.2, 0.75), direction=(0, 0, -1), energy=150.0)
+""" + _SCENE + r"""
 
 def run(seed):
     out = {}
@@ -118,9 +123,7 @@ def timed(self, *args, **kwargs):
         ir[0] += time.perf_counter() - t
 kernel_impl.Kernel.materialize = timed
 sf.init("cpu")
-shape = sf.csg_scene()
-seeds = sf.impact_seeds(32, 1.0, falloff=1.5, inner_radius=0.1, seed=0)
-hit = sf.Impact(point=(0.55, 0.2, 0.75), direction=(0, 0, -1), energy=150.0)
+""" + _SCENE + r"""
 frac = sf.fracture(shape, sf.voronoi(seeds), hit, resolution=64, density=2500.0, rtol=1e-3, seed=0)
 t = time.perf_counter()
 _ = frac.cells

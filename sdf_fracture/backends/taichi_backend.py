@@ -71,7 +71,6 @@ class CompiledSDF:
     dtype: str
     source: str
     namespace: dict[str, Any]
-    generation: int
 
     @property
     def func(self) -> Any:
@@ -140,7 +139,6 @@ def compiled(node: Node, dtype: str = "f32") -> CompiledSDF:
     dtype and Taichi initialisation)."""
     if dtype not in DTYPES:
         raise ValueError(f"unknown dtype {dtype!r}: expected 'f32' or 'f64'")
-    generation = runtime.ensure_init()
     program = node.program()
     if program.kinds[program.output] not in (SCALAR, CELL):
         raise ValueError("only distance- or cell-valued graphs compile to Taichi")
@@ -157,7 +155,7 @@ def compiled(node: Node, dtype: str = "f32") -> CompiledSDF:
     namespace.update({f"T_{name}": ins.taichi for name, ins in INSTRUCTIONS.items()})
     exec(compile(source, filename, "exec", dont_inherit=True), namespace)  # noqa: S102 - our own generated code
     _STATS["builds"] += 1
-    return KERNELS.put(("sdf", *cache_key), CompiledSDF(cache_key, dtype, source, namespace, generation))
+    return KERNELS.put(("sdf", *cache_key), CompiledSDF(cache_key, dtype, source, namespace))
 
 
 def kernel_stats() -> dict[str, int]:

@@ -67,6 +67,14 @@ def convex_halfspaces(node: SDF) -> np.ndarray | None:
     return None
 
 
+def polytope_balls(verts: list, idx) -> tuple[np.ndarray, np.ndarray]:
+    """Centre (vertex mean, (k, 3)) and radius (farthest vertex, (k,)) of the
+    polytopes ``verts[c]`` for ``c`` in ``idx``: a ball around each (m)."""
+    mid = np.array([verts[c].mean(axis=0) for c in idx]).reshape(-1, 3)
+    rad = np.array([np.linalg.norm(verts[c] - m, axis=1).max() for c, m in zip(idx, mid, strict=True)])
+    return mid, rad
+
+
 def box_halfspaces(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """The six faces of the box ``lo..hi`` as half-space rows ``(n, o)``."""
     return np.concatenate([np.column_stack([np.eye(3), hi]), np.column_stack([-np.eye(3), -lo])])

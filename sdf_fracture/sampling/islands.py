@@ -69,6 +69,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
 from ..patterns.base import Pattern
+from ..patterns.polytopes import polytope_balls
 from ..patterns.voronoi import bisector_planes
 from ..sdf.node import SDF, ArgumentTypeError
 from .chords import CONVEX, EMPTY, WHOLE, castable, cell_shapes, leaf_modes
@@ -326,14 +327,16 @@ def find_islands(
     cellf = _Cells(pattern)
     evaluations = 0
 
-    def fields(pts: np.ndarray, cell: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The object's SDF and the fragment's (``max`` of it and the cell's)."""
+    def object_field(pts: np.ndarray, cell: np.ndarray | None = None) -> np.ndarray:
+        """The object's SDF alone (``cell`` unused: the same signature as ``field``)."""
         nonlocal evaluations
         evaluations += len(pts)
-        if len(pts) == 0:
-            return np.zeros(0), np.zeros(0)
-        obj = np.asarray(shape.evaluate(pts), np.float64)
-        return obj, np.maximum(obj, cellf.values(pts, cell))
+        return np.asarray(shape.evaluate(pts), np.float64) if len(pts) else np.zeros(0)
+
+    def fields(pts: np.ndarray, cell: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The object's SDF and the fragment's (``max`` of it and the cell's)."""
+        obj = object_field(pts)
+        return obj, (np.maximum(obj, cellf.values(pts, cell)) if len(pts) else obj)
 
     def field(pts: np.ndarray, cell: np.ndarray) -> np.ndarray:
         return fields(pts, cell)[1]
@@ -341,15 +344,7 @@ def find_islands(
     # what decides whether the segment between two interior samples of a cell
     # lies inside: in a convex cell the object alone (balls and probes)
     convex = cellf.voronoi
-    if convex:
-        lip_join = float(shape.lipschitz)
-
-        def join_field(pts: np.ndarray, cell: np.ndarray) -> np.ndarray:
-            nonlocal evaluations
-            evaluations += len(pts)
-            return np.asarray(shape.evaluate(pts), np.float64) if len(pts) else np.zeros(0)
-    else:
-        lip_join, join_field = lip, field
+    lip_join, join_field = (float(shape.lipschitz), object_field) if convex else (lip, field)
 
     evaluations += len(pts)
     live = np.flatnonzero(s < lip * h0 * math.sqrt(3) / 2)
@@ -568,8 +563,7 @@ def _known_cells(shape: SDF, pattern: Pattern) -> tuple[np.ndarray | None, list]
     known = np.full(pattern.n_cells, EMPTY, np.int64)
     idx = [c for c, v in enumerate(verts) if v is not None]
     if idx:
-        mid = np.array([verts[c].mean(axis=0) for c in idx])
-        rad = np.array([np.linalg.norm(verts[c] - m, axis=1).max() for c, m in zip(idx, mid, strict=True)])
+        mid, rad = polytope_balls(verts, idx)
         known[idx] = cell_shapes(shape.program(), leaf_modes(shape.program(), [verts[c] for c in idx], mid, rad))
     return known, verts
 

@@ -755,7 +755,7 @@ def _estimate_chords(shape: SDF, pattern: Pattern | None, polytopes: tuple[list,
                      mtol: float, record: bool) -> _Estimate:  # fmt: skip
     """The exact-chord estimator (:mod:`.chords`): every convex cell its own
     lattices, refined per cell."""
-    from ..patterns.polytopes import polytope_moments
+    from ..patterns.polytopes import polytope_balls, polytope_moments
     from .chords import LEAVES, ChordCaster, lattice_rays, leaf_modes, recorded_segments
 
     lo, hi = shape.bounds
@@ -768,8 +768,7 @@ def _estimate_chords(shape: SDF, pattern: Pattern | None, polytopes: tuple[list,
     keep = np.array([v is not None for v in verts])
     # cull cells the object cannot reach: f(centre) > L * radius
     idx = np.nonzero(keep)[0]
-    mid = np.array([verts[c].mean(axis=0) for c in idx]).reshape(-1, 3)
-    rad = np.array([np.linalg.norm(verts[c] - m, axis=1).max() for c, m in zip(idx, mid, strict=True)])
+    mid, rad = polytope_balls(verts, idx)
     if len(idx):
         near = shape(mid) <= shape.lipschitz * rad * (1 + 1e-9) + 1e-12 * scale
         keep[idx[~near]] = False
