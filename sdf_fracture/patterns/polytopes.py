@@ -203,6 +203,24 @@ def _triples(m: int) -> np.ndarray:
     return np.array(list(combinations(range(m), 3)), np.int64).reshape(-1, 3)
 
 
+@lru_cache(maxsize=64)
+def _pairs(m: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every pair (i < j) of m indices, as two arrays in :func:`_triples`' pair order."""
+    a, b = np.triu_indices(m, 1)
+    return a.astype(np.int64), b.astype(np.int64)
+
+
+@lru_cache(maxsize=64)
+def _triple_pairs(m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For every triple (i, j, k) of :func:`_triples`, the index of the pairs
+    (i, j), (i, k) and (j, k) among :func:`_pairs`."""
+    a, b = _pairs(m)
+    index = np.full((m, m), -1, np.int64)
+    index[a, b] = np.arange(len(a))
+    t = _triples(m)
+    return index[t[:, 0], t[:, 1]], index[t[:, 0], t[:, 2]], index[t[:, 1], t[:, 2]]
+
+
 def clip_polytopes(planes: list[np.ndarray], lo: np.ndarray, hi: np.ndarray,
                    tol: float = 1e-9) -> list[tuple[np.ndarray, np.ndarray] | None]:  # fmt: skip
     """:func:`clip_polytope` for many cells at once, by vertex enumeration:
@@ -222,15 +240,22 @@ def clip_polytopes(planes: list[np.ndarray], lo: np.ndarray, hi: np.ndarray,
         allp = np.stack([np.concatenate([planes[c], box]) for c in cells])  # (C, M, 4)
         allp[..., :3] /= np.linalg.norm(allp[..., :3], axis=2, keepdims=True)
         t = _triples(m + 6)
+        ij, ik, jk = _triple_pairs(m + 6)
         for part in np.array_split(np.arange(len(cells)), max(1, len(cells) * len(t) * (m + 6) // 4_000_000)):
             p = allp[part]
-            n1, n2, n3 = p[:, t[:, 0], :3], p[:, t[:, 1], :3], p[:, t[:, 2], :3]
-            c23, c31, c12 = np.cross(n2, n3), np.cross(n3, n1), np.cross(n1, n2)
-            det = np.einsum("ckx,ckx->ck", n1, c23)
+            nrm, off = p[..., :3], p[..., 3]
+            # the cross product of every pair of normals once, written out
+            # (np.cross on the triples cost most of this)
+            a, b = _pairs(m + 6)
+            x, y = nrm[:, a], nrm[:, b]
+            cross = np.stack([x[..., 1] * y[..., 2] - x[..., 2] * y[..., 1], x[..., 2] * y[..., 0] - x[..., 0] * y[..., 2],
+                              x[..., 0] * y[..., 1] - x[..., 1] * y[..., 0]], axis=-1)  # fmt: skip
+            c23, c13, c12 = cross[:, jk], cross[:, ik], cross[:, ij]
+            det = np.einsum("ckx,ckx->ck", nrm[:, t[:, 0]], c23)
             ok = np.abs(det) > 1e-9
-            v = (p[:, t[:, 0], 3:] * c23 + p[:, t[:, 1], 3:] * c31 + p[:, t[:, 2], 3:] * c12) / np.where(
+            v = (off[:, t[:, 0], None] * c23 - off[:, t[:, 1], None] * c13 + off[:, t[:, 2], None] * c12) / np.where(
                 ok, det, 1.0)[..., None]
-            slack = np.einsum("ckx,cmx->ckm", v, p[..., :3]) - p[:, None, :, 3]
+            slack = v @ nrm.transpose(0, 2, 1) - off[:, None, :]
             ok &= (slack <= tol * scale).all(axis=2)
             for row, c in enumerate(cells[part]):
                 keep = np.flatnonzero(ok[row])
@@ -243,3 +268,142 @@ def clip_polytopes(planes: list[np.ndarray], lo: np.ndarray, hi: np.ndarray,
                 on[t[keep].reshape(-1)] = True
                 out[c] = (vert, on[:m])
     return out
+
+
+def pattern_polytopes(pattern: Pattern | None, lo: np.ndarray, hi: np.ndarray) -> tuple[list, list] | None:
+    """Every cell of ``pattern`` (one cell, the box, without one) clipped to
+    the box ``lo..hi`` (m): per cell its half-spaces (k, 4) (``n . p <= o``,
+    the box's faces it reaches included) and its vertices (m), or None where
+    the cell misses the box; None when some cell is not a convex polytope.
+
+    A wall with every corner of the box beyond it means the cell misses the
+    box (no clipping); one with every corner behind it cuts nothing inside
+    it and is dropped (clipping costs about the cube of the walls left).  A
+    Voronoi pattern (placed or not) takes those tests, and the search for a
+    point inside each cell, for all cells in a few array passes; each cell
+    then costs one qhull call.  Cells with no interior point at hand go to
+    :func:`clip_polytopes` together.  Arrays are read-only."""
+    lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+    box = box_halfspaces(lo, hi)
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    size = float(np.linalg.norm(hi - lo))
+    if pattern is None:
+        return _read_only([box], [corners])
+    n = pattern.n_cells
+    planes: list = [None] * n
+    verts: list = [None] * n
+    later: list[tuple[int, np.ndarray]] = []
+    found = bisector_planes(pattern)
+    if found is not None:
+        for c, pl, centre in _voronoi_walls(found, lo, hi, corners, size):
+            if pl is None:
+                continue
+            if len(pl) == 0:  # the cell holds the whole box
+                planes[c], verts[c] = box, corners
+                continue
+            if centre is None:
+                later.append((c, pl))
+                continue
+            got = _halfspace_vertices(pl, box, centre, size)
+            if got is not None:
+                planes[c], verts[c] = got
+    else:
+        for c in range(n):
+            pl, seed = cell_halfspaces(pattern, c)
+            if pl is None:
+                return None
+            if len(pl) == 0:  # all of space
+                planes[c], verts[c] = box, corners
+                continue
+            beyond = corners @ pl[:, :3].T - pl[:, 3]
+            if np.any((beyond > 1e-12 * size).all(axis=0)):
+                continue
+            pl = pl[~(beyond <= 1e-12 * size).all(axis=0)]
+            if len(pl) == 0:
+                planes[c], verts[c] = box, corners
+                continue
+            got = clip_polytope(pl, lo, hi, seed, lp=False)
+            if isinstance(got, str):  # no interior point at hand: by vertex enumeration, below
+                later.append((c, pl))
+            elif got is not None:
+                planes[c], verts[c] = _with_box_faces(pl, got, box, size)
+    if later:
+        for (c, pl), got in zip(later, clip_polytopes([pl for _, pl in later], lo, hi), strict=True):
+            if got is not None:
+                planes[c], verts[c] = _with_box_faces(pl, got, box, size)
+    return _read_only(planes, verts)
+
+
+def _read_only(planes: list, verts: list) -> tuple[list, list]:
+    for a in planes + verts:
+        if a is not None:
+            a.setflags(write=False)
+    return planes, verts
+
+
+def _with_box_faces(pl: np.ndarray, got: tuple[np.ndarray, np.ndarray], box: np.ndarray,
+                    size: float) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """(the cell's active walls and the box's faces its vertices reach, the vertices)."""
+    v, active = got
+    faces = np.any(np.abs(v @ box[:, :3].T - box[:, 3]) <= 1e-7 * size, axis=0)
+    return np.concatenate([pl[active], box[faces]]), v
+
+
+def _voronoi_walls(found: tuple, lo: np.ndarray, hi: np.ndarray, corners: np.ndarray, size: float):
+    """Per Voronoi cell ``(c, walls, centre)``: its bisector walls that cut
+    inside the box (None where it misses the box) and a point at least
+    1e-6 of the box's diagonal inside cell ∩ box (None where none of the
+    seed and four points from it towards the box's centre is), as
+    :func:`clip_polytope` searches, all cells at once."""
+    seeds, indptr, _, normals, offsets = found
+    n = len(seeds)
+    counts = np.diff(indptr)
+    k = max(int(counts.max()), 1)
+    row = np.repeat(np.arange(n), counts)
+    col = np.arange(len(normals)) - indptr[row]
+    nrm = np.zeros((n, k, 3))
+    off = np.zeros((n, k))
+    valid = np.zeros((n, k), bool)
+    nrm[row, col], off[row, col], valid[row, col] = normals, offsets, True
+    beyond = np.einsum("vx,ckx->ckv", corners, nrm) - off[..., None]  # (n, k, 8)
+    miss = (valid & (beyond > 1e-12 * size).all(axis=2)).any(axis=1)
+    keep = valid & ~(beyond <= 1e-12 * size).all(axis=2)
+    # candidate interior points: the seed, then points from it (clamped into
+    # the box) towards the box's centre; the deepest inside all walls and faces
+    mid = (lo + hi) / 2
+    near = np.clip(seeds, lo + 1e-3 * (hi - lo), hi - 1e-3 * (hi - lo))
+    cand = np.concatenate([seeds[:, None], near[:, None] + np.array([0.0, 0.1, 0.3, 0.6])[None, :, None]
+                           * (mid - near)[:, None]], axis=1)  # (n, 5, 3)  # fmt: skip
+    lengths = np.linalg.norm(nrm, axis=2)
+    wall = (off[:, None, :] - np.einsum("cjx,ckx->cjk", cand, nrm)) / np.where(valid, lengths, 1.0)[:, None, :]
+    wall = np.where(keep[:, None, :], wall, np.inf).min(axis=2)
+    face = np.minimum((hi - cand).min(axis=2), (cand - lo).min(axis=2))
+    depth = np.minimum(wall, face)
+    best = np.argmax(depth, axis=1)
+    ok = depth[np.arange(n), best] > 1e-6 * size
+    for c in range(n):
+        if miss[c]:
+            yield c, None, None
+            continue
+        pl = np.column_stack([nrm[c, keep[c]], off[c, keep[c]]])
+        yield c, pl, cand[c, best[c]] if ok[c] else None
+
+
+def _halfspace_vertices(pl: np.ndarray, box: np.ndarray, centre: np.ndarray,
+                        size: float) -> tuple[np.ndarray, np.ndarray] | None:  # fmt: skip
+    """(walls ``pl`` active on it and the box's faces it reaches, vertices)
+    of the polytope ``pl`` ∩ box around the interior point ``centre``, by
+    one qhull call; None when qhull finds it degenerate."""
+    allp = np.concatenate([pl, box])
+    try:
+        hs = HalfspaceIntersection(np.column_stack([allp[:, :3], -allp[:, 3]]), centre)
+    except QhullError:
+        return None
+    v = hs.intersections
+    v = v[np.all(np.isfinite(v), axis=1)]
+    if len(v) < 4:
+        return None
+    gap = allp[:, 3][None, :] - v @ allp[:, :3].T
+    on = np.any(np.abs(gap) <= 1e-7 * size, axis=0)
+    active, faces = on[: len(pl)], on[len(pl) :]
+    return np.concatenate([pl[active], box[faces]]), v

@@ -163,17 +163,8 @@ class _Cells:
         """SDF of cell ``cells[k]`` at ``pts[k]`` (m; exact inside, a bound outside)."""
         if len(pts) == 0:
             return np.zeros(0)
-        if self.voronoi:  # points grouped by cell: one small matrix product per cell
-            out = np.empty(len(pts))
-            order = np.argsort(cells, kind="stable")
-            sc = cells[order]
-            cuts = np.flatnonzero(np.diff(sc)) + 1
-            for lo, hi in zip(np.r_[0, cuts], np.r_[cuts, len(sc)], strict=True):
-                c = int(sc[lo])
-                m = int(self.counts[c])
-                sel = order[lo:hi]
-                out[sel] = (pts[sel] @ self.normals[c, :m].T - self.offsets[c, :m]).max(axis=1)
-            return out
+        if self.voronoi:  # every point against its cell's walls at once (padding walls never the max)
+            return (np.einsum("nkx,nx->nk", self.normals[cells], pts) - self.offsets[cells]).max(axis=1)
         out = np.empty(len(pts))
         for c in np.unique(cells):
             sel = cells == c

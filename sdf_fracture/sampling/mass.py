@@ -677,61 +677,9 @@ def cell_polytopes(shape: SDF, pattern: Pattern | None) -> tuple[list, list] | N
 
 @lru_cache(maxsize=16)
 def _cell_polytopes(pattern: Pattern | None, lo_t: tuple, hi_t: tuple) -> tuple[list, list] | None:
-    from ..patterns.polytopes import box_halfspaces, cell_halfspaces, clip_polytope, clip_polytopes
+    from ..patterns.polytopes import pattern_polytopes
 
-    lo, hi = np.array(lo_t), np.array(hi_t)
-    box = box_halfspaces(lo, hi)
-    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-    size = float(np.linalg.norm(hi - lo))
-    if pattern is None:
-        return [box], [corners]
-    planes, verts, later = [], [], []
-    for c in range(pattern.n_cells):
-        pl, seed = cell_halfspaces(pattern, c)
-        if pl is None:
-            return None
-        if len(pl) == 0:  # all of space
-            planes.append(box)
-            verts.append(corners)
-            continue
-        # a wall with every corner of the bounds beyond it: the cell misses them
-        # (no LP); one with every corner behind it cuts nothing inside them (dropped:
-        # the clipping below costs about the cube of the walls left)
-        beyond = corners @ pl[:, :3].T - pl[:, 3]
-        if np.any((beyond > 1e-12 * size).all(axis=0)):
-            planes.append(None)
-            verts.append(None)
-            continue
-        pl = pl[~(beyond <= 1e-12 * size).all(axis=0)]
-        if len(pl) == 0:  # the cell holds the whole box
-            planes.append(box)
-            verts.append(corners)
-            continue
-        got = clip_polytope(pl, lo, hi, seed, lp=False)
-        if isinstance(got, str):  # no interior point at hand: by vertex enumeration, below
-            later.append((c, pl))
-            planes.append(None)
-            verts.append(None)
-            continue
-        if got is None:
-            planes.append(None)
-            verts.append(None)
-            continue
-        v, active = got
-        faces = np.any(np.abs(v @ box[:, :3].T - box[:, 3]) <= 1e-7 * size, axis=0)  # the box's faces it reaches
-        planes.append(np.concatenate([pl[active], box[faces]]))
-        verts.append(v)
-    if later:
-        for (c, pl), got in zip(later, clip_polytopes([pl for _, pl in later], lo, hi), strict=True):
-            if got is not None:
-                v, active = got
-                faces = np.any(np.abs(v @ box[:, :3].T - box[:, 3]) <= 1e-7 * size, axis=0)
-                planes[c] = np.concatenate([pl[active], box[faces]])
-                verts[c] = v
-    for a in planes + verts:
-        if a is not None:
-            a.setflags(write=False)
-    return planes, verts
+    return pattern_polytopes(pattern, np.array(lo_t), np.array(hi_t))
 
 
 def _cell_ratios(summary: _Summary, rtol: float, min_fraction: float, moment_rtol: float) -> np.ndarray:
