@@ -70,8 +70,15 @@ def convex_halfspaces(node: SDF) -> np.ndarray | None:
 def polytope_balls(verts: list, idx) -> tuple[np.ndarray, np.ndarray]:
     """Centre (vertex mean, (k, 3)) and radius (farthest vertex, (k,)) of the
     polytopes ``verts[c]`` for ``c`` in ``idx``: a ball around each (m)."""
-    mid = np.array([verts[c].mean(axis=0) for c in idx]).reshape(-1, 3)
-    rad = np.array([np.linalg.norm(verts[c] - m, axis=1).max() for c, m in zip(idx, mid, strict=True)])
+    idx = list(idx)
+    if not idx:
+        return np.zeros((0, 3)), np.zeros(0)
+    v = np.concatenate([verts[c] for c in idx])
+    counts = np.array([len(verts[c]) for c in idx])
+    owner = np.repeat(np.arange(len(idx)), counts)
+    mid = np.stack([np.bincount(owner, weights=v[:, a], minlength=len(idx)) for a in range(3)], axis=1) / counts[:, None]
+    rad = np.zeros(len(idx))
+    np.maximum.at(rad, owner, np.linalg.norm(v - mid[owner], axis=1))
     return mid, rad
 
 

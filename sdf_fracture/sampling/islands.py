@@ -182,11 +182,16 @@ class _Cells:
             return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
         if self.voronoi:
             own = self.tree.query(pts)[1]
-            val = self.values(pts, own)
+            # each point against its own cell's walls: the cell's SDF is the
+            # largest; a neighbour's SDF is at least minus its shared wall's
+            # (the distance to the bisector), which sorts out most pairs
+            walls = np.einsum("nkx,nx->nk", self.normals[own], pts) - self.offsets[own]
+            val = walls.max(axis=1)
             near = np.flatnonzero(-val < r)
-            pi = np.repeat(near, self.nbrs.shape[1])
+            k = self.nbrs.shape[1]
+            pi = np.repeat(near, k)
             pc = self.nbrs[own[near]].reshape(-1)
-            ok = pc >= 0
+            ok = (pc >= 0) & (-walls[near].reshape(-1) < r * (1 + 1e-9) + 1e-12)
             pi, pc = pi[ok], pc[ok]
         else:
             # any kind of cell, however thin: each cell's own SDF, first at
