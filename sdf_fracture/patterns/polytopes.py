@@ -154,23 +154,26 @@ def polytope_moments(cells: list[tuple[np.ndarray, np.ndarray]], tol: float = 1e
     triangles, each triangle makes a tetrahedron with the cell's vertex mean,
     and ``integral x x^T = V / 20 (sum_i v_i v_i^T + s s^T)`` over a
     tetrahedron with vertices v_i summing to s.  All cells in one pass."""
-    pts, face, apex_of = [], [], []
-    nface = 0
-    for c, (v, planes) in enumerate(cells):
-        v = np.asarray(v, np.float64)
-        gap = np.abs(v @ planes[:, :3].T - planes[:, 3])  # (k, m)
-        i, j = np.nonzero(gap <= tol)
-        pts.append(v[i])
-        face.append(j + nface)
-        apex_of.append(np.full(len(planes), c))
-        nface += len(planes)
-    v = np.concatenate(pts)
-    f = np.concatenate(face)
-    cell_of_face = np.concatenate(apex_of)
+    # every cell's vertices against its own planes at once (padded to the most of each)
+    nv = np.array([len(v) for v, _ in cells])
+    npl = np.array([len(p) for _, p in cells])
+    vv = np.zeros((len(cells), int(nv.max()), 3))
+    pp = np.zeros((len(cells), int(npl.max()), 4))
+    pp[..., 3] = np.inf  # padding planes: no vertex on them
+    vmask = np.arange(vv.shape[1])[None, :] < nv[:, None]
+    pmask = np.arange(pp.shape[1])[None, :] < npl[:, None]
+    vv[vmask] = np.concatenate([np.asarray(v, np.float64) for v, _ in cells])
+    pp[pmask] = np.concatenate([np.asarray(p, np.float64) for _, p in cells])
+    gap = np.abs(vv @ pp[..., :3].transpose(0, 2, 1) - pp[:, None, :, 3])  # (cells, k, m)
+    ci, i, j = np.nonzero((gap <= tol) & vmask[:, :, None])
+    face_start = np.cumsum(npl) - npl
+    nface = int(npl.sum())
+    v = vv[ci, i]
+    f = face_start[ci] + j
+    cell_of_face = np.repeat(np.arange(len(cells)), npl)
     normals = np.concatenate([np.asarray(pl, np.float64)[:, :3] for _, pl in cells])
     count = np.bincount(f, minlength=nface)
-    centre = np.zeros((nface, 3))
-    np.add.at(centre, f, v)
+    centre = np.stack([np.bincount(f, weights=v[:, q], minlength=nface) for q in range(3)], axis=1)
     centre /= np.maximum(count, 1)[:, None]
     # an orthonormal basis of each face's plane
     n = normals / np.linalg.norm(normals, axis=1, keepdims=True)
@@ -188,18 +191,17 @@ def polytope_moments(cells: list[tuple[np.ndarray, np.ndarray]], tol: float = 1e
     k = np.nonzero(fan)[0]
     tri = np.stack([v[first[k]], v[k], v[k + 1]], axis=1)  # (t, 3, 3)
     tcell = cell_of_face[f[k]]
-    apex = np.stack([np.asarray(c[0], np.float64).mean(axis=0) for c in cells])[tcell]
+    apex = (vv.sum(axis=1) / nv[:, None])[tcell]
     e = tri - apex[:, None, :]
     vol = np.abs(np.einsum("ij,ij->i", e[:, 0], np.cross(e[:, 1], e[:, 2]))) / 6.0
     tarea = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     tet = np.concatenate([tri, apex[:, None, :]], axis=1)
     s = tet.sum(axis=1)
-    outer = (np.einsum("tki,tkj->tij", tet, tet) + np.einsum("ti,tj->tij", s, s)) * (vol / 20.0)[:, None, None]
-    m = np.zeros((len(cells), 10))
-    np.add.at(m[:, 0], tcell, vol)
-    np.add.at(m[:, 1:4], tcell, s * (vol / 4.0)[:, None])
-    np.add.at(m[:, 4:7], tcell, outer[:, [0, 1, 2], [0, 1, 2]])
-    np.add.at(m[:, 7:10], tcell, outer[:, [0, 0, 1], [1, 2, 2]])
+    # the six distinct entries of sum_i v_i v_i^T + s s^T: xx, yy, zz, xy, xz, yz
+    a_, b_ = np.array([0, 1, 2, 0, 0, 1]), np.array([0, 1, 2, 1, 2, 2])
+    outer = ((tet[:, :, a_] * tet[:, :, b_]).sum(axis=1) + s[:, a_] * s[:, b_]) * (vol / 20.0)[:, None]
+    per_tet = np.column_stack([vol, s * (vol / 4.0)[:, None], outer])
+    m = np.stack([np.bincount(tcell, weights=per_tet[:, q], minlength=len(cells)) for q in range(10)], axis=1)
     area = np.bincount(tcell, weights=tarea, minlength=len(cells))
     return m, area
 
