@@ -436,7 +436,7 @@ def find_islands(
                 doubt = doubt[_joined(join_field, where[a[doubt]], where[b[doubt]], depth[a[doubt]],
                                       depth[b[doubt]], cell[a[doubt]], lip_join)]  # fmt: skip
             if len(doubt) or len(doubt_p):
-                tent = _components(n + n_pts, [*edges, pairs[doubt], np.stack([doubt_p + n, seg_node[doubt_p]], axis=1)])
+                tent = _merged(tent, [pairs[doubt], np.stack([doubt_p + n, seg_node[doubt_p]], axis=1)])
         both = np.concatenate([both, doubt])
         if level == levels:
             # what is left in doubt is thinner than a finest box: pieces that
@@ -631,6 +631,18 @@ def _components(size: int, edges: list[np.ndarray]) -> np.ndarray:
     return connected_components(graph, directed=False)[1]
 
 
+def _merged(labels: np.ndarray, edges: list[np.ndarray]) -> np.ndarray:
+    """Component labels after adding ``edges`` (each (E, 2)) to the graph
+    whose components are ``labels``: the components joined on the graph of
+    the labels alone (numbered, like :func:`_components`, by their lowest node)."""
+    j = np.concatenate([e.reshape(-1, 2) for e in edges]).astype(np.int64)
+    if len(j) == 0:
+        return labels
+    k = int(labels.max()) + 1
+    graph = coo_matrix((np.ones(len(j)), (labels[j[:, 0]], labels[j[:, 1]])), shape=(k, k)).tocsr()
+    return connected_components(graph, directed=False)[1][labels]
+
+
 def _chain(seg_id: np.ndarray) -> np.ndarray:
     """Edges (E, 2) between consecutive points of one ray segment (the chord
     between them lies inside the fragment)."""
@@ -665,6 +677,8 @@ def _touching(key: np.ndarray, lev: np.ndarray, levels: int) -> np.ndarray:
     return np.concatenate(pairs).astype(np.int64).reshape(-1, 2)
 
 
+DENSE_PAIRS = 1 << 22
+"""Largest (cells x lattice positions) table :func:`_same_level_pairs` fills to find neighbours by one gather each."""
 _FORWARD = np.array([o for o in np.ndindex(3, 3, 3) if o > (1, 1, 1)], np.int64) - 1  # 13 of the 26 neighbours
 
 
@@ -678,14 +692,22 @@ def _same_level_pairs(key: np.ndarray, side: int) -> np.ndarray:
     cell = key[:, 3]
     _, cell = np.unique(cell, return_inverse=True)
     code = ((cell.reshape(-1) * dims[0] + ijk[:, 0]) * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+    delta = (_FORWARD[:, 0] * dims[1] + _FORWARD[:, 1]) * dims[2] + _FORWARD[:, 2]
+    size = (int(cell.max()) + 1) * int(np.prod(dims))
+    if size <= DENSE_PAIRS:
+        # a dense table of box indices: each neighbour one gather (13 at once)
+        table = np.full(size, -1, np.int64)
+        table[code] = np.arange(len(code))
+        nb = table[code[None, :] + delta[:, None]]  # (13, N)
+        o, i = np.nonzero(nb >= 0)
+        return np.stack([i, nb[o, i]], axis=1)
     order = np.argsort(code)
     sorted_code = code[order]
     out = []
-    for o in _FORWARD:
-        want = code + (o[0] * dims[1] + o[1]) * dims[2] + o[2]
+    for d in delta:
+        want = code + d
         j = np.searchsorted(sorted_code, want)
         j = np.minimum(j, len(code) - 1)
         hit = sorted_code[j] == want
         out.append(np.stack([np.flatnonzero(hit), order[j[hit]]], axis=1))
     return np.concatenate(out)
-
