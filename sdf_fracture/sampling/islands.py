@@ -352,10 +352,16 @@ def find_islands(
     objv = s[bi].astype(np.float64)  # the object's SDF alone at each box centre
     box_lo = g[bi] * (1 << levels)
     lev = np.zeros(len(cell), np.int64)
+    bid = np.arange(len(cell))  # each box's id for as long as it lives (its probes are remembered)
+    next_bid = len(cell)
 
     seg_pts, seg_cell, seg_id, seg_firsts, n_segs = _segment_points(segments, 2 * h0)
     keep_seg = wanted[seg_cell] if len(seg_cell) else np.zeros(0, bool)
     seg_pts, seg_cell, seg_id = seg_pts[keep_seg], seg_cell[keep_seg], seg_id[keep_seg]
+    seg_pid = np.arange(len(seg_pts))  # each point's id
+    # a probed join between two boxes (or a point and its box) that both
+    # live on to the next level decides the same there: remembered
+    box_memo, point_memo = _Memo(), _Memo()
     seg_q = np.clip(np.floor((seg_pts - origin) / unit).astype(np.int64), 0, span - 1)
     seg_depth = np.full(len(seg_pts), np.nan)  # radius of a ball inside about each point, when first needed
 
@@ -367,14 +373,14 @@ def find_islands(
         side = (1 << (levels - lev)).astype(np.int64)
         r = side * unit * math.sqrt(3) / 2
         keep = vals < lip * r
-        cell, box_lo, lev, vals, objv, side, r = (a[keep] for a in (cell, box_lo, lev, vals, objv, side, r))
+        cell, box_lo, lev, vals, objv, side, r, bid = (a[keep] for a in (cell, box_lo, lev, vals, objv, side, r, bid))
         n = len(cell)
         centre = origin + (box_lo + side[:, None] / 2) * unit
         inside = vals < 0
         seg_node = _locate(cell, lev, box_lo, seg_cell, seg_q, levels, span)  # box of each point
         found = seg_node >= 0  # a point in no box stays unlabelled (its box was empty to the bounds)
-        seg_pts, seg_cell, seg_id, seg_q, seg_node, seg_depth = (
-            x[found] for x in (seg_pts, seg_cell, seg_id, seg_q, seg_node, seg_depth))  # fmt: skip
+        seg_pts, seg_cell, seg_id, seg_q, seg_node, seg_depth, seg_pid = (
+            x[found] for x in (seg_pts, seg_cell, seg_id, seg_q, seg_node, seg_depth, seg_pid))  # fmt: skip
         n_pts = len(seg_pts)
         key = np.concatenate([2 * box_lo + side[:, None], (cell * (4 * span + 16))[:, None]], axis=1)
         pairs = _touching(key, lev, levels)
@@ -424,17 +430,28 @@ def find_islands(
             doubt = doubt[tent[a[doubt]] != tent[b[doubt]]]
             doubt_p = doubt_p[tent[doubt_p + n] != tent[seg_node[doubt_p]]]
             if len(doubt_p):
-                todo = doubt_p[np.isnan(seg_depth[doubt_p])]
+                keys = _Memo.key(seg_pid[doubt_p], bid[seg_node[doubt_p]])
+                known, ok = point_memo.get(keys)
+                new = doubt_p[~known]
+                todo = new[np.isnan(seg_depth[new])]
                 seg_depth[todo] = np.maximum(-join_field(seg_pts[todo], seg_cell[todo]) / lip_join, 0.0)
-                ok = reach[doubt_p] <= seg_depth[doubt_p] + depth[seg_node[doubt_p]]
-                far = doubt_p[~ok]
+                got = reach[new] <= seg_depth[new] + depth[seg_node[new]]
+                far = new[~got]
                 if len(far):
-                    ok[~ok] = _joined(join_field, seg_pts[far], where[seg_node[far]], seg_depth[far],
-                                      depth[seg_node[far]], seg_cell[far], lip_join)  # fmt: skip
+                    got[~got] = _joined(join_field, seg_pts[far], where[seg_node[far]], seg_depth[far],
+                                        depth[seg_node[far]], seg_cell[far], lip_join)  # fmt: skip
+                ok[~known] = got
+                point_memo.put(keys[~known], got)
                 doubt_p = doubt_p[ok]
             if len(doubt):
-                doubt = doubt[_joined(join_field, where[a[doubt]], where[b[doubt]], depth[a[doubt]],
-                                      depth[b[doubt]], cell[a[doubt]], lip_join)]  # fmt: skip
+                keys = _Memo.key(bid[a[doubt]], bid[b[doubt]])
+                known, ok = box_memo.get(keys)
+                new = doubt[~known]
+                got = _joined(join_field, where[a[new]], where[b[new]], depth[a[new]], depth[b[new]], cell[a[new]],
+                              lip_join)  # fmt: skip
+                ok[~known] = got
+                box_memo.put(keys[~known], got)
+                doubt = doubt[ok]
             if len(doubt) or len(doubt_p):
                 tent = _merged(tent, [pairs[doubt], np.stack([doubt_p + n, seg_node[doubt_p]], axis=1)])
         both = np.concatenate([both, doubt])
@@ -500,13 +517,16 @@ def find_islands(
         child_cell = np.repeat(cell[sp], 8)
         child_centre = origin + (child_lo + (1 << (levels - child_lev))[:, None] / 2) * unit
         cell = np.concatenate([cell[stay], child_cell])
+        bid = np.concatenate([bid[stay], next_bid + np.arange(len(child_cell))])
+        next_bid += len(child_cell)
         box_lo = np.concatenate([box_lo[stay], child_lo])
         lev = np.concatenate([lev[stay], child_lev])
         child_obj, child_vals = fields(child_centre, child_cell)
         vals = np.concatenate([vals[stay], child_vals])
         objv = np.concatenate([objv[stay], child_obj])
         go = ~s_pt
-        seg_pts, seg_cell, seg_id, seg_q, seg_depth = (x[go] for x in (seg_pts, seg_cell, seg_id, seg_q, seg_depth))
+        seg_pts, seg_cell, seg_id, seg_q, seg_depth, seg_pid = (
+            x[go] for x in (seg_pts, seg_cell, seg_id, seg_q, seg_depth, seg_pid))  # fmt: skip
 
     # the cells known to be one piece: a sample at each segment's middle (or
     # at the polytope's vertex mean), all one island
@@ -629,6 +649,33 @@ def _components(size: int, edges: list[np.ndarray]) -> np.ndarray:
     j = np.concatenate([e.reshape(-1, 2) for e in edges]).astype(np.int64)
     graph = coo_matrix((np.ones(len(j)), (j[:, 0], j[:, 1])), shape=(size, size)).tocsr()
     return connected_components(graph, directed=False)[1]
+
+
+class _Memo:
+    """Decided joins by an int64 key (two ids): sorted keys and their answers."""
+
+    def __init__(self):
+        self.keys = np.zeros(0, np.int64)
+        self.vals = np.zeros(0, bool)
+
+    @staticmethod
+    def key(i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        """One key per unordered pair of ids (each below 2^31)."""
+        return np.minimum(i, j).astype(np.int64) << 31 | np.maximum(i, j).astype(np.int64)
+
+    def get(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(whether each key is known, its answer where it is)."""
+        if len(self.keys) == 0 or len(keys) == 0:
+            return np.zeros(len(keys), bool), np.zeros(len(keys), bool)
+        j = np.minimum(np.searchsorted(self.keys, keys), len(self.keys) - 1)
+        known = self.keys[j] == keys
+        return known, known & self.vals[j]
+
+    def put(self, keys: np.ndarray, vals: np.ndarray) -> None:
+        if len(keys):
+            k = np.concatenate([self.keys, keys])
+            order = np.argsort(k, kind="stable")
+            self.keys, self.vals = k[order], np.concatenate([self.vals, vals])[order]
 
 
 def _merged(labels: np.ndarray, edges: list[np.ndarray]) -> np.ndarray:
