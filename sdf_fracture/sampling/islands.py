@@ -724,8 +724,9 @@ def _touching(key: np.ndarray, lev: np.ndarray, levels: int) -> np.ndarray:
     return np.concatenate(pairs).astype(np.int64).reshape(-1, 2)
 
 
-DENSE_PAIRS = 1 << 22
-"""Largest (cells x lattice positions) table :func:`_same_level_pairs` fills to find neighbours by one gather each."""
+DENSE_PAIRS = 64
+"""Table entries per box that :func:`_same_level_pairs` fills at most (cells
+x lattice positions over the boxes' extent) to find neighbours by one gather each."""
 _FORWARD = np.array([o for o in np.ndindex(3, 3, 3) if o > (1, 1, 1)], np.int64) - 1  # 13 of the 26 neighbours
 
 
@@ -734,20 +735,21 @@ def _same_level_pairs(key: np.ndarray, side: int) -> np.ndarray:
     ``key`` as :func:`_touching`'s), by hashing their lattice positions."""
     if len(key) < 2:
         return np.zeros((0, 2), np.int64)
-    ijk = (key[:, :3] - side) // (2 * side) + 1  # lattice position, 1-based: neighbours never wrap
+    ijk = (key[:, :3] - side) // (2 * side)
+    ijk = ijk - ijk.min(axis=0) + 1  # lattice position, 1-based: neighbours never wrap
     dims = ijk.max(axis=0) + 2
     cell = key[:, 3]
     _, cell = np.unique(cell, return_inverse=True)
     code = ((cell.reshape(-1) * dims[0] + ijk[:, 0]) * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
     delta = (_FORWARD[:, 0] * dims[1] + _FORWARD[:, 1]) * dims[2] + _FORWARD[:, 2]
     size = (int(cell.max()) + 1) * int(np.prod(dims))
-    if size <= DENSE_PAIRS:
+    if size <= max(DENSE_PAIRS * len(code), 1 << 16):
         # a dense table of box indices: each neighbour one gather (13 at once)
-        table = np.full(size, -1, np.int64)
+        table = np.full(size, -1, np.int32)
         table[code] = np.arange(len(code))
         nb = table[code[None, :] + delta[:, None]]  # (13, N)
         o, i = np.nonzero(nb >= 0)
-        return np.stack([i, nb[o, i]], axis=1)
+        return np.stack([i, nb[o, i].astype(np.int64)], axis=1)
     order = np.argsort(code)
     sorted_code = code[order]
     out = []
