@@ -243,7 +243,10 @@ class _Demo:
             self.scene = self.pieces.posed(self.world.transforms())
 
     def reset(self) -> None:
+        from ..fracture.physics import preconnect
+
         self.close_world()
+        preconnect()  # the next click's physics client
         self.pending = None
         self.scene, self.pieces, self.fragments = self.whole, None, 0
         self.status = "click the object to shoot it"
@@ -355,6 +358,7 @@ def run_realtime(shape: SDF | None = None, pattern: Pattern | None = None, *, si
     ``if __name__ == "__main__":`` guard.
     """
     from .. import scenes
+    from ..fracture.physics import preconnect
     from ..fracture.service import FractureService
     from ..patterns import impact_seeds, voronoi
 
@@ -393,6 +397,7 @@ def run_realtime(shape: SDF | None = None, pattern: Pattern | None = None, *, si
         canvas = window.get_canvas()
         service = FractureService(arch=arch)
         warm = service.warm_up(shape, pattern, seed=seed, meshes=False)  # the worker compiles while the window draws
+        preconnect()  # the physics client of the first click's world, opened while nothing waits on it
         started = time.perf_counter()
         demo = _Demo(shape, pattern, wh, energy, fps, resolution, rtol, seed, service)
         if script is None:

@@ -27,10 +27,12 @@ import logging
 import os
 import tempfile
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import trimesh
 from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
+from scipy.spatial.transform import Rotation
 
 MARGIN = 0.001
 """pybullet's default collision margin for convex hulls (m); hulls are inset by it."""
@@ -114,6 +116,40 @@ def inset_hull(points: np.ndarray, margin: float) -> np.ndarray:
         return points[hull.vertices]
     eq[:, 3] += margin
     return HalfspaceIntersection(eq, centre).intersections
+
+
+@dataclass(frozen=True)
+class BodyShape:
+    """What a rigid body is built from, in its principal frame (body
+    coordinates ``(p - center_of_mass) @ axes`` for a world point ``p``).
+
+    ``center_of_mass`` (3,) world m; ``axes`` (3, 3) the principal axes as
+    columns (a rotation); ``moments`` (3,) the principal moments (kg m^2);
+    ``orientation`` (4,) the quaternion (x, y, z, w) of ``axes``; ``hulls``
+    the convex parts' vertices in body coordinates (m), each hull inset by
+    the collision margin it was built with.
+    """
+
+    center_of_mass: np.ndarray
+    axes: np.ndarray
+    moments: np.ndarray
+    orientation: np.ndarray
+    hulls: list[np.ndarray]
+
+
+def body_shape(frame: tuple[np.ndarray, np.ndarray, np.ndarray], parts: list[np.ndarray],
+               margin: float = MARGIN) -> BodyShape:  # fmt: skip
+    """The :class:`BodyShape` of a body with principal ``frame`` (centre of
+    mass, axes, moments: ``MassProperties.principal_frame``) and convex
+    ``parts`` (world vertex sets, m), each hull inset by ``margin`` (m) so
+    that the physics engine's collision margin puts its surface back where
+    the part's is."""
+    com, axes, moments = frame
+    hulls = []
+    for verts in parts:
+        local = (np.asarray(verts, float) - com) @ axes
+        hulls.append(inset_hull(local, margin) if len(local) >= 4 else local)
+    return BodyShape(com, axes, moments, Rotation.from_matrix(axes).as_quat(), hulls)
 
 
 def project(sdf: Callable[[np.ndarray], np.ndarray], points: np.ndarray, steps: int = 3) -> np.ndarray:
@@ -320,6 +356,8 @@ __all__ = [
     "CONCAVE_TOLERANCE",
     "MARGIN",
     "MAX_PARTS",
+    "BodyShape",
+    "body_shape",
     "collision_parts",
     "convex_decomposition",
     "convex_parts",

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import io
 import os
+import threading
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -30,8 +31,8 @@ import pybullet as pb
 from scipy.spatial.transform import Rotation
 
 from ..sdf.node import check_scalar, check_seed
-from .collision import CONCAVE_TOLERANCE, MARGIN, inset_hull
-from .pipeline import Fracture, Fragment
+from .collision import CONCAVE_TOLERANCE
+from .pipeline import Fracture
 
 
 @dataclass
@@ -70,15 +71,6 @@ class Simulation:
         atomic_write(path, buf.getvalue())
 
 
-def _principal(fr: Fragment) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    mp = fr.mass_properties
-    w, v = np.linalg.eigh(mp.inertia)
-    if np.linalg.det(v) < 0:
-        v[:, 0] = -v[:, 0]
-    floor = 1e-9 * max(float(w.max()), 1e-30)
-    return mp.center_of_mass, v, np.maximum(w, floor)
-
-
 def _check_options(fps, substeps, impulse_scale, cone_deg, spin, falloff, gravity_scale, ground, bond_strength,
                    friction, restitution, concave_tolerance, seed) -> int:  # fmt: skip
     check_scalar("fps", fps, positive=True)
@@ -97,6 +89,33 @@ def _check_options(fps, substeps, impulse_scale, cone_deg, spin, falloff, gravit
     if not isinstance(substeps, int) or substeps < 1:
         raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
     return check_seed(seed)
+
+
+_SPARE: list[tuple[int, int]] = []  # (process id, client) opened ahead by preconnect
+_SPARE_LOCK = threading.Lock()
+
+
+def preconnect(count: int = 1) -> None:
+    """Open ``count`` pybullet clients (DIRECT) now for the next
+    :class:`PhysicsWorld` objects to take: connecting costs some 20 ms,
+    which a real-time loop pays in an idle frame instead of the frame its
+    fragments arrive in.  A world takes a spare client if there is one and
+    connects otherwise; the spare clients are as fresh as new ones."""
+    if not isinstance(count, int) or isinstance(count, bool) or not 0 <= count <= 64:
+        raise ValueError(f"preconnect: count must be an integer in [0, 64], got {count!r}")
+    with _SPARE_LOCK:
+        _SPARE[:] = [(pid, c) for pid, c in _SPARE if pid == os.getpid()]  # a forked child's are not its own
+        while len(_SPARE) < count:
+            _SPARE.append((os.getpid(), pb.connect(pb.DIRECT)))
+
+
+def _connect() -> int:
+    with _SPARE_LOCK:
+        while _SPARE:
+            pid, client = _SPARE.pop()
+            if pid == os.getpid() and pb.isConnected(physicsClientId=client):
+                return client
+    return pb.connect(pb.DIRECT)
 
 
 class PhysicsWorld:
@@ -119,7 +138,7 @@ class PhysicsWorld:
         self.fps, self.substeps = float(fps), substeps
         self.frame = 0
         self.events: list[dict] = []
-        self._client = pb.connect(pb.DIRECT)
+        self._client = _connect()
         try:
             self._build(np.random.default_rng(seed), impulse_scale, cone_deg, spin, falloff, gravity_scale, ground,
                         bond_strength, friction, restitution, concave_tolerance, sleep)  # fmt: skip
@@ -141,15 +160,12 @@ class PhysicsWorld:
             floor = pb.createMultiBody(0, plane, basePosition=[0, 0, z0], physicsClientId=client)
             pb.changeDynamics(floor, -1, lateralFriction=friction, restitution=restitution, physicsClientId=client)
         bodies, rest = [], []
-        parts = fracture.convex_parts(concave_tolerance)  # cached (a service computes them in its worker)
+        bodies_of = fracture.body_shapes(concave_tolerance)  # cached (a service computes them in its worker)
         for fr in frs:
-            com, axes, diag = _principal(fr)
-            quat = Rotation.from_matrix(axes).as_quat()
-            shapes = []
-            for verts in parts[fr.index]:
-                local = (verts - com) @ axes
-                inset = inset_hull(local, MARGIN) if len(local) >= 4 else local
-                shapes.append(pb.createCollisionShape(pb.GEOM_MESH, vertices=inset.tolist(), physicsClientId=client))
+            shape = bodies_of[fr.index]
+            com, axes, diag, quat = shape.center_of_mass, shape.axes, shape.moments, shape.orientation
+            shapes = [pb.createCollisionShape(pb.GEOM_MESH, vertices=h.tolist(), physicsClientId=client)
+                      for h in shape.hulls]  # fmt: skip
             if len(shapes) == 1:
                 body = pb.createMultiBody(fr.mass, shapes[0], basePosition=com.tolist(), baseOrientation=quat.tolist(),
                                           physicsClientId=client)  # fmt: skip

@@ -65,12 +65,13 @@ from ..sampling.islands import Islands, find_islands
 from ..sampling.mass import (
     FragmentMassProperties,
     MassProperties,
+    cell_polytopes,
     equivalent_box,
     fragment_mass_properties,
     segment_mass_properties,  # fmt: skip
 )
 from ..sdf.node import SDF, ArgumentTypeError, check_scalar, check_seed
-from .collision import CONCAVE_TOLERANCE, collision_parts, extreme_points, hull_mesh
+from .collision import CONCAVE_TOLERANCE, BodyShape, body_shape, collision_parts, extreme_points, hull_mesh
 from .impact import Impact
 
 log = logging.getLogger("sdf_fracture.fracture")
@@ -209,6 +210,7 @@ class Fracture:
         self.remeshed: dict[str, Any] = dict(cells=[], boxes=0, volume_m3=0.0)
         self.island_report: dict[str, Any] = dict(merged=0, merged_volume_m3=0.0, meshed_apart=0)
         self._parts: dict[float, list[list[np.ndarray]]] = {}
+        self._bodies: dict[float, list[BodyShape]] = {}
 
     resolution = property(lambda self: self.options.resolution, doc="Meshing cells along the longest side.")
     density = property(lambda self: self.options.density, doc="Density (kg/m^3).")
@@ -251,6 +253,15 @@ class Fracture:
         how many more the rays found empty (``empty``; computes ``cells``)."""
         return dict(total=self.n_cells_total, broad_phase=self.culled_broad_phase,
                     empty=int(np.sum(self.cells.empty)))  # fmt: skip
+
+    @cached_property
+    def cell_polytopes(self) -> tuple[list, list] | None:
+        """Every kept cell clipped to the object's bounds as a convex
+        polytope: per cell its half-spaces (k, 4) and vertices (m), or None
+        where it misses them; None when the pattern's cells are not convex
+        polytopes (:func:`sampling.mass.cell_polytopes`).  A service's worker
+        computes them, so that its caller draws the pieces without clipping."""
+        return cell_polytopes(self.shape, self.pattern)
 
     def cell_sdf(self, i: int) -> SDF:
         """SDF of ``object ∩ cell`` for kept cell ``i``."""
@@ -555,6 +566,19 @@ class Fracture:
             self._parts[tol] = collision_parts([fr.mesh for fr in frs], tol, sdfs)
             self.timings["hulls_s"] = time.perf_counter() - t0
         return self._parts[tol]
+
+    def body_shapes(self, tolerance: float | None = None) -> list[BodyShape]:
+        """Per fragment, what its rigid body is built from
+        (:class:`collision.BodyShape`): its principal frame
+        (:meth:`MassProperties.principal_frame`) and its :meth:`convex_parts`
+        in that frame, inset by ``collision.MARGIN``.  Cached per tolerance
+        (a service computes them in its worker, so that building a physics
+        world is pybullet calls only)."""
+        tol = CONCAVE_TOLERANCE if tolerance is None else float(tolerance)
+        if tol not in self._bodies:
+            self._bodies[tol] = [body_shape(fr.mass_properties.principal_frame(), parts)
+                                 for fr, parts in zip(self.fragments, self.convex_parts(tol), strict=True)]  # fmt: skip
+        return self._bodies[tol]
 
     @property
     def collision_parts(self) -> list[list[np.ndarray]]:

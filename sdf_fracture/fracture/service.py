@@ -51,7 +51,7 @@ def _init_worker(arch: str, threads: int) -> None:
 def _job(shape: SDF, pattern: Pattern, impact: Impact | None, kwargs: dict[str, Any]) -> tuple[Fracture, float]:
     t0 = time.perf_counter()
     frac = fracture(shape, pattern, impact, **kwargs)
-    _ = frac.fragments, frac.bonds, frac.convex_parts()
+    _ = frac.fragments, frac.bonds, frac.body_shapes(), frac.cell_polytopes  # what its caller's physics and renderer use
     # the rays' pieces the islands and hulls were built from (1-5 MB) stay in the worker
     frac.cells.boundary_segments = None
     for fr in frac.fragments:
@@ -81,7 +81,7 @@ def _warm_up(shape: SDF, pattern: Pattern, impact: Impact | None, kwargs: dict[s
         impact = Impact(point=_inside_point(shape))
     kwargs = dict(kwargs, resolution=WARM_UP_RESOLUTION, rtol=WARM_UP_RTOL)
     frac = fracture(shape, pattern, impact, **kwargs)
-    _ = frac.fragments, frac.bonds, frac.convex_parts()
+    _ = frac.fragments, frac.bonds, frac.body_shapes()
     return time.perf_counter() - t0
 
 

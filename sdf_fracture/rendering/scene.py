@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from ..patterns.base import Pattern
-from ..patterns.polytopes import cell_halfspaces, clip_polytope
+from ..patterns.polytopes import box_halfspaces, cell_halfspaces, clip_polytope
 from ..sdf.node import SDF, ArgumentTypeError
 
 PIECE_WIDTH = 24
@@ -253,21 +253,31 @@ def sampled_cell_boxes(shape: SDF, pattern: Pattern, lo: np.ndarray, hi: np.ndar
 
 
 def _clip_rows(fr_pattern: Pattern, c: int, lo: np.ndarray, hi: np.ndarray, sampled: Callable[[], dict],
-               tighten: bool = False):
+               tighten: bool = False, polytopes: tuple[list, list] | None = None):  # fmt: skip
     """Half-spaces and a tight box of cell ``c`` within ``lo..hi``; None
-    planes: the cell is generic (evaluate the pattern), "empty": nothing to draw."""
-    planes, seed = cell_halfspaces(fr_pattern, c)
-    if planes is None:
-        box = sampled().get(c)
-        if box is None:
+    planes: the cell is generic (evaluate the pattern), "empty": nothing to
+    draw.  ``polytopes``: every cell already clipped to ``lo..hi``
+    (``Fracture.cell_polytopes``), which spares the clipping."""
+    if polytopes is not None:
+        pl, v = polytopes[0][c], polytopes[1][c]
+        if v is None:
             return "empty", lo, hi
-        return None, box[0], box[1]
-    if len(planes) == 0:
-        return planes, lo, hi
-    got = clip_polytope(planes, lo, hi, seed)
-    if got is None:
-        return "empty", lo, hi
-    v, active = got
+        box = box_halfspaces(lo, hi)
+        walls = pl[~(np.abs(pl[:, None, :] - box[None]) <= 1e-12 * (1 + np.abs(box[None]))).all(axis=2).any(axis=1)]
+        planes, active = walls, np.ones(len(walls), bool)
+    else:
+        planes, seed = cell_halfspaces(fr_pattern, c)
+        if planes is None:
+            box = sampled().get(c)
+            if box is None:
+                return "empty", lo, hi
+            return None, box[0], box[1]
+        if len(planes) == 0:
+            return planes, lo, hi
+        got = clip_polytope(planes, lo, hi, seed)
+        if got is None:
+            return "empty", lo, hi
+        v, active = got
     lo, hi = np.maximum(v.min(axis=0), lo), np.minimum(v.max(axis=0), hi)
     if tighten:  # the object's own extent in the cell (hollow objects leave much of a polytope empty)
         box = sampled().get(c)
@@ -309,7 +319,8 @@ def fracture_scene(frac: Any, *, transforms=None, explode: float = 0.0, fragment
 
     def clip(c: int):
         if c not in cache:
-            cache[c] = _clip_rows(pattern, c, olo, ohi, sampled, tighten=not fragments)
+            cache[c] = _clip_rows(pattern, c, olo, ohi, sampled, tighten=not fragments,
+                                  polytopes=getattr(frac, "cell_polytopes", None))  # fmt: skip
         return cache[c]
 
     def add(c: int, lo, hi, extra: np.ndarray | None, tint_index: int, label: str, fragment: int) -> None:

@@ -101,6 +101,16 @@ class MassProperties:
             runs=self.runs, converged=self.converged, evaluations=0,
         )  # fmt: skip
 
+    def principal_frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(centre of mass (m), principal axes as the columns of a rotation
+        (right-handed), principal moments (kg m^2, ascending, floored at 1e-9
+        of the largest so that no body gets a zero moment))."""
+        w, v = np.linalg.eigh(self.inertia)
+        if np.linalg.det(v) < 0:
+            v[:, 0] = -v[:, 0]
+        floor = 1e-9 * max(float(w.max()), 1e-30)
+        return self.center_of_mass, v, np.maximum(w, floor)
+
 
 @dataclass
 class RaySegments:

@@ -1,6 +1,7 @@
 """Collision shapes: inset hulls, exact convex cuts of concave fragments."""
 
 import numpy as np
+import pytest
 import trimesh
 from scipy.spatial import Delaunay
 
@@ -55,3 +56,25 @@ def test_a_hull_too_thin_to_inset_is_kept_as_it_is():
     slab = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 0.003)], float)
     kept = inset_hull(slab, 0.001)
     np.testing.assert_allclose(np.sort(kept, axis=0), np.sort(slab, axis=0))
+
+
+def test_body_shape_is_the_parts_in_the_principal_frame_inset_by_the_margin():
+    from scipy.spatial import ConvexHull
+    from scipy.spatial.transform import Rotation
+
+    from sdf_fracture.fracture.collision import MARGIN, body_shape
+
+    rng = np.random.default_rng(3)
+    part = rng.normal(size=(200, 3)) * (0.3, 0.2, 0.1) + (1.0, -0.5, 0.2)
+    com = part.mean(axis=0)
+    axes = Rotation.from_euler("xyz", (0.3, -0.7, 1.1)).as_matrix()
+    shape = body_shape((com, axes, np.array([1.0, 2.0, 3.0])), [part])
+    assert np.allclose(Rotation.from_quat(shape.orientation).as_matrix(), axes)
+    (hull,) = shape.hulls
+    world = hull @ axes.T + com  # back to world coordinates
+    outer = ConvexHull(part)
+    # every inset vertex lies inside the part's hull, at least the margin from its faces
+    depth = -(world @ outer.equations[:, :3].T + outer.equations[:, 3])
+    assert depth.min() >= MARGIN * (1 - 1e-9)
+    # and the inset hull's faces are the part's, moved in by the margin
+    assert ConvexHull(world).volume == pytest.approx(outer.volume - MARGIN * outer.area, rel=0.02)

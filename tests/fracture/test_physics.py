@@ -91,3 +91,32 @@ def test_bad_input(slab):
         sf.simulate(slab, 1, falloff=0)
     with pytest.raises(ValueError, match="friction"):
         sf.simulate(slab, 1, friction=-1)
+
+
+def test_preconnected_worlds_move_as_fresh_ones(slab):
+    from sdf_fracture.fracture import physics
+
+    impact = sf.Impact((0.1, 0.1, 0.05), (0.3, 0, -1), 8.0, rotation=None)
+    frac = sf.fracture(slab.shape, slab.pattern, impact, resolution=48, rtol=1e-3)
+    runs = []
+    for spare in (False, True):
+        if spare:
+            physics.preconnect(2)
+            assert len(physics._SPARE) == 2
+        with physics.PhysicsWorld(frac, 60, seed=1) as world:
+            for _ in range(20):
+                world.step()
+            runs.append(world.poses())
+        if spare:
+            assert len(physics._SPARE) == 1  # the world took one spare client
+    assert np.array_equal(runs[0][0], runs[1][0]) and np.array_equal(runs[0][1], runs[1][1])
+    with pytest.raises(ValueError, match="count"):
+        physics.preconnect(-1)
+
+
+def test_principal_frame_diagonalises_the_inertia(slab):
+    mp = slab.fragments[0].mass_properties
+    com, axes, moments = mp.principal_frame()
+    assert np.allclose(axes.T @ axes, np.eye(3)) and np.linalg.det(axes) > 0
+    assert np.allclose(axes.T @ mp.inertia @ axes, np.diag(moments), atol=1e-12 * np.abs(moments).max())
+    assert np.array_equal(com, mp.center_of_mass)

@@ -30,8 +30,11 @@ def test_service_returns_futures_and_fires_callbacks():
     assert len(ev.fragments) == len(frac.fragments) >= 4 and seconds > 0
     assert np.allclose(ev.point, (0.0, 0.0, 0.1)) and ev.energy == 5.0
     assert len(polls) > 5 and max(polls) < 0.1  # polling never waits for the worker
-    # the result simulates straight away: its collision parts came from the worker
+    # the result simulates straight away: its collision parts, rigid-body shapes
+    # and cell polytopes (what the caller's physics and renderer use) came from the worker
     assert len(frac.collision_parts) == len(frac.fragments)
+    assert len(frac._bodies) == 1 and len(next(iter(frac._bodies.values()))) == len(frac.fragments)
+    assert "cell_polytopes" in frac.__dict__ and len(frac.cell_polytopes[1]) == len(frac.cell_ids)
     sim = sf.simulate(frac, 0.1, 30)
     assert sim.n_frames == 4
 
