@@ -71,7 +71,14 @@ from ..sampling.mass import (
     segment_mass_properties,  # fmt: skip
 )
 from ..sdf.node import SDF, ArgumentTypeError, check_scalar, check_seed
-from .collision import CONCAVE_TOLERANCE, BodyShape, body_shape, collision_parts, extreme_points, hull_mesh
+from .collision import (
+    CONCAVE_TOLERANCE,
+    BodyShape,
+    body_shape,
+    collision_parts,
+    extreme_points,
+    hull_mesh,
+)
 from .impact import Impact
 
 log = logging.getLogger("sdf_fracture.fracture")

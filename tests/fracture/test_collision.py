@@ -78,3 +78,15 @@ def test_body_shape_is_the_parts_in_the_principal_frame_inset_by_the_margin():
     assert depth.min() >= MARGIN * (1 - 1e-9)
     # and the inset hull's faces are the part's, moved in by the margin
     assert ConvexHull(world).volume == pytest.approx(outer.volume - MARGIN * outer.area, rel=0.02)
+
+
+def test_quaternion_is_scipys():
+    from scipy.spatial.transform import Rotation
+
+    from sdf_fracture.fracture.collision import quaternion
+
+    for r in Rotation.random(200, random_state=4):
+        m = r.as_matrix()
+        assert np.allclose(quaternion(m), Rotation.from_matrix(m).as_quat(), atol=1e-15)
+    for m in (np.eye(3), np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0]), np.diag([-1.0, -1.0, 1.0])):
+        assert np.allclose(Rotation.from_quat(quaternion(m)).as_matrix(), m)
