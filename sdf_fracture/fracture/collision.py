@@ -78,12 +78,19 @@ def hull_mesh(points: np.ndarray) -> trimesh.Trimesh | None:
     """The convex hull of ``points`` (m) as a closed, outward mesh (qhull,
     faces wound along its outward normals), or None for fewer than four
     points or a flat set."""
+    return hull_and_inset(points, None)[0]
+
+
+def hull_and_inset(points: np.ndarray, margin: float | None) -> tuple[trimesh.Trimesh | None, np.ndarray | None]:
+    """:func:`hull_mesh` of ``points`` and, with a ``margin`` (m), its
+    :func:`inset_hull` from the same qhull call; (None, None) for fewer than
+    four points or a flat set."""
     if len(points) < 4:
-        return None
+        return None, None
     try:
         hull = ConvexHull(points)
     except QhullError:
-        return None
+        return None, None
     verts = hull.points[hull.vertices]
     remap = np.full(len(hull.points), -1, np.int64)
     remap[hull.vertices] = np.arange(len(hull.vertices))
@@ -94,7 +101,8 @@ def hull_mesh(points: np.ndarray) -> trimesh.Trimesh | None:
     flip = (nrm[:, 0] * (u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]) + nrm[:, 1] * (u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2])
             + nrm[:, 2] * (u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0])) < 0  # fmt: skip
     faces[flip] = faces[flip][:, ::-1]
-    return trimesh.Trimesh(verts, faces, process=False)
+    mesh = trimesh.Trimesh(verts, faces, process=False)
+    return mesh, (None if margin is None else _inset(hull.equations, verts, margin))
 
 
 def inset_hull(points: np.ndarray, margin: float) -> np.ndarray:
@@ -108,11 +116,18 @@ def inset_hull(points: np.ndarray, margin: float) -> np.ndarray:
             hull = ConvexHull(points, qhull_options="QJ")  # nearly flat: joggle the input
         except QhullError:
             return np.asarray(points, float)
-    eq = hull.equations.copy()
-    centre = points[hull.vertices].mean(axis=0)
+    return _inset(hull.equations, points[hull.vertices], margin)
+
+
+def _inset(equations: np.ndarray, verts: np.ndarray, margin: float) -> np.ndarray:
+    """The hull with faces ``equations`` (qhull's ``n . p + c <= 0``) and
+    vertices ``verts``, every face moved ``margin`` inward (the hull itself
+    when its centre is within ``2 margin`` of a face)."""
+    eq = equations.copy()
+    centre = verts.mean(axis=0)
     depth = float((-(eq[:, :3] @ centre + eq[:, 3])).min())  # distance from the centre to the nearest face
     if depth <= 2 * margin:
-        return points[hull.vertices]
+        return verts
     eq[:, 3] += margin
     return HalfspaceIntersection(eq, centre).intersections
 
@@ -153,16 +168,21 @@ def quaternion(axes: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q)
 
 
-def body_shape(frame: tuple[np.ndarray, np.ndarray, np.ndarray], parts: list[np.ndarray],
-               margin: float = MARGIN) -> BodyShape:  # fmt: skip
+def body_shape(frame: tuple[np.ndarray, np.ndarray, np.ndarray], parts: list[np.ndarray], margin: float = MARGIN,
+               insets: list[np.ndarray | None] | None = None) -> BodyShape:  # fmt: skip
     """The :class:`BodyShape` of a body with principal ``frame`` (centre of
     mass, axes, moments: ``MassProperties.principal_frame``) and convex
     ``parts`` (world vertex sets, m), each hull inset by ``margin`` (m) so
     that the physics engine's collision margin puts its surface back where
-    the part's is."""
+    the part's is.  ``insets``: per part its inset hull (world m) where
+    already known (:func:`hull_and_inset`)."""
     com, axes, moments = frame
     hulls = []
-    for verts in parts:
+    for k, verts in enumerate(parts):
+        known = None if insets is None else insets[k]
+        if known is not None:
+            hulls.append((np.asarray(known, float) - com) @ axes)
+            continue
         local = (np.asarray(verts, float) - com) @ axes
         hulls.append(inset_hull(local, margin) if len(local) >= 4 else local)
     return BodyShape(com, axes, moments, quaternion(axes), hulls)
@@ -378,6 +398,7 @@ __all__ = [
     "convex_decomposition",
     "convex_parts",
     "extreme_points",
+    "hull_and_inset",
     "hull_mesh",
     "inset_hull",
     "project",

@@ -73,11 +73,12 @@ from ..sampling.mass import (
 from ..sdf.node import SDF, ArgumentTypeError, check_scalar, check_seed
 from .collision import (
     CONCAVE_TOLERANCE,
+    MARGIN,
     BodyShape,
     body_shape,
     collision_parts,
     extreme_points,
-    hull_mesh,
+    hull_and_inset,
 )
 from .impact import Impact
 
@@ -343,6 +344,7 @@ class Fracture:
         points)."""
         self.island_report = dict(merged=0, merged_volume_m3=0.0, meshed_apart=0)
         if not self.meshes:
+            self._insets: list[np.ndarray | None] = []
             return self._hull_fragments()
         cells = self.cells
         out: list[Fragment] = []
@@ -491,9 +493,11 @@ class Fracture:
                 rays = (lab == k) & ~crumb
                 if not rays.any():
                     rays = lab == k
-                mesh = hull_mesh(extreme_points(seg.ends[rays].reshape(-1, 3)))
+                # the hull and its inset for the physics from one qhull call
+                mesh, inset = hull_and_inset(extreme_points(seg.ends[rays].reshape(-1, 3)), MARGIN)
                 if mesh is None:  # too few points: its equivalent box
                     mesh = _box_mesh(*equivalent_box(props), floor)
+                self._insets.append(inset)
                 m = len(mesh.faces)
                 out.append(Fragment(len(out), int(self.cell_ids[c]), k, props, mesh, np.full(m, EXTERIOR, np.int8),
                                     np.full(m, -1, np.int64), np.zeros((m, 3, 2), np.float32), depth=self.depth,
@@ -583,8 +587,11 @@ class Fracture:
         world is pybullet calls only)."""
         tol = CONCAVE_TOLERANCE if tolerance is None else float(tolerance)
         if tol not in self._bodies:
-            self._bodies[tol] = [body_shape(fr.mass_properties.principal_frame(), parts)
-                                 for fr, parts in zip(self.fragments, self.convex_parts(tol), strict=True)]  # fmt: skip
+            frs = self.fragments
+            # without meshes each fragment's one part is its hull, inset when it was made
+            insets = [[x] for x in self._insets] if not self.meshes else [None] * len(frs)
+            self._bodies[tol] = [body_shape(fr.mass_properties.principal_frame(), parts, insets=ins)
+                                 for fr, parts, ins in zip(frs, self.convex_parts(tol), insets, strict=True)]  # fmt: skip
         return self._bodies[tol]
 
     @property

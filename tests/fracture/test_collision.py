@@ -90,3 +90,15 @@ def test_quaternion_is_scipys():
         assert np.allclose(quaternion(m), Rotation.from_matrix(m).as_quat(), atol=1e-15)
     for m in (np.eye(3), np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0]), np.diag([-1.0, -1.0, 1.0])):
         assert np.allclose(Rotation.from_quat(quaternion(m)).as_matrix(), m)
+
+
+def test_hull_and_inset_from_one_qhull_call_match_the_two_functions():
+    from sdf_fracture.fracture.collision import MARGIN, hull_and_inset, hull_mesh
+
+    pts = np.random.default_rng(9).normal(size=(300, 3)) * (0.2, 0.1, 0.05)
+    mesh, inset = hull_and_inset(pts, MARGIN)
+    ref = hull_mesh(pts)
+    assert np.array_equal(mesh.vertices, ref.vertices) and np.array_equal(mesh.faces, ref.faces)
+    assert mesh.is_volume and mesh.volume > 0
+    assert np.allclose(np.sort(inset, axis=0), np.sort(inset_hull(pts, MARGIN), axis=0))
+    assert hull_and_inset(pts[:3], MARGIN) == (None, None)
