@@ -6,9 +6,14 @@ through the cursor; where it hits the object, a fracture with the impact at
 that point (direction: the ray's) goes to a :class:`FractureService`, which
 computes it in a worker process while the loop keeps drawing (it only ever
 calls ``poll()``, which never blocks).  When the fragments arrive they go
-into a live :class:`PhysicsWorld`; every later frame steps it once (``1 /
-fps`` seconds of simulated time, so the fall runs in slow motion when frames
-take longer than that) and draws the fragments at its poses.  ``r`` puts the
+into a live :class:`PhysicsWorld` (its rigid bodies' shapes were built in
+the worker, and its pybullet client opened in an idle frame:
+``physics.preconnect``) and show at rest in that frame; every later frame
+steps it once (``1 / fps`` seconds of simulated time, so the fall runs in
+slow motion when frames take longer than that) and draws the fragments at
+its poses.  While a fracture is pending the loop waits on its future rather
+than sleeping out the frame, so the frame that shows it starts as soon as
+it is done.  ``r`` puts the
 object back together, ESC or closing the window ends the demo.
 
 Offscreen (``offscreen=True``) the window is never shown and clicks are
@@ -37,7 +42,7 @@ import math
 import os
 import time
 from collections.abc import Sequence
-from concurrent.futures import Future
+from concurrent.futures import Future, wait
 from pathlib import Path
 from typing import Any
 
@@ -427,7 +432,8 @@ def run_realtime(shape: SDF | None = None, pattern: Pattern | None = None, *, si
                 demo.fail(exc)
                 switched = False
             t1 = time.perf_counter()
-            demo.step()
+            if not switched:  # the frame the fragments arrive in shows them at rest (t = 0)
+                demo.step()
             t2 = time.perf_counter()
             # nothing moved (the whole object while a fracture is pending, say):
             # the last frame again, and the CPU left to the fracture worker
@@ -467,7 +473,11 @@ def run_realtime(shape: SDF | None = None, pattern: Pattern | None = None, *, si
             if max_fps is not None:
                 rest = 1.0 / max_fps - (time.perf_counter() - t_start)
                 if rest > 0:
-                    time.sleep(rest)
+                    if demo.pending is not None:
+                        # wait on the fracture itself: the frame after it finishes starts at once
+                        wait([demo.pending], timeout=rest)
+                    else:
+                        time.sleep(rest)
                 rec["wait_ms"] = 1e3 * max(rest, 0.0)
             frame += 1
             if offscreen:
