@@ -718,7 +718,7 @@ def fracture(
             raise ValueError(f"fracture: the impact point is outside the object ({d:.3g} m from its surface)")
         pattern = pattern.placed(at=impact.point, normal=impact.direction, rotation=impact.rotation, seed=seed)
     n_total = pattern.n_cells
-    reduced, keep = cull_cells(pattern, lo, hi)
+    reduced, keep = pattern.cull(lo, hi)
     log.info("fracture: broad phase kept %d of %d cells", len(keep), n_total)
     options = FractureOptions(int(resolution), density, float(rtol), seed, bool(refine), bool(meshes), partial_radius,
                               _depth)  # fmt: skip

@@ -35,6 +35,7 @@ from ..sdf.node import (
 from ..sdf.noise import Noise
 from ..sdf.transforms import rotation_matrix
 from .cells import NO_WALL
+from .seeds import seeds_meeting_box
 
 
 class Pattern(Node):
@@ -99,6 +100,34 @@ class Pattern(Node):
         exact for every kind, a bound (divided by the warp's Lipschitz
         constant) for warped patterns; ``NO_WALL`` where a cell has none."""
         return self.evaluate(points, backend, dtype)[1]
+
+    # --- seeds and culling ---------------------------------------------------------
+    def world_seeds(self) -> np.ndarray | None:
+        """The seeds (n, 3, world m) whose nearest-seed regions are this
+        pattern's cells (seed i owns cell i), or None for kinds whose cells
+        are not that (the default)."""
+        return None
+
+    def with_seeds(self, seeds: np.ndarray) -> Pattern:
+        """The same kind and placement around other world ``seeds``; only
+        for kinds with :meth:`world_seeds`."""
+        raise TypeError(f"{type(self).__name__} has no seeds to replace")
+
+    def cull(self, lo: Vec3, hi: Vec3) -> tuple[Pattern, np.ndarray]:
+        """The pattern reduced to the cells that can meet the box ``[lo,
+        hi]`` (world m), and the original id of each kept cell.  Seed kinds
+        (:meth:`world_seeds`) drop the seeds whose cells miss the box
+        (:func:`seeds.seeds_meeting_box`; the partition inside the box is
+        unchanged); other kinds are returned whole."""
+        seeds = self.world_seeds()
+        if seeds is None or self.n_cells < 2:
+            return self, np.arange(self.n_cells)
+        keep = seeds_meeting_box(seeds, np.asarray(lo, np.float64), np.asarray(hi, np.float64))
+        if len(keep) == len(seeds):
+            return self, keep
+        if len(keep) == 0:
+            raise ValueError("fracture: no cell of the pattern touches the object")
+        return self.with_seeds(seeds[keep]), keep
 
     # --- composition ------------------------------------------------------------
     def placed(
@@ -222,6 +251,23 @@ class Placed(Pattern):
     def cell(self, i):
         c = self.children[0].cell(self._check_cell(i))
         return c.scale(self.params[12]).rotate(matrix=self.matrix).translate(self.params[:3])
+
+    def to_world(self, q: np.ndarray) -> np.ndarray:
+        """Child-frame points (N, 3) in world metres: ``t + s R q``."""
+        prm = np.asarray(self.params, float)
+        return prm[:3] + prm[12] * np.asarray(q, float) @ prm[3:12].reshape(3, 3)
+
+    def to_local(self, p: np.ndarray) -> np.ndarray:
+        """World points (N, 3) in the child's frame: ``R^T (p - t) / s``."""
+        prm = np.asarray(self.params, float)
+        return ((np.asarray(p, float) - prm[:3]) @ prm[3:12].reshape(3, 3).T) / prm[12]
+
+    def world_seeds(self) -> np.ndarray | None:
+        local = self.children[0].world_seeds()
+        return None if local is None else self.to_world(local)
+
+    def with_seeds(self, seeds: np.ndarray) -> Pattern:
+        return Placed((self.children[0].with_seeds(self.to_local(seeds)),), self.params)
 
 
 class Warped(Pattern):

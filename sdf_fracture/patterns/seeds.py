@@ -4,6 +4,7 @@ bit for bit (numpy's PCG64 generator)."""
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from ..sdf.node import SDF, ArgumentTypeError, Vec3, check_scalar, check_seed, check_vec3
 
@@ -94,3 +95,34 @@ def clustered_seeds(
     centres = uniform_seeds(k, lo, hi, seed)
     rng = np.random.default_rng([check_seed(seed), 1])
     return (centres[:, None, :] + rng.normal(scale=s, size=(k, m, 3))).reshape(-1, 3)
+
+
+def seeds_meeting_box(seeds: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Indices of the ``seeds`` (n, 3) whose Voronoi cells can meet the box
+    ``[lo, hi]`` (m): a seed farther from the box than the nearest-seed
+    distance reaches anywhere in it is out (the distance is 1-Lipschitz, so
+    a 12^3 grid of probes bounds it), and so is one that, against any of
+    the eight seeds nearest the box's centre, has every corner of the box
+    on that seed's side.  Every cell that meets the box is kept (a few that
+    miss it may be)."""
+    seeds = np.asarray(seeds, np.float64)
+    lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+    tree = cKDTree(seeds)
+    k = 12
+    axes = [np.linspace(a, b, k) for a, b in zip(lo, hi, strict=True)]
+    probe = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    spacing = (hi - lo) / (k - 1)
+    cover = float(tree.query(probe)[0].max() + 0.5 * np.linalg.norm(spacing))
+    gap = np.linalg.norm(np.maximum(np.maximum(lo - seeds, seeds - hi), 0.0), axis=1)
+    keep = np.flatnonzero(gap <= cover)
+    # the half-space of points nearer seed i than witness w must hold a corner
+    corners = np.array([[(lo, hi)[(i >> a) & 1][a] for a in range(3)] for i in range(8)])
+    witnesses = tree.query((lo + hi) / 2, k=min(8, len(seeds)))[1]
+    for w in np.atleast_1d(witnesses):
+        sw = seeds[w]
+        si = seeds[keep]
+        # |x - si|^2 <= |x - sw|^2  <=>  2 x.(sw - si) <= |sw|^2 - |si|^2
+        lhs = 2.0 * corners @ (sw - si).T  # (8, k)
+        rhs = sw @ sw - np.einsum("ij,ij->i", si, si)
+        keep = keep[np.any(lhs <= rhs[None] + 1e-12 * (1 + np.abs(rhs[None])), axis=0)]
+    return keep

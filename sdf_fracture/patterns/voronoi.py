@@ -46,6 +46,12 @@ class Voronoi(Pattern):
     def n_cells(self) -> int:
         return len(self.params) // 3
 
+    def world_seeds(self) -> np.ndarray:
+        return self.seeds
+
+    def with_seeds(self, seeds: np.ndarray) -> Pattern:
+        return voronoi(seeds)
+
     def exit(self, b, p, values):
         indptr, indices = _neighbor_graph(self)
         table = voronoi_table(self.seeds, indptr, indices)
@@ -151,20 +157,10 @@ def voronoi(seeds) -> Voronoi:
 
 def voronoi_seeds(pattern: Pattern) -> tuple[np.ndarray, Any] | None:
     """World seeds of a Voronoi pattern, placed or not, and a function that
-    rebuilds the same placement around other seeds; None for other kinds."""
-    if isinstance(pattern, Voronoi):
-        return pattern.seeds, lambda seeds: voronoi(seeds)
-    if isinstance(pattern, Placed) and isinstance(pattern.children[0], Voronoi):
-        prm = np.asarray(pattern.params, float)
-        t, rt, s = prm[:3], prm[3:12].reshape(3, 3), prm[12]
-        local = pattern.children[0].seeds
-        world = t + s * local @ rt  # p = t + s R q, with R^T stored
-
-        def rebuild(seeds_world: np.ndarray) -> Pattern:
-            q = ((seeds_world - t) @ rt.T) / s
-            return Placed((voronoi(q),), pattern.params)
-
-        return world, rebuild
+    rebuilds the same placement around other world seeds
+    (:meth:`Pattern.with_seeds`); None for other kinds."""
+    if isinstance(pattern, Voronoi) or (isinstance(pattern, Placed) and isinstance(pattern.children[0], Voronoi)):
+        return pattern.world_seeds(), pattern.with_seeds
     return None
 
 
@@ -193,35 +189,9 @@ def bisector_planes(pattern: Pattern) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 def cull_cells(pattern: Pattern, lo: np.ndarray, hi: np.ndarray) -> tuple[Pattern, np.ndarray]:
     """The pattern reduced to the cells that can meet the box ``[lo, hi]``,
-    and the original id of each kept cell.  Exact for Voronoi patterns (the
-    partition inside the box is unchanged); other kinds are returned whole."""
-    found = voronoi_seeds(pattern)
-    if found is None or pattern.n_cells < 2:
-        return pattern, np.arange(pattern.n_cells)
-    seeds, rebuild = found
-    tree = cKDTree(seeds)
-    k = 12
-    axes = [np.linspace(a, b, k) for a, b in zip(lo, hi, strict=True)]
-    probe = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
-    spacing = (hi - lo) / (k - 1)
-    # the nearest-seed distance is 1-Lipschitz: the probes bound it everywhere
-    cover = float(tree.query(probe)[0].max() + 0.5 * np.linalg.norm(spacing))
-    gap = np.linalg.norm(np.maximum(np.maximum(lo - seeds, seeds - hi), 0.0), axis=1)
-    keep = np.flatnonzero(gap <= cover)
-    # and only if, against each of a few witness seeds near the box, some
-    # corner of the box is closer to it than to the witness (the half-space
-    # of points nearer seed i must meet the box)
-    corners = np.array([[(lo, hi)[(i >> k) & 1][k] for k in range(3)] for i in range(8)])
-    witnesses = tree.query((lo + hi) / 2, k=min(8, len(seeds)))[1]
-    for w in np.atleast_1d(witnesses):
-        sw = seeds[w]
-        si = seeds[keep]
-        # |x - si|^2 <= |x - sw|^2  <=>  2 x.(sw - si) <= |sw|^2 - |si|^2
-        lhs = 2.0 * corners @ (sw - si).T  # (8, k)
-        rhs = sw @ sw - np.einsum("ij,ij->i", si, si)
-        keep = keep[np.any(lhs <= rhs[None] + 1e-12 * (1 + np.abs(rhs[None])), axis=0)]
-    if len(keep) == len(seeds):
-        return pattern, keep
-    if len(keep) == 0:
-        raise ValueError("fracture: no cell of the pattern touches the object")
-    return rebuild(seeds[keep]), keep
+    and the original id of each kept cell (:meth:`Pattern.cull`).  Exact
+    for Voronoi patterns, placed or not (the partition inside the box is
+    unchanged); other kinds are returned whole."""
+    return pattern.cull(lo, hi)
+
+
