@@ -54,9 +54,9 @@ def bench_eval(quick: bool) -> list[dict]:
     )
     for dtype in ("f32", "f64"):
         out = np.empty((n, n, n), np.float32 if dtype == "f32" else np.float64)
-        shape.evaluate_grid(lo, hi, n, dtype=dtype, out=out)
+        shape.evaluate_grid(lo, hi, n, backend="taichi", dtype=dtype, out=out)
         err = float(np.abs(out - ref).max())
-        t = best_of(lambda out=out, dtype=dtype: shape.evaluate_grid(lo, hi, n, dtype=dtype, out=out), reps)
+        t = best_of(lambda out=out, dtype=dtype: shape.evaluate_grid(lo, hi, n, backend="taichi", dtype=dtype, out=out), reps)
         rows.append(
             {
                 "backend": f"taichi {dtype}",
@@ -66,7 +66,7 @@ def bench_eval(quick: bool) -> list[dict]:
                 "max_abs_err": err,
             }
         )
-    t = best_of(lambda: shape.evaluate_grid(lo, hi, n), reps)
+    t = best_of(lambda: shape.evaluate_grid(lo, hi, n, backend="taichi"), reps)
     rows.append(
         {
             "backend": "taichi f32",
@@ -113,13 +113,13 @@ nodes, cache = int(sys.argv[1]), sys.argv[2] == "1"
 sf.init("cpu", offline_cache=cache, offline_cache_file_path=sys.argv[3])
 tree = random_tree(np.random.default_rng(nodes), nodes)
 lo, hi = (-2, -2, -2), (2, 2, 2)
-t0 = time.perf_counter(); tree.evaluate_grid(lo, hi, 8); first = time.perf_counter() - t0
+t0 = time.perf_counter(); tree.evaluate_grid(lo, hi, 8, backend="taichi"); first = time.perf_counter() - t0
 out = np.empty((128, 128, 128), np.float32)
-tree.evaluate_grid(lo, hi, 128, out=out)
-t0 = time.perf_counter(); tree.evaluate_grid(lo, hi, 128, out=out); run = time.perf_counter() - t0
+tree.evaluate_grid(lo, hi, 128, backend="taichi", out=out)
+t0 = time.perf_counter(); tree.evaluate_grid(lo, hi, 128, backend="taichi", out=out); run = time.perf_counter() - t0
 before = sf.kernel_stats()
 moved = random_tree(np.random.default_rng(nodes), nodes, offset=0.01)  # same structure, new numbers
-t0 = time.perf_counter(); moved.evaluate_grid(lo, hi, 8); change = time.perf_counter() - t0
+t0 = time.perf_counter(); moved.evaluate_grid(lo, hi, 8, backend="taichi"); change = time.perf_counter() - t0
 after = sf.kernel_stats()
 print(json.dumps({"nodes": tree.node_count(), "instructions": len(tree.program().ops), "first_call_s": first,
                   "run_128_s": run, "param_change_s": change, "recompiles_on_change": after["compiled"] - before["compiled"]}))

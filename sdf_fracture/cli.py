@@ -57,10 +57,10 @@ def demo(out: Path, resolution: int = 512) -> dict:
     lo, hi = (np.array(v) for v in CSG_SCENE_DOMAIN)
     n = 128
     t0 = time.perf_counter()
-    grid = shape.evaluate_grid(lo, hi, n)
+    grid = shape.evaluate_grid(lo, hi, n, backend="taichi")
     compile_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    grid = shape.evaluate_grid(lo, hi, n)
+    grid = shape.evaluate_grid(lo, hi, n, backend="taichi")
     taichi_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     ref = shape.evaluate_grid(lo, hi, n, backend="numpy")

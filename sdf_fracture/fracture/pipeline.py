@@ -84,6 +84,12 @@ from .impact import Impact
 
 log = logging.getLogger("sdf_fracture.fracture")
 
+DEFAULT_RESOLUTION = 96
+"""Meshing cells along the object's longest side, unless asked otherwise."""
+DEFAULT_DENSITY = 1000.0
+"""Density (kg/m^3) unless asked otherwise (water's)."""
+DEFAULT_RTOL = 1e-3
+"""Relative accuracy of the volumes unless asked otherwise (ample for rigid bodies)."""
 REALTIME_RUNS = 4
 """Independent ray grids of a ``meshes=False`` fracture."""
 REALTIME_RAYS = 2048
@@ -96,6 +102,12 @@ ISLAND_MAX_LIPSCHITZ = 2.0
 """Above this Lipschitz bound of the object (noise displacement, say) the
 boxes certify too little for the islands, and each cell's pieces are its
 mesh's connected components (``meshes=False``: one fragment a cell)."""
+LOCAL_MESH_PAD = 0.25
+"""A piece meshed on its own gets this fraction of its samples' extent around them."""
+BOX_FLOOR = 1e-9
+"""Least side of a fragment's equivalent box, as a fraction of the object's longest side."""
+THIN_BOX_FLOOR = 1e-6
+"""Least side of a too-thin cell's stand-in box, as a fraction of a lattice cell."""
 MIN_ISLAND = 1e-5
 """Pieces of one cell smaller than this fraction of the object's volume (by
 the rays) stay with the nearest larger piece of their cell."""
@@ -191,9 +203,9 @@ class FractureOptions:
     impact detach; None: all) and ``depth`` (0 for a first fracture, one more
     for each re-fracture)."""
 
-    resolution: int = 96
-    density: float = 1000.0
-    rtol: float = 1e-3
+    resolution: int = DEFAULT_RESOLUTION
+    density: float = DEFAULT_DENSITY
+    rtol: float = DEFAULT_RTOL
     seed: int = 0
     refine: bool = False
     meshes: bool = True
@@ -455,7 +467,7 @@ class Fracture:
         olds = np.flatnonzero(remap == k)
         boxes = [isl.bounds(c, int(o)) for o in olds]
         blo, bhi = np.min([b[0] for b in boxes], axis=0), np.max([b[1] for b in boxes], axis=0)
-        pad = 0.25 * float(np.max(bhi - blo)) + 1e-9
+        pad = LOCAL_MESH_PAD * float(np.max(bhi - blo)) + BOX_FLOOR * float(np.max(np.ptp(self.shape.bounds, axis=0)))
         lo, hi = self.shape.bounds
         blo, bhi = np.maximum(blo - pad, lo), np.minimum(bhi + pad, hi)
         fm = self._local_mesh(c, blo, bhi)
@@ -467,7 +479,7 @@ class Fracture:
                 mesh = fm.mesh.submesh([faces], append=True)
                 if mesh.is_watertight and mesh.volume > 0:
                     return mesh, fm.material[faces], fm.neighbor[faces], fm.uv[faces]
-        floor = 1e-9 * float(np.max(hi - lo))
+        floor = BOX_FLOOR * float(np.max(hi - lo))
         box = _box_mesh(*equivalent_box(props), floor) if props.volume > 0 else _box_mesh(
             (blo + bhi) / 2, np.eye(3), bhi - blo, floor)  # fmt: skip
         n = len(box.faces)
@@ -477,7 +489,7 @@ class Fracture:
         t0 = time.perf_counter()
         cells = self.cells
         out: list[Fragment] = []
-        floor = 1e-9 * float(np.max(np.ptp(self.shape.bounds, axis=0)))
+        floor = BOX_FLOOR * float(np.max(np.ptp(self.shape.bounds, axis=0)))
         for c in np.flatnonzero(~cells.empty):
             n, lab, _, crumb = self._cell_islands(int(c))
             seg = cells.boundary_segments[c]
@@ -530,7 +542,7 @@ class Fracture:
         fm = self._local_mesh(c, blo, bhi)
         if fm is not None and fm.mesh.is_watertight and fm.mesh.volume > 0:
             return fm.mesh, fm.material, fm.neighbor, fm.uv, False
-        box = _box_mesh(com, axes, dims, 1e-6 * h)
+        box = _box_mesh(com, axes, dims, THIN_BOX_FLOOR * h)
         n = len(box.faces)
         return box, np.full(n, INTERIOR, np.int8), np.full(n, -1, np.int64), np.zeros((n, 3, 2), np.float32), True
 
@@ -655,10 +667,10 @@ def fracture(
     pattern: Pattern,
     impact: Impact | None = None,
     partial_radius: float | None = None,
-    resolution: int = 96,
+    resolution: int = DEFAULT_RESOLUTION,
     *,
-    density: float = 1000.0,
-    rtol: float = 1e-3,
+    density: float = DEFAULT_DENSITY,
+    rtol: float = DEFAULT_RTOL,
     seed: int = 0,
     refine: bool = False,
     meshes: bool = True,

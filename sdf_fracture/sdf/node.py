@@ -383,14 +383,17 @@ class SDF(Node):
         lo: Vec3,
         hi: Vec3,
         shape: int | Sequence[int],
-        backend: str = "taichi",
+        backend: str = "numpy",
         dtype: str = "f32",
         out: np.ndarray | None = None,
     ) -> np.ndarray:
         """Evaluate on the regular grid of ``shape`` samples spanning [lo, hi]
         (both ends included) -> array of ``shape``; index [i, j, k] is the point
-        ``lo + (i, j, k) * (hi - lo) / (shape - 1)``.  ``out`` (Taichi only)
-        is an array to write into instead of allocating one."""
+        ``lo + (i, j, k) * (hi - lo) / (shape - 1)``.  ``backend`` as for
+        :meth:`evaluate` (the same default: numpy, float64; ``"taichi"`` for
+        the compiled kernel, which pays its compile on the first call of a
+        structure).  ``out`` is an array of ``shape`` to write into instead
+        of allocating one (Taichi: C-contiguous, of ``dtype``)."""
         lo = check_vec3("lo", lo)
         hi = check_vec3("hi", hi)
         raw = np.broadcast_to(np.asarray(shape), (3,))
@@ -407,7 +410,13 @@ class SDF(Node):
             return impl["grid"](self, lo, hi, dims, dtype, out)
         axes = [np.linspace(lo[a], hi[a], dims[a]) for a in range(3)]
         pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-        return impl["points"](self, pts, dtype).reshape(dims)
+        values = impl["points"](self, pts, dtype).reshape(dims)
+        if out is None:
+            return values
+        if not isinstance(out, np.ndarray) or out.shape != dims:
+            raise ValueError(f"out must be an array of shape {dims}, got {getattr(out, 'shape', type(out).__name__)}")
+        out[...] = values
+        return out
 
     # The CSG operators (``|``, ``&``, ``-``, :meth:`union`, ...), transforms
     # (:meth:`translate`, :meth:`rotate`, ...) and modifiers (:meth:`round`,

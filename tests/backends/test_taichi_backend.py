@@ -15,13 +15,13 @@ def test_parameter_only_changes_do_not_recompile():
     p = np.random.default_rng(0).uniform(-1, 1, (5000, 3))
     first = _scene(0.5, (0.1, 0, 0), 0.1)
     first.evaluate(p, backend="taichi")
-    first.evaluate_grid((-1, -1, -1), (1, 1, 1), 16)
+    first.evaluate_grid((-1, -1, -1), (1, 1, 1), 16, backend="taichi")
     before = sf.kernel_stats()
     for i in range(10):
         shape = _scene(0.3 + 0.02 * i, (0.1 * i, -0.05 * i, 0.2), 0.05 + 0.01 * i)
         got = shape.evaluate(p, backend="taichi")
         np.testing.assert_allclose(got, shape(p), atol=2e-6)
-        shape.evaluate_grid((-1, -1, -1), (1, 1, 1), 16)
+        shape.evaluate_grid((-1, -1, -1), (1, 1, 1), 16, backend="taichi")
     after = sf.kernel_stats()
     assert after["builds"] == before["builds"]
     assert after["compiled"] == before["compiled"]
@@ -41,14 +41,19 @@ def test_grid_matches_numpy_and_reuses_output():
     lo, hi, n = (-0.825,) * 3, (0.825,) * 3, (17, 9, 33)
     ref = shape.evaluate_grid(lo, hi, n, backend="numpy")
     out = np.empty(n, np.float32)
-    got = shape.evaluate_grid(lo, hi, n, out=out)
+    got = shape.evaluate_grid(lo, hi, n, backend="taichi", out=out)
     assert got is out
     np.testing.assert_allclose(got, ref, atol=1e-6)
-    np.testing.assert_allclose(shape.evaluate_grid(lo, hi, n, dtype="f64"), ref, atol=1e-12)
+    np.testing.assert_allclose(shape.evaluate_grid(lo, hi, n, backend="taichi", dtype="f64"), ref, atol=1e-12)
     with pytest.raises(ValueError, match="C-contiguous float32 array of shape"):
-        shape.evaluate_grid(lo, hi, n, out=np.empty((3, 3, 3), np.float32))
+        shape.evaluate_grid(lo, hi, n, backend="taichi", out=np.empty((3, 3, 3), np.float32))
     with pytest.raises(ValueError, match="grid shape must be >= 1"):
         shape.evaluate_grid(lo, hi, (0, 4, 4))
+    # numpy, the default of both evaluate and evaluate_grid, writes into out too
+    out64 = np.empty(n)
+    assert shape.evaluate_grid(lo, hi, n, out=out64) is out64 and np.array_equal(out64, ref)
+    with pytest.raises(ValueError, match="out must be an array of shape"):
+        shape.evaluate_grid(lo, hi, n, out=np.empty((3, 3, 3)))
 
 
 def test_generated_source_holds_no_numbers_but_indices():
