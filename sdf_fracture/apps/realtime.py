@@ -55,7 +55,7 @@ from ..rendering.scene import Scene, fracture_scene, shape_scene
 from ..rendering.tracer import Renderer, _check_size, default_camera
 from ..sdf.node import SDF, ArgumentTypeError, check_scalar
 
-__all__ = ["cursor_ray", "pick", "pixel_of_box_centre", "run_realtime"]
+__all__ = ["cursor_ray", "pick", "pixel_of_box_center", "run_realtime"]
 
 FRACTURE_RESOLUTION = 48
 """Meshing cells along the object's longest side, should the demo's fracture be meshed
@@ -142,7 +142,7 @@ def pick(shape: SDF, origin: np.ndarray, direction: np.ndarray) -> np.ndarray | 
     return o + hits.t[0] * d if hits.hit[0] else None
 
 
-def pixel_of_box_centre(camera: Camera, size: tuple[int, int], lo: Any, hi: Any) -> tuple[float, float]:
+def pixel_of_box_center(camera: Camera, size: tuple[int, int], lo: Any, hi: Any) -> tuple[float, float]:
     """Pixel ``(x, y)`` (from the top left) at the centre of the image-space
     box of the 3-D box ``lo..hi`` (metres) as seen by ``camera``."""
     w, h = size
@@ -406,7 +406,7 @@ def run_realtime(shape: SDF | None = None, pattern: Pattern | None = None, *, si
         started = time.perf_counter()
         demo = _Demo(shape, pattern, wh, energy, fps, resolution, rtol, seed, service)
         if script is None:
-            script = [(1, *pixel_of_box_centre(demo.camera, wh, *shape.bounds))] if offscreen else []
+            script = [(1, *pixel_of_box_center(demo.camera, wh, *shape.bounds))] if offscreen else []
         shown = dict(total_ms=0.0, render_ms=0.0, physics_ms=0.0)
         frame, tail, next_click = 0, 0, 0
         while True:

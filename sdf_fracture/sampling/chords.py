@@ -250,7 +250,7 @@ def flat_directions(program: Program) -> tuple[np.ndarray, np.ndarray]:
     return unit(normals), unit(axes)
 
 
-def leaf_modes(program: Program, verts: list, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
+def leaf_modes(program: Program, verts: list, centers: np.ndarray, radii: np.ndarray) -> np.ndarray:
     """Per cell and primitive (cells, leaves) int32: 1 where the cell lies
     wholly inside the primitive (every vertex inside; the primitives are
     convex), 2 where wholly outside (its value at the cell's centre exceeds
@@ -260,7 +260,7 @@ def leaf_modes(program: Program, verts: list, centres: np.ndarray, radii: np.nda
     from ..backends.numpy_backend import param_groups
 
     counts = [len(v) for v in verts]
-    pts = np.concatenate([*verts, centres]) if len(verts) else np.zeros((0, 3))
+    pts = np.concatenate([*verts, centers]) if len(verts) else np.zeros((0, 3))
     cell = np.repeat(np.arange(len(verts)), counts)
     nv = len(cell)
     params = np.asarray(program.params, np.float64)
@@ -539,12 +539,12 @@ class ChordCaster:
         self.normals = self.wall[..., :3]
         self.surface: np.ndarray | None = None  # per cell, normals the rays met (see :meth:`see_surfaces`)
 
-    def see_surfaces(self, shape, got: dict, centre: np.ndarray, most: int = 48) -> None:
+    def see_surfaces(self, shape, got: dict, center: np.ndarray, most: int = 48) -> None:
         """From recorded pieces (:meth:`level`), the object's unit normals
         where the rays entered or left it inside each cell, at most ``most``
         per cell (gradients of ``shape``, world frame, by central differences),
         which later lattices of the cell keep from grazing."""
-        segs = recorded_segments(got, self.n_cells, centre, self.scale)
+        segs = recorded_segments(got, self.n_cells, center, self.scale)
         rng = np.random.default_rng(12345)  # which points: a fixed choice, not the estimate's randomness
         out = np.zeros((self.n_cells, most, 3))
         eps = 1e-6 * self.scale
@@ -654,7 +654,7 @@ class ChordCaster:
         return mom, walks + int(n_rays.sum()), got
 
 
-def recorded_segments(got: dict, n_cells: int, centre: np.ndarray, scale: float):
+def recorded_segments(got: dict, n_cells: int, center: np.ndarray, scale: float):
     """Per cell (world metres) the ends of the recorded pieces, their runs
     and the cross-section each ray stands for (see ``RaySegments``)."""
     ff, fi, offsets, rec = got["ff"], got["fi"], got["offsets"], got["rec"]
@@ -662,7 +662,7 @@ def recorded_segments(got: dict, n_cells: int, centre: np.ndarray, scale: float)
     frame = np.searchsorted(offsets, ray, side="right") - 1
     i = ray - offsets[frame]
     mu = fi[frame, 2]
-    o = ff[frame, 0:3] + (i % mu)[:, None] * ff[frame, 3:6] + (i // mu)[:, None] * ff[frame, 6:9] + centre
+    o = ff[frame, 0:3] + (i % mu)[:, None] * ff[frame, 3:6] + (i // mu)[:, None] * ff[frame, 6:9] + center
     d = ff[frame, 9:12]
     a, b = rec[ray, piece, 0], rec[ray, piece, 1]
     ends = np.stack([o + a[:, None] * d, o + b[:, None] * d], axis=1)

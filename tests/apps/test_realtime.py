@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import sdf_fracture as sf
-from sdf_fracture.apps.realtime import _next_scale, cursor_ray, pick, pixel_of_box_centre, run_realtime
+from sdf_fracture.apps.realtime import _next_scale, cursor_ray, pick, pixel_of_box_center, run_realtime
 from sdf_fracture.rendering.scene import shape_scene
 from sdf_fracture.rendering.tracer import default_camera
 
@@ -68,7 +68,7 @@ def test_pick_finds_the_first_surface_point():
     # the default scripted click (centre of the object's projected box) hits the CSG scene
     shape = sf.csg_scene()
     cam = default_camera(shape_scene(shape))
-    x, y = pixel_of_box_centre(cam, SIZE, *shape.bounds)
+    x, y = pixel_of_box_center(cam, SIZE, *shape.bounds)
     hit = pick(shape, *cursor_ray(cam, SIZE, (x + 0.5) / SIZE[0], 1 - (y + 0.5) / SIZE[1]))
     assert hit is not None and abs(float(shape(hit[None])[0])) < 1e-4
 
