@@ -16,6 +16,7 @@ gallery: install
 	$(PY) -m sdf_fracture.cli gallery --out gallery
 
 lint:
+	$(PY) -m ruff format --check sdf_fracture tests benchmarks gallery patterns
 	$(PY) -m ruff check sdf_fracture tests benchmarks gallery patterns
 
 bench: install

@@ -56,7 +56,9 @@ def bench_eval(quick: bool) -> list[dict]:
         out = np.empty((n, n, n), np.float32 if dtype == "f32" else np.float64)
         shape.evaluate_grid(lo, hi, n, backend="taichi", dtype=dtype, out=out)
         err = float(np.abs(out - ref).max())
-        t = best_of(lambda out=out, dtype=dtype: shape.evaluate_grid(lo, hi, n, backend="taichi", dtype=dtype, out=out), reps)
+        t = best_of(
+            lambda out=out, dtype=dtype: shape.evaluate_grid(lo, hi, n, backend="taichi", dtype=dtype, out=out), reps
+        )
         rows.append(
             {
                 "backend": f"taichi {dtype}",

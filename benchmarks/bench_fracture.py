@@ -82,11 +82,21 @@ def end_to_end(quick: bool, cases: list[tuple[int, float]] | None = None) -> lis
         big = ref >= 1e-3 * ref.sum()
         t, vol, timings = _ours(seeds, rtol)
         te, vol_e, tris = _exact(seeds)
-        rows.append(dict(fragments=n, rtol=rtol, ours_s=t, exact_pipeline_s=te, speedup=te / t,
-                         ours_worst_rel_error=float(np.max(np.abs(vol[big] / ref[big] - 1))),
-                         exact_worst_rel_error=float(np.max(np.abs(vol_e[big] / ref[big] - 1))),
-                         ours_volumes_s=timings.get("mass_properties_s"), ours_meshes_s=timings.get("meshing_s"),
-                         ours_hulls_s=timings.get("hulls_s"), exact_triangles=tris))  # fmt: skip
+        rows.append(
+            dict(
+                fragments=n,
+                rtol=rtol,
+                ours_s=t,
+                exact_pipeline_s=te,
+                speedup=te / t,
+                ours_worst_rel_error=float(np.max(np.abs(vol[big] / ref[big] - 1))),
+                exact_worst_rel_error=float(np.max(np.abs(vol_e[big] / ref[big] - 1))),
+                ours_volumes_s=timings.get("mass_properties_s"),
+                ours_meshes_s=timings.get("meshing_s"),
+                ours_hulls_s=timings.get("hulls_s"),
+                exact_triangles=tris,
+            )
+        )
         print(rows[-1], flush=True)
     return rows
 
@@ -105,8 +115,15 @@ def culling(quick: bool) -> list[dict]:
         frac = sf.fracture(shape, pattern, resolution=32, rtol=1e-3)
         _ = frac.cells
         t = time.perf_counter() - t0
-        rows.append(dict(pattern=label, seeds=pattern.n_cells, kept_by_broad_phase=len(frac.cell_ids),
-                         non_empty=int((~frac.cells.empty).sum()), time_s=t))  # fmt: skip
+        rows.append(
+            dict(
+                pattern=label,
+                seeds=pattern.n_cells,
+                kept_by_broad_phase=len(frac.cell_ids),
+                non_empty=int((~frac.cells.empty).sum()),
+                time_s=t,
+            )
+        )
         print(rows[-1], flush=True)
     rows[0]["ratio_to_touching_only"] = rows[0]["time_s"] / rows[1]["time_s"]
     rows[1]["ratio_to_touching_only"] = 1.0
@@ -141,14 +158,17 @@ def frames(quick: bool) -> list[dict]:
     period_ms = np.array(period[1:]) * 1e3
     edges = [0, 1, 2, 5, 10, 20, 50, 1e9]
     hist = np.histogram(work_ms, edges)[0]
-    print(f"60 Hz loop while the service fractured into {len(frac.fragments)} pieces in {seconds:.1f} s: "
-          f"{len(work_ms)} frames; work per frame max {work_ms.max():.2f} ms, p99 {np.percentile(work_ms, 99):.2f} ms; "
-          f"frame period median {np.median(period_ms):.1f} ms, max {period_ms.max():.1f} ms")  # fmt: skip
+    print(
+        f"60 Hz loop while the service fractured into {len(frac.fragments)} pieces in {seconds:.1f} s: "
+        f"{len(work_ms)} frames; work per frame max {work_ms.max():.2f} ms, p99 {np.percentile(work_ms, 99):.2f} ms; "
+        f"frame period median {np.median(period_ms):.1f} ms, max {period_ms.max():.1f} ms"
+    )
     print("frame work (ms) histogram:")
     for a, b, c in zip(edges[:-1], edges[1:], hist, strict=True):
         print(f"  [{a:g}, {b:g}) {c:6d} {'#' * int(60 * c / max(hist.max(), 1))}")
-    rows = [dict(frame=i, work_ms=w, period_ms=p) for i, (w, p) in enumerate(zip(work_ms, [0.0, *period_ms],
-                                                                               strict=True))]  # fmt: skip
+    rows = [
+        dict(frame=i, work_ms=w, period_ms=p) for i, (w, p) in enumerate(zip(work_ms, [0.0, *period_ms], strict=True))
+    ]
     write_csv(OUT / "fracture_frames.csv", rows)
     return rows
 
@@ -160,8 +180,10 @@ def _plot(e2e: list[dict], frame_rows: list[dict]) -> None:
     import matplotlib.pyplot as plt
 
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.8))
-    for label, tkey, ekey, style in (("ours", "ours_s", "ours_worst_rel_error", "o-"),
-                                     ("manifold3d exact pipeline", "exact_pipeline_s", "exact_worst_rel_error", "s--")):  # fmt: skip
+    for label, tkey, ekey, style in (
+        ("ours", "ours_s", "ours_worst_rel_error", "o-"),
+        ("manifold3d exact pipeline", "exact_pipeline_s", "exact_worst_rel_error", "s--"),
+    ):
         for n in sorted({r["fragments"] for r in e2e}):
             pts = [(r[tkey], r[ekey]) for r in e2e if r["fragments"] == n]
             a.loglog([p[0] for p in pts], [p[1] for p in pts], style, label=f"{label}, {n} fragments")

@@ -72,8 +72,13 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="resolutions 64 and 128 only")
     ap.add_argument("--polytopes", action="store_true", help="only the box polytope sweep")
     ap.add_argument("--fragments", action="store_true", help="only the CSG scene's fragments")
-    ap.add_argument("--ratio", type=int, metavar="N", default=0,
-                    help="only N rounds of marching cubes against sdf-fork at 256, side by side")  # fmt: skip
+    ap.add_argument(
+        "--ratio",
+        type=int,
+        metavar="N",
+        default=0,
+        help="only N rounds of marching cubes against sdf-fork at 256, side by side",
+    )
     args = ap.parse_args()
     if args.polytopes or args.fragments:
         OUT.mkdir(exist_ok=True)
@@ -97,8 +102,12 @@ def main() -> None:
         _ours(32, method)  # compile once
     _skimage(32)
     scene = sf.csg_scene()
-    runs = [("marching cubes (ours)", lambda n: _ours(n, "mc")), ("dual contouring (ours)", lambda n: _ours(n, "dc")),
-            ("surface nets (ours)", lambda n: _ours(n, "nets")), ("scikit-image MC, dense Taichi grid", _skimage)]  # fmt: skip
+    runs = [
+        ("marching cubes (ours)", lambda n: _ours(n, "mc")),
+        ("dual contouring (ours)", lambda n: _ours(n, "dc")),
+        ("surface nets (ours)", lambda n: _ours(n, "nets")),
+        ("scikit-image MC, dense Taichi grid", _skimage),
+    ]
     if have_fork:
         runs.append(("sdf-fork", _sdf_fork))
     rows = []
@@ -115,11 +124,19 @@ def main() -> None:
             fn(n)
             peak = tracemalloc.get_traced_memory()[1]
             tracemalloc.stop()
-            rows.append(dict(method=name, resolution=n, time_s=t, triangles=len(m.faces),
-                             volume_error=m.volume / sf.scenes.CSG_SCENE_VOLUME - 1,
-                             max_abs_sdf=float(np.abs(scene(m.vertices)).max()),
-                             evaluations_per_triangle=m.metadata["evaluations"] / len(m.faces),
-                             peak_mib=peak / 2**20, watertight=bool(m.is_watertight)))  # fmt: skip
+            rows.append(
+                dict(
+                    method=name,
+                    resolution=n,
+                    time_s=t,
+                    triangles=len(m.faces),
+                    volume_error=m.volume / sf.scenes.CSG_SCENE_VOLUME - 1,
+                    max_abs_sdf=float(np.abs(scene(m.vertices)).max()),
+                    evaluations_per_triangle=m.metadata["evaluations"] / len(m.faces),
+                    peak_mib=peak / 2**20,
+                    watertight=bool(m.is_watertight),
+                )
+            )
             print(rows[-1], flush=True)
     OUT.mkdir(exist_ok=True)
     write_csv(OUT / "meshing.csv", rows)
@@ -174,17 +191,24 @@ def _polytopes(quick: bool) -> None:
                     dv = max(dv, abs(fr.mesh.volume / ex.volume - 1))
                     over += int((d1 > 0.05).sum())
                     nverts += len(d1)
-                row.update({tag + "hausdorff_cells": worst, tag + "vertices_over_005h": over / nverts,
-                            tag + "worst_abs_volume_error": dv,
-                            tag + "triangles": sum(len(f.mesh.faces) for f in frs)})  # fmt: skip
+                row.update(
+                    {
+                        tag + "hausdorff_cells": worst,
+                        tag + "vertices_over_005h": over / nverts,
+                        tag + "worst_abs_volume_error": dv,
+                        tag + "triangles": sum(len(f.mesh.faces) for f in frs),
+                    }
+                )
                 if refine:
                     row.update(fragments=len(frs), refined_regions=frs[0].metadata["refined_regions"])
             rows.append(row)
-            print(f"box polytopes, {k} seeds (seed {seed}) at {n}: worst Hausdorff {row['hausdorff_cells']:.3f} h "
-                  f"({row['lattice_hausdorff_cells']:.3f} without refinement), worst |volume error| "
-                  f"{row['worst_abs_volume_error']:.2e} ({row['lattice_worst_abs_volume_error']:.2e}), "
-                  f"{row['time_s']:.2f} s ({row['lattice_time_s']:.2f} s), {row['refined_regions']} regions refined",
-                  flush=True)  # fmt: skip
+            print(
+                f"box polytopes, {k} seeds (seed {seed}) at {n}: worst Hausdorff {row['hausdorff_cells']:.3f} h "
+                f"({row['lattice_hausdorff_cells']:.3f} without refinement), worst |volume error| "
+                f"{row['worst_abs_volume_error']:.2e} ({row['lattice_worst_abs_volume_error']:.2e}), "
+                f"{row['time_s']:.2f} s ({row['lattice_time_s']:.2f} s), {row['refined_regions']} regions refined",
+                flush=True,
+            )
     write_csv(OUT / "meshing_polytopes.csv", rows)
     _plot_polytopes(rows)
 
@@ -200,8 +224,13 @@ def _plot_polytopes(rows) -> None:
         for ax, key in zip(axes, ("hausdorff_cells", "worst_abs_volume_error"), strict=True):
             for k in sorted({r["seeds"] for r in rows}):
                 pts = [(r["resolution"], r[tag + key]) for r in rows if r["seeds"] == k]
-                ax.semilogy([p[0] * (1 + 0.03 * (k // 8 - 1)) for p in pts], [p[1] for p in pts], mark,
-                            label=f"{label}, {k} seeds", alpha=0.8)  # fmt: skip
+                ax.semilogy(
+                    [p[0] * (1 + 0.03 * (k // 8 - 1)) for p in pts],
+                    [p[1] for p in pts],
+                    mark,
+                    label=f"{label}, {k} seeds",
+                    alpha=0.8,
+                )
     axes[0].axhline(0.05, color="k", lw=0.8, ls="--")
     axes[1].axhline(1e-5, color="k", lw=0.8, ls="--")
     axes[0].set_ylabel("worst Hausdorff distance (cells)")
@@ -248,12 +277,19 @@ def _fragments(quick: bool) -> None:
             t = best_of(lambda n=n, out=out, r=refine: out.update(f=sf.mesh_fragments(shape, pattern, n, refine=r)), 2)
             frs = out["f"]
             total = sum(f.mesh.volume for f in frs)
-            rows.append(dict(resolution=n, refine=refine, time_s=t, fragments=len(frs),
-                             triangles=sum(len(f.mesh.faces) for f in frs),
-                             refined_regions=frs[0].metadata["refined_regions"],
-                             total_volume_error=total / sf.scenes.CSG_SCENE_VOLUME - 1,
-                             all_watertight=all(f.mesh.is_watertight for f in frs),
-                             islands=sum(f.n_islands for f in frs)))  # fmt: skip
+            rows.append(
+                dict(
+                    resolution=n,
+                    refine=refine,
+                    time_s=t,
+                    fragments=len(frs),
+                    triangles=sum(len(f.mesh.faces) for f in frs),
+                    refined_regions=frs[0].metadata["refined_regions"],
+                    total_volume_error=total / sf.scenes.CSG_SCENE_VOLUME - 1,
+                    all_watertight=all(f.mesh.is_watertight for f in frs),
+                    islands=sum(f.n_islands for f in frs),
+                )
+            )
             print(rows[-1], flush=True)
     write_csv(OUT / "meshing_fragments.csv", rows)
 

@@ -68,12 +68,23 @@ def frames(size: tuple[int, int], repeats: int) -> tuple[list[dict], list[dict]]
         first = time.perf_counter() - t0
         t = best_of(lambda sc=sc, cam=cam: r.render(sc, cam), repeats)
         evals = float(r.buffers["evaluations"].mean())
-        row = dict(pieces=sc.n_pieces, width=size[0], height=size[1], taichi_s=t, taichi_fps=1 / t,
-                   first_frame_s=first, evaluations_per_pixel=evals, glsl_llvmpipe_s=float("nan"),
-                   ratio_llvmpipe_over_taichi=float("nan"), psnr_glsl_vs_taichi_db=float("nan"))  # fmt: skip
+        row = dict(
+            pieces=sc.n_pieces,
+            width=size[0],
+            height=size[1],
+            taichi_s=t,
+            taichi_fps=1 / t,
+            first_frame_s=first,
+            evaluations_per_pixel=evals,
+            glsl_llvmpipe_s=float("nan"),
+            ratio_llvmpipe_over_taichi=float("nan"),
+            psnr_glsl_vs_taichi_db=float("nan"),
+        )
         if gl_ok and sc.n_pieces > GL_PEER_MAX_PIECES:
-            print(f"no GLSL peer at {sc.n_pieces} pieces: llvmpipe compiled the 256-piece constant tables for over "
-                  "5 minutes without finishing (this machine, once); Shadertoy-style const arrays suit fewer pieces")  # fmt: skip
+            print(
+                f"no GLSL peer at {sc.n_pieces} pieces: llvmpipe compiled the 256-piece constant tables for over "
+                "5 minutes without finishing (this machine, once); Shadertoy-style const arrays suit fewer pieces"
+            )
         elif gl_ok:
             src = complete(shadertoy(sc, cam))
             theirs = gl.render_fragment_shader(src, size)  # compile
@@ -83,9 +94,11 @@ def frames(size: tuple[int, int], repeats: int) -> tuple[list[dict], list[dict]]
         else:
             print(f"no GLSL peer: {gl_reason}")
         rows.append(row)
-        print(f"{sc.n_pieces:4d} pieces: {t * 1e3:7.1f} ms ({1 / t:5.2f} frames/s), {evals:5.1f} piece evaluations "
-              f"per pixel; llvmpipe {row['glsl_llvmpipe_s'] * 1e3:7.1f} ms "
-              f"(x{row['ratio_llvmpipe_over_taichi']:.2f}), PSNR {row['psnr_glsl_vs_taichi_db']:.1f} dB")  # fmt: skip
+        print(
+            f"{sc.n_pieces:4d} pieces: {t * 1e3:7.1f} ms ({1 / t:5.2f} frames/s), {evals:5.1f} piece evaluations "
+            f"per pixel; llvmpipe {row['glsl_llvmpipe_s'] * 1e3:7.1f} ms "
+            f"(x{row['ratio_llvmpipe_over_taichi']:.2f}), PSNR {row['psnr_glsl_vs_taichi_db']:.1f} dB"
+        )
         if n == 64:
             ref = r.render(sc, cam, spp=16)
             for spp in (1, 2, 4):
@@ -100,18 +113,29 @@ def demo_frames(size: tuple[int, int], n_frames: int) -> tuple[list[dict], dict 
     """The offscreen demo in a subprocess (GGUI may abort its process)."""
     with tempfile.TemporaryDirectory() as tmp:
         stats = Path(tmp) / "stats.json"
-        code = ("from sdf_fracture.apps.realtime import run_realtime\n"
-                f"run_realtime(offscreen=True, size={tuple(size)!r}, frames={n_frames}, out={str(Path(tmp) / 'f.png')!r}, "
-                f"stats={str(stats)!r})\n")  # fmt: skip
+        code = (
+            "from sdf_fracture.apps.realtime import run_realtime\n"
+            f"run_realtime(offscreen=True, size={tuple(size)!r}, frames={n_frames}, out={str(Path(tmp) / 'f.png')!r}, "
+            f"stats={str(stats)!r})\n"
+        )
         proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=900)
         if proc.returncode != 0 or not stats.is_file():
             print(f"demo frames not measured (exit {proc.returncode}): {proc.stderr.strip()[-400:]}")
             return [], None
         data = json.loads(stats.read_text())
     records = data["frames"]
-    rows = [dict(frame=i, total_ms=r["total_ms"], render_ms=r["render_ms"], physics_ms=r["physics_ms"],
-                 poll_ms=r["poll_ms"], pending=bool(r["pending"]), fragments=r["fragments"])
-            for i, r in enumerate(records)]  # fmt: skip
+    rows = [
+        dict(
+            frame=i,
+            total_ms=r["total_ms"],
+            render_ms=r["render_ms"],
+            physics_ms=r["physics_ms"],
+            poll_ms=r["poll_ms"],
+            pending=bool(r["pending"]),
+            fragments=r["fragments"],
+        )
+        for i, r in enumerate(records)
+    ]
     return rows, data["summary"]
 
 

@@ -102,8 +102,11 @@ def main() -> None:
     for name, shape, pat, ref in cases:
         lo, hi = shape.bounds
         # warm every kernel so timings are of work, not compilation
-        (sf.fragment_mass_properties(shape, pat, rtol=1e-2, method="trace") if pat
-         else sf.mass_properties(shape, rtol=1e-2, method="trace"))  # fmt: skip
+        (
+            sf.fragment_mass_properties(shape, pat, rtol=1e-2, method="trace")
+            if pat
+            else sf.mass_properties(shape, rtol=1e-2, method="trace")
+        )
         _monte_carlo(shape, pat, 1000, lo, hi, "taichi")
         _voxels(shape, pat, 16, lo, hi)
         for rays in ray_counts:
@@ -113,16 +116,24 @@ def main() -> None:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # "rtol not met" is the point here
                 res, t = _timed(
-                    lambda s=shape, p=pat, o=opts: sf.fragment_mass_properties(s, p, **o)
-                    if p
-                    else sf.mass_properties(s, **o)
-                )  # fmt: skip
+                    lambda s=shape, p=pat, o=opts: (
+                        sf.fragment_mass_properties(s, p, **o) if p else sf.mass_properties(s, **o)
+                    )
+                )
             vols = res.volume if pat else np.array([res.volume])
             stderr = res.volume_stderr if pat else np.array([res.volume_stderr])
             big = ref > 1e-3 * ref.sum()
-            rows.append(dict(case=name, method="sphere-traced rays", setting=f"rays={rays}x8", time_s=t,
-                             error=_error(vols, ref), evaluations=res.evaluations,
-                             expected_error=float(np.max(stderr[big] / vols[big]))))  # fmt: skip
+            rows.append(
+                dict(
+                    case=name,
+                    method="sphere-traced rays",
+                    setting=f"rays={rays}x8",
+                    time_s=t,
+                    error=_error(vols, ref),
+                    evaluations=res.evaluations,
+                    expected_error=float(np.max(stderr[big] / vols[big])),
+                )
+            )
             print(rows[-1], flush=True)
         for n in mc_ns:
             for backend in ("taichi", "numpy"):
@@ -132,13 +143,30 @@ def main() -> None:
                 p = ref / float(np.prod(hi - lo))
                 big = ref > 1e-3 * ref.sum()
                 expected = float(np.max(np.sqrt((1 - p[big]) / (p[big] * n))))
-                rows.append(dict(case=name, method=f"Monte Carlo ({backend})", setting=f"n={n:.0e}", time_s=t,
-                                 error=_error(vols, ref), evaluations=n, expected_error=expected))  # fmt: skip
+                rows.append(
+                    dict(
+                        case=name,
+                        method=f"Monte Carlo ({backend})",
+                        setting=f"n={n:.0e}",
+                        time_s=t,
+                        error=_error(vols, ref),
+                        evaluations=n,
+                        expected_error=expected,
+                    )
+                )
                 print(rows[-1], flush=True)
         for n in vox_ns:
             vols, t = _timed(lambda s=shape, p=pat, n=n, lo=lo, hi=hi: _voxels(s, p, n, lo, hi))
-            rows.append(dict(case=name, method="voxel counting (taichi)", setting=f"n={n}^3", time_s=t,
-                             error=_error(vols, ref), evaluations=n**3))  # fmt: skip
+            rows.append(
+                dict(
+                    case=name,
+                    method="voxel counting (taichi)",
+                    setting=f"n={n}^3",
+                    time_s=t,
+                    error=_error(vols, ref),
+                    evaluations=n**3,
+                )
+            )
             print(rows[-1], flush=True)
     # refined to a tolerance, as users call it (not in --quick: minutes)
     if not quick:
@@ -147,15 +175,26 @@ def main() -> None:
             ("csg_32_fragments", sf.csg_scene(), pattern, frag_ref, 1e-4),
         ):
             res, t = _timed(
-                lambda s=shape, p=pat, r=rtol: sf.fragment_mass_properties(s, p, rtol=r, method="trace")
-                if p
-                else sf.mass_properties(s, rtol=r, method="trace")
-            )  # fmt: skip
+                lambda s=shape, p=pat, r=rtol: (
+                    sf.fragment_mass_properties(s, p, rtol=r, method="trace")
+                    if p
+                    else sf.mass_properties(s, rtol=r, method="trace")
+                )
+            )
             vols = res.volume if pat else np.array([res.volume])
             total = float(vols.sum() / sf.scenes.CSG_SCENE_VOLUME - 1)
-            rows.append(dict(case=name, method="sphere-traced rays, refined", setting=f"rtol={rtol:g}", time_s=t,
-                             error=_error(vols, ref), evaluations=res.evaluations,
-                             rays_per_run=res.rays, total_volume_error=total))  # fmt: skip
+            rows.append(
+                dict(
+                    case=name,
+                    method="sphere-traced rays, refined",
+                    setting=f"rtol={rtol:g}",
+                    time_s=t,
+                    error=_error(vols, ref),
+                    evaluations=res.evaluations,
+                    rays_per_run=res.rays,
+                    total_volume_error=total,
+                )
+            )
             print(rows[-1], flush=True)
     for r in rows:
         for key in ("expected_error", "rays_per_run", "total_volume_error"):
@@ -205,8 +244,13 @@ def _plot(rows) -> None:
 
     cases = list(dict.fromkeys(r["case"] for r in rows))
     fig, axes = plt.subplots(1, len(cases), figsize=(4.2 * len(cases), 3.6))
-    styles = {"sphere-traced rays": "o-", "sphere-traced rays, refined": "k*", "Monte Carlo (taichi)": "s--", "Monte Carlo (numpy)": "s:",
-              "voxel counting (taichi)": "^-."}  # fmt: skip
+    styles = {
+        "sphere-traced rays": "o-",
+        "sphere-traced rays, refined": "k*",
+        "Monte Carlo (taichi)": "s--",
+        "Monte Carlo (numpy)": "s:",
+        "voxel counting (taichi)": "^-.",
+    }
     for ax, case in zip(axes, cases, strict=True):
         for method, style in styles.items():
             pts = sorted((r["time_s"], r["error"]) for r in rows if r["case"] == case and r["method"] == method)

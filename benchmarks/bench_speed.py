@@ -73,13 +73,16 @@ hit = sf.Impact(point=(0.55, 0.2, 0.75), direction=(0, 0, -1), energy=150.0)
 
 # that example with a clock around each stage; then the same fracture with
 # another seed in the same process
-_README = r"""
+_README = (
+    r"""
 import json, os, time
 t0 = time.perf_counter()
 import sdf_fracture as sf
 t_import = time.perf_counter() - t0
 sf.init("cpu", optimize=os.environ.get("SDF_FRACTURE_BENCH_OPTIMIZE", "fast-compile"))
-""" + _SCENE + r"""
+"""
+    + _SCENE
+    + r"""
 
 def run(seed):
     out = {}
@@ -104,10 +107,12 @@ first["total"] = time.perf_counter() - t0
 _, again = run(1)
 print("RESULT " + json.dumps(dict(first=first, again=again, fragments=len(frac.fragments))))
 """
+)
 
 # the README fracture (cells, fragments) with Taichi's Python-to-IR step timed
 # (``Kernel.materialize``), on Taichi's own frontend or on sf.init's
-_FRONTEND = r"""
+_FRONTEND = (
+    r"""
 import json, os, time
 from taichi.lang import kernel_impl
 import sdf_fracture as sf
@@ -123,7 +128,9 @@ def timed(self, *args, **kwargs):
         ir[0] += time.perf_counter() - t
 kernel_impl.Kernel.materialize = timed
 sf.init("cpu")
-""" + _SCENE + r"""
+"""
+    + _SCENE
+    + r"""
 frac = sf.fracture(shape, sf.voronoi(seeds), hit, resolution=64, density=2500.0, rtol=1e-3, seed=0)
 t = time.perf_counter()
 _ = frac.cells
@@ -134,6 +141,7 @@ _ = frac.fragments
 print("RESULT " + json.dumps(dict(cells=cells, fragments=time.perf_counter() - t, ir_cells=ir_cells,
                                   ir_fragments=ir[0] - ir_cells)))
 """
+)
 
 _SERVICE = r"""
 import json, time
@@ -174,8 +182,7 @@ if __name__ == "__main__":
 
 def _child(code: str, cache: str, timeout: float = 1800, optimize: str = "fast-compile", **env_extra: str) -> dict:
     env = dict(os.environ, TI_OFFLINE_CACHE_FILE_PATH=cache, SDF_FRACTURE_BENCH_OPTIMIZE=optimize, **env_extra)
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT,
-                       timeout=timeout)  # fmt: skip
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT, timeout=timeout)
     line = next((ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")), None)
     if r.returncode != 0 or line is None:
         raise RuntimeError(f"benchmark child failed ({r.returncode}):\n{r.stderr[-3000:]}")
@@ -184,8 +191,11 @@ def _child(code: str, cache: str, timeout: float = 1800, optimize: str = "fast-c
 
 def _row(rows: list[dict], stage: str, seconds: float, target: float | None, note: str = "") -> None:
     ok = "" if target is None else ("met" if seconds <= target else "NOT met")
-    rows.append(dict(stage=stage, seconds=round(seconds, 4), target_s=target if target is not None else "", status=ok,
-                     note=note))  # fmt: skip
+    rows.append(
+        dict(
+            stage=stage, seconds=round(seconds, 4), target_s=target if target is not None else "", status=ok, note=note
+        )
+    )
     tgt = f"<= {target:g} s" if target is not None else ""
     print(f"  {stage:46s} {seconds:9.3f} s  {tgt:10s} {ok:8s} {note}", flush=True)
 
@@ -208,8 +218,13 @@ def stages(sections: set[str], optimize: str) -> list[dict]:
             parts = ", ".join(f"{k} {f[k]:.2f}" for k in ("import", "cells", "fragments", "hulls", "simulate"))
             _row(rows, f"README example, new process, {label}", f["total"], target, parts)
         a = warm["again"]
-        _row(rows, "same fracture again in-process (cells+frags+hulls)", a["cells"] + a["fragments"] + a["hulls"], 0.5,
-             f"cells {a['cells']:.3f}, fragments {a['fragments']:.3f}, hulls {a['hulls']:.3f}")  # fmt: skip
+        _row(
+            rows,
+            "same fracture again in-process (cells+frags+hulls)",
+            a["cells"] + a["fragments"] + a["hulls"],
+            0.5,
+            f"cells {a['cells']:.3f}, fragments {a['fragments']:.3f}, hulls {a['hulls']:.3f}",
+        )
     if "frontend" in sections:
         # each frontend warms its own cache first (the error snippets may enter
         # Taichi's cache keys), then the two run alternately, twice each
@@ -223,30 +238,55 @@ def stages(sections: set[str], optimize: str) -> list[dict]:
                     got[mode].append(_child(_FRONTEND, cache, SDF_FRACTURE_BENCH_FRONTEND=mode))
         for mode, label in (("taichi", "Taichi's own"), ("ours", "sf.init's")):
             ir, fr, ic = ([f"{r[k]:.2f}" for r in got[mode]] for k in ("ir_fragments", "fragments", "ir_cells"))
-            _row(rows, f"frontend {label}: meshing IR step (warm cache)", min(r["ir_fragments"] for r in got[mode]),
-                 None, f"runs {', '.join(ir)} s; fragments {', '.join(fr)} s; cells' IR {', '.join(ic)} s")  # fmt: skip
+            _row(
+                rows,
+                f"frontend {label}: meshing IR step (warm cache)",
+                min(r["ir_fragments"] for r in got[mode]),
+                None,
+                f"runs {', '.join(ir)} s; fragments {', '.join(fr)} s; cells' IR {', '.join(ic)} s",
+            )
         ratio = min(r["ir_fragments"] for r in got["taichi"]) / min(r["ir_fragments"] for r in got["ours"])
         print(f"  Taichi's frontend over sf.init's (meshing IR step, best of two): {ratio:.2f}x")
     if "service" in sections:
         with tempfile.TemporaryDirectory() as cache:
             res = _child(_SERVICE, cache)
             m, rt = res["meshed"], res["realtime"]
-            _row(rows, "FractureService meshed, first request (compiles)", m[0]["wall_s"], None,
-                 f"{m[0]['fragments']} fragments, resolution 48, rtol 3e-3")  # fmt: skip
+            _row(
+                rows,
+                "FractureService meshed, first request (compiles)",
+                m[0]["wall_s"],
+                None,
+                f"{m[0]['fragments']} fragments, resolution 48, rtol 3e-3",
+            )
             for k, r in enumerate(m[1:], 2):
-                _row(rows, f"FractureService meshed, request {k}", r["worker_s"], None,
-                     f"{r['fragments']} fragments, meshes and hulls")  # fmt: skip
+                _row(
+                    rows,
+                    f"FractureService meshed, request {k}",
+                    r["worker_s"],
+                    None,
+                    f"{r['fragments']} fragments, meshes and hulls",
+                )
             for k, r in enumerate(rt, 1):
-                _row(rows, f"FractureService real time (meshes=False), request {k}", r["worker_s"], 0.1,
-                     f"{r['fragments']} fragments, 64 impact cells, one worker thread")  # fmt: skip
+                _row(
+                    rows,
+                    f"FractureService real time (meshes=False), request {k}",
+                    r["worker_s"],
+                    0.1,
+                    f"{r['fragments']} fragments, 64 impact cells, one worker thread",
+                )
             try:
                 demo = _child(_DEMO, cache, timeout=600)
             except RuntimeError as exc:  # no Vulkan for GGUI: say so, measure the rest
                 print(f"  real-time demo not measured: {str(exc).splitlines()[-1]}")
             else:
-                _row(rows, "demo: click to first fragment frame", demo["latency_s"], 0.25,
-                     f"switched in at {demo['switch_s']:.3f} s, worker {demo['worker_s']:.3f} s, "
-                     f"{demo['fragments']} fragments, render p50 {demo['render_ms_p50']:.0f} ms")  # fmt: skip
+                _row(
+                    rows,
+                    "demo: click to first fragment frame",
+                    demo["latency_s"],
+                    0.25,
+                    f"switched in at {demo['switch_s']:.3f} s, worker {demo['worker_s']:.3f} s, "
+                    f"{demo['fragments']} fragments, render p50 {demo['render_ms_p50']:.0f} ms",
+                )
     return rows
 
 
@@ -294,10 +334,15 @@ def _cases(quick: bool) -> list[tuple[str, object, np.ndarray, object, bool]]:
         cases += [
             ("CSG scene, 128 cells", csg, sf.uniform_seeds(128, lo, hi, seed=1), _scene_manifold, True),
             ("CSG scene, 64 impact cells (slivers)", csg, impact, _scene_manifold, True),
-            ("hollow sphere (3 cm wall), 32 cells", hollow, sf.uniform_seeds(32, *hollow.bounds, seed=2),
-             _hollow_manifold, True),
+            (
+                "hollow sphere (3 cm wall), 32 cells",
+                hollow,
+                sf.uniform_seeds(32, *hollow.bounds, seed=2),
+                _hollow_manifold,
+                True,
+            ),
             ("glass pane (12 mm), 32 cells", pane, sf.uniform_seeds(32, *pane.bounds, seed=3), _pane_manifold, False),
-        ]  # fmt: skip
+        ]
     return cases
 
 
@@ -319,16 +364,29 @@ def accuracy(quick: bool, full: bool) -> list[dict]:
         ref = fragment_volumes(lambda n, f=solid_of: f(n, False), seeds, (1024, 2048) if curved else (64, 128))
         pattern = sf.voronoi(seeds)
         for method, rtols in (("exact chords", chords), ("sphere tracing", traced)):
-            sf.fragment_mass_properties(shape, pattern, rtol=1e-1, method="trace" if method == "sphere tracing" else "auto")
+            sf.fragment_mass_properties(
+                shape, pattern, rtol=1e-1, method="trace" if method == "sphere tracing" else "auto"
+            )
             for rtol in rtols:
                 t = time.perf_counter()
-                m = sf.fragment_mass_properties(shape, pattern, rtol=rtol,
-                                                method="trace" if method == "sphere tracing" else "auto")  # fmt: skip
+                m = sf.fragment_mass_properties(
+                    shape, pattern, rtol=rtol, method="trace" if method == "sphere tracing" else "auto"
+                )
                 dt = time.perf_counter() - t
-                rows.append(dict(case=case, method=f"ours ({method})", setting=f"rtol {rtol:g}", seconds=dt,
-                                 worst_rel_error=_worst(m.volume, ref)))  # fmt: skip
-                print(f"  {case:40s} {rows[-1]['method']:26s} {rows[-1]['setting']:12s} {dt:8.3f} s  "
-                      f"worst {rows[-1]['worst_rel_error']:.2e}", flush=True)  # fmt: skip
+                rows.append(
+                    dict(
+                        case=case,
+                        method=f"ours ({method})",
+                        setting=f"rtol {rtol:g}",
+                        seconds=dt,
+                        worst_rel_error=_worst(m.volume, ref),
+                    )
+                )
+                print(
+                    f"  {case:40s} {rows[-1]['method']:26s} {rows[-1]['setting']:12s} {dt:8.3f} s  "
+                    f"worst {rows[-1]['worst_rel_error']:.2e}",
+                    flush=True,
+                )
         cells = [voronoi_cell_manifold(seeds, i) for i in range(len(seeds))]
         for matched in (False, True) if curved else (False,):
             for n in segs if curved else (0,):
@@ -337,10 +395,20 @@ def accuracy(quick: bool, full: bool) -> list[dict]:
                 vol = np.array([(solid ^ c).volume() for c in cells])
                 dt = time.perf_counter() - t
                 label = "manifold3d, area-matched" if matched else "manifold3d, plain"
-                rows.append(dict(case=case, method=label, setting=f"{n} segments" if curved else "exact polytopes",
-                                 seconds=dt, worst_rel_error=_worst(vol, ref)))  # fmt: skip
-                print(f"  {case:40s} {label:26s} {rows[-1]['setting']:12s} {dt:8.3f} s  "
-                      f"worst {rows[-1]['worst_rel_error']:.2e}", flush=True)  # fmt: skip
+                rows.append(
+                    dict(
+                        case=case,
+                        method=label,
+                        setting=f"{n} segments" if curved else "exact polytopes",
+                        seconds=dt,
+                        worst_rel_error=_worst(vol, ref),
+                    )
+                )
+                print(
+                    f"  {case:40s} {label:26s} {rows[-1]['setting']:12s} {dt:8.3f} s  "
+                    f"worst {rows[-1]['worst_rel_error']:.2e}",
+                    flush=True,
+                )
     _ratios(rows)
     return rows
 
@@ -363,20 +431,27 @@ def islands() -> list[dict]:
     solid = csg_scene_manifold(512)
     thr = MIN_ISLAND * solid.volume()
     hit = sf.Impact((0.55, 0.2, 0.75), (0, 0, -1))
-    cases = [(f"uniform {n}, seeds {s}", sf.voronoi(sf.uniform_seeds(n, lo, hi, seed=s)), None)
-             for n in (32, 128) for s in (1, 2, 3)]  # fmt: skip
+    cases = [
+        (f"uniform {n}, seeds {s}", sf.voronoi(sf.uniform_seeds(n, lo, hi, seed=s)), None)
+        for n in (32, 128)
+        for s in (1, 2, 3)
+    ]
     cases += [(f"impact 64, seeds {s}", sf.voronoi(sf.impact_seeds(64, 1.0, falloff=2.0, seed=s)), hit) for s in (0, 1)]
     _ = sf.fracture(shape, cases[0][1], resolution=16, rtol=1e-2).fragments  # compile
     rows = []
     print("\nislands: pieces per cell against manifold3d's connected pieces (CSG scene)")
-    print(f"{'case':<22} {'exact':>6} {'>=min':>6} {'lattice':>8} {'off':>4} {'ours':>6} {'cells off':>9} {'rt':>5} "
-          f"{'rt off':>6} {'islands s':>9} {'rt islands s':>12}")  # fmt: skip
+    print(
+        f"{'case':<22} {'exact':>6} {'>=min':>6} {'lattice':>8} {'off':>4} {'ours':>6} {'cells off':>9} {'rt':>5} "
+        f"{'rt off':>6} {'islands s':>9} {'rt islands s':>12}"
+    )
     for name, pattern, impact in cases:
         frac = sf.fracture(shape, pattern, impact, rtol=1e-2)
         fast = sf.fracture(shape, pattern, impact, rtol=1e-2, meshes=False)
         seeds = voronoi_seeds(frac.pattern)[0]
-        vols = [[p.volume() for p in (solid ^ voronoi_cell_manifold(seeds, i)).decompose() if p.volume() > 0]
-                for i in range(len(seeds))]  # fmt: skip
+        vols = [
+            [p.volume() for p in (solid ^ voronoi_cell_manifold(seeds, i)).decompose() if p.volume() > 0]
+            for i in range(len(seeds))
+        ]
         exact = np.array([len(v) for v in vols])
         above = np.array([sum(x >= thr for x in v) for v in vols])
         # a piece within 2x of MIN_ISLAND may go either way; a cell whose
@@ -393,23 +468,39 @@ def islands() -> list[dict]:
             bad = np.flatnonzero((got < least) | (got > most))  # by kept cell (the pattern's own index)
             off.append(len(bad))
             for i in bad:
-                print(f"    {'meshed' if f.meshes else 'real-time'} cell {int(f.cell_ids[i])}: {got[i]} pieces, "
-                      f"exact {sorted(vols[i], reverse=True)} m^3")  # fmt: skip
+                print(
+                    f"    {'meshed' if f.meshes else 'real-time'} cell {int(f.cell_ids[i])}: {got[i]} pieces, "
+                    f"exact {sorted(vols[i], reverse=True)} m^3"
+                )
         lattice_off = int(np.sum((lattice < least) | (lattice > most)))
         n_ours = len(frac.fragments)
         n_fast = len(fast.fragments)
-        print(f"{name:<22} {exact.sum():>6} {above.sum():>6} {lattice.sum():>8} {lattice_off:>4} {n_ours:>6} {off[0]:>9} {n_fast:>5} "
-              f"{off[1]:>6} {frac.timings['islands_s']:>9.3f} {fast.timings['islands_s']:>12.3f}")  # fmt: skip
-        rows.append(dict(case=name, exact_pieces=int(exact.sum()), pieces_above_min=int(above.sum()),
-                         lattice_islands=int(lattice.sum()), lattice_cells_off=lattice_off, ours=n_ours,
-                         cells_off=off[0], realtime=n_fast, realtime_cells_off=off[1],
-                         islands_s=round(frac.timings["islands_s"], 4),
-                         realtime_islands_s=round(fast.timings["islands_s"], 4),
-                         merged_crumbs=frac.island_report["merged"],
-                         meshed_apart=frac.island_report["meshed_apart"]))  # fmt: skip
-    print(f"(resolution {frac.resolution}; '>=min': pieces of at least MIN_ISLAND = {MIN_ISLAND:g} of the object; "
-          "'cells off': cells whose count is outside [pieces >= 2 min, pieces >= min / 2, or 1 for a cell "
-          "of crumbs])")  # fmt: skip
+        print(
+            f"{name:<22} {exact.sum():>6} {above.sum():>6} {lattice.sum():>8} {lattice_off:>4} {n_ours:>6} {off[0]:>9} {n_fast:>5} "
+            f"{off[1]:>6} {frac.timings['islands_s']:>9.3f} {fast.timings['islands_s']:>12.3f}"
+        )
+        rows.append(
+            dict(
+                case=name,
+                exact_pieces=int(exact.sum()),
+                pieces_above_min=int(above.sum()),
+                lattice_islands=int(lattice.sum()),
+                lattice_cells_off=lattice_off,
+                ours=n_ours,
+                cells_off=off[0],
+                realtime=n_fast,
+                realtime_cells_off=off[1],
+                islands_s=round(frac.timings["islands_s"], 4),
+                realtime_islands_s=round(fast.timings["islands_s"], 4),
+                merged_crumbs=frac.island_report["merged"],
+                meshed_apart=frac.island_report["meshed_apart"],
+            )
+        )
+    print(
+        f"(resolution {frac.resolution}; '>=min': pieces of at least MIN_ISLAND = {MIN_ISLAND:g} of the object; "
+        "'cells off': cells whose count is outside [pieces >= 2 min, pieces >= min / 2, or 1 for a cell "
+        "of crumbs])"
+    )
     return rows
 
 
@@ -456,13 +547,20 @@ def _plot(rows: list[dict]) -> None:
     cols = min(len(cases), 3)
     nrows = -(-len(cases) // cols)
     fig, axes = plt.subplots(nrows, cols, figsize=(5.2 * cols, 3.9 * nrows), squeeze=False)
-    for ax in axes.flat[len(cases):]:
+    for ax in axes.flat[len(cases) :]:
         ax.set_visible(False)
     for ax, case in zip(axes.flat, cases, strict=False):
-        for method, style in (("ours (exact chords)", "o-"), ("ours (sphere tracing)", "x:"),
-                              ("manifold3d, plain", "s--"), ("manifold3d, area-matched", "^--")):  # fmt: skip
-            pts = [(r["seconds"], max(r["worst_rel_error"], 1e-16)) for r in rows
-                   if r["case"] == case and r["method"] == method]  # fmt: skip
+        for method, style in (
+            ("ours (exact chords)", "o-"),
+            ("ours (sphere tracing)", "x:"),
+            ("manifold3d, plain", "s--"),
+            ("manifold3d, area-matched", "^--"),
+        ):
+            pts = [
+                (r["seconds"], max(r["worst_rel_error"], 1e-16))
+                for r in rows
+                if r["case"] == case and r["method"] == method
+            ]
             if pts:
                 ax.loglog(*zip(*pts, strict=True), style, label=method)
         ax.set_xlabel("time (s, 2 CPU cores)")
@@ -479,10 +577,17 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="fewer accuracy points (32 cells, rtol down to 1e-4)")
     ap.add_argument("--full", action="store_true", help="also the sphere tracer at rtol 3e-4 (minutes per case)")
-    ap.add_argument("--optimize", default="fast-compile", choices=("fast-compile", "full"),
-                    help="sf.init(optimize=...) for the README example (full: Taichi's IR passes on)")  # fmt: skip
-    ap.add_argument("--sections", default="import,cold,service,accuracy,islands",
-                    help="comma-separated: import, cold, service, accuracy, islands, frontend")  # fmt: skip
+    ap.add_argument(
+        "--optimize",
+        default="fast-compile",
+        choices=("fast-compile", "full"),
+        help="sf.init(optimize=...) for the README example (full: Taichi's IR passes on)",
+    )
+    ap.add_argument(
+        "--sections",
+        default="import,cold,service,accuracy,islands",
+        help="comma-separated: import, cold, service, accuracy, islands, frontend",
+    )
     args = ap.parse_args()
     sections = set(args.sections.split(","))
     unknown = sections - {"import", "cold", "service", "accuracy", "islands", "frontend"}

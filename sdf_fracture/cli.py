@@ -124,8 +124,15 @@ def demo(out: Path, resolution: int = 512) -> dict:
 
     t0 = time.perf_counter()
     impact = Impact((0.55, 0.2, 0.75), (0.0, 0.0, -1.0), energy=150.0, rotation="random")
-    frac = fracture(shape, voronoi(impact_seeds(32, 1.0, falloff=1.5, inner_radius=0.1, seed=0)), impact,
-                    resolution=64, density=2500.0, rtol=1e-3, seed=0)  # fmt: skip
+    frac = fracture(
+        shape,
+        voronoi(impact_seeds(32, 1.0, falloff=1.5, inner_radius=0.1, seed=0)),
+        impact,
+        resolution=64,
+        density=2500.0,
+        rtol=1e-3,
+        seed=0,
+    )
     sim = simulate(frac, 2.0, 30.0, seed=0)
     export_animation(frac, sim, out / "fracture.glb")
     sim.save(out / "poses.npz")
@@ -138,8 +145,9 @@ def demo(out: Path, resolution: int = 512) -> dict:
     rest = fracture_scene(frac, fragments=True)
     _, cam = scene_and_camera(frac, simulation=sim, frame=0)  # one camera that sees every frame
     renderer = Renderer((320, 240))
-    frames = [renderer.render(rest.posed(sim.transforms(int(f))), cam)
-              for f in np.linspace(0, sim.n_frames - 1, 16).round()]  # fmt: skip
+    frames = [
+        renderer.render(rest.posed(sim.transforms(int(f))), cam) for f in np.linspace(0, sim.n_frames - 1, 16).round()
+    ]
     atomic_write(out / "render.png", iio.imwrite("<bytes>", frames[-1], extension=".png"))
     atomic_write(out / "break.gif", iio.imwrite("<bytes>", np.stack(frames), extension=".gif", duration=100, loop=0))
     render_s = time.perf_counter() - t_render
@@ -217,8 +225,17 @@ def run_fracture(args: argparse.Namespace) -> dict:
     shape = load_scene(args.scene)
     pattern = load_pattern_spec(args.pattern)
     impact = Impact(tuple(args.impact), tuple(args.direction), args.energy) if args.impact else None
-    frac = fracture(shape, pattern, impact, args.partial_radius, args.resolution, density=args.density,
-                    rtol=args.rtol, seed=args.seed, refine=args.refine)  # fmt: skip
+    frac = fracture(
+        shape,
+        pattern,
+        impact,
+        args.partial_radius,
+        args.resolution,
+        density=args.density,
+        rtol=args.rtol,
+        seed=args.seed,
+        refine=args.refine,
+    )
     if args.command == "simulate":
         t0 = time.perf_counter()
         sim = simulate(frac, args.seconds, args.fps, seed=args.seed)
@@ -233,8 +250,10 @@ def run_fracture(args: argparse.Namespace) -> dict:
         summary = frac.summary()
         from .meshing.fragments import FragmentMesh
 
-        meshes = [FragmentMesh(f.index, f.mesh, f.material, f.neighbor, np.zeros(len(f.mesh.faces), np.int64), f.uv, 1)
-                  for f in frac.fragments]  # fmt: skip
+        meshes = [
+            FragmentMesh(f.index, f.mesh, f.material, f.neighbor, np.zeros(len(f.mesh.faces), np.int64), f.uv, 1)
+            for f in frac.fragments
+        ]
         export_meshes(meshes, args.out / "fragments.glb")
     atomic_write(args.out / "summary.json", (json.dumps(summary, indent=2) + "\n").encode())
     return summary
@@ -244,12 +263,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="sdf-fracture", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     p_demo = sub.add_parser("demo", help="run the embedded demo and write its outputs")
-    p_demo.add_argument("--out", type=Path, default=None,
-                        help="output folder (default: out); with --offscreen, the PNG to write")  # fmt: skip
-    p_demo.add_argument("--realtime", action="store_true",
-                        help="open a window: click the object to shoot it (Taichi GGUI, needs Vulkan)")  # fmt: skip
-    p_demo.add_argument("--offscreen", action="store_true",
-                        help="the real-time demo without a window: one scripted click, the last frame to --out")  # fmt: skip
+    p_demo.add_argument(
+        "--out", type=Path, default=None, help="output folder (default: out); with --offscreen, the PNG to write"
+    )
+    p_demo.add_argument(
+        "--realtime",
+        action="store_true",
+        help="open a window: click the object to shoot it (Taichi GGUI, needs Vulkan)",
+    )
+    p_demo.add_argument(
+        "--offscreen",
+        action="store_true",
+        help="the real-time demo without a window: one scripted click, the last frame to --out",
+    )
     p_demo.add_argument("--frames", type=int, default=60, help="frames after the fragments appear (--offscreen)")
     p_demo.add_argument("--size", type=int, nargs=2, default=(480, 360), metavar=("W", "H"))
     p_demo.add_argument("--arch", default="cpu", help="Taichi backend: cpu, cuda, vulkan, gpu (default cpu)")
@@ -259,8 +285,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     p_gal.add_argument("--size", type=int, nargs=2, default=(480, 360), metavar=("W", "H"))
     p_gal.add_argument("--frames", type=int, default=60, help="frames of the break animation (default 60)")
     p_gal.add_argument("--spp", type=int, default=2, help="samples per pixel of the stills (default 2)")
-    for name, text in (("fracture", "break a scene with a pattern; write fragment meshes and a JSON summary"),
-                       ("simulate", "break a scene and animate the fragments; write an animated GLB and poses")):  # fmt: skip
+    for name, text in (
+        ("fracture", "break a scene with a pattern; write fragment meshes and a JSON summary"),
+        ("simulate", "break a scene and animate the fragments; write an animated GLB and poses"),
+    ):
         p = sub.add_parser(name, help=text)
         p.add_argument("scene", help="'csg' (sf.csg_scene()) or a .py file defining shape() or shape")
         p.add_argument("--pattern", required=True, help="a pattern .json (sf.save_pattern) or a .py defining pattern()")
@@ -273,9 +301,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         p.add_argument("--density", type=float, default=1000.0, help="kg/m^3 (default 1000)")
         p.add_argument("--rtol", type=float, default=1e-3, help="relative accuracy of the volumes (default 1e-3)")
         p.add_argument("--seed", type=int, default=0)
-        p.add_argument("--refine", action="store_true",
-                       help="mesh the corners where several cells crowd into one meshing cell exactly "
-                            "(for export; several times the meshing time)")  # fmt: skip
+        p.add_argument(
+            "--refine",
+            action="store_true",
+            help="mesh the corners where several cells crowd into one meshing cell exactly "
+            "(for export; several times the meshing time)",
+        )
         if name == "simulate":
             p.add_argument("--seconds", type=float, default=2.0)
             p.add_argument("--fps", type=float, default=30.0)
@@ -305,9 +336,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             print("sdf-fracture demo: error: --offscreen needs --out FILE.png", file=sys.stderr)
             return 2
         try:
-            summary = run_realtime(size=tuple(args.size), arch=args.arch, offscreen=args.offscreen,
-                                   frames=args.frames, out=args.out if args.offscreen else None,
-                                   stats=args.stats)  # fmt: skip
+            summary = run_realtime(
+                size=tuple(args.size),
+                arch=args.arch,
+                offscreen=args.offscreen,
+                frames=args.frames,
+                out=args.out if args.offscreen else None,
+                stats=args.stats,
+            )
         except (ValueError, RuntimeError, OSError) as exc:
             print(f"sdf-fracture demo: error: {exc}", file=sys.stderr)
             return 2
@@ -331,10 +367,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
         )
         fr = report["fracture"]
-        print(f"fractured into {fr['fragments']} fragments ({fr['cells']['broad_phase']} cells culled), "
-              f"simulated {fr['frames']} frames in {fr['seconds']:.1f} s")  # fmt: skip
-        print(f"wrote {args.out}/fracture.glb, poses.npz, render.png, break.gif, csg_scene.glsl, slice_z0.3.png, "
-              "fragments_z0.3.png, pattern.json, report.json")  # fmt: skip
+        print(
+            f"fractured into {fr['fragments']} fragments ({fr['cells']['broad_phase']} cells culled), "
+            f"simulated {fr['frames']} frames in {fr['seconds']:.1f} s"
+        )
+        print(
+            f"wrote {args.out}/fracture.glb, poses.npz, render.png, break.gif, csg_scene.glsl, slice_z0.3.png, "
+            "fragments_z0.3.png, pattern.json, report.json"
+        )
     return 0
 
 

@@ -47,19 +47,45 @@ def test_fracture_and_simulate_commands(tmp_path):
     # --refine: the crowded cells of a box's 8 Voronoi cells re-meshed exactly
     box = tmp_path / "box.py"
     box.write_text("import sdf_fracture as sf\n\ndef shape():\n    return sf.box((1.0, 0.7, 0.5))\n")
-    sf.save_pattern(sf.voronoi(sf.uniform_seeds(8, (-0.5, -0.35, -0.25), (0.5, 0.35, 0.25), seed=0)),
-                    tmp_path / "p8.json")  # fmt: skip
+    sf.save_pattern(
+        sf.voronoi(sf.uniform_seeds(8, (-0.5, -0.35, -0.25), (0.5, 0.35, 0.25), seed=0)), tmp_path / "p8.json"
+    )
     refined = tmp_path / "refined"
-    args = ["fracture", str(box), "--pattern", str(tmp_path / "p8.json"), "--out", str(refined), "--resolution", "32",
-            "--refine"]  # fmt: skip
+    args = [
+        "fracture",
+        str(box),
+        "--pattern",
+        str(tmp_path / "p8.json"),
+        "--out",
+        str(refined),
+        "--resolution",
+        "32",
+        "--refine",
+    ]
     assert main(args) == 0
     summary = json.loads((refined / "summary.json").read_text())
     assert summary["refine"] and summary["refined_regions"] >= 1
     script = tmp_path / "scene.py"
     script.write_text("import sdf_fracture as sf\n\ndef shape():\n    return sf.box((1.0, 1.0, 0.2))\n")
     sim = tmp_path / "sim"
-    args = ["simulate", str(script), "--pattern", "patterns/brick_wall.py", "--out", str(sim), "--resolution", "24",
-            "--impact", "0", "0", "0.1", "--seconds", "0.2", "--fps", "20"]  # fmt: skip
+    args = [
+        "simulate",
+        str(script),
+        "--pattern",
+        "patterns/brick_wall.py",
+        "--out",
+        str(sim),
+        "--resolution",
+        "24",
+        "--impact",
+        "0",
+        "0",
+        "0.1",
+        "--seconds",
+        "0.2",
+        "--fps",
+        "20",
+    ]
     assert main(args) == 0
     assert json.loads((sim / "summary.json").read_text())["frames"] == 5 and (sim / "animation.glb").exists()
 
@@ -68,8 +94,10 @@ def test_commands_fail_cleanly(tmp_path, capsys):
     out = tmp_path / "bad"
     assert main(["fracture", "csg", "--pattern", str(tmp_path / "missing.json"), "--out", str(out)]) == 2
     assert "error" in capsys.readouterr().err
-    assert main(["fracture", "csg", "--pattern", "patterns/brick_wall.py", "--out", str(out), "--impact", "9", "9",
-                 "9"]) == 2  # fmt: skip
+    assert (
+        main(["fracture", "csg", "--pattern", "patterns/brick_wall.py", "--out", str(out), "--impact", "9", "9", "9"])
+        == 2
+    )
     assert not out.exists() or not any(out.iterdir())
     afile = tmp_path / "afile"
     afile.write_text("x")

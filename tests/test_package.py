@@ -9,8 +9,10 @@ import sdf_fracture as sf
 
 
 def test_import_loads_no_heavy_dependency():
-    code = ("import sys, sdf_fracture\n"
-            "print(sorted(m for m in ('taichi', 'trimesh', 'pybullet', 'scipy') if m in sys.modules))")  # fmt: skip
+    code = (
+        "import sys, sdf_fracture\n"
+        "print(sorted(m for m in ('taichi', 'trimesh', 'pybullet', 'scipy') if m in sys.modules))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
 

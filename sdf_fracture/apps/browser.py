@@ -269,8 +269,11 @@ def check_page(
         with open(stderr_path, "wb") as stderr:
             process = subprocess.Popen(
                 [sys.executable, "-S", "-c", _LAUNCH, str(child_r), str(child_w), executable, *args],
-                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=stderr,
-                pass_fds=(child_r, child_w), start_new_session=True,
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL,
+                stderr=stderr,
+                pass_fds=(child_r, child_w),
+                start_new_session=True,
             )
         os.close(child_r)
         os.close(child_w)
@@ -286,8 +289,9 @@ def check_page(
             except subprocess.TimeoutExpired:
                 pass
             tail = stderr_path.read_text(errors="replace").strip().splitlines()[-5:]
-            raise RuntimeError(f"chromium exited (status {process.returncode}) while checking {page}: "
-                               + " | ".join(tail)) from None
+            raise RuntimeError(
+                f"chromium exited (status {process.returncode}) while checking {page}: " + " | ".join(tail)
+            ) from None
         try:
             devtools.deadline = time.monotonic() + 5.0
             devtools.call("Browser.close")
@@ -322,15 +326,19 @@ def _end_group(process: subprocess.Popen, grace: float = 2.0) -> None:
     process.wait()
 
 
-def _inspect(devtools: _DevTools, page: Path, screenshot: str | os.PathLike | None, width: int,
-             height: int) -> PageReport:
+def _inspect(
+    devtools: _DevTools, page: Path, screenshot: str | os.PathLike | None, width: int, height: int
+) -> PageReport:
     """Load ``page`` in a fresh tab and gather the report."""
     target = devtools.call("Target.createTarget", {"url": "about:blank"})["targetId"]
     session = devtools.call("Target.attachToTarget", {"targetId": target, "flatten": True})["sessionId"]
     for method in ("Runtime.enable", "Log.enable", "Page.enable"):
         devtools.call(method, session=session)
-    devtools.call("Emulation.setDeviceMetricsOverride",
-                  {"width": width, "height": height, "deviceScaleFactor": 1, "mobile": False}, session=session)
+    devtools.call(
+        "Emulation.setDeviceMetricsOverride",
+        {"width": width, "height": height, "deviceScaleFactor": 1, "mobile": False},
+        session=session,
+    )
     devtools.call("Page.navigate", {"url": page.as_uri()}, session=session)
 
     def state() -> dict[str, Any]:
@@ -347,8 +355,9 @@ def _inspect(devtools: _DevTools, page: Path, screenshot: str | os.PathLike | No
                 break
         devtools.wait(0.05)
 
-    dom = devtools.call("Runtime.evaluate", {"expression": "document.documentElement.outerHTML",
-                                             "returnByValue": True}, session=session)
+    dom = devtools.call(
+        "Runtime.evaluate", {"expression": "document.documentElement.outerHTML", "returnByValue": True}, session=session
+    )
     shot = None
     if screenshot is not None:
         png = devtools.call("Page.captureScreenshot", {"format": "png"}, session=session)["data"]

@@ -86,8 +86,14 @@ def _png(img: np.ndarray) -> bytes:
     return iio.imwrite("<bytes>", img, extension=".png")
 
 
-def break_animation(size: tuple[int, int], frames: int, *, spp: int = 1, seconds: float = 2.0,
-                    progress: Callable[[str], None] | None = None) -> list[np.ndarray]:  # fmt: skip
+def break_animation(
+    size: tuple[int, int],
+    frames: int,
+    *,
+    spp: int = 1,
+    seconds: float = 2.0,
+    progress: Callable[[str], None] | None = None,
+) -> list[np.ndarray]:
     """Frames of the CSG scene hit from above: fractured, simulated in
     pybullet for ``seconds`` and sphere traced at ``frames`` evenly spaced
     instants (fixed camera)."""
@@ -115,9 +121,16 @@ def break_animation(size: tuple[int, int], frames: int, *, spp: int = 1, seconds
     return out
 
 
-def build_gallery(out: str | Path = "gallery", *, size: tuple[int, int] = (480, 360), frames: int = 60, spp: int = 2,
-                  patterns_dir: str | Path | None = None, showcases: tuple[Showcase, ...] = SHOWCASES,
-                  progress: Callable[[str], None] | None = print) -> Path:  # fmt: skip
+def build_gallery(
+    out: str | Path = "gallery",
+    *,
+    size: tuple[int, int] = (480, 360),
+    frames: int = 60,
+    spp: int = 2,
+    patterns_dir: str | Path | None = None,
+    showcases: tuple[Showcase, ...] = SHOWCASES,
+    progress: Callable[[str], None] | None = print,
+) -> Path:
     """Render the gallery into ``out`` (see the module notes) and return the
     path of its ``index.html``.  ``frames``: animation length (>= 2);
     ``spp``: samples per pixel of the stills."""
@@ -153,8 +166,7 @@ def build_gallery(out: str | Path = "gallery", *, size: tuple[int, int] = (480, 
     atomic_write(out / "break.gif", gif.getvalue())
     anim_items = [dict(src="break.gif", caption="The CSG scene hit from above: pybullet, sphere traced per frame")]
     try:
-        mp4 = iio.imwrite("<bytes>", np.stack(anim), extension=".mp4", fps=15, codec="libx264",
-                          macro_block_size=8)  # fmt: skip
+        mp4 = iio.imwrite("<bytes>", np.stack(anim), extension=".mp4", fps=15, codec="libx264", macro_block_size=8)
         atomic_write(out / "break.mp4", mp4)
         anim_items.append(dict(src="break.mp4", caption="The same break as MP4 (H.264)"))
     except Exception as exc:  # noqa: BLE001 - no ffmpeg: the GIF stands alone
@@ -166,17 +178,24 @@ def build_gallery(out: str | Path = "gallery", *, size: tuple[int, int] = (480, 
     if bench:
         for p in bench:
             atomic_write(out / "bench" / p.name, p.read_bytes())
-        sections.append(dict(title="Benchmarks (benchmarks/, run time against error)",
-                             items=[dict(src=f"bench/{p.name}", caption=p.stem) for p in bench]))  # fmt: skip
+        sections.append(
+            dict(
+                title="Benchmarks (benchmarks/, run time against error)",
+                items=[dict(src=f"bench/{p.name}", caption=p.stem) for p in bench],
+            )
+        )
 
     live = showcases[-1] if showcases else SHOWCASES[-1]
     frac = showcase_fracture(live, pdir)
     scene = scene_of(frac, explode=live.explode)
     src = shadertoy(scene, showcase_camera(live, scene))
     atomic_write(out / "scene.glsl", src.encode())
-    path = write_index(out, sections, shader=src,
-                            shader_caption=f"{live.script} on {live.shape}, generated GLSL (scene.glsl), running in "
-                                           "your browser: the same shading as the stills")  # fmt: skip
+    path = write_index(
+        out,
+        sections,
+        shader=src,
+        shader_caption=f"{live.script} on {live.shape}, generated GLSL (scene.glsl), running in "
+        "your browser: the same shading as the stills",
+    )
     say(f"gallery: {path} ({time.perf_counter() - t0:.1f} s)")
     return path
-

@@ -192,10 +192,10 @@ def _shader_block(shader: str, caption: str) -> str:
     w, h = CANVAS_SIZE
     cap = html.escape(caption) if caption else "Live shader (WebGL2)"
     return (
-        '  <h2>Live shader</h2>\n'
+        "  <h2>Live shader</h2>\n"
         '  <figure id="live-figure">\n'
         f'    <canvas id="live" width="{w}" height="{h}"></canvas>\n'
-        f"    <figcaption>{cap}<br><span id=\"live-status\">not rendered yet</span></figcaption>\n"
+        f'    <figcaption>{cap}<br><span id="live-status">not rendered yet</span></figcaption>\n'
         '    <button id="render-again" type="button">render again</button>\n'
         "  </figure>\n"
         f'  <script type="x-shader/x-fragment" id="scene-shader">\n{shader}\n  </script>\n'
@@ -238,8 +238,10 @@ def write_index(
         parts.append(_shader_block(shader, shader_caption))
 
     # JSON-encoded, so the header text is always a valid JS string
-    script = (f'"use strict";\nconst SHADER_HEADER = {json.dumps(SHADER_HEADER)};\n'
-              f"const SHADER_FOOTER = {json.dumps(SHADER_FOOTER)};" + SCRIPT)
+    script = (
+        f'"use strict";\nconst SHADER_HEADER = {json.dumps(SHADER_HEADER)};\n'
+        f"const SHADER_FOOTER = {json.dumps(SHADER_FOOTER)};" + SCRIPT
+    )
     page = (
         "<!DOCTYPE html>\n"
         '<html lang="en">\n'
@@ -250,9 +252,7 @@ def write_index(
         f"  <style>\n{CSS}  </style>\n"
         "</head>\n"
         "<body>\n"
-        f"  <h1>{html.escape(title)}</h1>\n"
-        + "".join(parts)
-        + f"  <script>\n{script}  </script>\n"
+        f"  <h1>{html.escape(title)}</h1>\n" + "".join(parts) + f"  <script>\n{script}  </script>\n"
         "</body>\n"
         "</html>\n"
     )

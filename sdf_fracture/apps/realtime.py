@@ -86,8 +86,9 @@ def _check_clicks(clicks: Any, size: tuple[int, int]) -> list[tuple[int, float, 
         except (TypeError, ValueError):
             raise ValueError(f"a click's pixel must be two numbers, got {c!r}") from None
         if not (0 <= xf < w and 0 <= yf < h):
-            raise ValueError(f"click {c!r} lies outside the {w}x{h} image "
-                             f"(x in [0, {w}), y in [0, {h}) from the top left)")  # fmt: skip
+            raise ValueError(
+                f"click {c!r} lies outside the {w}x{h} image (x in [0, {w}), y in [0, {h}) from the top left)"
+            )
         out.append((int(frame), xf, yf))
     return sorted(out)
 
@@ -166,15 +167,30 @@ def _percentiles(values: Sequence[float]) -> dict[str, float] | None:
     if not len(values):
         return None
     a = np.asarray(values, dtype=np.float64)
-    return dict(count=int(a.size), mean=float(a.mean()), p50=float(np.percentile(a, 50)),
-                p95=float(np.percentile(a, 95)), max=float(a.max()))  # fmt: skip
+    return dict(
+        count=int(a.size),
+        mean=float(a.mean()),
+        p50=float(np.percentile(a, 50)),
+        p95=float(np.percentile(a, 95)),
+        max=float(a.max()),
+    )
 
 
 class _Demo:
     """State of one demo run: the scene shown, the pending request, the physics world."""
 
-    def __init__(self, shape: SDF, pattern: Pattern, size: tuple[int, int], energy: float, fps: float,
-                 resolution: int, rtol: float, seed: int, service: Any):  # fmt: skip
+    def __init__(
+        self,
+        shape: SDF,
+        pattern: Pattern,
+        size: tuple[int, int],
+        energy: float,
+        fps: float,
+        resolution: int,
+        rtol: float,
+        seed: int,
+        service: Any,
+    ):
         self.shape, self.pattern, self.size = shape, pattern, size
         self.energy, self.fps, self.resolution, self.rtol, self.seed = energy, fps, resolution, rtol, seed
         self.service = service
@@ -205,8 +221,9 @@ class _Demo:
             return "missed"
         impact = Impact(tuple(point), tuple(direction), self.energy)
         # the real-time path: no meshes, hulls from the rays (sf.fracture(meshes=False))
-        self.pending = self.service.submit(self.shape, self.pattern, impact, resolution=self.resolution,
-                                           rtol=self.rtol, seed=self.seed, meshes=False)  # fmt: skip
+        self.pending = self.service.submit(
+            self.shape, self.pattern, impact, resolution=self.resolution, rtol=self.rtol, seed=self.seed, meshes=False
+        )
         self.submitted_at = time.perf_counter()
         self.status = "fracturing..."
         return "submitted"
@@ -262,16 +279,19 @@ class _Demo:
             self.world = None
 
 
-def _draw_panel(window: Any, size: tuple[int, int], times: dict[str, Any], demo: _Demo,
-                pending_s: float | None) -> None:  # fmt: skip
+def _draw_panel(
+    window: Any, size: tuple[int, int], times: dict[str, Any], demo: _Demo, pending_s: float | None
+) -> None:
     """The GUI panel: the previous frame's times (ms), the fragment count and the status."""
     gui = window.get_gui()
     w = min(1.0, _PANEL_PX[0] / size[0])
     h = min(1.0, _PANEL_PX[1] / size[1])
     with gui.sub_window("sdf_fracture", 0.0, 0.0, w, h) as panel:
         scale = times.get("scale", 1)
-        panel.text(f"frame {times['total_ms']:5.0f} ms  render {times['render_ms']:5.0f} ms" +
-                   (f" 1/{scale}" if scale > 1 else ""))  # fmt: skip
+        panel.text(
+            f"frame {times['total_ms']:5.0f} ms  render {times['render_ms']:5.0f} ms"
+            + (f" 1/{scale}" if scale > 1 else "")
+        )
         panel.text(f"physics {times['physics_ms']:4.1f} ms  fragments {demo.fragments}")
         status = demo.status if pending_s is None else f"{demo.status} {pending_s:4.1f} s"
         panel.text(status)
@@ -282,11 +302,16 @@ def _open_window(size: tuple[int, int], offscreen: bool) -> Any:
 
     import taichi as ti
 
-    if not offscreen and sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
-                                                                   or os.environ.get("WAYLAND_DISPLAY")):  # fmt: skip
+    if (
+        not offscreen
+        and sys.platform.startswith("linux")
+        and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    ):
         # GGUI would print "cannot initialize GLFW" and exit the process
-        raise RuntimeError("no display (DISPLAY / WAYLAND_DISPLAY unset): run the demo offscreen "
-                           "(offscreen=True; sdf-fracture demo --offscreen --out FILE.png)")
+        raise RuntimeError(
+            "no display (DISPLAY / WAYLAND_DISPLAY unset): run the demo offscreen "
+            "(offscreen=True; sdf-fracture demo --offscreen --out FILE.png)"
+        )
     try:
         return ti.ui.Window("sdf_fracture", size, show_window=not offscreen, vsync=False)
     except Exception as exc:  # Taichi raises plain RuntimeErrors from its C++ core
@@ -308,12 +333,26 @@ def _handle_input(window: Any, demo: _Demo) -> bool:
     return bool(window.running)
 
 
-def run_realtime(shape: SDF | None = None, pattern: Pattern | None = None, *, size: tuple[int, int] = (480, 360),
-                 arch: str = "cpu", offscreen: bool = False, frames: int = 120, out: str | os.PathLike | None = None,
-                 stats: str | os.PathLike | None = None, clicks: Sequence[tuple[int, float, float]] | None = None,
-                 energy: float = 150.0, seconds_timeout: float = 120.0, fps: float = 60.0,
-                 resolution: int = FRACTURE_RESOLUTION, rtol: float = FRACTURE_RTOL, seed: int = 0,
-                 max_render_ms: float | None = 150.0, max_fps: float | None = 30.0) -> dict[str, Any]:  # fmt: skip
+def run_realtime(
+    shape: SDF | None = None,
+    pattern: Pattern | None = None,
+    *,
+    size: tuple[int, int] = (480, 360),
+    arch: str = "cpu",
+    offscreen: bool = False,
+    frames: int = 120,
+    out: str | os.PathLike | None = None,
+    stats: str | os.PathLike | None = None,
+    clicks: Sequence[tuple[int, float, float]] | None = None,
+    energy: float = 150.0,
+    seconds_timeout: float = 120.0,
+    fps: float = 60.0,
+    resolution: int = FRACTURE_RESOLUTION,
+    rtol: float = FRACTURE_RTOL,
+    seed: int = 0,
+    max_render_ms: float | None = 150.0,
+    max_fps: float | None = 30.0,
+) -> dict[str, Any]:
     """Run the demo (see the module notes); returns the summary of its frame times.
 
     ``shape``: the object (default :func:`sf.csg_scene`); ``pattern``: how it
@@ -462,10 +501,19 @@ def run_realtime(shape: SDF | None = None, pattern: Pattern | None = None, *, si
             if switched:
                 demo.frame_latency_seconds = t4 - demo.submitted_at
             last_image = image
-            rec = dict(frame=frame, total_ms=1e3 * (t4 - t_start), render_ms=1e3 * (t3 - t2),
-                       physics_ms=1e3 * (t2 - t1), poll_ms=1e3 * (t1 - t0), display_ms=1e3 * (t4 - t3),
-                       pending=pending, switched=switched, fragments=demo.fragments, scale=now,
-                       rendered=fresh)  # fmt: skip
+            rec = dict(
+                frame=frame,
+                total_ms=1e3 * (t4 - t_start),
+                render_ms=1e3 * (t3 - t2),
+                physics_ms=1e3 * (t2 - t1),
+                poll_ms=1e3 * (t1 - t0),
+                display_ms=1e3 * (t4 - t3),
+                pending=pending,
+                switched=switched,
+                fragments=demo.fragments,
+                scale=now,
+                rendered=fresh,
+            )
             records.append(rec)
             shown = rec
             if max_render_ms is not None and frame > 0 and fresh and not switched:  # frame 0 loads the kernels
@@ -483,9 +531,11 @@ def run_realtime(shape: SDF | None = None, pattern: Pattern | None = None, *, si
             if offscreen:
                 if demo.pending is not None:
                     if time.perf_counter() - demo.submitted_at > seconds_timeout:
-                        raise RuntimeError(f"the fracture did not finish within seconds_timeout="
-                                           f"{seconds_timeout:g} s (offscreen demo, {frame} frames drawn): "
-                                           "raise it or lower resolution")  # fmt: skip
+                        raise RuntimeError(
+                            f"the fracture did not finish within seconds_timeout="
+                            f"{seconds_timeout:g} s (offscreen demo, {frame} frames drawn): "
+                            "raise it or lower resolution"
+                        )
                     continue
                 if switched:
                     tail = 0
@@ -531,16 +581,21 @@ def _summary(records: list[dict[str, Any]], demo: _Demo, size: tuple[int, int], 
     def ms(key: str, which) -> dict[str, float] | None:
         return _percentiles([r[key] for r in records if which(r)])
 
-    return dict(frames=len(records), fragments=demo.fragments, size=list(size), arch=arch,
-                frame_ms=ms("total_ms", lambda r: True),
-                pending_frame_ms=ms("total_ms", lambda r: r["pending"] and not r["switched"]),
-                switch_frame_ms=next((r["total_ms"] for r in records if r["switched"]), None),
-                idle_frame_ms=ms("total_ms", lambda r: not r["pending"] and r["fragments"] == 0),
-                physics_frame_ms=ms("total_ms", lambda r: r["fragments"] > 0 and not r["switched"]),
-                render_ms=ms("render_ms", lambda r: r["rendered"]),
-                rendered_frames=sum(1 for r in records if r["rendered"]),
-                physics_ms=ms("physics_ms", lambda r: r["fragments"] > 0 and not r["switched"]),
-                pending_frames=sum(1 for r in records if r["pending"] and not r["switched"]),
-                fracture_seconds=demo.fracture_seconds,
-                fracture_latency_seconds=demo.latency_seconds,
-                first_frame_latency_seconds=demo.frame_latency_seconds)  # fmt: skip
+    return dict(
+        frames=len(records),
+        fragments=demo.fragments,
+        size=list(size),
+        arch=arch,
+        frame_ms=ms("total_ms", lambda r: True),
+        pending_frame_ms=ms("total_ms", lambda r: r["pending"] and not r["switched"]),
+        switch_frame_ms=next((r["total_ms"] for r in records if r["switched"]), None),
+        idle_frame_ms=ms("total_ms", lambda r: not r["pending"] and r["fragments"] == 0),
+        physics_frame_ms=ms("total_ms", lambda r: r["fragments"] > 0 and not r["switched"]),
+        render_ms=ms("render_ms", lambda r: r["rendered"]),
+        rendered_frames=sum(1 for r in records if r["rendered"]),
+        physics_ms=ms("physics_ms", lambda r: r["fragments"] > 0 and not r["switched"]),
+        pending_frames=sum(1 for r in records if r["pending"] and not r["switched"]),
+        fracture_seconds=demo.fracture_seconds,
+        fracture_latency_seconds=demo.latency_seconds,
+        first_frame_latency_seconds=demo.frame_latency_seconds,
+    )

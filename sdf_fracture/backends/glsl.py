@@ -83,8 +83,10 @@ def _function(program: Program, name: str, params: str) -> str:
     for op in program.ops:
         ins = INSTRUCTIONS[op.name]
         args = [f"v{a}" for a in op.args]
-        args += [prm(i) if size == 1 else f"vec{size}(" + ", ".join(prm(i + j) for j in range(size)) + ")"
-                 for i, size in op.param_groups()]  # fmt: skip
+        args += [
+            prm(i) if size == 1 else f"vec{size}(" + ", ".join(prm(i + j) for j in range(size)) + ")"
+            for i, size in op.param_groups()
+        ]
         args += [str(s) for s in op.static]
         kind = types[ins.result]
         fn = f"{ins.glsl}_{name}" if ins.glsl in specialised else ins.glsl

@@ -94,8 +94,10 @@ _STATS = {"builds": 0}
 
 def _param_exprs(op) -> list[str]:
     """Taichi expressions of an instruction's parameter groups (``prm[i]``, or a vector of them)."""
-    return [f"prm[{i}]" if size == 1 else "ti.Vector([" + ", ".join(f"prm[{i + j}]" for j in range(size)) + "])"
-            for i, size in op.param_groups()]  # fmt: skip
+    return [
+        f"prm[{i}]" if size == 1 else "ti.Vector([" + ", ".join(f"prm[{i + j}]" for j in range(size)) + "])"
+        for i, size in op.param_groups()
+    ]
 
 
 def generate_source(program: Program, dtype: str = "f32") -> str:

@@ -9,6 +9,18 @@ from .physics import PhysicsWorld, Simulation, simulate
 from .pipeline import Bond, Fracture, FractureOptions, Fragment, cull_cells, fracture
 from .service import FractureEvent, FractureService
 
-__all__ = ["Bond", "Fracture", "FractureEvent", "FractureOptions", "FractureService", "Fragment", "Impact", "PhysicsWorld", "Simulation",
-           "cull_cells",
-           "export_animation", "fracture", "simulate"]  # fmt: skip
+__all__ = [
+    "Bond",
+    "Fracture",
+    "FractureEvent",
+    "FractureOptions",
+    "FractureService",
+    "Fragment",
+    "Impact",
+    "PhysicsWorld",
+    "Simulation",
+    "cull_cells",
+    "export_animation",
+    "fracture",
+    "simulate",
+]

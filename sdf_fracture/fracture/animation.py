@@ -39,8 +39,9 @@ def _fragment_scene(fracture: Fracture) -> tuple[trimesh.Scene, list[str]]:
         # one node per fragment; its parts are geometry of that node
         scene.add_geometry(parts[0], node_name=name, geom_name=name)
         for k, extra in enumerate(parts[1:]):
-            scene.add_geometry(extra, node_name=f"{name}_part{k + 1}", geom_name=f"{name}_part{k + 1}",
-                               parent_node_name=name)  # fmt: skip
+            scene.add_geometry(
+                extra, node_name=f"{name}_part{k + 1}", geom_name=f"{name}_part{k + 1}", parent_node_name=name
+            )
     return scene, names
 
 
@@ -62,8 +63,9 @@ def export_animation(fracture: Fracture, sim: Simulation, path: str | os.PathLik
         raw = np.ascontiguousarray(data, np.float32).tobytes()
         gltf.bufferViews.append(pygltflib.BufferView(buffer=0, byteOffset=len(blob), byteLength=len(raw)))
         blob.extend(raw)
-        acc = pygltflib.Accessor(bufferView=len(gltf.bufferViews) - 1, componentType=pygltflib.FLOAT,
-                                 count=len(data), type=kind)  # fmt: skip
+        acc = pygltflib.Accessor(
+            bufferView=len(gltf.bufferViews) - 1, componentType=pygltflib.FLOAT, count=len(data), type=kind
+        )
         if minmax:
             acc.min = [float(np.min(data))]
             acc.max = [float(np.max(data))]
@@ -74,13 +76,18 @@ def export_animation(fracture: Fracture, sim: Simulation, path: str | os.PathLik
     anim = pygltflib.Animation(name="simulation", samplers=[], channels=[])
     for i, name in enumerate(names):
         node = node_of[name]
-        for prop, values, kind in (("translation", sim.positions[:, i], pygltflib.VEC3),
-                                   ("rotation", sim.quaternions[:, i], pygltflib.VEC4)):  # fmt: skip
-            anim.samplers.append(pygltflib.AnimationSampler(input=times, output=add(values, kind),
-                                                            interpolation="LINEAR"))  # fmt: skip
-            anim.channels.append(pygltflib.AnimationChannel(sampler=len(anim.samplers) - 1,
-                                                            target=pygltflib.AnimationChannelTarget(node=node,
-                                                                                                    path=prop)))  # fmt: skip
+        for prop, values, kind in (
+            ("translation", sim.positions[:, i], pygltflib.VEC3),
+            ("rotation", sim.quaternions[:, i], pygltflib.VEC4),
+        ):
+            anim.samplers.append(
+                pygltflib.AnimationSampler(input=times, output=add(values, kind), interpolation="LINEAR")
+            )
+            anim.channels.append(
+                pygltflib.AnimationChannel(
+                    sampler=len(anim.samplers) - 1, target=pygltflib.AnimationChannelTarget(node=node, path=prop)
+                )
+            )
         gltf.nodes[node].matrix = None
     gltf.animations.append(anim)
     gltf.buffers[0].byteLength = len(blob)

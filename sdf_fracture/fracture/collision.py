@@ -98,8 +98,11 @@ def hull_and_inset(points: np.ndarray, margin: float | None) -> tuple[trimesh.Tr
     a, b, c = (verts[faces[:, k]] for k in range(3))
     u, v, nrm = b - a, c - a, hull.equations[:, :3]
     # (u x v) . n, written out (np.cross costs more than qhull on small hulls)
-    flip = (nrm[:, 0] * (u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]) + nrm[:, 1] * (u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2])
-            + nrm[:, 2] * (u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0])) < 0  # fmt: skip
+    flip = (
+        nrm[:, 0] * (u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1])
+        + nrm[:, 1] * (u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2])
+        + nrm[:, 2] * (u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0])
+    ) < 0
     faces[flip] = faces[flip][:, ::-1]
     mesh = trimesh.Trimesh(verts, faces, process=False)
     return mesh, (None if margin is None else _inset(hull.equations, verts, margin))
@@ -168,8 +171,12 @@ def quaternion(axes: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q)
 
 
-def body_shape(frame: tuple[np.ndarray, np.ndarray, np.ndarray], parts: list[np.ndarray], margin: float = MARGIN,
-               insets: list[np.ndarray | None] | None = None) -> BodyShape:  # fmt: skip
+def body_shape(
+    frame: tuple[np.ndarray, np.ndarray, np.ndarray],
+    parts: list[np.ndarray],
+    margin: float = MARGIN,
+    insets: list[np.ndarray | None] | None = None,
+) -> BodyShape:
     """The :class:`BodyShape` of a body with principal ``frame`` (centre of
     mass, axes, moments: ``MassProperties.principal_frame``) and convex
     ``parts`` (world vertex sets, m), each hull inset by ``margin`` (m) so

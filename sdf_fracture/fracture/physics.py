@@ -66,16 +66,35 @@ class Simulation:
         from .._files import atomic_write
 
         buf = io.BytesIO()
-        np.savez_compressed(buf, positions=self.positions, quaternions=self.quaternions, times=self.times,
-                            fps=np.array(self.fps))  # fmt: skip
+        np.savez_compressed(
+            buf, positions=self.positions, quaternions=self.quaternions, times=self.times, fps=np.array(self.fps)
+        )
         atomic_write(path, buf.getvalue())
 
 
-def _check_options(fps, substeps, impulse_scale, cone_deg, spin, falloff, gravity_scale, ground, bond_strength,
-                   friction, restitution, concave_tolerance, seed) -> int:  # fmt: skip
+def _check_options(
+    fps,
+    substeps,
+    impulse_scale,
+    cone_deg,
+    spin,
+    falloff,
+    gravity_scale,
+    ground,
+    bond_strength,
+    friction,
+    restitution,
+    concave_tolerance,
+    seed,
+) -> int:
     check_scalar("fps", fps, positive=True)
-    for name, v in (("impulse_scale", impulse_scale), ("gravity_scale", gravity_scale), ("friction", friction),
-                    ("restitution", restitution), ("concave_tolerance", concave_tolerance)):  # fmt: skip
+    for name, v in (
+        ("impulse_scale", impulse_scale),
+        ("gravity_scale", gravity_scale),
+        ("friction", friction),
+        ("restitution", restitution),
+        ("concave_tolerance", concave_tolerance),
+    ):
         check_scalar(name, v, nonneg=True)
     cone = check_scalar("cone_deg", cone_deg, nonneg=True)
     if cone > 90:
@@ -124,13 +143,40 @@ class PhysicsWorld:
     seconds and read :meth:`transforms`.  For real-time loops; close it (or
     use it as a context manager) to free the pybullet client."""
 
-    def __init__(self, fracture: Fracture, fps: float = 60.0, *, substeps: int = 4, impulse_scale: float = 1.0,
-                 cone_deg: float = 15.0, spin: float = 0.0, falloff: float | None = None, gravity_scale: float = 1.0,
-                 ground: float | None = None, bond_strength: float = 2e5, friction: float = 0.6,
-                 restitution: float = 0.1, concave_tolerance: float = CONCAVE_TOLERANCE, sleep: bool = True,
-                 seed: int = 0):  # fmt: skip
-        seed = _check_options(fps, substeps, impulse_scale, cone_deg, spin, falloff, gravity_scale, ground,
-                              bond_strength, friction, restitution, concave_tolerance, seed)  # fmt: skip
+    def __init__(
+        self,
+        fracture: Fracture,
+        fps: float = 60.0,
+        *,
+        substeps: int = 4,
+        impulse_scale: float = 1.0,
+        cone_deg: float = 15.0,
+        spin: float = 0.0,
+        falloff: float | None = None,
+        gravity_scale: float = 1.0,
+        ground: float | None = None,
+        bond_strength: float = 2e5,
+        friction: float = 0.6,
+        restitution: float = 0.1,
+        concave_tolerance: float = CONCAVE_TOLERANCE,
+        sleep: bool = True,
+        seed: int = 0,
+    ):
+        seed = _check_options(
+            fps,
+            substeps,
+            impulse_scale,
+            cone_deg,
+            spin,
+            falloff,
+            gravity_scale,
+            ground,
+            bond_strength,
+            friction,
+            restitution,
+            concave_tolerance,
+            seed,
+        )
         frs = fracture.fragments
         if not frs:
             raise ValueError("simulate: the fracture has no fragments")
@@ -140,14 +186,39 @@ class PhysicsWorld:
         self.events: list[dict] = []
         self._client = _connect()
         try:
-            self._build(np.random.default_rng(seed), impulse_scale, cone_deg, spin, falloff, gravity_scale, ground,
-                        bond_strength, friction, restitution, concave_tolerance, sleep)  # fmt: skip
+            self._build(
+                np.random.default_rng(seed),
+                impulse_scale,
+                cone_deg,
+                spin,
+                falloff,
+                gravity_scale,
+                ground,
+                bond_strength,
+                friction,
+                restitution,
+                concave_tolerance,
+                sleep,
+            )
         except BaseException:
             self.close()
             raise
 
-    def _build(self, rng, impulse_scale, cone_deg, spin, falloff, gravity_scale, ground, bond_strength, friction,
-               restitution, concave_tolerance, sleep) -> None:  # fmt: skip
+    def _build(
+        self,
+        rng,
+        impulse_scale,
+        cone_deg,
+        spin,
+        falloff,
+        gravity_scale,
+        ground,
+        bond_strength,
+        friction,
+        restitution,
+        concave_tolerance,
+        sleep,
+    ) -> None:
         fracture, frs, client = self.fracture, self.fragments, self._client
         pb.setTimeStep(1.0 / (self.fps * self.substeps), physicsClientId=client)
         pb.setGravity(0, 0, -9.81 * gravity_scale, physicsClientId=client)
@@ -164,28 +235,47 @@ class PhysicsWorld:
         for fr in frs:
             shape = bodies_of[fr.index]
             com, axes, diag, quat = shape.center_of_mass, shape.axes, shape.moments, shape.orientation
-            shapes = [pb.createCollisionShape(pb.GEOM_MESH, vertices=h.tolist(), physicsClientId=client)
-                      for h in shape.hulls]  # fmt: skip
+            shapes = [
+                pb.createCollisionShape(pb.GEOM_MESH, vertices=h.tolist(), physicsClientId=client) for h in shape.hulls
+            ]
             if len(shapes) == 1:
-                body = pb.createMultiBody(fr.mass, shapes[0], basePosition=com.tolist(), baseOrientation=quat.tolist(),
-                                          physicsClientId=client)  # fmt: skip
+                body = pb.createMultiBody(
+                    fr.mass, shapes[0], basePosition=com.tolist(), baseOrientation=quat.tolist(), physicsClientId=client
+                )
             else:
                 # a compound: massless-joint links would be heavier; attach the parts to one base
                 n = len(shapes) - 1
-                body = pb.createMultiBody(fr.mass, shapes[0], basePosition=com.tolist(),
-                                          baseOrientation=quat.tolist(), linkMasses=[0.0] * n,
-                                          linkCollisionShapeIndices=shapes[1:], linkVisualShapeIndices=[-1] * n,
-                                          linkPositions=[[0, 0, 0]] * n, linkOrientations=[[0, 0, 0, 1]] * n,
-                                          linkInertialFramePositions=[[0, 0, 0]] * n,
-                                          linkInertialFrameOrientations=[[0, 0, 0, 1]] * n,
-                                          linkParentIndices=[0] * n, linkJointTypes=[pb.JOINT_FIXED] * n,
-                                          linkJointAxis=[[0, 0, 1]] * n, physicsClientId=client)  # fmt: skip
-            pb.changeDynamics(body, -1, localInertiaDiagonal=diag.tolist(), lateralFriction=friction,
-                              restitution=restitution, linearDamping=0.0, angularDamping=0.0,
-                              physicsClientId=client)  # fmt: skip
+                body = pb.createMultiBody(
+                    fr.mass,
+                    shapes[0],
+                    basePosition=com.tolist(),
+                    baseOrientation=quat.tolist(),
+                    linkMasses=[0.0] * n,
+                    linkCollisionShapeIndices=shapes[1:],
+                    linkVisualShapeIndices=[-1] * n,
+                    linkPositions=[[0, 0, 0]] * n,
+                    linkOrientations=[[0, 0, 0, 1]] * n,
+                    linkInertialFramePositions=[[0, 0, 0]] * n,
+                    linkInertialFrameOrientations=[[0, 0, 0, 1]] * n,
+                    linkParentIndices=[0] * n,
+                    linkJointTypes=[pb.JOINT_FIXED] * n,
+                    linkJointAxis=[[0, 0, 1]] * n,
+                    physicsClientId=client,
+                )
+            pb.changeDynamics(
+                body,
+                -1,
+                localInertiaDiagonal=diag.tolist(),
+                lateralFriction=friction,
+                restitution=restitution,
+                linearDamping=0.0,
+                angularDamping=0.0,
+                physicsClientId=client,
+            )
             if not sleep:
-                pb.changeDynamics(body, -1, activationState=pb.ACTIVATION_STATE_DISABLE_SLEEPING,
-                                  physicsClientId=client)  # fmt: skip
+                pb.changeDynamics(
+                    body, -1, activationState=pb.ACTIVATION_STATE_DISABLE_SLEEPING, physicsClientId=client
+                )
             bodies.append(body)
             rest.append((com, axes, diag))
         # glue between bonded, glued neighbours (which do not collide)
@@ -200,12 +290,19 @@ class PhysicsWorld:
             mid = 0.5 * (np.array(pa) + np.array(pbb))
             ra = Rotation.from_quat(qa)
             rb = Rotation.from_quat(qb)
-            cid = pb.createConstraint(bodies[b.a], -1, bodies[b.b], -1, pb.JOINT_FIXED, [0, 0, 0],
-                                      parentFramePosition=ra.inv().apply(mid - np.array(pa)).tolist(),
-                                      childFramePosition=rb.inv().apply(mid - np.array(pbb)).tolist(),
-                                      parentFrameOrientation=ra.inv().as_quat().tolist(),
-                                      childFrameOrientation=rb.inv().as_quat().tolist(),
-                                      physicsClientId=client)  # fmt: skip
+            cid = pb.createConstraint(
+                bodies[b.a],
+                -1,
+                bodies[b.b],
+                -1,
+                pb.JOINT_FIXED,
+                [0, 0, 0],
+                parentFramePosition=ra.inv().apply(mid - np.array(pa)).tolist(),
+                childFramePosition=rb.inv().apply(mid - np.array(pbb)).tolist(),
+                parentFrameOrientation=ra.inv().as_quat().tolist(),
+                childFrameOrientation=rb.inv().as_quat().tolist(),
+                physicsClientId=client,
+            )
             pb.changeConstraint(cid, maxForce=1e12, physicsClientId=client)
             constraints[(b.a, b.b)] = (cid, bond_strength * b.area)
         impulses = _impulses(fracture, frs, rng, impulse_scale, cone_deg, falloff)
@@ -259,8 +356,12 @@ class PhysicsWorld:
 
     @property
     def stats(self) -> dict[str, Any]:
-        return dict(bodies=len(self._bodies), bonds_left=len(self._constraints), bonds_broken=len(self.events),
-                    impulse_ns=self._impulse)  # fmt: skip
+        return dict(
+            bodies=len(self._bodies),
+            bonds_left=len(self._constraints),
+            bonds_broken=len(self.events),
+            impulse_ns=self._impulse,
+        )
 
     def close(self) -> None:
         if self._client is not None:
@@ -305,10 +406,23 @@ def simulate(
     none).  ``bond_strength``: glue strength in N per m^2 of contact.
     """
     seconds = check_scalar("seconds", seconds, positive=True)
-    with PhysicsWorld(fracture, fps, substeps=substeps, impulse_scale=impulse_scale, cone_deg=cone_deg, spin=spin,
-                      falloff=falloff, gravity_scale=gravity_scale, ground=ground, bond_strength=bond_strength,
-                      friction=friction, restitution=restitution, concave_tolerance=concave_tolerance, sleep=sleep,
-                      seed=seed) as world:  # fmt: skip
+    with PhysicsWorld(
+        fracture,
+        fps,
+        substeps=substeps,
+        impulse_scale=impulse_scale,
+        cone_deg=cone_deg,
+        spin=spin,
+        falloff=falloff,
+        gravity_scale=gravity_scale,
+        ground=ground,
+        bond_strength=bond_strength,
+        friction=friction,
+        restitution=restitution,
+        concave_tolerance=concave_tolerance,
+        sleep=sleep,
+        seed=seed,
+    ) as world:
         n_frames = int(round(seconds * fps)) + 1
         pos = np.zeros((n_frames, len(world.fragments), 3))
         quat = np.zeros((n_frames, len(world.fragments), 4))

@@ -68,7 +68,7 @@ from ..sampling.mass import (
     cell_polytopes,
     equivalent_box,
     fragment_mass_properties,
-    segment_mass_properties,  # fmt: skip
+    segment_mass_properties,
 )
 from ..sdf.node import SDF, ArgumentTypeError, check_scalar, check_seed
 from .collision import (
@@ -218,8 +218,15 @@ class Fracture:
     computed on first access and cached.  Its :class:`FractureOptions` are
     ``options`` and read as attributes too (``frac.resolution``, ...)."""
 
-    def __init__(self, shape: SDF, pattern: Pattern, cell_ids: np.ndarray, impact: Impact | None,
-                 n_cells_total: int, options: FractureOptions):  # fmt: skip
+    def __init__(
+        self,
+        shape: SDF,
+        pattern: Pattern,
+        cell_ids: np.ndarray,
+        impact: Impact | None,
+        n_cells_total: int,
+        options: FractureOptions,
+    ):
         self.shape = shape
         self.pattern = pattern
         self.cell_ids = cell_ids
@@ -253,14 +260,29 @@ class Fracture:
         ``cell_ids``); empty cells have zero volume."""
         t0 = time.perf_counter()
         if self.meshes:
-            out = fragment_mass_properties(self.shape, self.pattern, density=self.density, rtol=self.rtol,
-                                           seed=self.seed, min_rays=ISLAND_RAYS, boundary_rays=ISLAND_RAYS)  # fmt: skip
+            out = fragment_mass_properties(
+                self.shape,
+                self.pattern,
+                density=self.density,
+                rtol=self.rtol,
+                seed=self.seed,
+                min_rays=ISLAND_RAYS,
+                boundary_rays=ISLAND_RAYS,
+            )
         else:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # a fixed budget: ``converged`` says whether rtol was met
-                out = fragment_mass_properties(self.shape, self.pattern, density=self.density, rtol=self.rtol,
-                                               seed=self.seed, runs=REALTIME_RUNS, min_rays=REALTIME_RAYS,
-                                               max_rays=REALTIME_RAYS, boundary_rays=REALTIME_RAYS)  # fmt: skip
+                out = fragment_mass_properties(
+                    self.shape,
+                    self.pattern,
+                    density=self.density,
+                    rtol=self.rtol,
+                    seed=self.seed,
+                    runs=REALTIME_RUNS,
+                    min_rays=REALTIME_RAYS,
+                    max_rays=REALTIME_RAYS,
+                    boundary_rays=REALTIME_RAYS,
+                )
         self.timings["mass_properties_s"] = time.perf_counter() - t0
         log.info(
             "fracture: mass properties of %d cells in %.2f s", len(self.cell_ids), self.timings["mass_properties_s"]
@@ -271,8 +293,7 @@ class Fracture:
     def culled(self) -> dict[str, int]:
         """How many cells were dropped before any work (``broad_phase``) and
         how many more the rays found empty (``empty``; computes ``cells``)."""
-        return dict(total=self.n_cells_total, broad_phase=self.culled_broad_phase,
-                    empty=int(np.sum(self.cells.empty)))  # fmt: skip
+        return dict(total=self.n_cells_total, broad_phase=self.culled_broad_phase, empty=int(np.sum(self.cells.empty)))
 
     @cached_property
     def cell_polytopes(self) -> tuple[list, list] | None:
@@ -297,8 +318,12 @@ class Fracture:
         cells = self.cells
         t0 = time.perf_counter()
         segs = cells.boundary_segments
-        out = find_islands(self.shape, self.pattern, cells=np.flatnonzero(~cells.empty),
-                           segments=[s.ends for s in segs] if segs is not None else None)  # fmt: skip
+        out = find_islands(
+            self.shape,
+            self.pattern,
+            cells=np.flatnonzero(~cells.empty),
+            segments=[s.ends for s in segs] if segs is not None else None,
+        )
         self.timings["islands_s"] = time.perf_counter() - t0
         return out
 
@@ -365,8 +390,20 @@ class Fracture:
             if cells.empty[c]:
                 continue
             for k, (mesh, material, neighbor, uv, props) in enumerate(self._cell_pieces(fm)):
-                out.append(Fragment(len(out), int(self.cell_ids[c]), k, props, mesh, material, neighbor, uv,
-                                    depth=self.depth, source=(self.shape, self.pattern, c)))  # fmt: skip
+                out.append(
+                    Fragment(
+                        len(out),
+                        int(self.cell_ids[c]),
+                        k,
+                        props,
+                        mesh,
+                        material,
+                        neighbor,
+                        uv,
+                        depth=self.depth,
+                        source=(self.shape, self.pattern, c),
+                    )
+                )
         # a cell too thin for the shared lattice still becomes a fragment:
         # meshed on a lattice of its own, or an equivalent box if even that
         # finds nothing (its mass properties come from the rays either way)
@@ -376,13 +413,32 @@ class Fracture:
         for c in lost:
             mesh, material, neighbor, uv, boxed = self._thin_cell_mesh(c, cells[c])
             boxes += boxed
-            out.append(Fragment(len(out), int(self.cell_ids[c]), 0, cells[c], mesh, material, neighbor, uv,
-                                depth=self.depth, source=(self.shape, self.pattern, c)))  # fmt: skip
-        self.remeshed = dict(cells=[int(self.cell_ids[c]) for c in lost], boxes=boxes,
-                             volume_m3=float(cells.volume[lost].sum()) if lost else 0.0)  # fmt: skip
+            out.append(
+                Fragment(
+                    len(out),
+                    int(self.cell_ids[c]),
+                    0,
+                    cells[c],
+                    mesh,
+                    material,
+                    neighbor,
+                    uv,
+                    depth=self.depth,
+                    source=(self.shape, self.pattern, c),
+                )
+            )
+        self.remeshed = dict(
+            cells=[int(self.cell_ids[c]) for c in lost],
+            boxes=boxes,
+            volume_m3=float(cells.volume[lost].sum()) if lost else 0.0,
+        )
         if lost:
-            log.info("fracture: %d cells (%.3g m^3) thinner than the lattice meshed on their own (%d as boxes)",
-                     len(lost), self.remeshed["volume_m3"], boxes)  # fmt: skip
+            log.info(
+                "fracture: %d cells (%.3g m^3) thinner than the lattice meshed on their own (%d as boxes)",
+                len(lost),
+                self.remeshed["volume_m3"],
+                boxes,
+            )
         if self.impact is not None and self.partial_radius is not None:
             p = self.impact.point_array
             for fr in out:
@@ -391,8 +447,9 @@ class Fracture:
             warnings.warn("fracture: no fragment has any volume", stacklevel=2)
         return out
 
-    def _cell_pieces(self, fm: FragmentMesh) -> list[tuple[trimesh.Trimesh, np.ndarray, np.ndarray, np.ndarray,
-                                                           MassProperties]]:  # fmt: skip
+    def _cell_pieces(
+        self, fm: FragmentMesh
+    ) -> list[tuple[trimesh.Trimesh, np.ndarray, np.ndarray, np.ndarray, MassProperties]]:
         """(mesh, face materials, neighbours, UVs, mass properties) of each piece of the
         cell ``fm`` meshes: its mesh islands grouped by the SDF's islands
         (a neck the lattice cut stays one piece); a piece the lattice
@@ -454,12 +511,18 @@ class Fracture:
             return None
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # a miss is the caller's to handle
-            found = [fm for fm in mesh_fragments(self.shape, self.pattern, THIN_CELL_RESOLUTION, bounds=(blo, bhi),
-                                                 refine=False) if fm.cell == c]  # fmt: skip
+            found = [
+                fm
+                for fm in mesh_fragments(
+                    self.shape, self.pattern, THIN_CELL_RESOLUTION, bounds=(blo, bhi), refine=False
+                )
+                if fm.cell == c
+            ]
         return found[0] if found else None
 
-    def _piece_mesh(self, c: int, k: int, remap: np.ndarray, props: MassProperties) -> tuple[
-            trimesh.Trimesh, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    def _piece_mesh(
+        self, c: int, k: int, remap: np.ndarray, props: MassProperties
+    ) -> tuple[trimesh.Trimesh, np.ndarray, np.ndarray, np.ndarray]:
         """Mesh, face materials, neighbours and UVs of piece ``k`` of kept
         cell ``c``, which the shared lattice missed: the fragment meshing on a
         finer lattice over the piece's samples, else a box of its volume."""
@@ -480,8 +543,11 @@ class Fracture:
                 if mesh.is_watertight and mesh.volume > 0:
                     return mesh, fm.material[faces], fm.neighbor[faces], fm.uv[faces]
         floor = BOX_FLOOR * float(np.max(hi - lo))
-        box = _box_mesh(*equivalent_box(props), floor) if props.volume > 0 else _box_mesh(
-            (blo + bhi) / 2, np.eye(3), bhi - blo, floor)  # fmt: skip
+        box = (
+            _box_mesh(*equivalent_box(props), floor)
+            if props.volume > 0
+            else _box_mesh((blo + bhi) / 2, np.eye(3), bhi - blo, floor)
+        )
         n = len(box.faces)
         return box, np.full(n, INTERIOR, np.int8), np.full(n, -1, np.int64), np.zeros((n, 3, 2), np.float32)
 
@@ -499,8 +565,7 @@ class Fracture:
                 parts = segment_mass_properties(seg, lab, n, self.density, cells.runs)
                 got = sum(p.volume for p in parts)
                 scale = cells.volume[c] / got if got > 0 else 1.0
-                parts = [p.part(p.volume * scale, p.center_of_mass, p.inertia * scale)
-                         for p in parts]  # fmt: skip
+                parts = [p.part(p.volume * scale, p.center_of_mass, p.inertia * scale) for p in parts]
             for k, props in enumerate(parts):
                 rays = (lab == k) & ~crumb
                 if not rays.any():
@@ -511,9 +576,20 @@ class Fracture:
                     mesh = _box_mesh(*equivalent_box(props), floor)
                 self._insets.append(inset)
                 m = len(mesh.faces)
-                out.append(Fragment(len(out), int(self.cell_ids[c]), k, props, mesh, np.full(m, EXTERIOR, np.int8),
-                                    np.full(m, -1, np.int64), np.zeros((m, 3, 2), np.float32), depth=self.depth,
-                                    source=(self.shape, self.pattern, int(c))))  # fmt: skip
+                out.append(
+                    Fragment(
+                        len(out),
+                        int(self.cell_ids[c]),
+                        k,
+                        props,
+                        mesh,
+                        np.full(m, EXTERIOR, np.int8),
+                        np.full(m, -1, np.int64),
+                        np.zeros((m, 3, 2), np.float32),
+                        depth=self.depth,
+                        source=(self.shape, self.pattern, int(c)),
+                    )
+                )
         self.timings["hulls_s"] = time.perf_counter() - t0
         if not out:
             warnings.warn("fracture: no fragment has any volume", stacklevel=3)
@@ -523,12 +599,17 @@ class Fracture:
         """The same fracture (pattern, kept cells, impact) with meshes, islands
         and bonds, and volumes to ``rtol`` (default this one's): for export
         after a real-time ``meshes=False`` fracture."""
-        options = replace(self.options, meshes=True, rtol=self.rtol if rtol is None else float(rtol),
-                          resolution=self.resolution if resolution is None else int(resolution))  # fmt: skip
+        options = replace(
+            self.options,
+            meshes=True,
+            rtol=self.rtol if rtol is None else float(rtol),
+            resolution=self.resolution if resolution is None else int(resolution),
+        )
         return Fracture(self.shape, self.pattern, self.cell_ids, self.impact, self.n_cells_total, options)
 
-    def _thin_cell_mesh(self, c: int, props: MassProperties) -> tuple[trimesh.Trimesh, np.ndarray, np.ndarray,
-                                                                      np.ndarray, bool]:  # fmt: skip
+    def _thin_cell_mesh(
+        self, c: int, props: MassProperties
+    ) -> tuple[trimesh.Trimesh, np.ndarray, np.ndarray, np.ndarray, bool]:
         """Mesh, face materials, neighbours and UVs of kept cell ``c``, which
         the shared lattice missed: the same fragment meshing (the same
         compiled kernels) on a finer lattice over a box about its centre of
@@ -602,8 +683,10 @@ class Fracture:
             frs = self.fragments
             # without meshes each fragment's one part is its hull, inset when it was made
             insets = [[x] for x in self._insets] if not self.meshes else [None] * len(frs)
-            self._bodies[tol] = [body_shape(fr.mass_properties.principal_frame(), parts, insets=ins)
-                                 for fr, parts, ins in zip(frs, self.convex_parts(tol), insets, strict=True)]  # fmt: skip
+            self._bodies[tol] = [
+                body_shape(fr.mass_properties.principal_frame(), parts, insets=ins)
+                for fr, parts, ins in zip(frs, self.convex_parts(tol), insets, strict=True)
+            ]
         return self._bodies[tol]
 
     @property
@@ -627,8 +710,9 @@ class Fracture:
         n, lab = connected_components(graph, directed=False)
         return [[glued[i] for i in np.flatnonzero(lab == k)] for k in range(n)]
 
-    def refracture(self, fragment: Fragment | int, pattern: Pattern, impact: Impact | None = None,
-                   **kwargs: Any) -> Fracture:  # fmt: skip
+    def refracture(
+        self, fragment: Fragment | int, pattern: Pattern, impact: Impact | None = None, **kwargs: Any
+    ) -> Fracture:
         """Break ``fragment`` again (its cell's SDF) with ``pattern`` placed at
         ``impact``; keyword arguments as for :func:`fracture`."""
         fr = self.fragments[fragment] if isinstance(fragment, (int, np.integer)) else fragment
@@ -644,17 +728,34 @@ class Fracture:
         regions meshing refined, timings."""
         frs = self.fragments
         return dict(
-            cells=self.culled, fragments=len(frs), remeshed=dict(self.remeshed), islands=dict(self.island_report),
+            cells=self.culled,
+            fragments=len(frs),
+            remeshed=dict(self.remeshed),
+            islands=dict(self.island_report),
             depth=self.depth,
-            total_volume_m3=float(sum(f.volume for f in frs)), total_mass_kg=float(sum(f.mass for f in frs)),
-            detached=int(sum(f.detached for f in frs)), bonds=len(self.bonds), refine=self.refine, meshes=self.meshes,
+            total_volume_m3=float(sum(f.volume for f in frs)),
+            total_mass_kg=float(sum(f.mass for f in frs)),
+            detached=int(sum(f.detached for f in frs)),
+            bonds=len(self.bonds),
+            refine=self.refine,
+            meshes=self.meshes,
             refined_regions=int(self._meshes[0].metadata["refined_regions"]) if self.meshes and self._meshes else 0,
-            fragment_list=[dict(index=f.index, cell=f.cell, island=f.island, volume_m3=f.volume, mass_kg=f.mass,
-                                center_of_mass_m=f.center_of_mass.tolist(), triangles=len(f.mesh.faces),
-                                detached=f.detached) for f in frs],
+            fragment_list=[
+                dict(
+                    index=f.index,
+                    cell=f.cell,
+                    island=f.island,
+                    volume_m3=f.volume,
+                    mass_kg=f.mass,
+                    center_of_mass_m=f.center_of_mass.tolist(),
+                    triangles=len(f.mesh.faces),
+                    detached=f.detached,
+                )
+                for f in frs
+            ],
             bond_list=[dict(a=b.a, b=b.b, area_m2=b.area) for b in self.bonds],
             timings_s=dict(self.timings),
-        )  # fmt: skip
+        )
 
     def __repr__(self) -> str:
         return (
@@ -732,8 +833,9 @@ def fracture(
     n_total = pattern.n_cells
     reduced, keep = pattern.cull(lo, hi)
     log.info("fracture: broad phase kept %d of %d cells", len(keep), n_total)
-    options = FractureOptions(int(resolution), density, float(rtol), seed, bool(refine), bool(meshes), partial_radius,
-                              _depth)  # fmt: skip
+    options = FractureOptions(
+        int(resolution), density, float(rtol), seed, bool(refine), bool(meshes), partial_radius, _depth
+    )
     return Fracture(shape, reduced, keep, impact, n_total, options)
 
 

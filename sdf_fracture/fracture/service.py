@@ -51,7 +51,12 @@ def _init_worker(arch: str, threads: int) -> None:
 def _job(shape: SDF, pattern: Pattern, impact: Impact | None, kwargs: dict[str, Any]) -> tuple[Fracture, float]:
     t0 = time.perf_counter()
     frac = fracture(shape, pattern, impact, **kwargs)
-    _ = frac.fragments, frac.bonds, frac.body_shapes(), frac.cell_polytopes  # what its caller's physics and renderer use
+    _ = (
+        frac.fragments,
+        frac.bonds,
+        frac.body_shapes(),
+        frac.cell_polytopes,
+    )  # what its caller's physics and renderer use
     # the rays' pieces the islands and hulls were built from (1-5 MB) stay in the worker
     frac.cells.boundary_segments = None
     for fr in frac.fragments:
@@ -98,8 +103,9 @@ class FractureService:
         if not isinstance(threads, int) or threads < 1:
             raise ValueError(f"threads must be a positive integer, got {threads!r}")
         ctx = multiprocessing.get_context("spawn")
-        self._pool = ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_init_worker,
-                                         initargs=(arch, threads))  # fmt: skip
+        self._pool = ProcessPoolExecutor(
+            max_workers=1, mp_context=ctx, initializer=_init_worker, initargs=(arch, threads)
+        )
         self._pending: list[tuple[int, Future, Impact | None]] = []
         self._callbacks: list[Callable[[FractureEvent], None]] = []
         self._next = 0
@@ -150,8 +156,16 @@ class FractureService:
                 errors.append(exc)
                 continue
             frac, seconds = fut.result()
-            events.append(FractureEvent(req, None if impact is None else impact.point_array,
-                                        0.0 if impact is None else impact.energy, frac.fragments, frac, seconds))  # fmt: skip
+            events.append(
+                FractureEvent(
+                    req,
+                    None if impact is None else impact.point_array,
+                    0.0 if impact is None else impact.energy,
+                    frac.fragments,
+                    frac,
+                    seconds,
+                )
+            )
         self._pending = still
         for ev in events:
             for cb in self._callbacks:

@@ -134,7 +134,9 @@ def mesh_fragments(
     if not isinstance(shape, SDF):
         raise ArgumentTypeError(f"mesh_fragments: expected an SDF shape, got {type(shape).__name__}")
     if not isinstance(pattern, Pattern):
-        raise ArgumentTypeError(f"mesh_fragments: expected a pattern (sf.voronoi(...), ...), got {type(pattern).__name__}")
+        raise ArgumentTypeError(
+            f"mesh_fragments: expected a pattern (sf.voronoi(...), ...), got {type(pattern).__name__}"
+        )
     if method not in ("dc", "nets"):
         raise ValueError(
             f"mesh_fragments: method must be 'dc' or 'nets' (marching cubes cannot share seams), got {method!r}"
@@ -177,8 +179,11 @@ def mesh_fragments(
             lat.evaluations += ev
             lat.pattern_evaluations += pev
             # one cell id per lattice cell, and one of its own per new vertex
-            vcell = np.where(cc[:, 0] >= 0, (cc[:, 0] * (lat.n[1] + 1) + cc[:, 1]) * (lat.n[2] + 1) + cc[:, 2],
-                             -1 - np.arange(len(cc)))  # fmt: skip
+            vcell = np.where(
+                cc[:, 0] >= 0,
+                (cc[:, 0] * (lat.n[1] + 1) + cc[:, 1]) * (lat.n[2] + 1) + cc[:, 2],
+                -1 - np.arange(len(cc)),
+            )
         verts = v64 + centre
         xp = lat.arrays["xp"].astype(np.float64) + centre
         nrm = lat.arrays["nrm"].astype(np.float64)
@@ -207,9 +212,15 @@ def mesh_fragments(
     island = np.where(debris, -1, island)
     debris_volume = np.bincount(flab[debris], vol[debris], minlength=int(flab.max()) + 1)
     uv = _uvs(tri, normal, flab, other, lat.h, float(uv_scale))
-    meta = dict(evaluations=lat.evaluations, pattern_evaluations=lat.pattern_evaluations, cell_size=lat.h,
-                method=method, min_island_volume=limit, junction_splits=n_split,
-                refined_regions=n_refined)  # fmt: skip
+    meta = dict(
+        evaluations=lat.evaluations,
+        pattern_evaluations=lat.pattern_evaluations,
+        cell_size=lat.h,
+        method=method,
+        min_island_volume=limit,
+        junction_splits=n_split,
+        refined_regions=n_refined,
+    )
     return _split(verts, vlab, faces, flab, other, island, uv, meta, debris_volume)
 
 
@@ -226,8 +237,14 @@ def _islands(faces: np.ndarray, n_verts: int) -> np.ndarray:
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise cross product of (N, 3) arrays (np.cross is several times
     slower on many short rows)."""
-    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
-                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)  # fmt: skip
+    return np.stack(
+        [
+            a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
+            a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0],
+        ],
+        axis=1,
+    )
 
 
 def _box_uv(p: np.ndarray, normal: np.ndarray) -> np.ndarray:

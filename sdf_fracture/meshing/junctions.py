@@ -33,8 +33,14 @@ SPLIT_GAIN = 0.2  # a split must bring the cell's worst plane residual down to t
 
 
 # the point itself, the six axis directions and the eight diagonals (unit)
-_PROBES = np.concatenate([np.zeros((1, 3)), np.eye(3), -np.eye(3),
-                          np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)]) / 3**0.5])  # fmt: skip
+_PROBES = np.concatenate(
+    [
+        np.zeros((1, 3)),
+        np.eye(3),
+        -np.eye(3),
+        np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)]) / 3**0.5,
+    ]
+)
 
 
 def _solve(x: np.ndarray, n: np.ndarray, centre: np.ndarray, h: float) -> np.ndarray:

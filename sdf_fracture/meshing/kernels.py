@@ -303,8 +303,17 @@ def _common(dtype: str) -> dict[str, Any]:
         return first
 
     @ti.func
-    def dual_case(q, ls, lab, top: ti.template(), subs: ti.template(), ntop, labs: ti.template(),
-                  connected: ti.template(), ambiguous: ti.template()):  # fmt: skip
+    def dual_case(
+        q,
+        ls,
+        lab,
+        top: ti.template(),
+        subs: ti.template(),
+        ntop,
+        labs: ti.template(),
+        connected: ti.template(),
+        ambiguous: ti.template(),
+    ):
         """Index into the dual tables for label ``lab`` of the cell at ``q``:
         64 * config + the ambiguous faces that join their inside corners."""
         cfg = config_of(ls, lab)
@@ -595,8 +604,24 @@ def _common(dtype: str) -> dict[str, Any]:
                                 mask = cut_mask(ls, edge_corner)
                                 if per_loop:
                                     mask = loop_mask(cfg, loop, edge_loop)
-                                pos, clamped, mass, ata, atb = qef(t, lq, q, mask, lo, h, nbr, m_kept, epoint, cases,
-                                                                   edge_corner, xp, nrm, use_qef, stats, margin)  # fmt: skip
+                                pos, clamped, mass, ata, atb = qef(
+                                    t,
+                                    lq,
+                                    q,
+                                    mask,
+                                    lo,
+                                    h,
+                                    nbr,
+                                    m_kept,
+                                    epoint,
+                                    cases,
+                                    edge_corner,
+                                    xp,
+                                    nrm,
+                                    use_qef,
+                                    stats,
+                                    margin,
+                                )
                             for kk in range(12):
                                 if edge_loop[cfg * 12 + kk] == loop:
                                     side = ti.select(ls[edge_corner[kk]] == ls[c], 0, 1)
@@ -606,8 +631,22 @@ def _common(dtype: str) -> dict[str, Any]:
                             vpos[v] = pos
                             if store and v == v0:
                                 # the cell's quadric, for ``complete``
-                                moments[v0] = ti.Vector([mass[0], mass[1], mass[2], ata[0, 0], ata[0, 1], ata[0, 2],
-                                                         ata[1, 1], ata[1, 2], ata[2, 2], atb[0], atb[1], atb[2]])  # fmt: skip
+                                moments[v0] = ti.Vector(
+                                    [
+                                        mass[0],
+                                        mass[1],
+                                        mass[2],
+                                        ata[0, 0],
+                                        ata[0, 1],
+                                        ata[0, 2],
+                                        ata[1, 1],
+                                        ata[1, 2],
+                                        ata[2, 2],
+                                        atb[0],
+                                        atb[1],
+                                        atb[2],
+                                    ]
+                                )
                             vlab[v] = ls[c]
                             vclamp[v] = ti.cast(clamped and not walls, ti.i32)
                             if store:
@@ -703,9 +742,16 @@ def _common(dtype: str) -> dict[str, Any]:
                         missing[0] += 1
                     faces[f0 + j] = tri
 
-    out = dict(classify=classify, write_edges=write_edges, mark_cells=mark_cells, count_cells=count_cells,
-               write_vertices=write_vertices, write_quads=write_quads, write_mc=write_mc,
-               funcs=dict(solve=solve, cell_labels=cell_labels, crowded=crowded))  # fmt: skip
+    out = dict(
+        classify=classify,
+        write_edges=write_edges,
+        mark_cells=mark_cells,
+        count_cells=count_cells,
+        write_vertices=write_vertices,
+        write_quads=write_quads,
+        write_mc=write_mc,
+        funcs=dict(solve=solve, cell_labels=cell_labels, crowded=crowded),
+    )
     return KERNELS.put(("meshing.common", dtype), out)
 
 
@@ -827,11 +873,14 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
     def tetra(c):
         """Offset ``c`` of the tetrahedral difference stencil (1,-1,-1),
         (-1,-1,1), (-1,1,-1), (1,1,1)."""
-        return ti.Vector([
-            ti.select(c == 0 or c == 3, 1.0, -1.0),
-            ti.select(c >= 2, 1.0, -1.0),
-            ti.select(c == 1 or c == 3, 1.0, -1.0),
-        ], F)  # fmt: skip
+        return ti.Vector(
+            [
+                ti.select(c == 0 or c == 3, 1.0, -1.0),
+                ti.select(c >= 2, 1.0, -1.0),
+                ti.select(c == 1 or c == 3, 1.0, -1.0),
+            ],
+            F,
+        )
 
     @ti.func
     def wall_signed(p, pprm: ti.template(), cid):
@@ -842,8 +891,16 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
         return r
 
     @ti.func
-    def sampled(q, m_kept, top: ti.template(), subs: ti.template(), ntop, vals: ti.template(),
-                labs: ti.template(), olab: ti.template()):  # fmt: skip
+    def sampled(
+        q,
+        m_kept,
+        top: ti.template(),
+        subs: ti.template(),
+        ntop,
+        vals: ti.template(),
+        labs: ti.template(),
+        olab: ti.template(),
+    ):
         """Whether lattice point ``q`` was evaluated (points of skipped
         octants only hold a stand-in), and its value."""
         s = slot(q, top, subs, ntop)
@@ -859,8 +916,18 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
         return ok, v
 
     @ti.func
-    def lattice_gradient(q, fq, full, m_kept, top: ti.template(), subs: ti.template(), ntop, vals: ti.template(),
-                         labs: ti.template(), olab: ti.template()):  # fmt: skip
+    def lattice_gradient(
+        q,
+        fq,
+        full,
+        m_kept,
+        top: ti.template(),
+        subs: ti.template(),
+        ntop,
+        vals: ti.template(),
+        labs: ti.template(),
+        olab: ti.template(),
+    ):
         """Differences of the sampled values about lattice point ``q`` (value
         ``fq``), one point each way along each axis, or with ``full`` two
         (else there is no curvature scaling, and ``sl`` is -1), all times h:
@@ -1008,9 +1075,18 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
                 for full in range(2):
                     if full == 0 or not use:
                         for end in range(2):
-                            g_, s_, l_, t_ = lattice_gradient(eq[e] + end * ti.cast(d, ti.i32),
-                                                              ti.select(end == 0, fa, fb), full, m_kept, top, subs,
-                                                              ntop, vals, labs, olab)  # fmt: skip
+                            g_, s_, l_, t_ = lattice_gradient(
+                                eq[e] + end * ti.cast(d, ti.i32),
+                                ti.select(end == 0, fa, fb),
+                                full,
+                                m_kept,
+                                top,
+                                subs,
+                                ntop,
+                                vals,
+                                labs,
+                                olab,
+                            )
                             if end == 0:
                                 ga, sa, la, ta = g_, s_, l_, t_
                             else:
@@ -1022,8 +1098,9 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
                     # the edge lies on it, as the region of one piece of a
                     # CSG of planes is convex
                     lmin = ti.min(la.norm(), lb.norm())
-                    if ((la - lb).norm() <= SMOOTH_TOL * lmin
-                            and ti.abs(fb - fa - 0.5 * (la + lb).dot(d)) <= SMOOTH_TOL * lmin):  # fmt: skip
+                    if (la - lb).norm() <= SMOOTH_TOL * lmin and ti.abs(
+                        fb - fa - 0.5 * (la + lb).dot(d)
+                    ) <= SMOOTH_TOL * lmin:
                         ga = la
                         gb = lb
                         use = True
@@ -1052,8 +1129,9 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
                 # sharp features need the crossing itself: near an edge of
                 # the surface f is piecewise linear along the edge, so one
                 # secant step can miss by a good part of a cell
-                s_lo, s_hi, s_n = root_sign(p0, d, prm, 0.0 * h, h, eval_[e][0], eval_[e][1], eval_[e][0] < 0,
-                                            ROOT_TOL * h)  # fmt: skip
+                s_lo, s_hi, s_n = root_sign(
+                    p0, d, prm, 0.0 * h, h, eval_[e][0], eval_[e][1], eval_[e][0] < 0, ROOT_TOL * h
+                )
                 n_eval += s_n
                 x = p0 + 0.5 * (s_lo + s_hi) * d
             if surface:

@@ -86,14 +86,21 @@ _BITS = 20
 _MASK = (1 << _BITS) - 1
 _C8 = np.array([[i & 1, (i >> 1) & 1, (i >> 2) & 1] for i in range(8)], np.int64)
 # the six axis directions and the eight diagonals (unit)
-_PROBES = np.concatenate([np.eye(3), -np.eye(3),
-                          np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)]) / 3**0.5])  # fmt: skip
+_PROBES = np.concatenate(
+    [np.eye(3), -np.eye(3), np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)]) / 3**0.5]
+)
 _C27 = np.array([[i, j, k] for i in range(3) for j in range(3) for k in range(3)], np.int64)
 _N26 = np.array([[i, j, k] for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)], np.int64)
 # the 12 edges of a cell: (axis, offset of the lower end)
-_EDGES = [(a, o) for a in range(3) for o in
-          [np.eye(3, dtype=np.int64)[(a + 1) % 3] * i + np.eye(3, dtype=np.int64)[(a + 2) % 3] * j
-           for j in (0, 1) for i in (0, 1)]]  # fmt: skip
+_EDGES = [
+    (a, o)
+    for a in range(3)
+    for o in [
+        np.eye(3, dtype=np.int64)[(a + 1) % 3] * i + np.eye(3, dtype=np.int64)[(a + 2) % 3] * j
+        for j in (0, 1)
+        for i in (0, 1)
+    ]
+]
 
 
 def _key(p: np.ndarray, level: np.ndarray | int = 0) -> np.ndarray:
@@ -583,9 +590,15 @@ def refine_crowded(lat, vpos, vlab, faces, flab, other, fedge, vcell):
     eq, eax = a["eq"].astype(np.int64), a["eax"].astype(np.int64)
     used_e = np.unique(fedge[fedge >= 0])
     eye = np.eye(3, dtype=np.int64)
-    ring_e = np.stack([eq[used_e], eq[used_e] - eye[(eax[used_e] + 1) % 3],
-                       eq[used_e] - eye[(eax[used_e] + 1) % 3] - eye[(eax[used_e] + 2) % 3],
-                       eq[used_e] - eye[(eax[used_e] + 2) % 3]], 1)  # fmt: skip
+    ring_e = np.stack(
+        [
+            eq[used_e],
+            eq[used_e] - eye[(eax[used_e] + 1) % 3],
+            eq[used_e] - eye[(eax[used_e] + 1) % 3] - eye[(eax[used_e] + 2) % 3],
+            eq[used_e] - eye[(eax[used_e] + 2) % 3],
+        ],
+        1,
+    )
     ring_k = _key(ring_e)
     dead_e = np.zeros(0, np.int64)
     new_faces, new_flab, new_other, new_pos, new_lab = [], [], [], [], []

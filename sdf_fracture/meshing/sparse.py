@@ -212,10 +212,12 @@ class Lattice:
         oval = _SCRATCH.get("oval", max(m, 1) * 8, F)
         plip = self.pattern.lipschitz if self.pattern is not None else 1.0
         if m:
-            self.k["octants"](blocks, m, self.lo.astype(F), F(self.h), F(self.shape.lipschitz), F(plip), *self.prm,
-                              olab, oval)  # fmt: skip
-        self.k["sample"](blocks, m, top, subs, ntop.astype(np.int32), vals, labs, self.lo.astype(F), F(self.h),
-                         *self.prm, olab, oval)  # fmt: skip
+            self.k["octants"](
+                blocks, m, self.lo.astype(F), F(self.h), F(self.shape.lipschitz), F(plip), *self.prm, olab, oval
+            )
+        self.k["sample"](
+            blocks, m, top, subs, ntop.astype(np.int32), vals, labs, self.lo.astype(F), F(self.h), *self.prm, olab, oval
+        )
         skipped = olab[: m * 8] != -3
         inside = oval[: m * 8] < 0
         # octant centres, then every point sampled but those of skipped octants
@@ -224,8 +226,9 @@ class Lattice:
             lip_r = self.shape.lipschitz * kernels.OCTANT_RADIUS * self.h
             self.pattern_evaluations += int(np.count_nonzero(oval[: m * 8] < -lip_r))
             self.pattern_evaluations += int(np.count_nonzero(labs >= 0)) - 8 * int(np.count_nonzero(skipped & inside))
-        self.arrays.update(blocks=blocks, m=m, top=top, subs=subs, ntop=ntop.astype(np.int32), vals=vals, labs=labs,
-                           nbr=nbr, olab=olab)  # fmt: skip
+        self.arrays.update(
+            blocks=blocks, m=m, top=top, subs=subs, ntop=ntop.astype(np.int32), vals=vals, labs=labs, nbr=nbr, olab=olab
+        )
 
     def _params(self) -> tuple[np.ndarray, np.ndarray]:
         """Parameter arrays of the shape and the pattern (a dummy without one)."""
@@ -266,12 +269,30 @@ class Lattice:
         nrm = _SCRATCH.get("nrm", (e, 3), F)
         evals = _SCRATCH.get("evals", e, np.int32)
         if m:
-            self.k["write_edges"](blocks, m, a["nbr"], cases, a["labs"], a["vals"], base[:-1].copy(), epoint, eq, eax,
-                                  elab, ev)  # fmt: skip
+            self.k["write_edges"](
+                blocks, m, a["nbr"], cases, a["labs"], a["vals"], base[:-1].copy(), epoint, eq, eax, elab, ev
+            )
         if e:
-            self.k["edge_points"](eq, eax, elab, ev, self.lo.astype(F), F(self.h), int(normals), *self.prm, m,
-                                  a["top"], a["subs"], a["ntop"], a["vals"], a["labs"], a["olab"], xp, nrm,
-                                  evals)  # fmt: skip
+            self.k["edge_points"](
+                eq,
+                eax,
+                elab,
+                ev,
+                self.lo.astype(F),
+                F(self.h),
+                int(normals),
+                *self.prm,
+                m,
+                a["top"],
+                a["subs"],
+                a["ntop"],
+                a["vals"],
+                a["labs"],
+                a["olab"],
+                xp,
+                nrm,
+                evals,
+            )
         wall = (elab[:, 0] >= 0) & (elab[:, 1] >= 0)
         self.evaluations += int(evals[~wall].sum())
         self.pattern_evaluations += int(evals[wall].sum())
@@ -288,8 +309,20 @@ class Lattice:
         if m and len(a["eq"]):
             flag = np.zeros(m * 64, np.int32)
             self.k["mark_cells"](a["eq"], a["eax"], m, top, subs, ntop, flag)
-            self.k["count_cells"](blocks, m, top, subs, ntop, a["labs"], t["loop_count"], t["connected"],
-                                  t["ambiguous"], flag, a["nbr"], counts)  # fmt: skip
+            self.k["count_cells"](
+                blocks,
+                m,
+                top,
+                subs,
+                ntop,
+                a["labs"],
+                t["loop_count"],
+                t["connected"],
+                t["ambiguous"],
+                flag,
+                a["nbr"],
+                counts,
+            )
         return _exclusive_cumsum(counts, "cell_base")
 
     def dual(self, use_qef: bool, per_loop: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
@@ -313,10 +346,36 @@ class Lattice:
         e = len(a["eq"])
         faces = np.empty((4 * e, 3), np.int32)
         if nv:
-            self.k["write_vertices"](blocks, m, top, subs, ntop, a["labs"], a["epoint"], a["cases"], a["xp"], a["nrm"],
-                                     self.lo.astype(F), F(self.h), int(use_qef), int(per_loop), base,
-                                     t["loop_count"], t["edge_loop"], t["connected"], t["ambiguous"], t["edge_corner"],
-                                     vpos, vlab, vclamp, a["nbr"], evtx, int(store), moments, stats)  # fmt: skip
+            self.k["write_vertices"](
+                blocks,
+                m,
+                top,
+                subs,
+                ntop,
+                a["labs"],
+                a["epoint"],
+                a["cases"],
+                a["xp"],
+                a["nrm"],
+                self.lo.astype(F),
+                F(self.h),
+                int(use_qef),
+                int(per_loop),
+                base,
+                t["loop_count"],
+                t["edge_loop"],
+                t["connected"],
+                t["ambiguous"],
+                t["edge_corner"],
+                vpos,
+                vlab,
+                vclamp,
+                a["nbr"],
+                evtx,
+                int(store),
+                moments,
+                stats,
+            )
             missing[0] += stats[0]
             first = np.flatnonzero(vclamp == 2).astype(np.int32)
             if len(first):
@@ -324,16 +383,46 @@ class Lattice:
                 cells = (blocks[ci // 64] * SUB + np.stack([ci % 64 // 16, ci % 16 // 4, ci % 4], 1)).astype(np.int32)
                 count = (base[ci + 1] - base[ci]).astype(np.int32)
                 evals = np.zeros(len(first), np.int32)
-                self.k["complete"](cells, first, count, top, subs, ntop, a["labs"], moments, vpos, self.lo.astype(F),
-                                   F(self.h), *self.prm, evals)  # fmt: skip
+                self.k["complete"](
+                    cells,
+                    first,
+                    count,
+                    top,
+                    subs,
+                    ntop,
+                    a["labs"],
+                    moments,
+                    vpos,
+                    self.lo.astype(F),
+                    F(self.h),
+                    *self.prm,
+                    evals,
+                )
                 self.pattern_evaluations += int(evals.sum())
             which = np.flatnonzero(vclamp == 1).astype(np.int32)
             if len(which):
                 self.k["project"](vpos, which, F(self.h), self.prm[0])
                 self.evaluations += 10 * len(which)
         if e:
-            self.k["write_quads"](a["eq"], a["eax"], a["elab"], m, top, subs, ntop, a["labs"], base, t["loop_count"],
-                                  t["edge_loop"], t["connected"], t["ambiguous"], vpos, evtx, faces, missing)  # fmt: skip
+            self.k["write_quads"](
+                a["eq"],
+                a["eax"],
+                a["elab"],
+                m,
+                top,
+                subs,
+                ntop,
+                a["labs"],
+                base,
+                t["loop_count"],
+                t["edge_loop"],
+                t["connected"],
+                t["ambiguous"],
+                vpos,
+                evtx,
+                faces,
+                missing,
+            )
         a["vbase"] = base
         return vpos, vlab, faces, a["elab"], int(missing[0])
 
@@ -349,6 +438,7 @@ class Lattice:
         base = _exclusive_cumsum(a["tris"], "tri_base")
         faces = _SCRATCH.get("faces", (int(base[-1]), 3), np.int32)
         if len(faces):
-            self.k["write_mc"](m, a["nbr"], a["epoint"], a["cases"], base, t["tri_count"], t["tris"], t["edge_corner"], faces,
-                               missing)  # fmt: skip
+            self.k["write_mc"](
+                m, a["nbr"], a["epoint"], a["cases"], base, t["tri_count"], t["tris"], t["edge_corner"], faces, missing
+            )
         return a["xp"], faces, int(missing[0])

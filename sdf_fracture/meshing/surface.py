@@ -124,6 +124,7 @@ def mesh(
     out = trimesh.Trimesh(v64, faces.astype(np.int64), process=False)
     out.metadata.update(evaluations=lat.evaluations, cell_size=lat.h, method=method)
     if not len(faces):
-        warnings.warn("mesh: no surface found inside the bounds at this resolution; returning an empty mesh",
-                      stacklevel=2)  # fmt: skip
+        warnings.warn(
+            "mesh: no surface found inside the bounds at this resolution; returning an empty mesh", stacklevel=2
+        )
     return out

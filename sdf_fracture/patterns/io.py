@@ -130,10 +130,24 @@ def _check_semantics(name: str, params: list[float], static: list[int], kids: li
     """Value checks that the public constructors make, for nodes read from files."""
     p = np.array(params)
     positive = {
-        "Sphere": [3], "Box": [3, 4, 5], "Cylinder": [0], "CappedCylinder": [0, 1], "Capsule": [6], "Torus": [0, 1],
-        "Ellipsoid": [0, 1, 2], "Cone": [0, 2], "Scale": [0, 1, 2], "Shell": [0], "Twist": [1, 2], "Bend": [1, 2],
-        "Repeat": [0, 1, 2], "Noise": [0, 1], "Placed": [12], "Warped": [1], "Within": [0],
-    }.get(name, [])  # fmt: skip
+        "Sphere": [3],
+        "Box": [3, 4, 5],
+        "Cylinder": [0],
+        "CappedCylinder": [0, 1],
+        "Capsule": [6],
+        "Torus": [0, 1],
+        "Ellipsoid": [0, 1, 2],
+        "Cone": [0, 2],
+        "Scale": [0, 1, 2],
+        "Shell": [0],
+        "Twist": [1, 2],
+        "Bend": [1, 2],
+        "Repeat": [0, 1, 2],
+        "Noise": [0, 1],
+        "Placed": [12],
+        "Warped": [1],
+        "Within": [0],
+    }.get(name, [])
     for i in positive:
         if not p[i] > 0:
             raise ValueError(f"{name}: parameter {i} must be > 0, got {p[i]}")

@@ -76,7 +76,9 @@ def polytope_balls(verts: list, idx) -> tuple[np.ndarray, np.ndarray]:
     v = np.concatenate([verts[c] for c in idx])
     counts = np.array([len(verts[c]) for c in idx])
     owner = np.repeat(np.arange(len(idx)), counts)
-    mid = np.stack([np.bincount(owner, weights=v[:, a], minlength=len(idx)) for a in range(3)], axis=1) / counts[:, None]
+    mid = (
+        np.stack([np.bincount(owner, weights=v[:, a], minlength=len(idx)) for a in range(3)], axis=1) / counts[:, None]
+    )
     rad = np.zeros(len(idx))
     np.maximum.at(rad, owner, np.linalg.norm(v - mid[owner], axis=1))
     return mid, rad
@@ -100,8 +102,9 @@ def cell_halfspaces(pattern: Pattern, c: int) -> tuple[np.ndarray | None, np.nda
     return np.column_stack([normals[rows], offsets[rows]]), seeds[c]
 
 
-def clip_polytope(planes: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                  inside: np.ndarray | None = None, lp: bool = True) -> tuple[np.ndarray, np.ndarray] | str | None:  # fmt: skip
+def clip_polytope(
+    planes: np.ndarray, lo: np.ndarray, hi: np.ndarray, inside: np.ndarray | None = None, lp: bool = True
+) -> tuple[np.ndarray, np.ndarray] | str | None:
     """The polytope ``planes`` ∩ box ``lo..hi``: ``(vertices, active)`` where
     ``active`` flags the planes that carry a face of it, or None when it is
     empty or thinner than 1e-9 of the box.  ``inside``: a point known to lie
@@ -126,8 +129,13 @@ def clip_polytope(planes: np.ndarray, lo: np.ndarray, hi: np.ndarray,
         return "lp"  # no interior point known (see ``lp``)
     if centre is None:
         # Chebyshev centre: maximise r subject to n.x + r |n| <= o
-        res = linprog(np.r_[0, 0, 0, -1.0], A_ub=np.column_stack([a, np.linalg.norm(a, axis=1)]), b_ub=allp[:, 3],
-                      bounds=[(None, None)] * 3 + [(0, None)], method="highs")  # fmt: skip
+        res = linprog(
+            np.r_[0, 0, 0, -1.0],
+            A_ub=np.column_stack([a, np.linalg.norm(a, axis=1)]),
+            b_ub=allp[:, 3],
+            bounds=[(None, None)] * 3 + [(0, None)],
+            method="highs",
+        )
         if res.status != 0 or res.x[3] <= 1e-9 * scale:
             return None
         centre = res.x[:3]
@@ -230,8 +238,9 @@ def _triple_pairs(m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return index[t[:, 0], t[:, 1]], index[t[:, 0], t[:, 2]], index[t[:, 1], t[:, 2]]
 
 
-def clip_polytopes(planes: list[np.ndarray], lo: np.ndarray, hi: np.ndarray,
-                   tol: float = 1e-9) -> list[tuple[np.ndarray, np.ndarray] | None]:  # fmt: skip
+def clip_polytopes(
+    planes: list[np.ndarray], lo: np.ndarray, hi: np.ndarray, tol: float = 1e-9
+) -> list[tuple[np.ndarray, np.ndarray] | None]:
     """:func:`clip_polytope` for many cells at once, by vertex enumeration:
     every triple of a cell's planes and the box's faces meets in a point,
     which is a vertex when no plane has it outside (``tol``, relative to the
@@ -257,13 +266,20 @@ def clip_polytopes(planes: list[np.ndarray], lo: np.ndarray, hi: np.ndarray,
             # (np.cross on the triples cost most of this)
             a, b = _pairs(m + 6)
             x, y = nrm[:, a], nrm[:, b]
-            cross = np.stack([x[..., 1] * y[..., 2] - x[..., 2] * y[..., 1], x[..., 2] * y[..., 0] - x[..., 0] * y[..., 2],
-                              x[..., 0] * y[..., 1] - x[..., 1] * y[..., 0]], axis=-1)  # fmt: skip
+            cross = np.stack(
+                [
+                    x[..., 1] * y[..., 2] - x[..., 2] * y[..., 1],
+                    x[..., 2] * y[..., 0] - x[..., 0] * y[..., 2],
+                    x[..., 0] * y[..., 1] - x[..., 1] * y[..., 0],
+                ],
+                axis=-1,
+            )
             c23, c13, c12 = cross[:, jk], cross[:, ik], cross[:, ij]
             det = np.einsum("ckx,ckx->ck", nrm[:, t[:, 0]], c23)
             ok = np.abs(det) > 1e-9
             v = (off[:, t[:, 0], None] * c23 - off[:, t[:, 1], None] * c13 + off[:, t[:, 2], None] * c12) / np.where(
-                ok, det, 1.0)[..., None]
+                ok, det, 1.0
+            )[..., None]
             slack = v @ nrm.transpose(0, 2, 1) - off[:, None, :]
             ok &= (slack <= tol * scale).all(axis=2)
             for row, c in enumerate(cells[part]):
@@ -350,8 +366,9 @@ def _read_only(planes: list, verts: list) -> tuple[list, list]:
     return planes, verts
 
 
-def _with_box_faces(pl: np.ndarray, got: tuple[np.ndarray, np.ndarray], box: np.ndarray,
-                    size: float) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+def _with_box_faces(
+    pl: np.ndarray, got: tuple[np.ndarray, np.ndarray], box: np.ndarray, size: float
+) -> tuple[np.ndarray, np.ndarray]:
     """(the cell's active walls and the box's faces its vertices reach, the vertices)."""
     v, active = got
     faces = np.any(np.abs(v @ box[:, :3].T - box[:, 3]) <= 1e-7 * size, axis=0)
@@ -381,8 +398,9 @@ def _voronoi_walls(found: tuple, lo: np.ndarray, hi: np.ndarray, corners: np.nda
     # the box) towards the box's centre; the deepest inside all walls and faces
     mid = (lo + hi) / 2
     near = np.clip(seeds, lo + 1e-3 * (hi - lo), hi - 1e-3 * (hi - lo))
-    cand = np.concatenate([seeds[:, None], near[:, None] + np.array([0.0, 0.1, 0.3, 0.6])[None, :, None]
-                           * (mid - near)[:, None]], axis=1)  # (n, 5, 3)  # fmt: skip
+    cand = np.concatenate(
+        [seeds[:, None], near[:, None] + np.array([0.0, 0.1, 0.3, 0.6])[None, :, None] * (mid - near)[:, None]], axis=1
+    )  # (n, 5, 3)
     lengths = np.linalg.norm(nrm, axis=2)
     wall = (off[:, None, :] - np.einsum("cjx,ckx->cjk", cand, nrm)) / np.where(valid, lengths, 1.0)[:, None, :]
     wall = np.where(keep[:, None, :], wall, np.inf).min(axis=2)
@@ -398,8 +416,9 @@ def _voronoi_walls(found: tuple, lo: np.ndarray, hi: np.ndarray, corners: np.nda
         yield c, pl, cand[c, best[c]] if ok[c] else None
 
 
-def _halfspace_vertices(pl: np.ndarray, box: np.ndarray, centre: np.ndarray,
-                        size: float) -> tuple[np.ndarray, np.ndarray] | None:  # fmt: skip
+def _halfspace_vertices(
+    pl: np.ndarray, box: np.ndarray, centre: np.ndarray, size: float
+) -> tuple[np.ndarray, np.ndarray] | None:
     """(walls ``pl`` active on it and the box's faces it reaches, vertices)
     of the polytope ``pl`` ∩ box around the interior point ``centre``, by
     one qhull call; None when qhull finds it degenerate."""

@@ -193,5 +193,3 @@ def cull_cells(pattern: Pattern, lo: np.ndarray, hi: np.ndarray) -> tuple[Patter
     for Voronoi patterns, placed or not (the partition inside the box is
     unchanged); other kinds are returned whole."""
     return pattern.cull(lo, hi)
-
-

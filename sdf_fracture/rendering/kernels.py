@@ -11,7 +11,6 @@ moving pieces or the camera never recompiles.  The GLSL twin
 No ``from __future__ import annotations`` here: Taichi reads the annotations.
 """
 
-
 import taichi as ti
 
 from ..backends.taichi_backend import DTYPES, KERNELS, compiled
@@ -61,8 +60,9 @@ def kernel(shape, pattern, dtype: str = "f32"):
         return ti.Vector([a[k, i], a[k, i + 1], a[k, i + 2]])
 
     @ti.func
-    def piece(k, p, best, pc: ti.template(), pl: ti.template(), prm_o: ti.template(), prm_p: ti.template(), inv_lf,
-              inv_lp):  # fmt: skip
+    def piece(
+        k, p, best, pc: ti.template(), pl: ti.template(), prm_o: ti.template(), prm_p: ti.template(), inv_lf, inv_lp
+    ):
         rel = p - vec(pc, k, 9)
         q = ti.Vector([vec(pc, k, 0).dot(rel), vec(pc, k, 3).dot(rel), vec(pc, k, 6).dot(rel)])
         d = box_sdf(q, vec(pc, k, 12), vec(pc, k, 15))
@@ -93,9 +93,24 @@ def kernel(shape, pattern, dtype: str = "f32"):
         return d, interior, evaluated
 
     @ti.func
-    def scene(p, only, ub, pc: ti.template(), pl: ti.template(), nd: ti.template(), prm_o: ti.template(),
-              prm_p: ti.template(), inv_lf, inv_lp, n_nodes, cand: ti.template(), cout: ti.template(), row,
-              ncand, t):  # fmt: skip
+    def scene(
+        p,
+        only,
+        ub,
+        pc: ti.template(),
+        pl: ti.template(),
+        nd: ti.template(),
+        prm_o: ti.template(),
+        prm_p: ti.template(),
+        inv_lf,
+        inv_lp,
+        n_nodes,
+        cand: ti.template(),
+        cout: ti.template(),
+        row,
+        ncand,
+        t,
+    ):
         # ub: an upper bound of the answer (1-Lipschitz: the last value plus the distance moved), so
         # subtrees farther than it are skipped from the start; a result of ub means "nothing nearer".
         # ncand >= 0: only the pieces listed in cand[row, :ncand] whose boxes the ray has not yet
@@ -179,12 +194,18 @@ def kernel(shape, pattern, dtype: str = "f32"):
         return horizon + (zenith - horizon) * ti.min(ti.max(rd[2] * 1.5, 0.0), 1.0)
 
     @ti.kernel
-    def render(img: ti.types.ndarray(dtype=ti.types.vector(3, F), ndim=2),
-               aux: ti.types.ndarray(dtype=ti.types.vector(4, F), ndim=2),
-               cand: ti.types.ndarray(dtype=ti.i32, ndim=2), cout: ti.types.ndarray(dtype=F, ndim=2),
-               pc: ti.types.ndarray(dtype=F, ndim=2), pl: ti.types.ndarray(dtype=F, ndim=2),
-               nd: ti.types.ndarray(dtype=F, ndim=2), prm_o: ti.types.ndarray(dtype=F, ndim=1),
-               prm_p: ti.types.ndarray(dtype=F, ndim=1), cfg: ti.types.ndarray(dtype=F, ndim=1)):  # fmt: skip
+    def render(
+        img: ti.types.ndarray(dtype=ti.types.vector(3, F), ndim=2),
+        aux: ti.types.ndarray(dtype=ti.types.vector(4, F), ndim=2),
+        cand: ti.types.ndarray(dtype=ti.i32, ndim=2),
+        cout: ti.types.ndarray(dtype=F, ndim=2),
+        pc: ti.types.ndarray(dtype=F, ndim=2),
+        pl: ti.types.ndarray(dtype=F, ndim=2),
+        nd: ti.types.ndarray(dtype=F, ndim=2),
+        prm_o: ti.types.ndarray(dtype=F, ndim=1),
+        prm_p: ti.types.ndarray(dtype=F, ndim=1),
+        cfg: ti.types.ndarray(dtype=F, ndim=1),
+    ):
         w = ti.cast(cfg[C_W], ti.i32)
         h = ti.cast(cfg[C_H], ti.i32)
         for idx in range(w * h):
@@ -282,8 +303,9 @@ def kernel(shape, pattern, dtype: str = "f32"):
                         elif phase == 3:
                             nc = ncand
                             tc = st
-                        d, did, din, ne = scene(p, only, ub, pc, pl, nd, prm_o, prm_p, inv_lf, inv_lp, n_nodes,
-                                                cand, cout, idx, nc, tc)  # fmt: skip
+                        d, did, din, ne = scene(
+                            p, only, ub, pc, pl, nd, prm_o, prm_p, inv_lf, inv_lp, n_nodes, cand, cout, idx, nc, tc
+                        )
                         n_evals += ne
                         if phase == 0:
                             steps += 1
@@ -318,8 +340,13 @@ def kernel(shape, pattern, dtype: str = "f32"):
                             sca *= 0.8
                             k += 1
                             if k == look.AO_TAPS:
-                                ao = ti.min(ti.max(1.0 - look.AO_STRENGTH * occ / (size * look.AO_STEP * look.AO_TAPS), look.AO_FLOOR),
-                                            1.0)  # fmt: skip
+                                ao = ti.min(
+                                    ti.max(
+                                        1.0 - look.AO_STRENGTH * occ / (size * look.AO_STEP * look.AO_TAPS),
+                                        look.AO_FLOOR,
+                                    ),
+                                    1.0,
+                                )
                                 phase = 3
                                 k = 0
                         elif phase == 3:
@@ -385,7 +412,7 @@ def kernel(shape, pattern, dtype: str = "f32"):
                     amb = (0.55 + 0.45 * nrm[2]) * ao
                     col = base * (sun_col * dif + sky_amb * amb) + spec * sha
                     if hid == -2:
-                        fog = 1.0 - ti.exp(-(tg / (look.FOG * size)) ** 2)
+                        fog = 1.0 - ti.exp(-((tg / (look.FOG * size)) ** 2))
                         col = col + (sky(rd) - col) * fog
                 acc += col
                 if s == 0:
@@ -399,15 +426,37 @@ def kernel(shape, pattern, dtype: str = "f32"):
             img[py, px] = ti.pow(ti.min(ti.max(c, 0.0), 1.0), look.GAMMA)
 
     @ti.kernel
-    def distance(pts: ti.types.ndarray(dtype=ti.types.vector(3, F), ndim=1),
-                 out: ti.types.ndarray(dtype=ti.types.vector(4, F), ndim=1),
-                 cand: ti.types.ndarray(dtype=ti.i32, ndim=2), cout: ti.types.ndarray(dtype=F, ndim=2),
-                 pc: ti.types.ndarray(dtype=F, ndim=2), pl: ti.types.ndarray(dtype=F, ndim=2),
-                 nd: ti.types.ndarray(dtype=F, ndim=2), prm_o: ti.types.ndarray(dtype=F, ndim=1),
-                 prm_p: ti.types.ndarray(dtype=F, ndim=1), cfg: ti.types.ndarray(dtype=F, ndim=1)):  # fmt: skip
+    def distance(
+        pts: ti.types.ndarray(dtype=ti.types.vector(3, F), ndim=1),
+        out: ti.types.ndarray(dtype=ti.types.vector(4, F), ndim=1),
+        cand: ti.types.ndarray(dtype=ti.i32, ndim=2),
+        cout: ti.types.ndarray(dtype=F, ndim=2),
+        pc: ti.types.ndarray(dtype=F, ndim=2),
+        pl: ti.types.ndarray(dtype=F, ndim=2),
+        nd: ti.types.ndarray(dtype=F, ndim=2),
+        prm_o: ti.types.ndarray(dtype=F, ndim=1),
+        prm_p: ti.types.ndarray(dtype=F, ndim=1),
+        cfg: ti.types.ndarray(dtype=F, ndim=1),
+    ):
         for i in range(pts.shape[0]):
-            d, k, inter, ev = scene(pts[i], -1, BIG, pc, pl, nd, prm_o, prm_p, cfg[C_INV_LF], cfg[C_INV_LP],
-                                    ti.cast(cfg[C_NODES], ti.i32), cand, cout, 0, -1, 0.0)  # fmt: skip
+            d, k, inter, ev = scene(
+                pts[i],
+                -1,
+                BIG,
+                pc,
+                pl,
+                nd,
+                prm_o,
+                prm_p,
+                cfg[C_INV_LF],
+                cfg[C_INV_LP],
+                ti.cast(cfg[C_NODES], ti.i32),
+                cand,
+                cout,
+                0,
+                -1,
+                0.0,
+            )
             out[i] = ti.Vector([d, k, inter, ev])
 
     render.scene_distance = distance  # the scene function at points (tests, picking)

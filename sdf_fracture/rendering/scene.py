@@ -52,8 +52,21 @@ EXTERIOR = (0.72, 0.68, 0.63)
 
 
 def _dop_directions() -> np.ndarray:
-    axes = [(1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 1, 0), (1, -1, 0), (1, 0, 1), (1, 0, -1), (0, 1, 1), (0, 1, -1),
-            (1, 1, 1), (1, 1, -1), (1, -1, 1), (1, -1, -1)]  # fmt: skip
+    axes = [
+        (1, 0, 0),
+        (0, 1, 0),
+        (0, 0, 1),
+        (1, 1, 0),
+        (1, -1, 0),
+        (1, 0, 1),
+        (1, 0, -1),
+        (0, 1, 1),
+        (0, 1, -1),
+        (1, 1, 1),
+        (1, 1, -1),
+        (1, -1, 1),
+        (1, -1, -1),
+    ]
     a = np.array(axes, dtype=np.float64)
     a /= np.linalg.norm(a, axis=1, keepdims=True)
     return np.concatenate([a, -a])
@@ -196,12 +209,23 @@ def _finish(shape, pattern, pieces, planes, ground, labels, sources) -> Scene:
     if ground is not None and len(wlo):
         lo = np.minimum(lo, [lo[0], lo[1], ground])
     uses_pattern = pattern is not None and bool(np.any(pieces[:, 23] >= 0))
-    return Scene(shape, pattern if uses_pattern else None, pieces, np.asarray(planes, np.float64).reshape(-1, 4),
-                 bvh, lo, hi, ground, list(labels), np.asarray(sources, np.int64).reshape(-1, 2))  # fmt: skip
+    return Scene(
+        shape,
+        pattern if uses_pattern else None,
+        pieces,
+        np.asarray(planes, np.float64).reshape(-1, 4),
+        bvh,
+        lo,
+        hi,
+        ground,
+        list(labels),
+        np.asarray(sources, np.int64).reshape(-1, 2),
+    )
 
 
-def _row(rot_t: np.ndarray, t: np.ndarray, lo: np.ndarray, hi: np.ndarray, tint, first: int, count: int,
-         cell: int) -> np.ndarray:  # fmt: skip
+def _row(
+    rot_t: np.ndarray, t: np.ndarray, lo: np.ndarray, hi: np.ndarray, tint, first: int, count: int, cell: int
+) -> np.ndarray:
     return np.concatenate([rot_t.reshape(-1), t, lo, hi, tint, [first, count, cell]]).astype(np.float64)
 
 
@@ -228,8 +252,9 @@ step (1/96 of the object) may be clipped, and a non-polytope cell with no
 sample is not drawn."""
 
 
-def sampled_cell_boxes(shape: SDF, pattern: Pattern, lo: np.ndarray, hi: np.ndarray,
-                       samples: int = SAMPLES) -> dict[int, tuple[np.ndarray, np.ndarray]]:  # fmt: skip
+def sampled_cell_boxes(
+    shape: SDF, pattern: Pattern, lo: np.ndarray, hi: np.ndarray, samples: int = SAMPLES
+) -> dict[int, tuple[np.ndarray, np.ndarray]]:
     """Boxes ``{cell: (lo, hi)}`` of the cells' parts inside ``shape``
     within ``lo..hi``, from the pattern and the object sampled on a grid
     (Taichi; see :data:`SAMPLES`)."""
@@ -247,13 +272,22 @@ def sampled_cell_boxes(shape: SDF, pattern: Pattern, lo: np.ndarray, hi: np.ndar
     cuts = np.flatnonzero(np.diff(ids)) + 1
     out = {}
     for chunk_ids, chunk in zip(np.split(ids, cuts), np.split(pts, cuts), strict=True):
-        out[int(chunk_ids[0])] = (np.maximum(chunk.min(axis=0) - 1.5 * step, lo),
-                                  np.minimum(chunk.max(axis=0) + 1.5 * step, hi))  # fmt: skip
+        out[int(chunk_ids[0])] = (
+            np.maximum(chunk.min(axis=0) - 1.5 * step, lo),
+            np.minimum(chunk.max(axis=0) + 1.5 * step, hi),
+        )
     return out
 
 
-def _clip_rows(fr_pattern: Pattern, c: int, lo: np.ndarray, hi: np.ndarray, sampled: Callable[[], dict],
-               tighten: bool = False, polytopes: tuple[list, list] | None = None):  # fmt: skip
+def _clip_rows(
+    fr_pattern: Pattern,
+    c: int,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    sampled: Callable[[], dict],
+    tighten: bool = False,
+    polytopes: tuple[list, list] | None = None,
+):
     """Half-spaces and a tight box of cell ``c`` within ``lo..hi``; None
     planes: the cell is generic (evaluate the pattern), "empty": nothing to
     draw.  ``polytopes``: every cell already clipped to ``lo..hi``
@@ -286,8 +320,14 @@ def _clip_rows(fr_pattern: Pattern, c: int, lo: np.ndarray, hi: np.ndarray, samp
     return planes[active], lo, hi
 
 
-def fracture_scene(frac: Any, *, transforms=None, explode: float = 0.0, fragments: bool | None = None,
-                   ground: float | None | str = "auto") -> Scene:  # fmt: skip
+def fracture_scene(
+    frac: Any,
+    *,
+    transforms=None,
+    explode: float = 0.0,
+    fragments: bool | None = None,
+    ground: float | None | str = "auto",
+) -> Scene:
     """The pieces of a :class:`~sdf_fracture.Fracture`.
 
     ``fragments``: draw its fragments (islands; meshes them if they are not
@@ -319,8 +359,9 @@ def fracture_scene(frac: Any, *, transforms=None, explode: float = 0.0, fragment
 
     def clip(c: int):
         if c not in cache:
-            cache[c] = _clip_rows(pattern, c, olo, ohi, sampled, tighten=not fragments,
-                                  polytopes=getattr(frac, "cell_polytopes", None))  # fmt: skip
+            cache[c] = _clip_rows(
+                pattern, c, olo, ohi, sampled, tighten=not fragments, polytopes=getattr(frac, "cell_polytopes", None)
+            )
         return cache[c]
 
     def add(c: int, lo, hi, extra: np.ndarray | None, tint_index: int, label: str, fragment: int) -> None:

@@ -62,12 +62,27 @@ class Renderer:
         c = frame_constants(scene, camera, shadows=shadows, ao=ao, ground=ground)
         w, h = self.size
         cfg = np.zeros(K.CFG_SIZE)
-        for key, at in (("eye", K.C_EYE), ("fwd", K.C_FWD), ("right", K.C_RIGHT), ("up", K.C_UP), ("lo", K.C_LO),
-                        ("hi", K.C_HI), ("sun", K.C_SUN)):  # fmt: skip
-            cfg[at:at + 3] = c[key]
-        for key, at in (("tan", K.C_TAN), ("size", K.C_SIZE), ("gz", K.C_GZ), ("ground", K.C_GROUND),
-                        ("shadows", K.C_SHADOWS), ("ao", K.C_AO), ("inv_lf", K.C_INV_LF), ("inv_lp", K.C_INV_LP),
-                        ("nodes", K.C_NODES)):  # fmt: skip
+        for key, at in (
+            ("eye", K.C_EYE),
+            ("fwd", K.C_FWD),
+            ("right", K.C_RIGHT),
+            ("up", K.C_UP),
+            ("lo", K.C_LO),
+            ("hi", K.C_HI),
+            ("sun", K.C_SUN),
+        ):
+            cfg[at : at + 3] = c[key]
+        for key, at in (
+            ("tan", K.C_TAN),
+            ("size", K.C_SIZE),
+            ("gz", K.C_GZ),
+            ("ground", K.C_GROUND),
+            ("shadows", K.C_SHADOWS),
+            ("ao", K.C_AO),
+            ("inv_lf", K.C_INV_LF),
+            ("inv_lp", K.C_INV_LP),
+            ("nodes", K.C_NODES),
+        ):
             cfg[at] = float(c[key])
         cfg[K.C_ASPECT], cfg[K.C_W], cfg[K.C_H], cfg[K.C_SPP] = w / h, w, h, spp
         return cfg
@@ -81,14 +96,25 @@ class Renderer:
         prm_p = pattern_entry.params(scene.pattern.program()) if pattern_entry is not None else np.zeros(1, t)
         return pieces, planes, nodes, prm_p
 
-    def render(self, scene: Scene, camera: Camera | None = None, *, shadows: bool = True, ao: bool = True,
-               ground: bool = True, spp: int = 1, linear: bool = False) -> np.ndarray:  # fmt: skip
+    def render(
+        self,
+        scene: Scene,
+        camera: Camera | None = None,
+        *,
+        shadows: bool = True,
+        ao: bool = True,
+        ground: bool = True,
+        spp: int = 1,
+        linear: bool = False,
+    ) -> np.ndarray:
         """Render ``scene`` -> (h, w, 3) uint8 sRGB-ish (gamma 2.2) image,
         row 0 at the top; ``linear=True`` returns the float image before
         8-bit rounding (still gamma encoded).  ``spp``: samples per pixel
         (a fixed R2 sequence: deterministic)."""
         if not isinstance(scene, Scene):
-            raise ArgumentTypeError(f"expected a Scene (see sf.render for shapes and fractures), got {type(scene).__name__}")
+            raise ArgumentTypeError(
+                f"expected a Scene (see sf.render for shapes and fractures), got {type(scene).__name__}"
+            )
         if not isinstance(spp, int) or not 1 <= spp <= 64:
             raise ValueError(f"spp must be an integer in 1..64, got {spp!r}")
         camera = camera or default_camera(scene)
@@ -97,8 +123,18 @@ class Renderer:
         obj, pat, kern = K.kernel(scene.shape, scene.pattern, self.dtype)
         pieces, planes, nodes, prm_p = self._tables(scene, pat)
         cfg = self.config(scene, camera, shadows=shadows, ao=ao, ground=ground, spp=spp).astype(self._np)
-        kern(self._img, self._aux, self._cand, self._cout, pieces, planes, nodes, obj.params(scene.shape.program()),
-             prm_p, cfg)  # fmt: skip
+        kern(
+            self._img,
+            self._aux,
+            self._cand,
+            self._cout,
+            pieces,
+            planes,
+            nodes,
+            obj.params(scene.shape.program()),
+            prm_p,
+            cfg,
+        )
         if linear:
             return self._img.copy()
         return np.round(self._img * 255.0).astype(np.uint8)
@@ -114,8 +150,18 @@ class Renderer:
         if len(pts):
             pieces, planes, nodes, prm_p = self._tables(scene, pat)
             cfg = self.config(scene, default_camera(scene), shadows=False, ao=False, ground=False, spp=1).astype(t)
-            kern.scene_distance(pts, out, self._cand[:1], self._cout[:1], pieces, planes, nodes,
-                                obj.params(scene.shape.program()), prm_p, cfg)  # fmt: skip
+            kern.scene_distance(
+                pts,
+                out,
+                self._cand[:1],
+                self._cout[:1],
+                pieces,
+                planes,
+                nodes,
+                obj.params(scene.shape.program()),
+                prm_p,
+                cfg,
+            )
         o = out.astype(np.float64)
         return o[:, 0], o[:, 1].astype(np.int64), o[:, 2] > 0.5, o[:, 3].astype(np.int64)
 
@@ -129,8 +175,12 @@ class Renderer:
         the per-ray culling)."""
         a = self._aux.astype(np.float64)
         depth = np.where(a[..., 0] >= K.BIG / 2, np.inf, a[..., 0])
-        return dict(depth=depth, piece=a[..., 1].astype(np.int64), interior=a[..., 2] > 0.5,
-                    evaluations=a[..., 3].astype(np.int64))  # fmt: skip
+        return dict(
+            depth=depth,
+            piece=a[..., 1].astype(np.int64),
+            interior=a[..., 2] > 0.5,
+            evaluations=a[..., 3].astype(np.int64),
+        )
 
 
 def frame_constants(scene: Scene, camera: Camera, *, shadows: bool, ao: bool, ground: bool) -> dict[str, Any]:
@@ -138,13 +188,24 @@ def frame_constants(scene: Scene, camera: Camera, *, shadows: bool, ao: bool, gr
     configuration vector) and the GLSL shader (as constants) both read."""
     f, r, u = camera.basis()
     pad = 1e-4 * scene.size
-    return dict(eye=np.asarray(camera.eye), fwd=f, right=r, up=u, tan=math.tan(math.radians(camera.fov) / 2),
-                size=scene.size, gz=scene.ground if scene.ground is not None else 0.0,
-                ground=bool(ground and scene.ground is not None), shadows=bool(shadows), ao=bool(ao),
-                lo=scene.lo - pad, hi=scene.hi + pad, sun=np.array(look.SUN) / np.linalg.norm(look.SUN),
-                inv_lf=1.0 / scene.shape.lipschitz,
-                inv_lp=1.0 / scene.pattern.lipschitz if scene.pattern is not None else 1.0,
-                nodes=len(scene.bvh))  # fmt: skip
+    return dict(
+        eye=np.asarray(camera.eye),
+        fwd=f,
+        right=r,
+        up=u,
+        tan=math.tan(math.radians(camera.fov) / 2),
+        size=scene.size,
+        gz=scene.ground if scene.ground is not None else 0.0,
+        ground=bool(ground and scene.ground is not None),
+        shadows=bool(shadows),
+        ao=bool(ao),
+        lo=scene.lo - pad,
+        hi=scene.hi + pad,
+        sun=np.array(look.SUN) / np.linalg.norm(look.SUN),
+        inv_lf=1.0 / scene.shape.lipschitz,
+        inv_lp=1.0 / scene.pattern.lipschitz if scene.pattern is not None else 1.0,
+        nodes=len(scene.bvh),
+    )
 
 
 def default_camera(scene: Scene, **kwargs: Any) -> Camera:
@@ -157,10 +218,22 @@ def default_camera(scene: Scene, **kwargs: Any) -> Camera:
 _RENDERERS: dict[tuple, Renderer] = {}
 
 
-def render(scene: Any, camera: Camera | None = None, size: tuple[int, int] = (640, 480), *,
-           simulation: Any = None, frame: int | None = None, explode: float = 0.0, fragments: bool | None = None,
-           bounds: Any = None, shadows: bool = True, ao: bool = True, ground: bool = True, spp: int = 1,
-           dtype: str = "f32") -> np.ndarray:  # fmt: skip
+def render(
+    scene: Any,
+    camera: Camera | None = None,
+    size: tuple[int, int] = (640, 480),
+    *,
+    simulation: Any = None,
+    frame: int | None = None,
+    explode: float = 0.0,
+    fragments: bool | None = None,
+    bounds: Any = None,
+    shadows: bool = True,
+    ao: bool = True,
+    ground: bool = True,
+    spp: int = 1,
+    dtype: str = "f32",
+) -> np.ndarray:
     """Sphere-traced image (h, w, 3) uint8 of ``scene``: an SDF shape, a
     :class:`~sdf_fracture.Fracture` or a :class:`Scene`
     (``imageio.v3.imwrite("x.png", img)`` saves it).
@@ -178,8 +251,9 @@ def render(scene: Any, camera: Camera | None = None, size: tuple[int, int] = (64
     ``spp``: samples per pixel, 1..64 (a fixed pattern: deterministic).
     ``dtype``: "f32" or "f64" kernels.
     """
-    sc, camera = scene_and_camera(scene, camera, simulation=simulation, frame=frame, explode=explode,
-                                  fragments=fragments, bounds=bounds)  # fmt: skip
+    sc, camera = scene_and_camera(
+        scene, camera, simulation=simulation, frame=frame, explode=explode, fragments=fragments, bounds=bounds
+    )
     key = (_check_size(size), dtype)
     r = _RENDERERS.get(key)
     if r is None:
@@ -187,9 +261,16 @@ def render(scene: Any, camera: Camera | None = None, size: tuple[int, int] = (64
     return r.render(sc, camera, shadows=shadows, ao=ao, ground=ground, spp=spp)
 
 
-def scene_and_camera(scene: Any, camera: Camera | None = None, *, simulation: Any = None, frame: int | None = None,
-                     explode: float = 0.0, fragments: bool | None = None,
-                     bounds: Any = None) -> tuple[Scene, Camera]:  # fmt: skip
+def scene_and_camera(
+    scene: Any,
+    camera: Camera | None = None,
+    *,
+    simulation: Any = None,
+    frame: int | None = None,
+    explode: float = 0.0,
+    fragments: bool | None = None,
+    bounds: Any = None,
+) -> tuple[Scene, Camera]:
     """The :class:`Scene` and camera that :func:`render` draws (options as
     there).  For a simulation frame the default camera frames every frame
     of the simulation, so a loop over frames holds still."""
@@ -207,8 +288,10 @@ def scene_and_camera(scene: Any, camera: Camera | None = None, *, simulation: An
         n_frag = len(scene.fragments) if hasattr(scene, "fragments") else None
         bodies = simulation.positions.shape[1]
         if n_frag is not None and n_frag != bodies:
-            raise ValueError(f"this simulation has {bodies} bodies but the fracture has {n_frag} fragments: "
-                             "pass the fracture it was simulated from")  # fmt: skip
+            raise ValueError(
+                f"this simulation has {bodies} bodies but the fracture has {n_frag} fragments: "
+                "pass the fracture it was simulated from"
+            )
         kwargs["transforms"] = simulation.transforms(int(frame))
     if explode:
         kwargs["explode"] = check_scalar("explode", explode, nonneg=True)
@@ -223,8 +306,12 @@ def scene_and_camera(scene: Any, camera: Camera | None = None, *, simulation: An
         # (the pieces' boxes are in their rest frames, so the rest pose's box is theirs)
         mid = (sc.pieces[:, 12:15] + sc.pieces[:, 15:18]) / 2
         frames = np.linspace(0, simulation.n_frames - 1, min(simulation.n_frames, 16)).round().astype(int)
-        centres = np.concatenate([np.einsum("nij,nj->ni", tr[:, :3, :3], mid) + tr[:, :3, 3]
-                                  for tr in (simulation.transforms(int(f)) for f in frames)])  # fmt: skip
+        centres = np.concatenate(
+            [
+                np.einsum("nij,nj->ni", tr[:, :3, :3], mid) + tr[:, :3, 3]
+                for tr in (simulation.transforms(int(f)) for f in frames)
+            ]
+        )
         lo = np.minimum(sc.pieces[:, 12:15].min(axis=0), np.percentile(centres, 5, axis=0))
         hi = np.maximum(sc.pieces[:, 15:18].max(axis=0), np.percentile(centres, 95, axis=0))
         if sc.ground is not None:

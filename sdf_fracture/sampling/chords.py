@@ -224,9 +224,9 @@ def flat_directions(program: Program) -> tuple[np.ndarray, np.ndarray]:
             if op.name == "translate":
                 m = a
             elif op.name == "linear":
-                m = prm[op.p0:op.p0 + 9].reshape(3, 3) @ a
+                m = prm[op.p0 : op.p0 + 9].reshape(3, 3) @ a
             elif op.name == "mul_point":
-                m = np.diag(prm[op.p0:op.p0 + 3]) @ a
+                m = np.diag(prm[op.p0 : op.p0 + 3]) @ a
             else:  # permute
                 m = np.eye(3)[[(1, 2, 0), (2, 0, 1), (0, 1, 2)][op.static[0]], :] @ a
             mats[op.out] = m
@@ -235,9 +235,9 @@ def flat_directions(program: Program) -> tuple[np.ndarray, np.ndarray]:
             if op.name == "round_box":
                 normals.extend(a)  # rows: A^T e_k
             elif op.name == "plane":
-                normals.append(a.T @ prm[op.p0:op.p0 + 3])
+                normals.append(a.T @ prm[op.p0 : op.p0 + 3])
             elif op.name == "capsule":
-                axes.append(np.linalg.solve(a, prm[op.p0 + 3:op.p0 + 6] - prm[op.p0:op.p0 + 3]))
+                axes.append(np.linalg.solve(a, prm[op.p0 + 3 : op.p0 + 6] - prm[op.p0 : op.p0 + 3]))
             elif op.name in ("cylinder", "capped_cylinder"):
                 axes.append(np.linalg.solve(a, [0.0, 0.0, 1.0]))
                 if op.name == "capped_cylinder":
@@ -273,9 +273,9 @@ def leaf_modes(program: Program, verts: list, centers: np.ndarray, radii: np.nda
             values[op.out] = ins.numpy(values[op.args[0]], *param_groups(program, op, params), *op.static)
             a = mats[op.args[0]]
             if op.name == "linear":
-                a = params[op.p0:op.p0 + 9].reshape(3, 3) @ a
+                a = params[op.p0 : op.p0 + 9].reshape(3, 3) @ a
             elif op.name == "mul_point":
-                a = np.diag(params[op.p0:op.p0 + 3]) @ a
+                a = np.diag(params[op.p0 : op.p0 + 3]) @ a
             mats[op.out] = a
         elif op.name in LEAVES:
             f = ins.numpy(values[op.args[0]], *param_groups(program, op, params), *op.static)
@@ -374,7 +374,7 @@ def generate_source(program: Program) -> str:
     def block(lines: list[str], depth: int) -> str:
         return "\n".join(" " * depth + s for s in lines)
 
-    return f'''
+    return f"""
 @ti.func
 def mom(o, d, a, b):
     ln = b - a
@@ -464,7 +464,7 @@ def chords(prm: ti.types.ndarray(dtype=F, ndim=1), fp: ti.types.ndarray(dtype=F,
             ti.atomic_add(acc[r, c, e], ti.cast(ti.round(mf[e] * q), ti.i64))
             ti.atomic_add(acc[r, c, 10 + e], ti.cast(ti.round(mp[e] * q), ti.i64))
         ti.atomic_add(acc[r, c, 20], ti.cast(walks, ti.i64))
-'''
+"""
 
 
 def _kernel(program: Program, dtype: str) -> Any:
@@ -507,8 +507,16 @@ class ChordCaster:
     vertices (k, 3), local metres (None: the cell is culled).
     """
 
-    def __init__(self, local_shape, planes: np.ndarray, pstart: np.ndarray, vertices: list, scale: float,
-                 dtype: str, modes: np.ndarray | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        local_shape,
+        planes: np.ndarray,
+        pstart: np.ndarray,
+        vertices: list,
+        scale: float,
+        dtype: str,
+        modes: np.ndarray | None = None,
+    ) -> None:
         self.program = local_shape.program()
         self.dtype = dtype
         self.np_dtype = DTYPES[dtype][1]
@@ -533,7 +541,7 @@ class ChordCaster:
         for c, v in enumerate(vertices):
             if v is not None:
                 self.padded[c] = v[np.arange(kv) % len(v)]
-                rows = self.planes[self.pstart[c]:self.pstart[c + 1]].astype(np.float64)
+                rows = self.planes[self.pstart[c] : self.pstart[c + 1]].astype(np.float64)
                 if len(rows):
                     self.wall[c] = rows[np.arange(kn) % len(rows)]
         self.normals = self.wall[..., :3]
@@ -567,12 +575,13 @@ class ChordCaster:
         order = np.argsort(owner, kind="stable")
         cuts = np.searchsorted(owner[order], np.arange(self.n_cells + 1))
         for c in range(self.n_cells):
-            rows = g[order[cuts[c]:cuts[c + 1]]][:most]
-            out[c, :len(rows)] = rows
+            rows = g[order[cuts[c] : cuts[c + 1]]][:most]
+            out[c, : len(rows)] = rows
         self.surface = out
 
-    def level(self, cells: np.ndarray, rays: np.ndarray, runs: int, rng: np.random.Generator,
-              record: bool = False) -> tuple[np.ndarray, int, dict | None]:  # fmt: skip
+    def level(
+        self, cells: np.ndarray, rays: np.ndarray, runs: int, rng: np.random.Generator, record: bool = False
+    ) -> tuple[np.ndarray, int, dict | None]:
         """Per-run normalised moments (runs, len(cells), 20): the fragment's
         10 and the polytope's 10, from a lattice of about ``rays[k]`` rays per
         run over cell ``cells[k]``; the walk steps spent; with ``record``, the
@@ -591,8 +600,9 @@ class ChordCaster:
             # (a silhouette is where the chord has its square-root edge)
             seen = self.surface[cells]  # (nc, m, 3), zero rows where nothing was seen
             graze = np.abs(np.einsum("crai,cmi->cram", rot[..., 2], seen))
-            lowest = np.quantile(np.where(np.linalg.norm(seen, axis=2)[:, None, None, :] > 0, graze, np.inf),
-                                 SURFACE_QUANTILE, axis=3)  # fmt: skip
+            lowest = np.quantile(
+                np.where(np.linalg.norm(seen, axis=2)[:, None, None, :] > 0, graze, np.inf), SURFACE_QUANTILE, axis=3
+            )
             score = np.minimum(score, np.where(np.isfinite(lowest), lowest, 1.0))
         pick = score.argmax(axis=2)
         rot = np.take_along_axis(rot, pick[:, :, None, None, None], axis=2)[:, :, 0]  # (nc, runs, 3, 3)
@@ -606,8 +616,11 @@ class ChordCaster:
         u, w, dd = rot[..., 0], rot[..., 1], rot[..., 2]
         pad = 1e-6 * ext[..., 2] + 1e-9 * self.scale
         ff = np.empty((nc, runs, 14))
-        ff[..., 0:3] = ((lo[..., 0] + shift[..., 0] * h)[..., None] * u + (lo[..., 1] + shift[..., 1] * h)[..., None] * w
-                        + (lo[..., 2] - pad)[..., None] * dd)  # fmt: skip
+        ff[..., 0:3] = (
+            (lo[..., 0] + shift[..., 0] * h)[..., None] * u
+            + (lo[..., 1] + shift[..., 1] * h)[..., None] * w
+            + (lo[..., 2] - pad)[..., None] * dd
+        )
         ff[..., 3:6] = h[..., None] * u
         ff[..., 6:9] = h[..., None] * w
         ff[..., 9:12] = dd
@@ -644,8 +657,17 @@ class ChordCaster:
         rec = np.full((int(offsets[-1]), MAX_PIECES, 2) if record else (1, 1, 2), np.nan, self.np_dtype)
         cfg = np.array([1.0 / self.scale, 1.0 / _QUANTUM], self.np_dtype)
         if len(tasks):
-            self.kernel(self.prm, np.ascontiguousarray(fp, self.np_dtype), ff.astype(self.np_dtype),
-                        fi.astype(np.int32), tasks, acc, rec, self.modes, cfg)  # fmt: skip
+            self.kernel(
+                self.prm,
+                np.ascontiguousarray(fp, self.np_dtype),
+                ff.astype(self.np_dtype),
+                fi.astype(np.int32),
+                tasks,
+                acc,
+                rec,
+                self.modes,
+                cfg,
+            )
         mom = acc[:, cells, :20].astype(np.float64) * _QUANTUM
         walks = int(acc[:, :, 20].sum())
         got = None
@@ -671,8 +693,14 @@ def recorded_segments(got: dict, n_cells: int, center: np.ndarray, scale: float)
     run = fi[frame, 1]
     order = np.argsort(cell, kind="stable")
     cuts = np.searchsorted(cell[order], np.arange(n_cells + 1))
-    return [(ends[order[cuts[c]:cuts[c + 1]]], run[order[cuts[c]:cuts[c + 1]]].astype(np.int64),
-             area[order[cuts[c]:cuts[c + 1]]]) for c in range(n_cells)]  # fmt: skip
+    return [
+        (
+            ends[order[cuts[c] : cuts[c + 1]]],
+            run[order[cuts[c] : cuts[c + 1]]].astype(np.int64),
+            area[order[cuts[c] : cuts[c + 1]]],
+        )
+        for c in range(n_cells)
+    ]
 
 
 def lattice_rays(area_cell: np.ndarray, area_ref: float, min_rays: int, least: int) -> np.ndarray:
@@ -681,4 +709,3 @@ def lattice_rays(area_cell: np.ndarray, area_ref: float, min_rays: int, least: i
     ``least``; mean projected areas are a quarter of surface areas
     (Cauchy's formula for convex bodies)."""
     return np.maximum(np.ceil(min_rays * np.asarray(area_cell) / area_ref), least).astype(np.int64)
-

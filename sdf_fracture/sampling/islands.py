@@ -251,8 +251,11 @@ def _lattice(shape: SDF, base: int) -> tuple[float, np.ndarray, np.ndarray, np.n
 def _segment_points(segments: list[np.ndarray | None] | None, spacing: float):
     """Points inside each ray segment (ends excluded), at most ``spacing``
     apart: (points (P, 3), cell (P,), segment (P,), per cell the segments' global ids)."""
-    segs = [] if segments is None else [np.zeros((0, 2, 3)) if g is None else np.asarray(g, np.float64).reshape(-1, 2, 3)
-                                        for g in segments]  # fmt: skip
+    segs = (
+        []
+        if segments is None
+        else [np.zeros((0, 2, 3)) if g is None else np.asarray(g, np.float64).reshape(-1, 2, 3) for g in segments]
+    )
     per_cell = np.array([len(g) for g in segs], np.int64)
     starts = np.cumsum(per_cell) - per_cell
     firsts = [np.arange(st, st + k, dtype=np.int64) for st, k in zip(starts.tolist(), per_cell.tolist(), strict=True)]
@@ -380,7 +383,8 @@ def find_islands(
         seg_node = _locate(cell, lev, box_lo, seg_cell, seg_q, levels, span)  # box of each point
         found = seg_node >= 0  # a point in no box stays unlabelled (its box was empty to the bounds)
         seg_pts, seg_cell, seg_id, seg_q, seg_node, seg_depth, seg_pid = (
-            x[found] for x in (seg_pts, seg_cell, seg_id, seg_q, seg_node, seg_depth, seg_pid))  # fmt: skip
+            x[found] for x in (seg_pts, seg_cell, seg_id, seg_q, seg_node, seg_depth, seg_pid)
+        )
         n_pts = len(seg_pts)
         key = np.concatenate([2 * box_lo + side[:, None], (cell * (4 * span + 16))[:, None]], axis=1)
         pairs = _touching(key, lev, levels)
@@ -409,8 +413,9 @@ def find_islands(
             # overlapping, or the segment between them probed inside (points of
             # two pieces that fall in one box then leave it two pieces, and it is split)
             reach = np.linalg.norm(seg_pts - where[seg_node], axis=1)
-            sure = np.where(by_ray[seg_node], seg_id == seg_id[np.minimum(rep[seg_node], n_pts - 1)],
-                            reach <= depth[seg_node])  # fmt: skip
+            sure = np.where(
+                by_ray[seg_node], seg_id == seg_id[np.minimum(rep[seg_node], n_pts - 1)], reach <= depth[seg_node]
+            )
             doubt_p = np.flatnonzero(~sure)
         # two interior samples join if their interior balls overlap, else if
         # the segment between them is probed inside (a gap between them is no join)
@@ -438,8 +443,15 @@ def find_islands(
                 got = reach[new] <= seg_depth[new] + depth[seg_node[new]]
                 far = new[~got]
                 if len(far):
-                    got[~got] = _joined(join_field, seg_pts[far], where[seg_node[far]], seg_depth[far],
-                                        depth[seg_node[far]], seg_cell[far], lip_join)  # fmt: skip
+                    got[~got] = _joined(
+                        join_field,
+                        seg_pts[far],
+                        where[seg_node[far]],
+                        seg_depth[far],
+                        depth[seg_node[far]],
+                        seg_cell[far],
+                        lip_join,
+                    )
                 ok[~known] = got
                 point_memo.put(keys[~known], got)
                 doubt_p = doubt_p[ok]
@@ -447,8 +459,9 @@ def find_islands(
                 keys = _Memo.key(bid[a[doubt]], bid[b[doubt]])
                 known, ok = box_memo.get(keys)
                 new = doubt[~known]
-                got = _joined(join_field, where[a[new]], where[b[new]], depth[a[new]], depth[b[new]], cell[a[new]],
-                              lip_join)  # fmt: skip
+                got = _joined(
+                    join_field, where[a[new]], where[b[new]], depth[a[new]], depth[b[new]], cell[a[new]], lip_join
+                )
                 ok[~known] = got
                 box_memo.put(keys[~known], got)
                 doubt = doubt[ok]
@@ -485,8 +498,9 @@ def find_islands(
                 split |= multi & (lab_hi >= 0) & ((lab_lo != lab_hi) | ((label >= 0) & (lab_hi != label)))
                 label = np.where(label >= 0, label, np.where(lab_hi >= 0, lab_lo, -1))
                 src_nodes = np.flatnonzero(multi & (label >= 0))
-                _, _, src = dijkstra(graph, directed=False, indices=src_nodes, unweighted=True, min_only=True,
-                                     return_predecessors=True)  # fmt: skip
+                _, _, src = dijkstra(
+                    graph, directed=False, indices=src_nodes, unweighted=True, min_only=True, return_predecessors=True
+                )
                 near_piece = np.where(src >= 0, label[np.maximum(src, 0)], -1)
                 meet = (near_piece[a] != near_piece[b]) & multi[a]
                 split[a[meet]] = True
@@ -526,7 +540,8 @@ def find_islands(
         objv = np.concatenate([objv[stay], child_obj])
         go = ~s_pt
         seg_pts, seg_cell, seg_id, seg_q, seg_depth, seg_pid = (
-            x[go] for x in (seg_pts, seg_cell, seg_id, seg_q, seg_depth, seg_pid))  # fmt: skip
+            x[go] for x in (seg_pts, seg_cell, seg_id, seg_q, seg_depth, seg_pid)
+        )
 
     # the cells known to be one piece: a sample at each segment's middle (or
     # at the polytope's vertex mean), all one island
@@ -561,8 +576,15 @@ def find_islands(
         if has.any():
             seg_cells = np.concatenate([np.full(len(f), c, np.int64) for c, f in enumerate(seg_firsts)])
             seg_island_all[has] = number[np.searchsorted(ukey, seg_cells[has] * span_k + seg_key[has])]
-    return Islands(counts, pts, half, cell, island, evaluations,
-                   [seg_island_all[f] for f in seg_firsts] if segments is not None else None)  # fmt: skip
+    return Islands(
+        counts,
+        pts,
+        half,
+        cell,
+        island,
+        evaluations,
+        [seg_island_all[f] for f in seg_firsts] if segments is not None else None,
+    )
 
 
 def _known_cells(shape: SDF, pattern: Pattern) -> tuple[np.ndarray | None, list]:
@@ -616,8 +638,9 @@ with inside balls before they join (the point halfway alone joined two balls
 through a third one lying between them)."""
 
 
-def _joined(field, p: np.ndarray, q: np.ndarray, dp: np.ndarray, dq: np.ndarray, cell: np.ndarray,
-            lip: float) -> np.ndarray:  # fmt: skip
+def _joined(
+    field, p: np.ndarray, q: np.ndarray, dp: np.ndarray, dq: np.ndarray, cell: np.ndarray, lip: float
+) -> np.ndarray:
     """Per pair of interior samples ``p``, ``q`` (N, 3) with inside balls of
     radius ``dp``, ``dq`` (m), whether the segment between them lies inside
     ``cell``'s piece: its uncovered middle is probed at its midpoint, whose

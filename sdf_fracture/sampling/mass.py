@@ -95,11 +95,19 @@ class MassProperties:
         inertia errors scaled to the part's share and its centre's error kept."""
         whole = max(self.volume, 1e-300)
         return MassProperties(
-            volume=volume, volume_stderr=self.volume_stderr * volume / whole, mass=self.density * volume,
-            center_of_mass=center_of_mass, center_of_mass_stderr=self.center_of_mass_stderr, inertia=inertia,
-            inertia_stderr=self.inertia_stderr * volume / whole, density=self.density, rays=self.rays,
-            runs=self.runs, converged=self.converged, evaluations=0,
-        )  # fmt: skip
+            volume=volume,
+            volume_stderr=self.volume_stderr * volume / whole,
+            mass=self.density * volume,
+            center_of_mass=center_of_mass,
+            center_of_mass_stderr=self.center_of_mass_stderr,
+            inertia=inertia,
+            inertia_stderr=self.inertia_stderr * volume / whole,
+            density=self.density,
+            rays=self.rays,
+            runs=self.runs,
+            converged=self.converged,
+            evaluations=0,
+        )
 
     def principal_frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(centre of mass (m), principal axes as the columns of a rotation
@@ -247,8 +255,23 @@ def _kernel(shape: SDF, pattern: Pattern | None, dtype: str):
             pieces[r, i, k] = ti.Vector([ti.cast(c, F), a, b])
 
     @ti.func
-    def segment(acc: ti.template(), pieces: ti.template(), pprm: ti.template(), r, i, npc, o, d, a, b, w, inv_s,
-                min_step, tol, ncells):  # fmt: skip
+    def segment(
+        acc: ti.template(),
+        pieces: ti.template(),
+        pprm: ti.template(),
+        r,
+        i,
+        npc,
+        o,
+        d,
+        a,
+        b,
+        w,
+        inv_s,
+        min_step,
+        tol,
+        ncells,
+    ):
         # add [a, b] (metres along the ray) to the cells it crosses.  One
         # pattern evaluation per pass (each call site inlines the whole
         # pattern, so fewer sites compile faster): after a wall the next pass
@@ -366,8 +389,9 @@ def _kernel(shape: SDF, pattern: Pattern | None, dtype: str):
                             emit = True
                             seg_b = t
                     if emit:
-                        ns, npc = segment(acc, pieces, pprm, r, i, npc, o, d, start, seg_b, wr, inv_s, min_step, tol,
-                                          ncells)  # fmt: skip
+                        ns, npc = segment(
+                            acc, pieces, pprm, r, i, npc, o, d, start, seg_b, wr, inv_s, min_step, tol, ncells
+                        )
                         steps += ns
                 stats[r, 0] += steps
                 if t < t_max:
@@ -461,7 +485,6 @@ class _Estimator:
                 "the shape's Lipschitz bound may be far too loose"
             )
         return acc.astype(np.float64) * _QUANTUM, int(stats[:, 0].sum())
-
 
     def _boundary_segments(self, pieces: np.ndarray, frames: np.ndarray, grids: np.ndarray) -> list[RaySegments]:
         r, i, k = np.nonzero(pieces[..., 0] >= 0)
@@ -572,7 +595,7 @@ def _worst(summary: _Summary, rtol: float, min_fraction: float, moment_rtol: flo
     total = vol.sum()
     if total <= 0:
         return math.inf
-    ratios = [math.sqrt(float((summary.volume_stderr ** 2).sum())) / total / rtol]
+    ratios = [math.sqrt(float((summary.volume_stderr**2).sum())) / total / rtol]
     big = vol >= min_fraction * total
     ratios.append(float(np.max(summary.volume_stderr[big] / vol[big])) / rtol)
     size = np.cbrt(vol[big])
@@ -622,13 +645,31 @@ def _estimate(
 
         polys = cell_polytopes(shape, pattern) if castable(shape.program()) else None
         if polys is None and method == "chords":
-            raise ValueError("method='chords' needs hard CSG of spheres, sharp boxes, cylinders, capsules, half-spaces and "
-                             "ellipsoids under affine transforms, cut by convex cells; use 'auto' or 'trace'")  # fmt: skip
+            raise ValueError(
+                "method='chords' needs hard CSG of spheres, sharp boxes, cylinders, capsules, half-spaces and "
+                "ellipsoids under affine transforms, cut by convex cells; use 'auto' or 'trace'"
+            )
         if polys is not None:
             if dtype not in DTYPES:
                 raise ValueError(f"dtype must be 'f32' or 'f64', got {dtype!r}")
-            return _finish(_estimate_chords(shape, pattern, polys, rho, tol, runs, min_rays, max_rays, rng, dtype, frac,
-                                            mtol, bool(boundary_rays)), tol)  # fmt: skip
+            return _finish(
+                _estimate_chords(
+                    shape,
+                    pattern,
+                    polys,
+                    rho,
+                    tol,
+                    runs,
+                    min_rays,
+                    max_rays,
+                    rng,
+                    dtype,
+                    frac,
+                    mtol,
+                    bool(boundary_rays),
+                ),
+                tol,
+            )
     est = _Estimator(shape, pattern, dtype, min_step)
     rays = min(min_rays, max_rays)
     rate = 1.0  # assumed until two levels measure it: error ~ rays^-rate (module notes: rays^-1 to rays^-1.3)
@@ -639,8 +680,13 @@ def _estimate(
         keep = keep or bool(boundary_rays)
         summary = _summarise(mom, est.scale, est.centre, rho)
         worst = _worst(summary, tol, frac, mtol)
-        _LOG.info("mass properties: %d rays x %d runs, %d evaluations, worst error %.3g of tolerance",
-                  rays, runs, evaluations, worst)  # fmt: skip
+        _LOG.info(
+            "mass properties: %d rays x %d runs, %d evaluations, worst error %.3g of tolerance",
+            rays,
+            runs,
+            evaluations,
+            worst,
+        )
         if worst <= 1 or rays >= max_rays or not math.isfinite(worst):
             break
         if previous is not None and previous[1] > worst:
@@ -708,9 +754,21 @@ def _cell_ratios(summary: _Summary, rtol: float, min_fraction: float, moment_rto
     return np.where(big, np.maximum(ratio, np.maximum(com, inertia)), ratio)
 
 
-def _estimate_chords(shape: SDF, pattern: Pattern | None, polytopes: tuple[list, list], rho: float, tol: float,
-                     runs: int, min_rays: int, max_rays: int, rng: np.random.Generator, dtype: str, frac: float,
-                     mtol: float, record: bool) -> _Estimate:  # fmt: skip
+def _estimate_chords(
+    shape: SDF,
+    pattern: Pattern | None,
+    polytopes: tuple[list, list],
+    rho: float,
+    tol: float,
+    runs: int,
+    min_rays: int,
+    max_rays: int,
+    rng: np.random.Generator,
+    dtype: str,
+    frac: float,
+    mtol: float,
+    record: bool,
+) -> _Estimate:
     """The exact-chord estimator (:mod:`.chords`): every convex cell its own
     lattices, refined per cell."""
     from ..patterns.polytopes import polytope_balls, polytope_moments
@@ -777,8 +835,12 @@ def _estimate_chords(shape: SDF, pattern: Pattern | None, polytopes: tuple[list,
         summary = _summarise(mom, scale, centre, rho)
         ratio = np.where(keep, _cell_ratios(summary, tol, frac, mtol), 0.0)
         worst = float(ratio.max())
-        _LOG.info("mass properties (exact chords): %d cells re-sampled, %d rays a run, worst error %.3g of tolerance",
-                  len(pending), int(rays[pending].sum()), worst)  # fmt: skip
+        _LOG.info(
+            "mass properties (exact chords): %d cells re-sampled, %d rays a run, worst error %.3g of tolerance",
+            len(pending),
+            int(rays[pending].sum()),
+            worst,
+        )
         # max_rays caps the rays a run spends over all cells, as on the traced path
         fail = (ratio > 1) & (rays.sum() < max_rays)
         if not math.isfinite(worst):
@@ -795,8 +857,11 @@ def _estimate_chords(shape: SDF, pattern: Pattern | None, polytopes: tuple[list,
             more = np.maximum((more * (room / more.sum())).astype(np.int64), 1)
         rays[pending] += more
     if record:
-        summary.segments = [RaySegments(*s) for s in segments] if segments is not None else [
-            RaySegments(np.zeros((0, 2, 3)), np.zeros(0, np.int64), np.zeros(0)) for _ in range(n)]
+        summary.segments = (
+            [RaySegments(*s) for s in segments]
+            if segments is not None
+            else [RaySegments(np.zeros((0, 2, 3)), np.zeros(0, np.int64), np.zeros(0)) for _ in range(n)]
+        )
     return _Estimate(summary, int(rays.sum()), worst <= 1, evaluations, worst, rho)
 
 
@@ -885,8 +950,22 @@ def fragment_mass_properties(
         raise ArgumentTypeError(f"expected a pattern (sf.voronoi(...), ...), got {type(pattern).__name__}")
     if not isinstance(boundary_rays, int) or isinstance(boundary_rays, bool) or boundary_rays < 0:
         raise ValueError(f"boundary_rays must be a non-negative integer, got {boundary_rays!r}")
-    est = _estimate(shape, pattern, density, rtol, runs, min_rays, max_rays, seed, dtype, min_step, min_fraction,
-                    1e-2 if moment_rtol is None else moment_rtol, boundary_rays, method)  # fmt: skip
+    est = _estimate(
+        shape,
+        pattern,
+        density,
+        rtol,
+        runs,
+        min_rays,
+        max_rays,
+        seed,
+        dtype,
+        min_step,
+        min_fraction,
+        1e-2 if moment_rtol is None else moment_rtol,
+        boundary_rays,
+        method,
+    )
     s, rho = est.summary, est.density
     return FragmentMassProperties(
         volume=s.volume,
@@ -906,8 +985,9 @@ def fragment_mass_properties(
     )
 
 
-def segment_mass_properties(segments: RaySegments, labels: np.ndarray, n: int, density: float,
-                            runs: int) -> list[MassProperties]:  # fmt: skip
+def segment_mass_properties(
+    segments: RaySegments, labels: np.ndarray, n: int, density: float, runs: int
+) -> list[MassProperties]:
     """Mass properties of the ``n`` parts of a cell whose recorded pieces
     carry part ``labels`` (M,) (pieces labelled -1 are left out), from the
     pieces alone: the same closed-form chord moments as the rays' kernel, so
@@ -934,7 +1014,20 @@ def segment_mass_properties(segments: RaySegments, labels: np.ndarray, n: int, d
     np.add.at(mom, (segments.run[ok], lab[ok]), m[ok])
     # each run's sum is one estimate, as the kernel's per-run moments
     s = _summarise(mom, 1.0, centre, rho)
-    return [MassProperties(float(s.volume[k]), float(s.volume_stderr[k]), rho * float(s.volume[k]),
-                           s.com[k], s.com_stderr[k], s.inertia[k], s.inertia_stderr[k], rho, 0, runs,
-                           True, 0) for k in range(n)]  # fmt: skip
-
+    return [
+        MassProperties(
+            float(s.volume[k]),
+            float(s.volume_stderr[k]),
+            rho * float(s.volume[k]),
+            s.com[k],
+            s.com_stderr[k],
+            s.inertia[k],
+            s.inertia_stderr[k],
+            rho,
+            0,
+            runs,
+            True,
+            0,
+        )
+        for k in range(n)
+    ]

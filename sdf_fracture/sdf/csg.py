@@ -248,5 +248,14 @@ def _not_a_shape(shape: SDF, other: Any) -> SDF:
 
 
 # ``a | b``, ``a & b``, ``a - b`` and ``a.union(b, c, k=...)``
-sdf_methods(__or__=union, __and__=intersection, __sub__=difference, union=union, intersection=intersection,
-            difference=difference, __ror__=_not_a_shape, __rand__=_not_a_shape, __rsub__=_not_a_shape)  # fmt: skip
+sdf_methods(
+    __or__=union,
+    __and__=intersection,
+    __sub__=difference,
+    union=union,
+    intersection=intersection,
+    difference=difference,
+    __ror__=_not_a_shape,
+    __rand__=_not_a_shape,
+    __rsub__=_not_a_shape,
+)

@@ -26,13 +26,25 @@ from .program import VEC, instruction
 # Perlin's 12 edge gradients, indexed by hash & 15 (4 repeated)
 _GRADS = np.array(
     [
-        [1, 1, 0], [-1, 1, 0], [1, -1, 0], [-1, -1, 0],
-        [1, 0, 1], [-1, 0, 1], [1, 0, -1], [-1, 0, -1],
-        [0, 1, 1], [0, -1, 1], [0, 1, -1], [0, -1, -1],
-        [1, 1, 0], [0, -1, 1], [-1, 1, 0], [0, -1, -1],
+        [1, 1, 0],
+        [-1, 1, 0],
+        [1, -1, 0],
+        [-1, -1, 0],
+        [1, 0, 1],
+        [-1, 0, 1],
+        [1, 0, -1],
+        [-1, 0, -1],
+        [0, 1, 1],
+        [0, -1, 1],
+        [0, 1, -1],
+        [0, -1, -1],
+        [1, 1, 0],
+        [0, -1, 1],
+        [-1, 1, 0],
+        [0, -1, -1],
     ],
     dtype=np.float64,
-)  # fmt: skip
+)
 
 NOISE_AMPLITUDE = 1.12  # see _noise_bounds; rounded up
 NOISE_LIPSCHITZ = 4.0  # see _noise_bounds; rounded up

@@ -117,8 +117,9 @@ def test_bad_sources_are_refused(tmp_path, src):
 
 def test_video_items_and_escaping(tmp_path):
     (tmp_path / "clip.mp4").write_bytes(b"")  # only its presence is checked
-    html = write_index(tmp_path, [{"title": "A & B", "items": [{"src": "clip.mp4", "caption": "<drop>"}]}],
-                       title="t < u").read_text()
+    html = write_index(
+        tmp_path, [{"title": "A & B", "items": [{"src": "clip.mp4", "caption": "<drop>"}]}], title="t < u"
+    ).read_text()
     assert '<video src="clip.mp4" autoplay loop muted playsinline></video>' in html
     assert "A &amp; B" in html and "&lt;drop&gt;" in html and "<title>t &lt; u</title>" in html
     assert 'id="scene-shader"' not in html and "<canvas" not in html

@@ -118,8 +118,7 @@ def test_interactive_mode_without_a_display_raises_instead_of_exiting(monkeypatc
 
 def test_offscreen_demo_fractures_while_drawing(ggui, tmp_path):
     out, stats = tmp_path / "last.png", tmp_path / "stats.json"
-    r = subprocess.run([sys.executable, "-c", _DEMO, str(out), str(stats)], capture_output=True, text=True,
-                       timeout=300)  # fmt: skip
+    r = subprocess.run([sys.executable, "-c", _DEMO, str(out), str(stats)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
     summary = json.loads(next(line for line in r.stdout.splitlines() if line.startswith("SUMMARY "))[8:])
 

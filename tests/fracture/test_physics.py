@@ -43,8 +43,9 @@ def test_glued_cluster_moves_as_one_until_bonds_break():
     slab = sf.box((1.0, 1.0, 0.1))
     seeds = sf.uniform_seeds(16, (-0.5, -0.5, -0.05), (0.5, 0.5, 0.05), seed=3)
     impact = sf.Impact((-0.3, 0.0, 0.05), (0, 0, -1), 2.0, rotation=None)
-    frac = sf.fracture(slab, sf.voronoi(seeds + np.array([0.3, 0.0, -0.05])), impact, partial_radius=0.25,
-                       resolution=32, rtol=1e-3)  # fmt: skip
+    frac = sf.fracture(
+        slab, sf.voronoi(seeds + np.array([0.3, 0.0, -0.05])), impact, partial_radius=0.25, resolution=32, rtol=1e-3
+    )
     glued = [f.index for f in frac.fragments if not f.detached]
     assert len(glued) >= 2
     # raise the slab: no ground, gravity only; strong glue holds the cluster

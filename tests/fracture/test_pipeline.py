@@ -93,8 +93,9 @@ def test_partial_fracture_detaches_near_the_impact_and_refractures():
     slab = sf.box((1.0, 1.0, 0.1))
     seeds = sf.uniform_seeds(24, (-0.5, -0.5, -0.05), (0.5, 0.5, 0.05), seed=2)
     impact = sf.Impact((0.2, 0.0, 0.05), (0, 0, -1), 5.0, rotation=None)
-    frac = sf.fracture(slab, sf.voronoi(seeds - np.array([0.2, 0.0, 0.05])), impact, partial_radius=0.3,
-                       resolution=48, rtol=1e-3)  # fmt: skip
+    frac = sf.fracture(
+        slab, sf.voronoi(seeds - np.array([0.2, 0.0, 0.05])), impact, partial_radius=0.3, resolution=48, rtol=1e-3
+    )
     near = [f for f in frac.fragments if f.detached]
     far = [f for f in frac.fragments if not f.detached]
     assert near and far
@@ -193,8 +194,10 @@ def test_the_real_time_path_has_hulls_from_the_rays_and_no_meshing():
     full = fast.meshed(rtol=1e-3)
     assert full.meshes and not fast.meshes and "meshing_s" not in fast.timings
     # each cell's whole piece (debris islands too) meshed finely
-    hull_of = {int(fast.cell_ids[fm.cell]): fm.mesh.convex_hull.volume
-               for fm in sf.mesh_fragments(shape, fast.pattern, 96, refine=False)}  # fmt: skip
+    hull_of = {
+        int(fast.cell_ids[fm.cell]): fm.mesh.convex_hull.volume
+        for fm in sf.mesh_fragments(shape, fast.pattern, 96, refine=False)
+    }
     ratios = []
     for f in frs:
         assert f.mesh.is_watertight and f.mesh.is_convex
@@ -243,7 +246,6 @@ def test_islands_match_the_exact_pipeline_with_and_without_meshes():
         assert all(a <= g <= b for a, g, b in zip(least, got, most, strict=True)), (meshes, got, least, most)
         assert sum(f.volume for f in frac.fragments) == pytest.approx(frac.cells.total_volume, rel=1e-9)
         assert frac.timings["islands_s"] > 0
-
 
 
 def test_separate_parts_in_one_cell_become_one_fragment_each():

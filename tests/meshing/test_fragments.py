@@ -104,10 +104,20 @@ def test_cut_faces_get_one_planar_uv_frame_per_crack(csg):
     j = int(np.unique(fr.neighbor[fr.neighbor >= 0])[0])
     other = by[j]
     # the same point gets the same UV on both sides of the crack
-    mine = dict(zip(map(bytes, fr.mesh.vertices[fr.mesh.faces[fr.neighbor == j]].reshape(-1, 3)),
-                    fr.uv[fr.neighbor == j].reshape(-1, 2).tolist(), strict=True))  # fmt: skip
-    theirs = dict(zip(map(bytes, other.mesh.vertices[other.mesh.faces[other.neighbor == fr.cell]].reshape(-1, 3)),
-                      other.uv[other.neighbor == fr.cell].reshape(-1, 2).tolist(), strict=True))  # fmt: skip
+    mine = dict(
+        zip(
+            map(bytes, fr.mesh.vertices[fr.mesh.faces[fr.neighbor == j]].reshape(-1, 3)),
+            fr.uv[fr.neighbor == j].reshape(-1, 2).tolist(),
+            strict=True,
+        )
+    )
+    theirs = dict(
+        zip(
+            map(bytes, other.mesh.vertices[other.mesh.faces[other.neighbor == fr.cell]].reshape(-1, 3)),
+            other.uv[other.neighbor == fr.cell].reshape(-1, 2).tolist(),
+            strict=True,
+        )
+    )
     common = set(mine) & set(theirs)
     assert len(common) > 3
     assert all(np.allclose(mine[k], theirs[k]) for k in common)
@@ -149,8 +159,9 @@ def box_hausdorff(seed: int, n: int = 64, count: int = 8, refine: bool = True, v
 
     size = np.array([1.0, 0.7, 0.5])
     seeds = sf.uniform_seeds(count, -size / 2, size / 2, seed=seed)
-    frs = sf.mesh_fragments(sf.box(size), sf.voronoi(seeds), n, bounds=(-size / 2 - 0.05, size / 2 + 0.05),
-                            refine=refine)  # fmt: skip
+    frs = sf.mesh_fragments(
+        sf.box(size), sf.voronoi(seeds), n, bounds=(-size / 2 - 0.05, size / 2 + 0.05), refine=refine
+    )
     box = m3.Manifold.cube(tuple(size), True)
     h = frs[0].metadata["cell_size"]
     worst = 0.0

@@ -21,8 +21,9 @@ SIZE = np.array([1.0, 0.7, 0.5])
 def _fragments(seed=2, n=64):
     seeds = sf.uniform_seeds(8, -SIZE / 2, SIZE / 2, seed=seed)
     # refinement (refine.py) would take these cells over: splits alone here
-    return sf.mesh_fragments(sf.box(SIZE), sf.voronoi(seeds), n, bounds=(-SIZE / 2 - 0.05, SIZE / 2 + 0.05),
-                             refine=False)  # fmt: skip
+    return sf.mesh_fragments(
+        sf.box(SIZE), sf.voronoi(seeds), n, bounds=(-SIZE / 2 - 0.05, SIZE / 2 + 0.05), refine=False
+    )
 
 
 def test_splits_keep_fragments_closed_and_seams_shared():

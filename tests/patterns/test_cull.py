@@ -27,8 +27,9 @@ def test_cull_keeps_the_partition_inside_the_box(placed):
 
 
 def test_placed_frames_round_trip_and_other_kinds_stay_whole():
-    placed = sf.voronoi(sf.uniform_seeds(10, LO, HI, seed=3)).placed(at=(1.0, 2.0, 3.0), normal=(0, 1, 0),
-                                                                     rotation=0.4, scale=2.0)  # fmt: skip
+    placed = sf.voronoi(sf.uniform_seeds(10, LO, HI, seed=3)).placed(
+        at=(1.0, 2.0, 3.0), normal=(0, 1, 0), rotation=0.4, scale=2.0
+    )
     assert isinstance(placed, Placed)
     q = np.random.default_rng(0).normal(size=(5, 3))
     assert np.allclose(placed.to_local(placed.to_world(q)), q)

@@ -104,22 +104,53 @@ def _sphere(r=0.3, x=0.0):
     "nodes, words",
     [
         # a repeated child that does not fit its cell would claim exactness falsely
-        ([_sphere(0.3, 0.9), {"type": "Repeat", "params": [1, 1, 1, -1e9, 0, 0, 1e9, 0, 0], "static": [1], "children": [0]},
-          {"type": "Voronoi", "params": [0, 0, 0], "static": [], "children": []},
-          {"type": "Within", "params": [1.0, 1.0], "static": [], "children": [2, 1]}], "does not fit in a cell"),
+        (
+            [
+                _sphere(0.3, 0.9),
+                {"type": "Repeat", "params": [1, 1, 1, -1e9, 0, 0, 1e9, 0, 0], "static": [1], "children": [0]},
+                {"type": "Voronoi", "params": [0, 0, 0], "static": [], "children": []},
+                {"type": "Within", "params": [1.0, 1.0], "static": [], "children": [2, 1]},
+            ],
+            "does not fit in a cell",
+        ),
         # a tampered twist Jacobian bound would break the Lipschitz claim
-        ([{"type": "Box", "params": [0, 0, 0, 0.5, 0.5, 0.5, 0], "static": [], "children": []},
-          {"type": "Twist", "params": [10.0, 0.7071067811865476, 1e-3], "static": [], "children": [0]}], "Twist"),
-        ([{"type": "BoxCells", "params": [-1e30, -1e30, -1e30, 1, 1e30, 1e30, 0, -1e30, -1e30, 1e30, 1e30, 1e30],
-           "static": [], "children": []}], "overlaps"),
-        ([{"type": "BoxCells", "params": [-1e30, -1e30, -1e30, 0, 1e30, 1e30, 1, -1e30, -1e30, 1e30, 1e30, 1e30],
-           "static": [], "children": []}], "gaps"),
-        ([{"type": "Cutout", "params": [-1e30, -1e30, -1e30, 1e30, 1e30, 1e30, 2], "static": [], "children": []}],
-         "labels must be the integers 0..k-1"),
+        (
+            [
+                {"type": "Box", "params": [0, 0, 0, 0.5, 0.5, 0.5, 0], "static": [], "children": []},
+                {"type": "Twist", "params": [10.0, 0.7071067811865476, 1e-3], "static": [], "children": [0]},
+            ],
+            "Twist",
+        ),
+        (
+            [
+                {
+                    "type": "BoxCells",
+                    "params": [-1e30, -1e30, -1e30, 1, 1e30, 1e30, 0, -1e30, -1e30, 1e30, 1e30, 1e30],
+                    "static": [],
+                    "children": [],
+                }
+            ],
+            "overlaps",
+        ),
+        (
+            [
+                {
+                    "type": "BoxCells",
+                    "params": [-1e30, -1e30, -1e30, 0, 1e30, 1e30, 1, -1e30, -1e30, 1e30, 1e30, 1e30],
+                    "static": [],
+                    "children": [],
+                }
+            ],
+            "gaps",
+        ),
+        (
+            [{"type": "Cutout", "params": [-1e30, -1e30, -1e30, 1e30, 1e30, 1e30, 2], "static": [], "children": []}],
+            "labels must be the integers 0..k-1",
+        ),
         ([{"type": "Sectors", "params": [0, 1e30, 0, 3.0], "static": [], "children": []}], "cover the circle"),
         ([{"type": "Voronoi", "params": [10**400, 0, 0], "static": [], "children": []}], "finite"),
     ],
-)  # fmt: skip
+)
 def test_crafted_files_are_rejected(tmp_path, nodes, words):
     with pytest.raises(ValueError) as err:
         sf.load_pattern(_file(tmp_path, nodes))
@@ -131,8 +162,10 @@ def test_nested_repeats_cannot_explode(tmp_path):
     for i in range(12):
         period = 0.05 * 3**i
         nodes.append({"type": "Repeat", "params": [period] * 3 + [-1] * 3 + [1] * 3, "static": [7], "children": [i]})
-    nodes += [{"type": "Voronoi", "params": [0, 0, 0], "static": [], "children": []},
-              {"type": "Within", "params": [1.0, 1.0], "static": [], "children": [len(nodes), len(nodes) - 1]}]  # fmt: skip
+    nodes += [
+        {"type": "Voronoi", "params": [0, 0, 0], "static": [], "children": []},
+        {"type": "Within", "params": [1.0, 1.0], "static": [], "children": [len(nodes), len(nodes) - 1]},
+    ]
     with pytest.raises(ValueError, match="more than"):
         sf.load_pattern(_file(tmp_path, nodes))
 

@@ -23,7 +23,8 @@ def _voronoi_cases():
     yield "uniform 40", sf.voronoi(sf.uniform_seeds(40, LO, HI, seed=3))
     # seeds around an impact on the box's face: most cells cross the face, some miss the box
     placed = sf.voronoi(sf.impact_seeds(64, 1.0, falloff=2.0, seed=1)).placed(
-        at=(0.3, 0.1, 0.5), normal=(0, 0, -1), rotation=True, seed=2)
+        at=(0.3, 0.1, 0.5), normal=(0, 0, -1), rotation=True, seed=2
+    )
     yield "impact 64, placed", placed
     yield "impact 64, culled", cull_cells(placed, LO, HI)[0]
     yield "two seeds", sf.voronoi(np.array([[-0.2, 0.0, 0.0], [0.3, 0.1, 0.0]]))

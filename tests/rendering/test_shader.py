@@ -60,8 +60,9 @@ def test_csg_scene_and_its_fracture_match():
     _validator()
     _compare(scene_of(sf.csg_scene()))
     seeds = sf.impact_seeds(24, 1.0, falloff=1.5, inner_radius=0.1, seed=0)
-    frac = sf.fracture(sf.csg_scene(), sf.voronoi(seeds), sf.Impact((0.55, 0.2, 0.75), (0, 0, -1), 150.0),
-                       resolution=32)  # fmt: skip
+    frac = sf.fracture(
+        sf.csg_scene(), sf.voronoi(seeds), sf.Impact((0.55, 0.2, 0.75), (0, 0, -1), 150.0), resolution=32
+    )
     _compare(scene_of(frac, explode=0.3))
 
 

@@ -58,19 +58,44 @@ def _box_inertia(sides, m):
 @pytest.mark.parametrize(
     "name, shape, volume, centre, inertia",
     [
-        ("sphere", sf.sphere(0.5, center=(0.1, 0.2, -0.3)), 4 / 3 * np.pi / 8, (0.1, 0.2, -0.3),
-         0.4 * (4 / 3 * np.pi / 8) * 0.25 * np.eye(3)),
+        (
+            "sphere",
+            sf.sphere(0.5, center=(0.1, 0.2, -0.3)),
+            4 / 3 * np.pi / 8,
+            (0.1, 0.2, -0.3),
+            0.4 * (4 / 3 * np.pi / 8) * 0.25 * np.eye(3),
+        ),
         ("box", sf.box((1.0, 0.6, 0.4), center=(0.2, 0, 0)), 0.24, (0.2, 0, 0), _box_inertia((1.0, 0.6, 0.4), 0.24)),
-        ("ellipsoid", sf.ellipsoid((0.6, 0.4, 0.2)), 4 / 3 * np.pi * 0.048, (0, 0, 0),
-         4 / 3 * np.pi * 0.048 / 5 * np.diag([0.2, 0.4, 0.52])),
-        ("capped cylinder", sf.capped_cylinder(0.3, 0.5, axis="y"), np.pi * 0.045, (0, 0, 0),
-         np.pi * 0.045 * np.diag([0.09 / 4 + 0.25 / 12, 0.09 / 2, 0.09 / 4 + 0.25 / 12])),
-        ("half box", sf.box(1.0) & sf.plane((0, 0, 1), 0.0), 0.5, (0, 0, -0.25),
-         0.5 * np.diag([1 / 12 + 1 / 48, 1 / 12 + 1 / 48, 1 / 6])),
+        (
+            "ellipsoid",
+            sf.ellipsoid((0.6, 0.4, 0.2)),
+            4 / 3 * np.pi * 0.048,
+            (0, 0, 0),
+            4 / 3 * np.pi * 0.048 / 5 * np.diag([0.2, 0.4, 0.52]),
+        ),
+        (
+            "capped cylinder",
+            sf.capped_cylinder(0.3, 0.5, axis="y"),
+            np.pi * 0.045,
+            (0, 0, 0),
+            np.pi * 0.045 * np.diag([0.09 / 4 + 0.25 / 12, 0.09 / 2, 0.09 / 4 + 0.25 / 12]),
+        ),
+        (
+            "half box",
+            sf.box(1.0) & sf.plane((0, 0, 1), 0.0),
+            0.5,
+            (0, 0, -0.25),
+            0.5 * np.diag([1 / 12 + 1 / 48, 1 / 12 + 1 / 48, 1 / 6]),
+        ),
         ("box minus cylinder", sf.box(1.0) - sf.cylinder(0.25), 1 - np.pi / 16, (0, 0, 0), None),
         ("scaled sphere", sf.sphere(0.5).scale((1.0, 2.0, 0.5)), 4 / 3 * np.pi / 8, (0, 0, 0), None),
-        ("capsule", sf.capsule((-0.3, 0.1, 0.0), (0.4, -0.2, 0.3), 0.2),
-         np.pi * 0.04 * np.sqrt(0.49 + 0.09 + 0.09) + 4 / 3 * np.pi * 0.008, (0.05, -0.05, 0.15), None),
+        (
+            "capsule",
+            sf.capsule((-0.3, 0.1, 0.0), (0.4, -0.2, 0.3), 0.2),
+            np.pi * 0.04 * np.sqrt(0.49 + 0.09 + 0.09) + 4 / 3 * np.pi * 0.008,
+            (0.05, -0.05, 0.15),
+            None,
+        ),
     ],
 )
 def test_primitives_and_transforms_against_analytic_values(name, shape, volume, centre, inertia):
@@ -118,7 +143,9 @@ def test_polytope_moments_of_a_tetrahedron_and_clipped_cells():
         for j in range(20):
             if j != i:
                 n = seeds[j] - seeds[i]
-                rows.append([*(n / np.linalg.norm(n)), (seeds[j] @ seeds[j] - seeds[i] @ seeds[i]) / 2 / np.linalg.norm(n)])
+                rows.append(
+                    [*(n / np.linalg.norm(n)), (seeds[j] @ seeds[j] - seeds[i] @ seeds[i]) / 2 / np.linalg.norm(n)]
+                )
         planes = np.array(rows)
         v, active = clip_polytope(planes, -np.ones(3), np.ones(3), seeds[i])
         box = np.concatenate([np.column_stack([np.eye(3), np.ones(3)]), np.column_stack([-np.eye(3), np.ones(3)])])
@@ -158,14 +185,16 @@ def test_fragments_against_exact_polyhedra_with_honest_error_bars():
 
 def test_box_cells_and_placed_patterns_take_the_exact_path():
     shape = sf.csg_scene()
-    for pattern in (sf.slices(5, 0.3, axis="z", tilt=0.2), sf.bricks(4, 4, (0.4, 0.3)),
-                    sf.voronoi(sf.uniform_seeds(12, (-0.7,) * 3, (0.7,) * 3, seed=4)).placed(at=(0.1, 0, 0))):
+    for pattern in (
+        sf.slices(5, 0.3, axis="z", tilt=0.2),
+        sf.bricks(4, 4, (0.4, 0.3)),
+        sf.voronoi(sf.uniform_seeds(12, (-0.7,) * 3, (0.7,) * 3, seed=4)).placed(at=(0.1, 0, 0)),
+    ):
         a = fragment_mass_properties(shape, pattern, rtol=1e-3, method="chords")
         b = fragment_mass_properties(shape, pattern, rtol=1e-3, method="trace")
         assert a.total_volume == pytest.approx(sf.scenes.CSG_SCENE_VOLUME, rel=1e-3)
         keep = b.volume > 1e-3 * b.total_volume
-        assert np.all(np.abs(a.volume - b.volume)[keep] <= 5 * np.hypot(a.volume_stderr, b.volume_stderr)[keep]
-                      + 1e-9)  # fmt: skip
+        assert np.all(np.abs(a.volume - b.volume)[keep] <= 5 * np.hypot(a.volume_stderr, b.volume_stderr)[keep] + 1e-9)
 
 
 def test_same_seed_same_bits_and_bad_input():
@@ -193,7 +222,9 @@ def test_batch_enumeration_matches_qhull_on_cells_outside_the_box():
     lo, hi = np.full(3, -0.75), np.full(3, 0.75)
     seeds = sf.impact_seeds(48, 1.0, falloff=2.0, seed=3) + np.array([0.55, 0.2, 0.75])
     s, indptr, _, normals, offsets = bisector_planes(sf.voronoi(seeds))
-    rows = [np.column_stack([normals[indptr[c]:indptr[c + 1]], offsets[indptr[c]:indptr[c + 1]]]) for c in range(48)]
+    rows = [
+        np.column_stack([normals[indptr[c] : indptr[c + 1]], offsets[indptr[c] : indptr[c + 1]]]) for c in range(48)
+    ]
     box = np.concatenate([np.column_stack([np.eye(3), hi]), np.column_stack([-np.eye(3), -lo])])
     fast = clip_polytopes(rows, lo, hi)
     for c in range(48):
@@ -217,11 +248,13 @@ def test_cell_shapes_follow_the_tree():
         c = np.asarray(centre, float)
         return c + half * np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
 
-    cells = [cube((0.6, 0.6, 0.0), 0.1),  # inside the cube, away from the bore
-             cube((0.95, 0.6, 0.0), 0.1),  # across the cube's face, away from the bore
-             cube((0.0, 0.0, 0.0), 0.3),  # around the bore
-             cube((0.0, 0.0, 0.0), 0.1),  # inside the bore
-             cube((3.0, 0.0, 0.0), 0.1)]  # outside  # fmt: skip
+    cells = [
+        cube((0.6, 0.6, 0.0), 0.1),  # inside the cube, away from the bore
+        cube((0.95, 0.6, 0.0), 0.1),  # across the cube's face, away from the bore
+        cube((0.0, 0.0, 0.0), 0.3),  # around the bore
+        cube((0.0, 0.0, 0.0), 0.1),  # inside the bore
+        cube((3.0, 0.0, 0.0), 0.1),
+    ]  # outside
     mid = np.array([v.mean(axis=0) for v in cells])
     rad = np.array([np.linalg.norm(v - m, axis=1).max() for v, m in zip(cells, mid, strict=True)])
     got = cell_shapes(prog, leaf_modes(prog, cells, mid, rad))

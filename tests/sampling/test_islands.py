@@ -19,8 +19,11 @@ def _balls(gap: float) -> sf.SDF:
 @pytest.mark.parametrize("base", [12, 16, 24, 32])
 def test_a_neck_thinner_than_a_lattice_box_joins_its_pieces(base):
     # two balls joined by a rod of radius 0.015: 1/6 to 1/14 of a lattice box
-    shape = sf.sphere(0.5, (-0.8, 0, 0)) | sf.sphere(0.5, (0.8, 0, 0)) | sf.capsule((-0.8, 0.01, 0.007),
-                                                                                 (0.8, 0.01, 0.007), 0.015)  # fmt: skip
+    shape = (
+        sf.sphere(0.5, (-0.8, 0, 0))
+        | sf.sphere(0.5, (0.8, 0, 0))
+        | sf.capsule((-0.8, 0.01, 0.007), (0.8, 0.01, 0.007), 0.015)
+    )
     isl = find_islands(shape, WHOLE, base=base)
     assert isl.counts.tolist() == [1, 0]
     # without the rod: two
@@ -54,8 +57,9 @@ def test_ray_segments_find_a_crumb_between_lattice_samples():
     # box, so the lattice alone may miss it; the rays do not
     shape = sf.box((1.0, 1.0, 1.0)) | sf.box((0.006, 0.2, 0.2), (0.713, 0.0, 0.0))
     plain = find_islands(shape, WHOLE, base=12, levels=2)
-    props = sf.fragment_mass_properties(shape, WHOLE, 1.0, rtol=1e-2, min_rays=4096, max_rays=4096, runs=4,
-                                        boundary_rays=4096)  # fmt: skip
+    props = sf.fragment_mass_properties(
+        shape, WHOLE, 1.0, rtol=1e-2, min_rays=4096, max_rays=4096, runs=4, boundary_rays=4096
+    )
     segs = [s.ends for s in props.boundary_segments]
     with_rays = find_islands(shape, WHOLE, segments=segs, base=12, levels=2)
     assert with_rays.counts[0] == 2 and plain.counts[0] <= 2
@@ -103,8 +107,9 @@ def test_cells_known_to_hold_one_convex_piece_need_no_boxes(monkeypatch):
     # a slab with a bore: cells away from the bore hold convex pieces
     shape = sf.box((2.0, 2.0, 0.5)) - sf.cylinder(0.15)
     pattern = sf.voronoi(sf.uniform_seeds(24, (-1, -1, -0.25), (1, 1, 0.25), seed=3))
-    props = sf.fragment_mass_properties(shape, pattern, 1.0, rtol=1e-2, min_rays=2048, max_rays=2048, runs=4,
-                                        boundary_rays=2048)  # fmt: skip
+    props = sf.fragment_mass_properties(
+        shape, pattern, 1.0, rtol=1e-2, min_rays=2048, max_rays=2048, runs=4, boundary_rays=2048
+    )
     segs = [s.ends for s in props.boundary_segments]
     known, _ = islands._known_cells(shape, pattern)
     assert np.count_nonzero((known == islands.CONVEX) | (known == islands.WHOLE)) >= 12

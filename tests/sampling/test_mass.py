@@ -229,8 +229,9 @@ def test_recorded_ray_pieces_carry_the_cells_moments(method):
     shape = sf.csg_scene()
     lo, hi = shape.bounds
     pattern = sf.voronoi(sf.uniform_seeds(8, lo, hi, seed=2))
-    props = fragment_mass_properties(shape, pattern, 700.0, rtol=1e-2, runs=4, min_rays=1024, max_rays=1024,
-                                     boundary_rays=1024, method=method)  # fmt: skip
+    props = fragment_mass_properties(
+        shape, pattern, 700.0, rtol=1e-2, runs=4, min_rays=1024, max_rays=1024, boundary_rays=1024, method=method
+    )
     assert len(props.boundary_segments) == len(props) == 8
     for c in np.flatnonzero(~props.empty):
         seg = props.boundary_segments[c]
@@ -241,15 +242,15 @@ def test_recorded_ray_pieces_carry_the_cells_moments(method):
             assert whole.volume == pytest.approx(props.volume[c], rel=1e-9)
             assert whole.volume_stderr == pytest.approx(props.volume_stderr[c], rel=1e-6)
             assert np.allclose(whole.center_of_mass, props.center_of_mass[c], rtol=0, atol=1e-9)
-            assert np.allclose(whole.inertia, props.inertia[c], rtol=1e-7,
-                               atol=1e-9 * np.abs(props.inertia[c]).max())  # fmt: skip
+            assert np.allclose(whole.inertia, props.inertia[c], rtol=1e-7, atol=1e-9 * np.abs(props.inertia[c]).max())
         else:
             spread = 4 * np.hypot(whole.volume_stderr, props.volume_stderr[c]) + 1e-12
             assert abs(whole.volume - props.volume[c]) <= spread
             assert np.linalg.norm(whole.center_of_mass - props.center_of_mass[c]) <= 0.02 * np.cbrt(whole.volume)
         # split in two by a plane: the halves add up
-        halves = segment_mass_properties(seg, (seg.ends.mean(axis=1)[:, 0] > props.center_of_mass[c][0]).astype(int),
-                                         2, 700.0, props.runs)  # fmt: skip
+        halves = segment_mass_properties(
+            seg, (seg.ends.mean(axis=1)[:, 0] > props.center_of_mass[c][0]).astype(int), 2, 700.0, props.runs
+        )
         assert sum(h.volume for h in halves) == pytest.approx(whole.volume, rel=1e-12)
     with pytest.raises(ValueError, match="labels"):
         segment_mass_properties(props.boundary_segments[0], np.zeros(3, np.int64), 1, 1.0, 4)

@@ -141,8 +141,12 @@ def test_single_point_and_empty_input():
 
 
 def test_a_wrong_type_is_a_type_error_and_still_a_value_error():
-    for call in (lambda: sf.sphere(1) | "box", lambda: sf.fracture("shape", sf.voronoi([[0, 0, 0], [1, 0, 0]])),
-                 lambda: sf.mesh(3.0), lambda: sf.mass_properties(None, 1.0)):  # fmt: skip
+    for call in (
+        lambda: sf.sphere(1) | "box",
+        lambda: sf.fracture("shape", sf.voronoi([[0, 0, 0], [1, 0, 0]])),
+        lambda: sf.mesh(3.0),
+        lambda: sf.mass_properties(None, 1.0),
+    ):
         with pytest.raises(TypeError) as err:
             call()
         assert isinstance(err.value, ValueError) and isinstance(err.value, sf.ArgumentTypeError)
