@@ -285,6 +285,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     p_gal.add_argument("--size", type=int, nargs=2, default=(480, 360), metavar=("W", "H"))
     p_gal.add_argument("--frames", type=int, default=60, help="frames of the break animation (default 60)")
     p_gal.add_argument("--spp", type=int, default=2, help="samples per pixel of the stills (default 2)")
+    p_gal.add_argument(
+        "--source",
+        type=Path,
+        default=Path("."),
+        help="folder holding patterns/ and benchmarks/results/ (default: the working directory, the checkout)",
+    )
     for name, text in (
         ("fracture", "break a scene with a pattern; write fragment meshes and a JSON summary"),
         ("simulate", "break a scene and animate the fragments; write an animated GLB and poses"),
@@ -323,7 +329,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         from .apps.gallery import build_gallery
 
         try:
-            path = build_gallery(args.out, size=tuple(args.size), frames=args.frames, spp=args.spp)
+            path = build_gallery(args.out, size=tuple(args.size), frames=args.frames, spp=args.spp, source=args.source)
         except (ValueError, OSError) as exc:
             print(f"sdf-fracture gallery: error: {exc}", file=sys.stderr)
             return 2

@@ -27,8 +27,18 @@ from ..rendering.camera import Camera
 from ..sdf import box, capped_cylinder, noise, sphere
 from ..sdf.node import SDF
 
-ROOT = Path(__file__).resolve().parents[2]
-"""The checkout (patterns/, benchmarks/ and gallery/ live beside the package)."""
+
+def source_dir(source: str | Path | None = None) -> Path:
+    """The folder the gallery reads its inputs from: ``patterns/`` (the
+    pattern scripts) and ``benchmarks/results/`` (the plots), as in a
+    checkout.  Default: the working directory (``make gallery`` runs in the
+    checkout); a folder without ``patterns/`` is refused by name."""
+    root = Path.cwd() if source is None else Path(source)
+    if not (root / "patterns").is_dir():
+        raise FileNotFoundError(
+            f"gallery: no patterns/ folder in {root.resolve()}: run it in the checkout, or pass source (--source)"
+        )
+    return root
 
 
 def standard_objects() -> dict[str, SDF]:
@@ -72,7 +82,7 @@ def showcase_fracture(case: Showcase, patterns_dir: Path | None = None, resoluti
     from ..fracture.pipeline import fracture
     from ..patterns.io import load_pattern
 
-    path = (patterns_dir or ROOT / "patterns") / case.script
+    path = (Path(patterns_dir) if patterns_dir is not None else source_dir() / "patterns") / case.script
     return fracture(standard_objects()[case.shape], load_pattern(path), resolution=resolution)
 
 
@@ -127,13 +137,16 @@ def build_gallery(
     size: tuple[int, int] = (480, 360),
     frames: int = 60,
     spp: int = 2,
+    source: str | Path | None = None,
     patterns_dir: str | Path | None = None,
     showcases: tuple[Showcase, ...] = SHOWCASES,
     progress: Callable[[str], None] | None = print,
 ) -> Path:
     """Render the gallery into ``out`` (see the module notes) and return the
     path of its ``index.html``.  ``frames``: animation length (>= 2);
-    ``spp``: samples per pixel of the stills."""
+    ``spp``: samples per pixel of the stills; ``source``: where
+    ``patterns/`` and ``benchmarks/results/`` are (:func:`source_dir`);
+    ``patterns_dir``: the pattern scripts, if not ``source/patterns``."""
     import imageio.v3 as iio
 
     from ..rendering.scene import scene_of
@@ -144,7 +157,8 @@ def build_gallery(
     if not isinstance(frames, int) or frames < 2:
         raise ValueError(f"frames must be an integer >= 2, got {frames!r}")
     out = Path(out)
-    pdir = Path(patterns_dir) if patterns_dir is not None else ROOT / "patterns"
+    root = source_dir(source)
+    pdir = Path(patterns_dir) if patterns_dir is not None else root / "patterns"
     say = progress or (lambda _msg: None)
     t0 = time.perf_counter()
     renderer = Renderer(size)
@@ -174,7 +188,7 @@ def build_gallery(
     sections.append(dict(title="Break animation", items=anim_items))
     say(f"gallery: animation ({time.perf_counter() - t0:.1f} s)")
 
-    bench = sorted((ROOT / "benchmarks" / "results").glob("*.png"))
+    bench = sorted((root / "benchmarks" / "results").glob("*.png"))
     if bench:
         for p in bench:
             atomic_write(out / "bench" / p.name, p.read_bytes())

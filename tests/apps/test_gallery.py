@@ -41,9 +41,13 @@ def test_gallery_page_loads_cleanly_in_chromium(small_gallery, tmp_path):
     assert np.asarray(iio.imread(shot)).std() > 5
 
 
-def test_bad_gallery_arguments():
+def test_bad_gallery_arguments(tmp_path):
     with pytest.raises(ValueError, match="frames"):
         gallery.build_gallery("unused", frames=1)
+    # its inputs come from a folder it is given (or the working directory), never from beside the package
+    with pytest.raises(FileNotFoundError, match="no patterns/ folder"):
+        gallery.build_gallery(tmp_path / "out", source=tmp_path)
+    assert not (tmp_path / "out").exists()
 
 
 def test_the_committed_gallery_shows_the_benchmarks_current_plots():
