@@ -48,6 +48,7 @@ from ..patterns.base import Pattern
 from ..sdf.node import SDF, ArgumentTypeError
 from .junctions import split_junction_cells
 from .kernels import SUB
+from .lattice_mesh import LatticeMesh
 from .refine import refine_crowded
 from .surface import check_resolution, lattice
 
@@ -173,8 +174,15 @@ def mesh_fragments(
         if refine:
             blocks = lat.arrays["blocks"].astype(np.int64)
             cc = blocks[vcell // 64] * SUB + np.stack([vcell % 64 // 16, vcell % 16 // 4, vcell % 4], 1)
-            v64, vlab, faces, flab, other, fedge, cc, n_refined, (ev, pev) = refine_crowded(
-                lat, v64, vlab, faces, flab, other, fedge, cc
+            got, n_refined, (ev, pev) = refine_crowded(lat, LatticeMesh(v64, vlab, faces, flab, other, fedge, cc))
+            v64, vlab, faces, flab, other, fedge, cc = (
+                got.verts,
+                got.vlab,
+                got.faces,
+                got.flab,
+                got.other,
+                got.fedge,
+                got.vcell,
             )
             lat.evaluations += ev
             lat.pattern_evaluations += pev
@@ -187,9 +195,10 @@ def mesh_fragments(
         verts = v64 + centre
         xp = lat.arrays["xp"].astype(np.float64) + centre
         nrm = lat.arrays["nrm"].astype(np.float64)
-        verts, vlab, faces, flab, other, fedge, n_split = split_junction_cells(
-            verts, vlab, faces, flab, other, fedge, vcell, xp, nrm, elab, shape, pattern.evaluate, lat.h
+        got, n_split = split_junction_cells(
+            LatticeMesh(verts, vlab, faces, flab, other, fedge, vcell), xp, nrm, elab, shape, pattern.evaluate, lat.h
         )
+        verts, vlab, faces, flab, other, fedge = got.verts, got.vlab, got.faces, got.flab, got.other, got.fedge
     else:
         verts = vpos.astype(np.float64) + centre
         n_split = 0

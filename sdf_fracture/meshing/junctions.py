@@ -27,6 +27,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .lattice_mesh import LatticeMesh
+
 SPLIT_TOL = 0.05  # plane residual (cells) above which a cell with >= 3 fragments is split
 MEANS_STEPS = 8
 SPLIT_GAIN = 0.2  # a split must bring the cell's worst plane residual down to this fraction
@@ -161,28 +163,36 @@ def _plan(tri_ids, copies, faces, fedge, verts, vlab, xp, nrm, elab, sdf, cells,
     return p1, p2, plan
 
 
-def split_junction_cells(verts, vlab, faces, flab, other, fedge, vcell, xp, nrm, elab, sdf, cells, h):
+def split_junction_cells(mesh: LatticeMesh, xp, nrm, elab, sdf, cells, h) -> tuple[LatticeMesh, int]:
     """Split the vertices of cells holding two junctions (module notes).
 
-    ``verts`` (V, 3) world positions, ``vlab`` (V,) fragment per vertex,
-    ``faces`` (F, 3), ``flab`` / ``other`` (F,) the face's fragment and the
-    one across it, ``fedge`` (F,) the crossing edge behind each face,
-    ``vcell`` (V,) lattice cell per vertex, ``xp`` / ``nrm`` (E, 3) crossing
+    ``mesh``: world positions, ``vcell`` (V,) the lattice cell id of each
+    vertex; ``xp`` / ``nrm`` (E, 3) crossing
     points (world) and unit normals, ``elab`` (E, 2) the labels at their ends
     (-1 outside), ``sdf`` the object's distance on (N, 3) world points,
     ``cells`` the pattern's (cell ids, wall distances) on them, ``h`` the cell
     size.  A split point must lie on the surface if its group has a surface
     crossing, else not outside the object, and not inside a pattern cell
-    that none of its group's crossings borders.  Returns the new
-    arrays (and, for new faces, ``fedge`` -1) and the number of cells split.
+    that none of its group's crossings borders.  Returns the new mesh (new
+    faces have ``fedge`` -1; ``vcell`` as it was, new vertices -1) and the
+    number of cells split.
     """
+    verts, vlab, faces, flab, other, fedge, vcell = (
+        mesh.verts,
+        mesh.vlab,
+        mesh.faces,
+        mesh.flab,
+        mesh.other,
+        mesh.fedge,
+        mesh.vcell,
+    )
     corner_v = faces.reshape(-1)
     corner_e = np.repeat(fedge, 3)
     resid = np.abs(np.einsum("ij,ij->i", nrm[corner_e], verts[corner_v] - xp[corner_e]))
     resid[corner_e < 0] = 0.0  # faces of refined regions (``refine.py``) have no lattice edge
     bad = resid > SPLIT_TOL * h
     if not bad.any():
-        return verts, vlab, faces, flab, other, fedge, 0
+        return mesh, 0
     # cells with a far plane, then those holding three or more fragments
     cell_of = vcell[corner_v]
     cand = np.unique(cell_of[bad])
@@ -195,7 +205,7 @@ def split_junction_cells(verts, vlab, faces, flab, other, fedge, vcell, xp, nrm,
     flagged = np.flatnonzero(nlab >= 3)
     flagged = flagged[np.argsort(-worst[flagged], kind="stable")]  # worst first: neighbours of a split wait
     if not len(flagged):
-        return verts, vlab, faces, flab, other, fedge, 0
+        return mesh, 0
     inv = np.searchsorted(ucell, cell_of[corners_at])
     order = corners_at[np.argsort(inv, kind="stable")]
     starts = np.searchsorted(np.sort(inv, kind="stable"), np.arange(len(ucell) + 1))
@@ -254,4 +264,5 @@ def split_junction_cells(verts, vlab, faces, flab, other, fedge, vcell, xp, nrm,
         flab = np.concatenate([flab, fill_lab])
         other = np.concatenate([other, fill_other])
         fedge = np.concatenate([fedge, np.full(len(fills), -1, fedge.dtype)])
-    return verts, vlab, faces, flab, other, fedge, done
+    vcell = np.concatenate([vcell, np.full(len(verts) - len(vcell), -1, vcell.dtype)])
+    return LatticeMesh(verts, vlab, faces, flab, other, fedge, vcell), done

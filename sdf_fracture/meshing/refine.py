@@ -67,6 +67,7 @@ import numpy as np
 
 from . import tables
 from .kernels import SUB
+from .lattice_mesh import LatticeMesh
 
 REFINE_TOL = 0.02  # crossing-plane residual (cells) above which a crowded cell is refined
 SURFACE_TOL = 0.1  # the same for planes of the object's surface, which may be curved
@@ -509,16 +510,23 @@ class _Region:
         )
 
 
-def refine_crowded(lat, vpos, vlab, faces, flab, other, fedge, vcell):
+def refine_crowded(lat, mesh: LatticeMesh) -> tuple[LatticeMesh, int, tuple[int, int]]:
     """Refine the problem cells of a fragment mesh (module notes).
 
-    ``vpos`` (V, 3) local positions, ``vlab`` (V,), ``faces`` (F, 3),
-    ``flab`` / ``other`` (F,), ``fedge`` (F,) the lattice crossing edge of
-    each face, ``vcell`` (V, 3) the lattice cell of each vertex.  Returns
-    the new arrays (new faces have ``fedge`` -1, new vertices ``vcell``
-    (-1, -1, -1)), the number of regions refined and the evaluations spent
-    (object, pattern).
+    ``mesh``: positions in the lattice's local frame, ``vcell`` (V, 3) the
+    lattice cell of each vertex.  Returns the new mesh (new faces have
+    ``fedge`` -1, new vertices ``vcell`` (-1, -1, -1)), the number of
+    regions refined and the evaluations spent (object, pattern).
     """
+    vpos, vlab, faces, flab, other, fedge, vcell = (
+        mesh.verts,
+        mesh.vlab,
+        mesh.faces,
+        mesh.flab,
+        mesh.other,
+        mesh.fedge,
+        mesh.vcell,
+    )
     a = lat.arrays
     xp, nrm = a["xp"].astype(np.float64), a["nrm"].astype(np.float64)
     h = lat.h
@@ -558,7 +566,7 @@ def refine_crowded(lat, vpos, vlab, faces, flab, other, fedge, vcell):
     _log.debug("problem cells: %d far, %d astray", len(far), len(astray))
     bad = np.union1d(far, astray)
     if not len(bad):
-        return vpos, vlab, faces, flab, other, fedge, vcell, 0, (fld.evaluations, fld.pattern_evaluations)
+        return mesh, 0, (fld.evaluations, fld.pattern_evaluations)
     # vertex copies by (cell, label)
     vk = np.stack([ckey, vlab.astype(np.int64)], 1)
     vorder = np.lexsort((vk[:, 1], vk[:, 0]))
@@ -626,7 +634,7 @@ def refine_crowded(lat, vpos, vlab, faces, flab, other, fedge, vcell):
         new_lab.append(plab)
         done += 1
     if not done:
-        return vpos, vlab, faces, flab, other, fedge, vcell, 0, (fld.evaluations, fld.pattern_evaluations)
+        return mesh, 0, (fld.evaluations, fld.pattern_evaluations)
     keep = ~np.isin(fedge, dead_e)
     faces = np.concatenate([faces[keep]] + new_faces)
     flab = np.concatenate([flab[keep]] + [t.astype(flab.dtype) for t in new_flab])
@@ -640,17 +648,8 @@ def refine_crowded(lat, vpos, vlab, faces, flab, other, fedge, vcell):
     used[faces.reshape(-1)] = True
     remap = np.cumsum(used) - 1
     faces = remap[faces].astype(faces.dtype)
-    return (
-        vpos[used],
-        vlab[used],
-        faces,
-        flab,
-        other,
-        fedge,
-        vcell[used],
-        done,
-        (fld.evaluations, fld.pattern_evaluations),
-    )
+    out = LatticeMesh(vpos[used], vlab[used], faces, flab, other, fedge, vcell[used])
+    return out, done, (fld.evaluations, fld.pattern_evaluations)
 
 
 def _curved_cells(cell: np.ndarray, edge: np.ndarray, nrm: np.ndarray) -> np.ndarray:
