@@ -1,6 +1,6 @@
 """The sparse lattice shared by object and fragment meshing.
 
-Steps (each a Taichi kernel from ``kernels.py`` but the culling, which is
+Steps (each a Taichi kernel from ``kernels/`` but the culling, which is
 three small evaluations):
 
 1. Cull: blocks of 32 cells, then 8, then sub-blocks of 4, are kept only

@@ -8,7 +8,7 @@ corners (an ambiguous face, with diagonal inside corners, cuts off each
 inside corner separately), so two cubes sharing a face always agree and the
 meshes they make are closed and manifold.
 
-Conventions (used by the kernels in ``kernels.py``):
+Conventions (used by the kernels in ``kernels/``):
 
 - corner ``c`` sits at offset ``(c & 1, (c >> 1) & 1, (c >> 2) & 1)``; bit
   ``c`` of a configuration is set when that corner is inside (SDF < 0);

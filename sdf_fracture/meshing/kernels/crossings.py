@@ -1,0 +1,400 @@
+"""Crossings and their vertices: every crossing edge's point and normal (a
+bracketed root of the object's distance or of the pattern's wall, or the
+lattice gradient where the field is smooth: ``edge_points``), vertices
+moved onto the surface (``project``) and shared vertices completed with
+the walls and surfaces their quadric missed (``complete``), compiled per
+shape and pattern structure.
+"""
+
+# (No ``from __future__ import annotations`` here: Taichi reads the
+# ``ti.template()`` annotations at compile time.)
+
+from typing import Any
+
+import taichi as ti
+
+from ...backends.taichi_backend import DTYPES
+from ...sampling.roots import bracketed_root, cell_sampler, sign_sampler
+from .storage import (
+    COMPLETE_MARGIN,
+    COMPLETE_STEPS,
+    COMPLETE_TOL,
+    I3,
+    NORMAL_EPS,
+    ROOT_TOL,
+    SMOOTH_STEP,
+    SMOOTH_TOL,
+    WALL_NORMAL_TRIES,
+)
+from .topology import topology_kernels
+from .vertices import vertex_kernels
+
+
+def crossing_kernels(f: Any, g: Any, has_pattern: bool, dtype: str, field: dict[str, Any]) -> dict[str, Any]:
+    """The crossing kernels for the object's ``f`` and the pattern's ``g``
+    (as :func:`field.field_kernels`), inlining the field stage's helpers
+    ``field`` and the vertex stage's solver."""
+    F = DTYPES[dtype][0]
+    V3 = ti.types.vector(3, F)
+    root_cell = bracketed_root(cell_sampler(g))
+    root_sign = bracketed_root(sign_sampler(f))
+    unit, lattice_gradient = field["unit"], field["lattice_gradient"]
+    solve, crowded = vertex_kernels(dtype)["funcs"]["solve"], vertex_kernels(dtype)["funcs"]["crowded"]
+    cell_labels = topology_kernels(dtype)["funcs"]["cell_labels"]
+
+    @ti.func
+    def tetra(c):
+        """Offset ``c`` of the tetrahedral difference stencil (1,-1,-1),
+        (-1,-1,1), (-1,1,-1), (1,1,1)."""
+        return ti.Vector(
+            [
+                ti.select(c == 0 or c == 3, 1.0, -1.0),
+                ti.select(c >= 2, 1.0, -1.0),
+                ti.select(c == 1 or c == 3, 1.0, -1.0),
+            ],
+            F,
+        )
+
+    @ti.func
+    def wall_signed(p, pprm: ti.template(), cid):
+        r = 0.0 * p[0]
+        if ti.static(has_pattern):
+            c = g(p, pprm)
+            r = ti.select(c[0] == cid, c[1], -c[1])
+        return r
+
+    @ti.func
+    def hermite(t, fa, da, fb, db):
+        """The cubic on [0, 1] with values ``fa``, ``fb`` and slopes ``da``,
+        ``db`` at its ends: its value and slope at ``t``."""
+        t2 = t * t
+        t3 = t2 * t
+        v = (2 * t3 - 3 * t2 + 1) * fa + (t3 - 2 * t2 + t) * da + (3 * t2 - 2 * t3) * fb + (t3 - t2) * db
+        s = (6 * t2 - 6 * t) * (fa - fb) + (3 * t2 - 4 * t + 1) * da + (3 * t2 - 2 * t) * db
+        return v, s
+
+    @ti.kernel
+    def edge_points(
+        eq: ti.types.ndarray(dtype=I3, ndim=1),
+        eax: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        elab: ti.types.ndarray(dtype=ti.types.vector(2, ti.i32), ndim=1),
+        eval_: ti.types.ndarray(dtype=ti.types.vector(2, F), ndim=1),
+        lo: V3,
+        h: F,
+        want_normals: ti.template(),  # compiled per value: marching cubes skips the normals' code
+        prm: ti.types.ndarray(dtype=F, ndim=1),
+        pprm: ti.types.ndarray(dtype=F, ndim=1),
+        m_kept: ti.i32,
+        top: ti.types.ndarray(dtype=ti.i32, ndim=3),
+        subs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        ntop: I3,
+        vals: ti.types.ndarray(dtype=F, ndim=1),
+        labs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        olab: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        xp: ti.types.ndarray(dtype=V3, ndim=1),
+        nrm: ti.types.ndarray(dtype=V3, ndim=1),
+        evals: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    ):
+        for e in range(eq.shape[0]):
+            d = unit(eax[e])
+            p0 = lo + ti.cast(eq[e], F) * h
+            lab = elab[e]
+            n_eval = 0
+            x = p0
+            nv = ti.Vector([0.0, 0.0, 0.0], F)
+            eps = NORMAL_EPS * h
+            surface = lab[0] < 0 or lab[1] < 0
+            smooth = False
+            if surface and want_normals:
+                # where the field is smooth about the edge (all neighbours
+                # of both ends evaluated, small second differences), or
+                # linear on the same side of a crease at both ends, the
+                # lattice's differences give the gradient, a cubic Hermite
+                # fit along the edge the crossing, and one evaluation there
+                # a Newton correction: one evaluation instead of about
+                # seven, the same crossings to well under 1e-3 h
+                fa = eval_[e][0]
+                fb = eval_[e][1]
+                ga = ti.Vector([0.0, 0.0, 0.0], F)
+                gb = ti.Vector([0.0, 0.0, 0.0], F)
+                la = ti.Vector([0.0, 0.0, 0.0], F)
+                lb = ti.Vector([0.0, 0.0, 0.0], F)
+                sa = 0.0 * fa
+                sb = 0.0 * fa
+                ta = 0.0 * fa
+                tb = 0.0 * fa
+                use = False
+                # first the nearest neighbours only; then the points two
+                # steps away too (curvature, or one side of a crease).
+                # Runtime loops: the lookups are compiled once.
+                for full in range(2):
+                    if full == 0 or not use:
+                        for end in range(2):
+                            g_, s_, l_, t_ = lattice_gradient(
+                                eq[e] + end * ti.cast(d, ti.i32),
+                                ti.select(end == 0, fa, fb),
+                                full,
+                                m_kept,
+                                top,
+                                subs,
+                                ntop,
+                                vals,
+                                labs,
+                                olab,
+                            )
+                            if end == 0:
+                                ga, sa, la, ta = g_, s_, l_, t_
+                            else:
+                                gb, sb, lb, tb = g_, s_, l_, t_
+                        use = sa >= 0 and sb >= 0 and ti.max(sa, sb) <= SMOOTH_TOL
+                if not use and ta >= 0 and tb >= 0 and ti.max(ta, tb) <= SMOOTH_TOL:
+                    # one linear piece at both ends, the same one (same
+                    # gradient, and the ends' values differ by its step):
+                    # the edge lies on it, as the region of one piece of a
+                    # CSG of planes is convex
+                    lmin = ti.min(la.norm(), lb.norm())
+                    if (la - lb).norm() <= SMOOTH_TOL * lmin and ti.abs(
+                        fb - fa - 0.5 * (la + lb).dot(d)
+                    ) <= SMOOTH_TOL * lmin:
+                        ga = la
+                        gb = lb
+                        use = True
+                if use:
+                    da = ga.dot(d)
+                    db = gb.dot(d)
+                    t = fa / (fa - fb)
+                    for _ in range(4):
+                        pv, pd = hermite(t, fa, da, fb, db)
+                        if pd != 0:
+                            t = ti.min(ti.max(t - pv / pd, 0.0), 1.0)
+                    gt = (1.0 - t) * ga + t * gb
+                    slope = gt.dot(d)
+                    if ti.abs(slope) > 0.1 * gt.norm():
+                        ft = f(p0 + t * h * d, prm)
+                        n_eval += 1
+                        step = ft / slope
+                        t1 = t - step
+                        if ti.abs(step) <= SMOOTH_STEP and t1 >= 0 and t1 <= 1:
+                            # off the lattice points by as much as a refined crossing
+                            t1 = ti.min(ti.max(t1, 0.5 * ROOT_TOL), 1.0 - 0.5 * ROOT_TOL)
+                            x = p0 + t1 * h * d
+                            nv = gt
+                            smooth = True
+            if surface and want_normals and not smooth:
+                # sharp features need the crossing itself: near an edge of
+                # the surface f is piecewise linear along the edge, so one
+                # secant step can miss by a good part of a cell
+                s_lo, s_hi, s_n = root_sign(
+                    p0, d, prm, 0.0 * h, h, eval_[e][0], eval_[e][1], eval_[e][0] < 0, ROOT_TOL * h
+                )
+                n_eval += s_n
+                x = p0 + 0.5 * (s_lo + s_hi) * d
+            if surface:
+                fa = eval_[e][0]
+                fb = eval_[e][1]
+                if not want_normals:
+                    # linear guess, one evaluation, one secant step
+                    t = ti.min(ti.max(fa / (fa - fb), 0.0), 1.0)
+                    xt = p0 + t * h * d
+                    ft = f(xt, prm)
+                    n_eval += 1
+                    t_lo, f_lo, t_hi, f_hi = t, ft, 1.0 + 0.0 * t, fb
+                    if (ft < 0) != (fa < 0):
+                        t_lo, f_lo, t_hi, f_hi = 0.0 * t, fa, t, ft
+                    t2 = t
+                    if f_lo != f_hi:
+                        t2 = t_lo + (t_hi - t_lo) * f_lo / (f_lo - f_hi)
+                    # kept off the lattice points, so no two crossings coincide
+                    t2 = ti.min(ti.max(t2, t_lo), t_hi)
+                    t2 = ti.min(ti.max(t2, 1e-3), 1.0 - 1e-3)
+                    x = p0 + t2 * h * d
+                if want_normals and not smooth:
+                    # tetrahedral differences about the crossing
+                    for c in range(4):
+                        off = tetra(c)
+                        nv += off * f(x + eps * off, prm)
+                    n_eval += 4
+            else:
+                if ti.static(has_pattern):
+                    # a wall between two cells: regula falsi on the signed wall distance
+                    ca = lab[0]
+                    w2 = ti.Vector([0.0, 0.0], F)
+                    for end in range(2):
+                        w2[end] = wall_signed(p0 + ti.cast(end, F) * h * d, pprm, ca)
+                    n_eval += 2
+                    a_, b_, nb = root_cell(p0, d, pprm, 0.0 * h, h, w2[0], w2[1], ca, ROOT_TOL * h)
+                    n_eval += nb
+                    x = p0 + 0.5 * (a_ + b_) * d
+                    if want_normals:
+                        # one-sided differences: across the wall the signed
+                        # distance measures the far cell's nearest wall, which
+                        # for a wedge thinner than a cell is another wall.  Try
+                        # the first cell's side, then the second's, stepping
+                        # back along the edge until the stencil lies inside the
+                        # cell and its values fit a plane through the crossing
+                        # (else the cell's nearest wall there is another one)
+                        found = False
+                        for side in range(2):
+                            cid = lab[side]
+                            sgn = ti.select(side == 0, -1.0, 1.0)
+                            back = 2.0 * ti.sqrt(3.0) * eps
+                            for _try in range(WALL_NORMAL_TRIES):
+                                if not found:
+                                    xin = x + sgn * back * d
+                                    g4 = ti.Vector([0.0, 0.0, 0.0], F)
+                                    mean = 0.0 * h
+                                    inside = True
+                                    for c in range(4):
+                                        off = tetra(c)
+                                        val = wall_signed(xin + eps * off, pprm, cid)
+                                        if val <= 0:
+                                            inside = False
+                                        g4 += off * val
+                                        mean += 0.25 * val
+                                    n_eval += 4
+                                    grad = g4 / (4.0 * eps)
+                                    pred = grad.dot(xin - x)
+                                    if inside and ti.abs(mean - pred) <= 0.1 * ti.abs(pred):
+                                        nv = g4
+                                        found = True
+                                    back *= 4.0
+                        if not found:
+                            for c in range(4):
+                                off = tetra(c)
+                                nv += off * wall_signed(x + eps * off, pprm, ca)
+                            n_eval += 4
+            nn = nv.norm()
+            if nn > 0:
+                nv = nv / nn
+            xp[e] = x
+            nrm[e] = nv
+            evals[e] = n_eval
+
+    @ti.kernel
+    def project(
+        vpos: ti.types.ndarray(dtype=V3, ndim=1),
+        which: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        h: F,
+        prm: ti.types.ndarray(dtype=F, ndim=1),
+    ):
+        # a quadric point outside its cell was clamped back, possibly off the
+        # surface by up to a cell: two Newton steps onto the surface
+        for i in range(which.shape[0]):
+            pos = vpos[which[i]]
+            for _ in range(2):
+                gv = ti.Vector([0.0, 0.0, 0.0], F)
+                for c4 in range(4):
+                    off = tetra(c4)
+                    gv += off * f(pos + 0.05 * h * off, prm)
+                gv = gv / (0.2 * h)
+                fv = f(pos, prm)
+                g2 = gv.dot(gv)
+                if g2 > 0:
+                    step = fv * gv / g2
+                    if step.norm() < h:
+                        pos -= step
+            vpos[which[i]] = pos
+
+    @ti.kernel
+    def complete(
+        cells: ti.types.ndarray(dtype=I3, ndim=1),
+        first: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        count: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        top: ti.types.ndarray(dtype=ti.i32, ndim=3),
+        subs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        ntop: I3,
+        labs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        moments: ti.types.ndarray(dtype=ti.types.vector(12, F), ndim=1),
+        vpos: ti.types.ndarray(dtype=V3, ndim=1),
+        lo: V3,
+        h: F,
+        prm: ti.types.ndarray(dtype=F, ndim=1),
+        pprm: ti.types.ndarray(dtype=F, ndim=1),
+        evals: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    ):
+        # A vertex where fragments meet lies on the minimisers of its cell's
+        # quadric, but where those form a line (two walls, or a wall and the
+        # surface) it can sit past the corner where the feature ends, inside
+        # a region (the outside, or a pattern cell, possibly one no corner
+        # of the cell samples): then it is off the fragments it belongs to.
+        # The plane of that region's nearest boundary joins the quadric and
+        # the vertex is solved again, which puts it on the corner.
+        for i in range(cells.shape[0]):
+            q = cells[i]
+            v0 = first[i]
+            ls, _ok = cell_labels(q, top, subs, ntop, labs)
+            outside = False
+            walls = False
+            for c8 in ti.static(range(8)):
+                if ls[c8] == -1:
+                    outside = True
+                if ls[c8] >= 0 and ls[c8] != ls[0] and ls[0] >= 0:
+                    walls = True
+                for c2 in ti.static(range(c8)):
+                    if ls[c8] >= 0 and ls[c2] >= 0 and ls[c8] != ls[c2]:
+                        walls = True
+            mo = moments[v0]
+            mass = ti.Vector([mo[0], mo[1], mo[2]])
+            ata = ti.Matrix([[mo[3], mo[4], mo[5]], [mo[4], mo[6], mo[7]], [mo[5], mo[7], mo[8]]])
+            atb = ti.Vector([mo[9], mo[10], mo[11]])
+            cell_lo = lo + ti.cast(q, F) * h
+            x = vpos[v0]
+            n_eval = 0
+            moved = False
+            for _ in range(COMPLETE_STEPS):
+                # a vertex of two or more fragments must lie on a wall, one
+                # of a single fragment inside that fragment's cell; on the
+                # surface if its cell has corners outside, else not outside
+                # the object.  The worse miss (m) picks the plane: 1 the
+                # nearest wall of the pattern cell it lies in, 0 the surface.
+                fv = f(x, prm)
+                n_eval += 1
+                miss = ti.max(fv, 0.0)
+                if outside:
+                    miss = ti.abs(fv)
+                kind = 0
+                lab = -1
+                if ti.static(has_pattern):
+                    c = g(x, pprm)
+                    n_eval += 1
+                    cid = ti.cast(c[0], ti.i32)
+                    known = False
+                    for c8 in ti.static(range(8)):
+                        if ls[c8] == cid:
+                            known = True
+                    # inside a pattern cell: fine if the vertex's cell has one
+                    # label and it is that one, else off the wall by c[1]
+                    if (walls or not known) and c[1] > miss:
+                        miss = c[1]
+                        kind = 1
+                        lab = cid
+                if miss > COMPLETE_TOL * h:
+                    # that plane, by tetrahedral differences
+                    gv = ti.Vector([0.0, 0.0, 0.0], F)
+                    eps = NORMAL_EPS * h
+                    for c4 in range(4):
+                        off = tetra(c4)
+                        val = 0.0 * h
+                        if kind == 0:
+                            val = f(x + eps * off, prm)
+                        else:
+                            val = wall_signed(x + eps * off, pprm, lab)
+                        gv += off * val
+                    n_eval += 4
+                    gn = gv.norm()
+                    if gn > 0:
+                        nv = gv / gn
+                        dist = fv if kind == 0 else miss  # the quantity's value at x
+                        xw = (x - dist * nv - cell_lo) / h
+                        ata += nv.outer_product(nv)
+                        atb += nv * nv.dot(xw - mass)
+                        xs = solve(mass, ata, atb, ti.select(crowded(ls), COMPLETE_MARGIN, 1e9))
+                        xs = ti.min(ti.max(xs, -COMPLETE_MARGIN), 1.0 + COMPLETE_MARGIN)
+                        x = cell_lo + xs * h
+                        moved = True
+            if moved:
+                for j in range(count[i]):
+                    vpos[v0 + j] = x
+            evals[i] = n_eval
+
+    return dict(edge_points=edge_points, project=project, complete=complete)
