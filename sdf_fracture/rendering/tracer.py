@@ -58,7 +58,7 @@ class Renderer:
         self._cout = np.zeros((w * h, K.MAX_CANDIDATES), self._np)
 
     def config(self, scene: Scene, camera: Camera, *, shadows: bool, ao: bool, ground: bool, spp: int) -> np.ndarray:
-        """The kernel's configuration vector (see ``kernels.py`` for the layout)."""
+        """The kernel's configuration vector (see ``kernels/layout.py`` for the layout)."""
         c = frame_constants(scene, camera, shadows=shadows, ao=ao, ground=ground)
         w, h = self.size
         cfg = np.zeros(K.CFG_SIZE)

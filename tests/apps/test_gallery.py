@@ -1,6 +1,8 @@
 """The gallery: a small build loads in headless Chromium with no console
 errors, every image present and the live WebGL2 canvas drawn."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -53,7 +55,7 @@ def test_bad_gallery_arguments(tmp_path):
 def test_the_committed_gallery_shows_the_benchmarks_current_plots():
     # the gallery copies benchmarks/results/*.png into gallery/bench; a bench
     # rerun without `make gallery` would leave the page showing stale plots
-    root = gallery.ROOT
+    root = gallery.source_dir(Path(__file__).resolve().parents[2])  # the checkout
     shown = sorted((root / "gallery" / "bench").glob("*.png"))
     if not shown:
         pytest.skip("no committed gallery")

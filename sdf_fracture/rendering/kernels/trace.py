@@ -1,193 +1,56 @@
-"""The Taichi sphere-tracing kernel (one per object and pattern structure).
-
-Every pixel runs one state machine -- primary march, normal taps, ambient
-occlusion taps, soft-shadow march -- around a single call of the scene
-distance, so the object's and the pattern's code are inlined once and the
-kernel compiles about as fast as one evaluation kernel (each phase calling
-the scene itself would inline it four times).  Numbers come in ndarrays, so
-moving pieces or the camera never recompiles.  The GLSL twin
-(``shaders/render.glsl``) runs the same steps in the same order.
-
-No ``from __future__ import annotations`` here: Taichi reads the annotations.
+"""The render kernel's state machine -- primary march, normal taps, ambient
+occlusion taps, soft-shadow march -- around one call of the scene distance
+(``render``), and the scene distance at given points (``distance``: tests,
+picking).
 """
+
+# (No ``from __future__ import annotations`` here: Taichi reads the annotations.)
+
+from typing import Any
 
 import taichi as ti
 
-from ..backends.taichi_backend import DTYPES, KERNELS, compiled
-from . import look
+from .. import look
+from .layout import (
+    BIG,
+    C_AO,
+    C_ASPECT,
+    C_EYE,
+    C_FWD,
+    C_GROUND,
+    C_GZ,
+    C_H,
+    C_HI,
+    C_INV_LF,
+    C_INV_LP,
+    C_LO,
+    C_NODES,
+    C_RIGHT,
+    C_SHADOWS,
+    C_SIZE,
+    C_SPP,
+    C_SUN,
+    C_TAN,
+    C_UP,
+    C_W,
+)
 
-# cfg layout (shared with tracer.py)
-C_EYE, C_FWD, C_RIGHT, C_UP = 0, 3, 6, 9
-C_TAN, C_ASPECT, C_W, C_H, C_SIZE, C_GZ, C_GROUND, C_SHADOWS, C_AO = 12, 13, 14, 15, 16, 17, 18, 19, 20
-C_LO, C_HI, C_SUN, C_INV_LF, C_INV_LP, C_NODES, C_SPP = 21, 24, 27, 30, 31, 32, 33
-CFG_SIZE = 34
-BIG = 1e30
-MAX_CANDIDATES = 32
-"""Pieces a primary ray may list (more: it walks the BVH at every step)."""
 
-
-def kernel(shape, pattern, dtype: str = "f32"):
-    """The render kernel for ``shape`` (and ``pattern`` when some piece is
-    clipped by the pattern function)."""
-    obj = compiled(shape, dtype)
-    pat = compiled(pattern, dtype) if pattern is not None else None
-    key = ("render", obj.key, None if pat is None else pat.key, dtype)
-    hit = KERNELS.get(key)
-    if hit is not None:
-        return obj, pat, hit
-    F = DTYPES[dtype][0]
-    f_obj = obj.func
-    has_pat = pat is not None
-    f_pat = pat.func if has_pat else obj.func
+def trace_kernels(F: Any, funcs: dict[str, Any]) -> tuple[Any, Any]:
+    """(render, distance) for float type ``F`` over the scene helpers ``funcs``
+    (:func:`scene.scene_funcs`)."""
     V3 = ti.types.vector(3, F)
     sun_col = V3(look.SUN_COLOR)
     zenith, horizon, sky_amb = V3(look.SKY_ZENITH), V3(look.SKY_HORIZON), V3(look.SKY_AMBIENT)
     interior_col, ground_a, ground_b = V3(look.INTERIOR), V3(look.GROUND_A), V3(look.GROUND_B)
-
-    @ti.func
-    def box_dist(p, lo, hi):
-        q = ti.max(lo - p, p - hi)
-        return ti.max(q, 0.0).norm()
-
-    @ti.func
-    def box_sdf(p, lo, hi):
-        """Signed distance to the box (negative inside)."""
-        q = ti.max(lo - p, p - hi)
-        return ti.max(q, 0.0).norm() + ti.min(ti.max(q[0], ti.max(q[1], q[2])), 0.0)
-
-    @ti.func
-    def vec(a: ti.template(), k, i):
-        return ti.Vector([a[k, i], a[k, i + 1], a[k, i + 2]])
-
-    @ti.func
-    def piece(
-        k, p, best, pc: ti.template(), pl: ti.template(), prm_o: ti.template(), prm_p: ti.template(), inv_lf, inv_lp
-    ):
-        rel = p - vec(pc, k, 9)
-        q = ti.Vector([vec(pc, k, 0).dot(rel), vec(pc, k, 3).dot(rel), vec(pc, k, 6).dot(rel)])
-        d = box_sdf(q, vec(pc, k, 12), vec(pc, k, 15))
-        interior = 0
-        evaluated = 0
-        if d < best:
-            # the cheap terms first: the object (and the pattern) only when they could matter
-            wall = -BIG + 0.0 * d
-            first = ti.cast(pc[k, 21], ti.i32)
-            for j in range(first, first + ti.cast(pc[k, 22], ti.i32)):
-                wall = ti.max(wall, pl[j, 0] * q[0] + pl[j, 1] * q[1] + pl[j, 2] * q[2] - pl[j, 3])
-            if ti.max(d, wall) < best:
-                evaluated = 1
-                fo = f_obj(q, prm_o) * inv_lf
-                if ti.static(has_pat):
-                    cell = pc[k, 23]
-                    if cell >= 0:
-                        cv = f_pat(q, prm_p)
-                        ct = cv[1] * inv_lp
-                        if ti.abs(cv[0] - cell) < 0.5:
-                            ct = -ct
-                        wall = ti.max(wall, ct)
-                d = ti.max(d, ti.max(fo, wall))
-                if wall > fo:
-                    interior = 1
-            else:
-                d = ti.max(d, wall)
-        return d, interior, evaluated
-
-    @ti.func
-    def scene(
-        p,
-        only,
-        ub,
-        pc: ti.template(),
-        pl: ti.template(),
-        nd: ti.template(),
-        prm_o: ti.template(),
-        prm_p: ti.template(),
-        inv_lf,
-        inv_lp,
-        n_nodes,
-        cand: ti.template(),
-        cout: ti.template(),
-        row,
-        ncand,
-        t,
-    ):
-        # ub: an upper bound of the answer (1-Lipschitz: the last value plus the distance moved), so
-        # subtrees farther than it are skipped from the start; a result of ub means "nothing nearer".
-        # ncand >= 0: only the pieces listed in cand[row, :ncand] whose boxes the ray has not yet
-        # left at t (cout[row, j]): the primary ray's candidates, instead of the BVH
-        best = ub + 0.0 * p[0]
-        best_id = -1
-        best_in = 0
-        evals = 0
-        n = 0
-        done = False
-        while not done:
-            k = -1
-            if only >= 0:
-                k = only
-                done = True
-            elif ncand >= 0:
-                if n >= ncand:
-                    done = True
-                else:
-                    if cout[row, n] >= t:
-                        k = cand[row, n]
-                    n += 1
-            elif n >= n_nodes:
-                done = True
-            elif box_dist(p, vec(nd, n, 0), vec(nd, n, 3)) < best:
-                k = ti.cast(nd[n, 7], ti.i32)
-                n += 1
-            else:
-                n = ti.cast(nd[n, 6], ti.i32)
-            if k >= 0:
-                d, inter, ev = piece(k, p, best, pc, pl, prm_o, prm_p, inv_lf, inv_lp)
-                evals += ev
-                if d < best:
-                    best = d
-                    best_id = k
-                    best_in = inter
-        return best, best_id, best_in, evals
-
-    @ti.func
-    def vec1(a: ti.template(), i):
-        return ti.Vector([a[i], a[i + 1], a[i + 2]])
-
-    @ti.func
-    def ray_box(o, rd, lo, hi):
-        """Entry and exit t of the ray o + t rd through the box (t0 > t1: missed)."""
-        inv = 1.0 / ti.select(ti.abs(rd) < 1e-12, ti.Vector([1e-12, 1e-12, 1e-12]), rd)
-        ta = (lo - o) * inv
-        tb = (hi - o) * inv
-        t0 = ti.max(ti.max(ti.min(ta[0], tb[0]), ti.min(ta[1], tb[1])), ti.min(ta[2], tb[2]))
-        t1 = ti.min(ti.min(ti.max(ta[0], tb[0]), ti.max(ta[1], tb[1])), ti.max(ta[2], tb[2]))
-        return t0, t1
-
-    @ti.func
-    def collect(o, rd, t_lo, t_hi, grow, nd: ti.template(), n_nodes, cand: ti.template(), cout: ti.template(), row):
-        """List in cand[row] the pieces whose world boxes, grown by ``grow``, the ray o + t rd
-        crosses for t_lo <= t <= t_hi (BVH order), with the t where it leaves each; returns
-        their count, or -1 when more than MAX_CANDIDATES (then the BVH is walked per step),
-        and the first t at which the ray is inside one of those boxes."""
-        count = 0
-        first = BIG + 0.0 * t_lo
-        n = 0
-        while n < n_nodes:
-            a, b = ray_box(o, rd, vec(nd, n, 0) - grow, vec(nd, n, 3) + grow)
-            if ti.max(a, t_lo) <= ti.min(b, t_hi):
-                leaf = ti.cast(nd[n, 7], ti.i32)
-                if leaf >= 0:
-                    if count < MAX_CANDIDATES:
-                        cand[row, count] = leaf
-                        cout[row, count] = ti.min(b, t_hi)
-                    count += 1
-                    first = ti.min(first, ti.max(a, t_lo))
-                n += 1
-            else:
-                n = ti.cast(nd[n, 6], ti.i32)
-        if count > MAX_CANDIDATES:
-            count = -1
-        return count, first
+    box_dist, vec, scene, vec1, ray_box, collect = (
+        funcs["box_dist"],
+        funcs["vec"],
+        funcs["scene"],
+        funcs["vec1"],
+        funcs["ray_box"],
+        funcs["collect"],
+    )
 
     @ti.func
     def sky(rd):
@@ -459,5 +322,4 @@ def kernel(shape, pattern, dtype: str = "f32"):
             )
             out[i] = ti.Vector([d, k, inter, ev])
 
-    render.scene_distance = distance  # the scene function at points (tests, picking)
-    return obj, pat, KERNELS.put(key, render)
+    return render, distance
