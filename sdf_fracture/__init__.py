@@ -53,8 +53,6 @@ _EXPORTS: dict[str, str] = {
     "clustered_seeds": ".patterns",
     "complement": ".sdf",
     "cone": ".sdf",
-    "csg_scene": ".scenes",
-    "current_arch": ".runtime",
     "cutout": ".patterns",
     "cylinder": ".sdf",
     "difference": ".sdf",
@@ -69,9 +67,7 @@ _EXPORTS: dict[str, str] = {
     "glsl_library": ".backends.glsl",
     "glsl_params": ".backends.glsl",
     "impact_seeds": ".patterns",
-    "init": ".runtime",
     "intersection": ".sdf",
-    "kernel_stats": ".backends.taichi_backend",
     "load_pattern": ".patterns",
     "mass_properties": ".sampling",
     "mesh": ".meshing",
@@ -101,6 +97,12 @@ _EXPORTS: dict[str, str] = {
     "union": ".sdf",
     "voronoi": ".patterns",
     "warp": ".sdf",
+    # the runtime: Taichi's initialisation and what it compiled
+    "init": ".runtime",
+    "current_arch": ".runtime",
+    "kernel_stats": ".backends.taichi_backend",
+    # demo scenes (``sf.scenes`` holds their constants)
+    "csg_scene": ".scenes",
 }
 
 __all__ = sorted(_EXPORTS)
