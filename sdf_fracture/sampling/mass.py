@@ -50,7 +50,7 @@ import taichi as ti
 from ..backends.taichi_backend import DTYPES, KERNELS, compiled
 from ..patterns.base import Pattern
 from ..sdf.node import SDF, ArgumentTypeError, check_scalar, check_seed
-from .roots import bracketed_root, cell_sampler, sign_sampler
+from .roots import bracketed_root, cell_sampler, march_step, next_eval
 
 _QUANTUM = 2.0**-50
 """Fixed-point quantum of the moment accumulators (normalised units)."""
@@ -223,7 +223,7 @@ def _kernel(shape: SDF, pattern: Pattern | None, dtype: str):
     has_pattern = pentry is not None
     g = pentry.func if has_pattern else f
 
-    root_sign = bracketed_root(sign_sampler(f))
+    step = march_step(f)
     root_cell = bracketed_root(cell_sampler(g))
 
     @ti.func
@@ -361,18 +361,14 @@ def _kernel(shape: SDF, pattern: Pattern | None, dtype: str):
                 first = True
                 going = True
                 while going:
-                    v_next = f(o + t_eval * d, prm)
-                    steps += 1
-                    now = v_next < 0
+                    v_next, now, crossed, tc, n = step(o, d, prm, t, t_eval, v, inside, first, tol)
+                    steps += n
                     emit = False
                     if first:
                         inside = now
                         start = t_eval
                         first = False
-                    elif now != inside:
-                        lo, hi, nb = root_sign(o, d, prm, t, t_eval, v, v_next, inside, tol)
-                        tc = 0.5 * (lo + hi)
-                        steps += nb
+                    elif crossed:
                         if now:
                             start = tc
                         else:
@@ -382,7 +378,7 @@ def _kernel(shape: SDF, pattern: Pattern | None, dtype: str):
                     t = t_eval
                     v = v_next
                     if t < t_max and steps < max_steps:
-                        t_eval = ti.min(t + ti.max(ti.abs(v) * inv_l, min_step), t_max)
+                        t_eval = next_eval(t, v, inv_l, min_step, t_max)
                     else:
                         going = False
                         if inside:

@@ -1,4 +1,5 @@
-"""Bracketed root finding along rays, shared by the tracing kernels.
+"""Sphere-tracing steps and bracketed root finding along rays, shared by the
+tracing kernels (``trace.py``'s intervals and hits, ``mass.py``'s moments).
 
 Illinois regula falsi kept at least ``tol / 2`` inside the bracket, with a
 bisection every fourth step: a crossing of an SDF needs a few evaluations
@@ -71,3 +72,41 @@ def cell_sampler(g):
         return same, ti.select(same, c[1], -c[1])
 
     return sample
+
+
+def march_step(f):
+    """A ``ti.func`` ``step(o, d, prm, t, t_eval, v, inside, first, tol) ->
+    (v_next, inside_next, crossed, tc, evaluations)``: one sphere-tracing
+    step of the SDF ``f`` along ``o + t d``, the one place a kernel's loop
+    evaluates ``f`` (each call site inlines the whole SDF).
+
+    It evaluates ``f`` at ``t_eval``.  On the ``first`` step it only reads
+    the side; after that, when the side differs from ``inside`` (the side at
+    ``t``, where ``f`` was ``v``), it brackets the crossing between ``t`` and
+    ``t_eval`` to ``tol`` and returns its middle ``tc`` (``crossed``).  The
+    next ``t_eval`` is :func:`next_eval`'s."""
+    root = bracketed_root(sign_sampler(f))
+
+    @ti.func
+    def step(o, d, prm: ti.template(), t, t_eval, v, inside, first, tol):
+        v_next = f(o + t_eval * d, prm)
+        now = v_next < 0
+        crossed = False
+        tc = t_eval
+        n = 1
+        if not first and now != inside:
+            lo, hi, nb = root(o, d, prm, t, t_eval, v, v_next, inside, tol)
+            tc = 0.5 * (lo + hi)
+            n += nb
+            crossed = True
+        return v_next, now, crossed, tc, n
+
+    return step
+
+
+@ti.func
+def next_eval(t, v, inv_l, min_step, t_max):
+    """Where a sphere-tracing step from ``t`` (SDF value ``v``, Lipschitz
+    bound ``1 / inv_l``) evaluates next: ``|v| / L`` further, at least
+    ``min_step``, at most ``t_max``."""
+    return ti.min(t + ti.max(ti.abs(v) * inv_l, min_step), t_max)

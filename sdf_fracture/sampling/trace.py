@@ -22,7 +22,7 @@ import taichi as ti
 
 from ..backends.taichi_backend import DTYPES, KERNELS, compiled
 from ..sdf.node import SDF, ArgumentTypeError, check_scalar
-from .roots import bracketed_root, sign_sampler
+from .roots import march_step, next_eval
 
 
 @dataclass
@@ -71,7 +71,7 @@ def _kernel(shape: SDF, dtype: str, max_intervals: int):
     F = DTYPES[dtype][0]
     K = max_intervals
 
-    crossing = bracketed_root(sign_sampler(f))
+    step = march_step(f)
 
     @ti.kernel
     def trace(
@@ -93,35 +93,39 @@ def _kernel(shape: SDF, dtype: str, max_intervals: int):
             o = origins[i]
             d = dirs[i]
             t = 0.0 * cfg[0]
-            v = f(o, prm)
-            inside = v < 0
-            steps = 1
+            t_eval = t
+            v = t
+            inside = False
+            steps = 0
             count = 0
             overflow = 0
-            if inside:
-                starts[i, 0] = t
-            while t < t_max and steps < max_steps:
-                step = ti.max(ti.abs(v) * inv_l, min_step)
-                t_next = ti.min(t + step, t_max)
-                v_next = f(o + t_next * d, prm)
-                steps += 1
-                now_inside = v_next < 0
-                if now_inside != inside:
-                    lo, hi, nb = crossing(o, d, prm, t, t_next, v, v_next, inside, tol)
-                    tc = 0.5 * (lo + hi)
-                    steps += nb
-                    if now_inside:
+            first = True
+            going = True
+            while going:
+                v_next, now, crossed, tc, n = step(o, d, prm, t, t_eval, v, inside, first, tol)
+                steps += n
+                if first:
+                    inside = now
+                    if inside:
+                        starts[i, 0] = t_eval
+                    first = False
+                elif crossed:
+                    if now:
                         if count < K:
                             starts[i, count] = tc
                         if stop_at_first:
-                            t_next = t_max
+                            t_eval = t_max
                     else:
                         if count < K:
                             ends[i, count] = tc
                         count += 1
-                    inside = now_inside
-                t = t_next
+                    inside = now
+                t = t_eval
                 v = v_next
+                if t < t_max and steps < max_steps:
+                    t_eval = next_eval(t, v, inv_l, min_step, t_max)
+                else:
+                    going = False
             if inside:  # still inside at t_max: close the interval there
                 if count < K:
                     ends[i, count] = t

@@ -114,3 +114,42 @@ def test_bad_rays_raise_value_error(kwargs, words):
     with pytest.raises(ValueError) as err:
         inside_intervals(sf.sphere(1), **args)
     assert words in str(err.value)
+
+
+def test_the_shared_march_step_finds_a_sphere_crossing():
+    """roots.march_step (the step both tracing kernels loop over) alone: a
+    ray from the centre of a sphere leaves it at its radius."""
+    import taichi as ti
+
+    from sdf_fracture.backends.taichi_backend import compiled
+    from sdf_fracture.sampling.roots import march_step, next_eval
+
+    sf.init("cpu")
+    ball = sf.sphere(0.5)
+    entry = compiled(ball, "f64")
+    step = march_step(entry.func)
+
+    @ti.kernel
+    def walk(prm: ti.types.ndarray(dtype=ti.f64, ndim=1), out: ti.types.ndarray(dtype=ti.f64, ndim=1)):
+        for _ in range(1):
+            o = ti.Vector([0.0, 0.0, 0.0])
+            d = ti.Vector([0.0, 0.6, 0.8])
+            t, t_eval, v, inside, first, going, found, n_total = 0.0, 0.0, 0.0, False, True, True, -1.0, 0
+            while going:
+                v_next, now, crossed, tc, n = step(o, d, prm, t, t_eval, v, inside, first, 1e-9)
+                n_total += n
+                if crossed and found < 0:
+                    found = tc
+                inside = now
+                first = False
+                t, v = t_eval, v_next
+                if t < 2.0:
+                    t_eval = next_eval(t, v, 1.0, 1e-6, 2.0)
+                else:
+                    going = False
+            out[0] = found
+            out[1] = n_total
+
+    out = np.zeros(2)
+    walk(entry.params(ball.program()), out)
+    assert out[0] == pytest.approx(0.5, abs=1e-8) and 2 < out[1] < 1000  # found, and the walk ended
