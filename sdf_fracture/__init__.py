@@ -44,6 +44,7 @@ _EXPORTS: dict[str, str] = {
     "SDF": ".sdf",
     "Scene": ".rendering",
     "Simulation": ".fracture",
+    "WorkerDiedError": ".fracture",
     "bend": ".sdf",
     "box": ".sdf",
     "box_cells": ".patterns",

@@ -7,7 +7,7 @@ from .animation import export_animation
 from .impact import Impact
 from .physics import PhysicsWorld, Simulation, simulate
 from .pipeline import Bond, Fracture, FractureOptions, Fragment, cull_cells, fracture
-from .service import FractureEvent, FractureService
+from .service import FractureEvent, FractureService, WorkerDiedError
 
 __all__ = [
     "Bond",
@@ -19,6 +19,7 @@ __all__ = [
     "Impact",
     "PhysicsWorld",
     "Simulation",
+    "WorkerDiedError",
     "cull_cells",
     "export_animation",
     "fracture",

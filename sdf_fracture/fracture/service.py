@@ -9,6 +9,11 @@ convex collision parts, so the caller only has to create bodies.
 Finished requests are handed to the caller's thread by :meth:`poll`, which
 never blocks: call it once per frame; it fires the ``on_fracture``
 callbacks (for particles and sound) with a :class:`FractureEvent`.
+
+A worker that dies (killed, out of memory, a crash in native code) fails
+the requests it held with :class:`WorkerDiedError`, which says so; the next
+request starts a new worker (its kernels compile again: ``warm_up`` anew
+if the first click must not pay for it) and ``restarts`` counts them.
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ import os
 import time
 from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from typing import Any
 
@@ -27,6 +33,12 @@ from ..patterns.base import Pattern
 from ..sdf.node import SDF
 from .impact import Impact
 from .pipeline import Fracture, Fragment, fracture
+
+
+class WorkerDiedError(RuntimeError):
+    """The service's worker process died while it held this request (killed,
+    out of memory, a crash in native code); the service starts a new one for
+    the next request."""
 
 
 @dataclass
@@ -102,13 +114,60 @@ class FractureService:
             threads = max(1, (os.cpu_count() or 2) - 1)
         if not isinstance(threads, int) or threads < 1:
             raise ValueError(f"threads must be a positive integer, got {threads!r}")
-        ctx = multiprocessing.get_context("spawn")
-        self._pool = ProcessPoolExecutor(
-            max_workers=1, mp_context=ctx, initializer=_init_worker, initargs=(arch, threads)
-        )
+        self._arch, self._threads = arch, threads
+        self._pool = self._new_pool()
+        self._broken = False
+        self.restarts = 0
+        """New workers started after one died."""
         self._pending: list[tuple[int, Future, Impact | None]] = []
         self._callbacks: list[Callable[[FractureEvent], None]] = []
         self._next = 0
+
+    def _new_pool(self) -> ProcessPoolExecutor:
+        ctx = multiprocessing.get_context("spawn")
+        return ProcessPoolExecutor(
+            max_workers=1, mp_context=ctx, initializer=_init_worker, initargs=(self._arch, self._threads)
+        )
+
+    def _submit(self, what: str, fn: Callable[..., Any], *args: Any) -> Future:
+        """``fn(*args)`` in the worker, a new worker first if the last one
+        died; the future's error says so if this one dies too."""
+        if self._broken:
+            self._restart()
+        try:
+            inner = self._pool.submit(fn, *args)
+        except BrokenProcessPool:  # it died before we heard of it
+            self._restart()
+            inner = self._pool.submit(fn, *args)
+        outer: Future = Future()
+
+        def done(f: Future) -> None:
+            if f.cancelled():
+                outer.cancel()
+                return
+            exc = f.exception()
+            if exc is None:
+                outer.set_result(f.result())
+            elif isinstance(exc, BrokenProcessPool):
+                self._broken = True
+                outer.set_exception(
+                    WorkerDiedError(
+                        f"fracture service: the worker process died while it held {what}; "
+                        "the next request starts a new worker (its kernels compile again)"
+                    )
+                )
+            else:
+                outer.set_exception(exc)
+
+        inner.add_done_callback(done)
+        outer.add_done_callback(lambda f: inner.cancel() if f.cancelled() else None)
+        return outer
+
+    def _restart(self) -> None:
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        self._pool = self._new_pool()
+        self._broken = False
+        self.restarts += 1
 
     def on_fracture(self, callback: Callable[[FractureEvent], None]) -> Callable[[FractureEvent], None]:
         """Register ``callback(event)``, called from :meth:`poll` (usable as a
@@ -121,7 +180,7 @@ class FractureService:
         future of ``(Fracture, seconds)`` at once."""
         if not isinstance(shape, SDF) or not isinstance(pattern, Pattern):
             raise ValueError("submit: expected an SDF shape and a pattern")
-        fut = self._pool.submit(_job, shape, pattern, impact, kwargs)
+        fut = self._submit(f"request {self._next}", _job, shape, pattern, impact, kwargs)
         self._pending.append((self._next, fut, impact))
         self._next += 1
         return fut
@@ -136,7 +195,7 @@ class FractureService:
         is not reported by :meth:`poll`."""
         if not isinstance(shape, SDF) or not isinstance(pattern, Pattern):
             raise ValueError("warm_up: expected an SDF shape and a pattern")
-        return self._pool.submit(_warm_up, shape, pattern, impact, kwargs)
+        return self._submit("a warm-up", _warm_up, shape, pattern, impact, kwargs)
 
     @property
     def busy(self) -> bool:

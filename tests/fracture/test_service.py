@@ -68,3 +68,26 @@ def test_warm_up_runs_a_coarse_fracture_of_the_same_structure_first():
         assert service.poll()[0].request == 0  # the warm-up is not an event
         with pytest.raises(ValueError, match="warm_up"):
             service.warm_up(shape, "not a pattern")
+
+
+def test_a_killed_worker_fails_its_request_clearly_and_the_next_one_works():
+    import os
+    import signal
+
+    shape = sf.sphere(0.5)
+    pattern = sf.voronoi(sf.uniform_seeds(4, (-0.5,) * 3, (0.5,) * 3, seed=1))
+    with sf.FractureService(threads=1) as service:
+        doomed = service.submit(shape, pattern, resolution=16, rtol=1e-2)
+        t0 = time.perf_counter()
+        while not service._pool._processes:  # the worker is spawned with the first request
+            time.sleep(0.01)
+            assert time.perf_counter() - t0 < 60
+        for pid in list(service._pool._processes):
+            os.kill(pid, signal.SIGKILL)
+        with pytest.raises(sf.WorkerDiedError, match="worker process died while it held request 0"):
+            doomed.result(timeout=120)
+        with pytest.raises(sf.WorkerDiedError):
+            service.poll()  # reported there once too
+        frac, seconds = service.submit(shape, pattern, resolution=16, rtol=1e-2).result(timeout=300)
+        assert len(frac.fragments) >= 2 and seconds > 0 and service.restarts == 1
+        assert [ev.request for ev in service.poll()] == [1]
