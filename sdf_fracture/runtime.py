@@ -25,14 +25,29 @@ its call sites.  Unless ``debug=True``, :func:`init` swaps in a short snippet
 source lines.  ``python benchmarks/bench_speed.py --sections frontend`` times
 both on the README fracture's kernels: 2.55x less time in that step
 (BENCHMARKS.md, "speed").
+
+Offline cache.  Taichi 1.7 aborts the process on the first compile when its
+cache index is corrupt (measured: 64 flipped bytes in ``ticache.tcb``,
+``std::length_error``; a corrupt kernel file is recompiled).  A process of
+ours records the digest of the index it leaves (``CACHE_STAMP``, written at
+exit after Taichi's own write); an index with another digest is opened in a
+child process first, and removed with the cache's kernels if the child
+fails (:func:`check_cache`).
 """
 
 from __future__ import annotations
 
 import ast
+import atexit
+import hashlib
+import logging
+import os
+import subprocess
+import sys
 import textwrap
 import threading
 import weakref
+from pathlib import Path
 from typing import Any
 
 import taichi as ti
@@ -137,6 +152,84 @@ def _fast_frontend(enable: bool) -> None:
     _kernel_impl._get_tree_and_ctx = _tree_and_ctx if enable else _TAICHI_FRONTEND["get_tree_and_ctx"]
 
 
+CACHE_STAMP = "sdf_fracture.verified"
+"""File beside Taichi's offline-cache index holding the digest of the index
+a process of ours last wrote (or a probe last read without harm)."""
+_CACHE_INDEX = "ticache.tcb"
+_LOG = logging.getLogger("sdf_fracture.runtime")
+_PROBE = """
+import os, sys
+import taichi as ti
+ti.init(arch=ti.cpu, offline_cache=True, offline_cache_file_path=sys.argv[1], log_level=ti.ERROR)
+@ti.kernel
+def probe(x: ti.i32) -> ti.i32:
+    return x + 1
+ok = probe(1) == 2
+os._exit(0 if ok else 1)  # no cache dump: the probe leaves the cache as it found it
+"""
+
+
+def _cache_folder(kwargs: dict[str, Any]) -> Path:
+    """Where Taichi keeps its offline cache for these ``ti.init`` arguments."""
+    given = kwargs.get("offline_cache_file_path") or os.environ.get("TI_OFFLINE_CACHE_FILE_PATH")
+    if given:
+        return Path(given)
+    home = os.environ.get("TI_CACHE_HOME")
+    return (Path(home) if home else Path.home() / ".cache" / "taichi") / "ticache"
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def check_cache(folder: str | os.PathLike) -> bool:
+    """Make Taichi's offline cache in ``folder`` safe to open: Taichi 1.7
+    aborts the whole process (``std::length_error``) on the first compile
+    when its index (``ticache.tcb``) is corrupt, so an index that no process
+    of ours wrote (its digest is not the one in ``CACHE_STAMP``) is first
+    opened in a child process; if the child fails, the cache's files are
+    removed and Taichi rebuilds them.  Returns False when it removed them."""
+    folder = Path(folder)
+    index = folder / _CACHE_INDEX
+    if not index.is_file():
+        return True
+    stamp = folder / CACHE_STAMP
+    digest = _digest(index)
+    if stamp.is_file() and stamp.read_text().strip() == digest:
+        return True
+    probe = subprocess.run([sys.executable, "-c", _PROBE, str(folder)], capture_output=True, timeout=600)
+    if probe.returncode == 0:
+        _write_stamp(folder, digest)
+        return True
+    _LOG.warning("the Taichi offline cache in %s could not be read (a corrupt index); it is rebuilt", folder)
+    for f in [index, stamp, *folder.glob("T*.tic")]:
+        f.unlink(missing_ok=True)
+    return False
+
+
+def _write_stamp(folder: Path, digest: str) -> None:
+    from ._files import atomic_write
+
+    try:
+        atomic_write(folder / CACHE_STAMP, (digest + "\n").encode())
+    except OSError:  # a read-only cache: the next start probes again
+        pass
+
+
+_STAMPING: dict[str, Path | None] = {"folder": None}
+
+
+def _stamp_at_exit() -> None:
+    """Let Taichi write its cache now, then record its index as ours."""
+    folder = _STAMPING["folder"]
+    try:
+        ti.reset()
+    except Exception:  # noqa: BLE001 - exiting: nothing to report to
+        return
+    if folder is not None and (folder / _CACHE_INDEX).is_file():
+        _write_stamp(folder, _digest(folder / _CACHE_INDEX))
+
+
 def init(
     arch: str = "cpu",
     *,
@@ -173,6 +266,8 @@ def init(
         raise ValueError(f"unknown optimize {optimize!r}: expected one of {sorted(_OPTIMIZE)}")
     kwargs = {**_OPTIMIZE[optimize], **kwargs}
     _fast_frontend(not debug)
+    if offline_cache:
+        check_cache(_cache_folder(kwargs))
     ti.init(
         arch=_ARCHES[name](),
         default_fp=ti.f32,
@@ -182,6 +277,10 @@ def init(
         **kwargs,
     )
     actual = str(ti.lang.impl.current_cfg().arch).split(".")[-1]
+    if offline_cache:
+        if _STAMPING["folder"] is None:
+            atexit.register(_stamp_at_exit)
+        _STAMPING["folder"] = Path(ti.lang.impl.current_cfg().offline_cache_file_path)
     _state.update(arch=actual, thread=threading.get_ident(), generation=_state["generation"] + 1)
     return actual
 

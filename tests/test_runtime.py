@@ -56,3 +56,42 @@ def test_source_is_read_once_per_function():
     assert f in runtime._SOURCES
     a[1].append("mutated")  # callers get a copy of the lines
     assert runtime._source(f)[1] == b[1]
+
+
+_RUN = """
+import numpy as np
+import sdf_fracture as sf
+sf.init("cpu")
+p = np.random.default_rng(0).uniform(-1, 1, (500, 3))
+print("max error", float(np.abs(sf.csg_scene().evaluate(p, backend="taichi") - sf.csg_scene()(p)).max()))
+"""
+
+
+def test_a_corrupt_offline_cache_is_rebuilt_not_fatal(tmp_path):
+    import hashlib
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, TI_OFFLINE_CACHE_FILE_PATH=str(tmp_path))
+
+    def run():
+        return subprocess.run([sys.executable, "-c", _RUN], env=env, capture_output=True, text=True, timeout=600)
+
+    first = run()
+    assert first.returncode == 0 and "max error" in first.stdout, first.stderr[-2000:]
+    index = tmp_path / "ticache.tcb"
+    digest = hashlib.sha256(index.read_bytes()).hexdigest()
+    assert (tmp_path / runtime.CACHE_STAMP).read_text().strip() == digest  # stamped at exit
+    # the index a process of ours left is opened without a probe
+    assert runtime.check_cache(tmp_path)
+    # 64 flipped bytes in the index made Taichi 1.7 abort the process on its first compile
+    data = bytearray(index.read_bytes())
+    for i in range(len(data) // 3, min(len(data), len(data) // 3 + 64)):
+        data[i] ^= 0xFF
+    index.write_bytes(bytes(data))
+    second = run()
+    assert second.returncode == 0 and "max error" in second.stdout, second.stderr[-2000:]
+    assert "could not be read" in second.stderr and "it is rebuilt" in second.stderr
+    assert (tmp_path / runtime.CACHE_STAMP).read_text().strip() == hashlib.sha256(index.read_bytes()).hexdigest()
+    assert float(second.stdout.split()[-1]) < 1e-5

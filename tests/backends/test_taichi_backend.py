@@ -67,9 +67,9 @@ import numpy as np, sdf_fracture as sf
 from sdf_fracture.backends.taichi_backend import KERNELS
 sf.init("cpu")
 a = sf.mesh(sf.sphere(0.5), resolution=12)
-n = len(KERNELS.values("meshing.common"))
+n = len(KERNELS.values("meshing.topology"))
 sf.init("cpu")  # every compiled kernel is gone: the cache must not hand them out
-assert KERNELS.values("meshing.common") == [] and KERNELS.get(("meshing.common", "f32")) is None
+assert KERNELS.values("meshing.topology") == [] and KERNELS.get(("meshing.topology", "f32")) is None
 b = sf.mesh(sf.sphere(0.5), resolution=12)
 assert n == 1 and len(a.faces) == len(b.faces) > 0
 print("OK")
