@@ -1,9 +1,15 @@
-"""Writing files atomically: a failed write leaves the old file (or none)."""
+"""Writing files atomically: a failed write leaves the old file (or none),
+and a set of files written together lands whole or not at all."""
 
 from __future__ import annotations
 
+import contextlib
 import os
+import shutil
+import signal
 import tempfile
+import threading
+from collections.abc import Iterator
 from pathlib import Path
 
 
@@ -25,3 +31,51 @@ def atomic_write(path: str | os.PathLike, data: bytes) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+@contextlib.contextmanager
+def staged_folder(folder: str | os.PathLike) -> Iterator[Path]:
+    """Write a set of files into ``folder`` all or none: the block writes
+    into the staging folder this yields (a hidden folder inside ``folder``);
+    when it ends, each staged file replaces its namesake in ``folder``.  If
+    the block fails or is interrupted (``KeyboardInterrupt`` included),
+    the staging folder is removed and ``folder`` is as it was (a folder this
+    created is removed again).  Ctrl-C while the files move in waits until
+    they are all in."""
+    folder = Path(folder)
+    created = not folder.exists()
+    folder.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(dir=folder, prefix=".staging-"))
+    try:
+        try:
+            yield stage
+        except BaseException:
+            if created:
+                shutil.rmtree(stage, ignore_errors=True)
+                with contextlib.suppress(OSError):
+                    folder.rmdir()
+            raise
+        with _no_interrupt():
+            for f in sorted(p for p in stage.rglob("*") if p.is_file()):
+                target = folder / f.relative_to(stage)
+                target.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(f, target)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def _no_interrupt() -> Iterator[None]:
+    """Hold back SIGINT (main thread only) until the block is done, then
+    raise the ``KeyboardInterrupt`` it would have."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got: list[int] = []
+    old = signal.signal(signal.SIGINT, lambda sig, frame: got.append(sig))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+    if got:
+        raise KeyboardInterrupt

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._files import atomic_write
+from ._files import atomic_write, staged_folder
 
 
 def slice_image(values: np.ndarray, scale: float) -> np.ndarray:
@@ -210,8 +210,9 @@ def load_pattern_spec(spec: str):
 
 
 def run_fracture(args: argparse.Namespace) -> dict:
-    """The ``fracture`` and ``simulate`` commands; every file is written
-    atomically, and nothing is written before the work has succeeded."""
+    """The ``fracture`` and ``simulate`` commands; nothing is written before
+    the work has succeeded, and the outputs land together or not at all
+    (:func:`_files.staged_folder`)."""
     from .fracture import Impact, export_animation, fracture, simulate
     from .meshing import export_meshes
 
@@ -243,9 +244,6 @@ def run_fracture(args: argparse.Namespace) -> dict:
         summary["timings_s"]["simulation_s"] = time.perf_counter() - t0
         summary["frames"] = sim.n_frames
         summary["simulation"] = sim.stats
-        args.out.mkdir(parents=True, exist_ok=True)
-        export_animation(frac, sim, args.out / "animation.glb")
-        sim.save(args.out / "poses.npz")
     else:
         summary = frac.summary()
         from .meshing.fragments import FragmentMesh
@@ -254,8 +252,14 @@ def run_fracture(args: argparse.Namespace) -> dict:
             FragmentMesh(f.index, f.mesh, f.material, f.neighbor, np.zeros(len(f.mesh.faces), np.int64), f.uv, 1)
             for f in frac.fragments
         ]
-        export_meshes(meshes, args.out / "fragments.glb")
-    atomic_write(args.out / "summary.json", (json.dumps(summary, indent=2) + "\n").encode())
+    # every output lands together or none does (Ctrl-C, a full disk: the folder stays as it was)
+    with staged_folder(args.out) as stage:
+        if args.command == "simulate":
+            export_animation(frac, sim, stage / "animation.glb")
+            sim.save(stage / "poses.npz")
+        else:
+            export_meshes(meshes, stage / "fragments.glb")
+        atomic_write(stage / "summary.json", (json.dumps(summary, indent=2) + "\n").encode())
     return summary
 
 

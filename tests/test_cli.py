@@ -104,3 +104,26 @@ def test_commands_fail_cleanly(tmp_path, capsys):
     assert main(["fracture", "csg", "--pattern", "patterns/brick_wall.py", "--out", str(afile)]) == 2
     assert main(["simulate", "csg", "--pattern", "patterns/brick_wall.py", "--out", str(out), "--fps", "0"]) == 2
     assert "fps" in capsys.readouterr().err
+
+
+def test_ctrl_c_while_writing_leaves_the_old_outputs(tmp_path, monkeypatch):
+    import pytest
+
+    import sdf_fracture as sf
+    import sdf_fracture.meshing as meshing
+
+    sf.save_pattern(sf.voronoi(sf.uniform_seeds(4, (-0.75,) * 3, (0.75,) * 3, seed=3)), tmp_path / "p.json")
+    out = tmp_path / "frac"
+    out.mkdir()
+    (out / "summary.json").write_text("the old summary")
+    real = meshing.export_meshes
+
+    def interrupted(meshes, path, *a, **k):
+        real(meshes, path, *a, **k)  # the meshes are written, then Ctrl-C
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(meshing, "export_meshes", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        main(["fracture", "csg", "--pattern", str(tmp_path / "p.json"), "--out", str(out), "--resolution", "16"])
+    assert sorted(p.name for p in out.iterdir()) == ["summary.json"]  # no partial outputs, no staging folder
+    assert (out / "summary.json").read_text() == "the old summary"
