@@ -30,9 +30,9 @@ Offline cache.  Taichi 1.7 aborts the process on the first compile when its
 cache index is corrupt (measured: 64 flipped bytes in ``ticache.tcb``,
 ``std::length_error``; a corrupt kernel file is recompiled).  A process of
 ours records the digest of the index it leaves (``CACHE_STAMP``, written at
-exit after Taichi's own write); an index with another digest is opened in a
-child process first, and removed with the cache's kernels if the child
-fails (:func:`check_cache`).
+exit after Taichi's own write); at a process's first :func:`init`, an index
+with another digest is opened in a child process first, and removed with the
+cache's kernels if the child fails (:func:`check_cache`).
 """
 
 from __future__ import annotations
@@ -217,6 +217,7 @@ def _write_stamp(folder: Path, digest: str) -> None:
 
 
 _STAMPING: dict[str, Path | None] = {"folder": None}
+_CHECKED: set[str] = set()
 
 
 def _stamp_at_exit() -> None:
@@ -267,7 +268,10 @@ def init(
     kwargs = {**_OPTIMIZE[optimize], **kwargs}
     _fast_frontend(not debug)
     if offline_cache:
-        check_cache(_cache_folder(kwargs))
+        folder = _cache_folder(kwargs)
+        if str(folder) not in _CHECKED:  # once a process: later writes of the index are this process's own
+            check_cache(folder)
+            _CHECKED.add(str(folder))
     ti.init(
         arch=_ARCHES[name](),
         default_fp=ti.f32,
@@ -280,6 +284,9 @@ def init(
     if offline_cache:
         if _STAMPING["folder"] is None:
             atexit.register(_stamp_at_exit)
+        elif (_STAMPING["folder"] / _CACHE_INDEX).is_file():
+            # re-initialising wrote the last program's cache: that index is ours too
+            _write_stamp(_STAMPING["folder"], _digest(_STAMPING["folder"] / _CACHE_INDEX))
         _STAMPING["folder"] = Path(ti.lang.impl.current_cfg().offline_cache_file_path)
     _state.update(arch=actual, thread=threading.get_ident(), generation=_state["generation"] + 1)
     return actual
