@@ -67,6 +67,59 @@ def _sdf_fork(n):
     return m
 
 
+def _block_bytes(quick: bool) -> None:
+    """Peak memory (tracemalloc) over kept sub-blocks for an object's mesh
+    (marching cubes, dual contouring) and for fragments (32 cells), CSG
+    scene: the figure ``sparse.BLOCK_BYTES`` rounds up."""
+    from sdf_fracture.meshing import sparse
+
+    pattern = sf.voronoi(sf.uniform_seeds(32, (-0.7,) * 3, (0.7,) * 3, seed=1))
+    shape = sf.csg_scene()
+    jobs = dict(
+        mc=lambda n: sf.mesh(shape, n, "mc"),
+        dc=lambda n: sf.mesh(shape, n, "dc"),
+        fragments=lambda n: sf.mesh_fragments(shape, pattern, n),
+    )
+    rows = []
+    real = sparse.Lattice.cull
+    print("| what | resolution | kept sub-blocks | peak (MiB) | bytes per sub-block | BLOCK_BYTES |")
+    print("|---|---|---|---|---|---|")
+    for name, job in jobs.items():
+        for n in [128, 256] if quick else [128, 256, 512]:
+            kept: list[int] = []
+
+            def counted(self, kept=kept):
+                got = real(self)
+                kept.append(len(got))
+                return got
+
+            sparse.Lattice.cull = counted
+            try:
+                job(n)  # compiles, fills the scratch pool
+                _SCRATCH.__init__()
+                tracemalloc.start()
+                job(n)
+                peak = tracemalloc.get_traced_memory()[1]
+                tracemalloc.stop()
+            finally:
+                sparse.Lattice.cull = real
+            bound = sparse.BLOCK_BYTES["fragments" if name == "fragments" else "object"]
+            rows.append(
+                dict(
+                    what=name,
+                    resolution=n,
+                    kept=kept[-1],
+                    peak_mib=round(peak / 2**20, 1),
+                    bytes_per_block=round(peak / kept[-1]),
+                    block_bytes=bound,
+                )
+            )  # noqa: E501
+            print(
+                f"| {name} | {n} | {kept[-1]} | {peak / 2**20:.0f} | {peak / kept[-1]:.0f} | {bound:.0f} |", flush=True
+            )
+    write_csv(OUT / "meshing_block_bytes.csv", rows)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="resolutions 64 and 128 only")
@@ -79,7 +132,16 @@ def main() -> None:
         default=0,
         help="only N rounds of marching cubes against sdf-fork at 256, side by side",
     )
+    ap.add_argument(
+        "--block-bytes",
+        action="store_true",
+        help="only the peak memory per kept sub-block (what the memory guard plans with)",
+    )
     args = ap.parse_args()
+    if args.block_bytes:
+        OUT.mkdir(exist_ok=True)
+        _block_bytes(args.quick)
+        return
     if args.polytopes or args.fragments:
         OUT.mkdir(exist_ok=True)
         if args.fragments:

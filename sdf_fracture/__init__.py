@@ -36,6 +36,7 @@ _EXPORTS: dict[str, str] = {
     "FragmentMesh": ".meshing",
     "Impact": ".fracture",
     "MassProperties": ".sampling",
+    "MemoryBudgetError": "._memory",
     "NO_WALL": ".patterns",
     "Noise": ".sdf",
     "Pattern": ".patterns",

@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._memory import check_budget
 from ..backends.taichi_backend import DTYPES, compiled, evaluate_taichi
 from ..patterns.base import Pattern
 from ..sdf.node import SDF
@@ -98,6 +99,19 @@ def _exclusive_cumsum(counts: np.ndarray, name: str = "cumsum") -> np.ndarray:
     return out
 
 
+CULL_SHARE = {32: 0.5 * 64, 8: 0.6 * 4}
+"""Least sub-blocks a kept block of 32 (of 8) cells holds at the end, per
+block: measured 0.69-1.69 x 64 (0.67-1.22 x 4) on the CSG scene, a sphere, a
+box and a 2 cm shell at 256 and 1024, objects and fragments."""
+BLOCK_BYTES = {"object": 5 * 1024, "fragments": 24 * 1024}
+"""Peak bytes a kept sub-block costs the meshing, about a quarter over what
+``python benchmarks/bench_meshing.py --block-bytes`` measured on the CSG
+scene at 128 to 512 cells (tracemalloc: numpy's and Python's allocations):
+3,882-4,067 bytes for an object's mesh, 17,310-19,291 for 32 fragments
+(``tests/meshing/test_sparse.py`` checks the fragments' at 128).  Small
+lattices cost more a block (fixed tables), but little in all."""
+
+
 @dataclass
 class Lattice:
     """A culled, sampled lattice with its crossing edges (local frame)."""
@@ -142,6 +156,7 @@ class Lattice:
         nb = -(-n // size)
         cur = np.stack(np.meshgrid(*(np.arange(k) for k in nb), indexing="ij"), -1).reshape(-1, 3).astype(np.int32)
         cur = cur[self._keep(lo + (cur + 0.5) * size * h, math.sqrt(3) * size * h / 2)]
+        self._check_memory(len(cur), size)
         # blocks of 32 cells, then 8, then the sub-blocks of 4
         for child in (2 * SUB, SUB):
             f = size // child
@@ -150,11 +165,37 @@ class Lattice:
             cur = cur[np.all(cur * child < n, axis=1)]
             size = child
             cur = cur[self._keep(lo + (cur + 0.5) * size * h, math.sqrt(3) * size * h / 2)]
+            if size > SUB:
+                self._check_memory(len(cur), size)
         return np.ascontiguousarray(cur, np.int32)
 
+    def _check_memory(self, kept: int, size: int) -> None:
+        """Refuse a lattice that will not fit as soon as a culling level
+        shows it: ``kept`` blocks of ``size`` cells hold at least
+        ``CULL_SHARE[size]`` sub-blocks each at the end (the surface's
+        share, the least measured over four shapes at 256 and 1024), so the
+        finer levels are never allocated for a hopeless request; the
+        sub-blocks' own count decides at the end (:meth:`sample`)."""
+        least = kept * CULL_SHARE.get(size, 1.0)
+        res = int(round(float(np.max(self.n)) - 3))
+        check_budget(
+            self.memory_need(least),
+            f"meshing {'fragments' if self.pattern is not None else 'an object'} at about {res} cells along "
+            f"the longest side (at least {int(least):,} sub-blocks near the surface, from {kept:,} blocks of "
+            f"{size} cells)",
+            "lower the resolution to about {scaled} (the need grows with its square)",
+            scale=res,
+        )
+
     # -- 2. tables and samples ----------------------------------------------
+    def memory_need(self, kept: int) -> float:
+        """Bytes the meshing of ``kept`` sub-blocks allocates at its peak
+        (``BLOCK_BYTES`` each)."""
+        return float(kept) * (BLOCK_BYTES["fragments"] if self.pattern is not None else BLOCK_BYTES["object"])
+
     def sample(self, kept: np.ndarray) -> None:
         m = len(kept)
+        self._check_memory(m, SUB)
         nsub = self.n // SUB + 1
         stride = np.array([nsub[1] * nsub[2], nsub[2], 1], np.int64)
         kkeys = kept.astype(np.int64) @ stride

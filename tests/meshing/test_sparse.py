@@ -68,3 +68,46 @@ def test_a_crease_along_a_lattice_line_takes_the_refined_path():
     on = ((q[:, 0] == 0) & (q[:, 1] == 0)) | (((q + d)[:, 0] == 0) & ((q + d)[:, 1] == 0))
     on &= np.abs(x[:, 2]) < 0.4  # away from the box's faces
     assert on.sum() >= 10 and not cheap[on].any()
+
+
+def _csg_fragments(resolution):
+    pattern = sf.voronoi(sf.uniform_seeds(32, (-0.7,) * 3, (0.7,) * 3, seed=1))
+    return lattice(sf.csg_scene(), pattern, resolution, None, "f32")[0]
+
+
+def test_block_bytes_bound_what_meshing_allocates():
+    import tracemalloc
+
+    from sdf_fracture.meshing import sparse
+
+    pattern = sf.voronoi(sf.uniform_seeds(32, (-0.7,) * 3, (0.7,) * 3, seed=1))
+    kept = []
+    real = sparse.Lattice.cull
+    try:
+        sparse.Lattice.cull = lambda self: kept.append(real(self)) or kept[-1]
+        sf.mesh_fragments(sf.csg_scene(), pattern, 128)  # compiles, fills the scratch pool
+        sparse._SCRATCH.__init__()  # drop the pool so the peak counts it
+        tracemalloc.start()
+        sf.mesh_fragments(sf.csg_scene(), pattern, 128)
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+    finally:
+        sparse.Lattice.cull = real
+    m = len(kept[-1])
+    assert 0.6 * sparse.BLOCK_BYTES["fragments"] * m < peak < sparse.BLOCK_BYTES["fragments"] * m
+
+
+def test_a_lattice_over_this_machines_memory_is_refused_before_it_is_sampled():
+    from sdf_fracture import _memory
+    from sdf_fracture.meshing import sparse
+
+    # the resolution whose fragment meshing would just fill the budget here
+    # (the need grows with its square; 42,819 sub-blocks at 256)
+    budget = _memory.HEADROOM * _memory.available_bytes()
+    limit = 256 * (budget / (42_819 * sparse.BLOCK_BYTES["fragments"])) ** 0.5
+    under = _csg_fragments(int(0.7 * limit) // 4 * 4)
+    kept = under.cull()  # every culling level passes
+    assert under.memory_need(len(kept)) < budget  # so sampling would go ahead
+    over = _csg_fragments(int(1.6 * limit) // 4 * 4)
+    with pytest.raises(sf.MemoryBudgetError, match=r"would need about .* GiB.*lower the resolution to about \d+"):
+        over.cull()  # refused at a culling level: nothing of its size is allocated
