@@ -46,22 +46,20 @@ def staged_folder(folder: str | os.PathLike) -> Iterator[Path]:
     created = not folder.exists()
     folder.mkdir(parents=True, exist_ok=True)
     stage = Path(tempfile.mkdtemp(dir=folder, prefix=".staging-"))
+    landed = False
     try:
-        try:
-            yield stage
-        except BaseException:
-            if created:
-                shutil.rmtree(stage, ignore_errors=True)
-                with contextlib.suppress(OSError):
-                    folder.rmdir()
-            raise
+        yield stage
         with _no_interrupt():
             for f in sorted(p for p in stage.rglob("*") if p.is_file()):
                 target = folder / f.relative_to(stage)
                 target.parent.mkdir(parents=True, exist_ok=True)
                 os.replace(f, target)
+        landed = True
     finally:
         shutil.rmtree(stage, ignore_errors=True)
+        if created and not landed:
+            with contextlib.suppress(OSError):
+                folder.rmdir()
 
 
 @contextlib.contextmanager

@@ -260,29 +260,17 @@ class Fracture:
         ``cell_ids``); empty cells have zero volume."""
         t0 = time.perf_counter()
         if self.meshes:
-            out = fragment_mass_properties(
-                self.shape,
-                self.pattern,
-                density=self.density,
-                rtol=self.rtol,
-                seed=self.seed,
-                min_rays=ISLAND_RAYS,
-                boundary_rays=ISLAND_RAYS,
+            budget = dict(min_rays=ISLAND_RAYS, boundary_rays=ISLAND_RAYS)
+        else:  # a fixed budget: ``converged`` says whether rtol was met
+            budget = dict(
+                runs=REALTIME_RUNS, min_rays=REALTIME_RAYS, max_rays=REALTIME_RAYS, boundary_rays=REALTIME_RAYS
             )
-        else:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")  # a fixed budget: ``converged`` says whether rtol was met
-                out = fragment_mass_properties(
-                    self.shape,
-                    self.pattern,
-                    density=self.density,
-                    rtol=self.rtol,
-                    seed=self.seed,
-                    runs=REALTIME_RUNS,
-                    min_rays=REALTIME_RAYS,
-                    max_rays=REALTIME_RAYS,
-                    boundary_rays=REALTIME_RAYS,
-                )
+        with warnings.catch_warnings():
+            if not self.meshes:
+                warnings.simplefilter("ignore")
+            out = fragment_mass_properties(
+                self.shape, self.pattern, density=self.density, rtol=self.rtol, seed=self.seed, **budget
+            )
         self.timings["mass_properties_s"] = time.perf_counter() - t0
         log.info(
             "fracture: mass properties of %d cells in %.2f s", len(self.cell_ids), self.timings["mass_properties_s"]

@@ -175,15 +175,7 @@ def mesh_fragments(
             blocks = lat.arrays["blocks"].astype(np.int64)
             cc = blocks[vcell // 64] * SUB + np.stack([vcell % 64 // 16, vcell % 16 // 4, vcell % 4], 1)
             got, n_refined, (ev, pev) = refine_crowded(lat, LatticeMesh(v64, vlab, faces, flab, other, fedge, cc))
-            v64, vlab, faces, flab, other, fedge, cc = (
-                got.verts,
-                got.vlab,
-                got.faces,
-                got.flab,
-                got.other,
-                got.fedge,
-                got.vcell,
-            )
+            v64, vlab, faces, flab, other, fedge, cc = got.arrays()
             lat.evaluations += ev
             lat.pattern_evaluations += pev
             # one cell id per lattice cell, and one of its own per new vertex
@@ -198,7 +190,7 @@ def mesh_fragments(
         got, n_split = split_junction_cells(
             LatticeMesh(verts, vlab, faces, flab, other, fedge, vcell), xp, nrm, elab, shape, pattern.evaluate, lat.h
         )
-        verts, vlab, faces, flab, other, fedge = got.verts, got.vlab, got.faces, got.flab, got.other, got.fedge
+        verts, vlab, faces, flab, other, fedge, _ = got.arrays()
     else:
         verts = vpos.astype(np.float64) + centre
         n_split = 0

@@ -177,15 +177,7 @@ def split_junction_cells(mesh: LatticeMesh, xp, nrm, elab, sdf, cells, h) -> tup
     faces have ``fedge`` -1; ``vcell`` as it was, new vertices -1) and the
     number of cells split.
     """
-    verts, vlab, faces, flab, other, fedge, vcell = (
-        mesh.verts,
-        mesh.vlab,
-        mesh.faces,
-        mesh.flab,
-        mesh.other,
-        mesh.fedge,
-        mesh.vcell,
-    )
+    verts, vlab, faces, flab, other, fedge, vcell = mesh.arrays()
     corner_v = faces.reshape(-1)
     corner_e = np.repeat(fedge, 3)
     resid = np.abs(np.einsum("ij,ij->i", nrm[corner_e], verts[corner_v] - xp[corner_e]))

@@ -42,6 +42,11 @@ class LatticeMesh:
             if len(getattr(self, name)) != n:
                 raise ValueError(f"LatticeMesh: {name} has {len(getattr(self, name))} rows, expected {n}")
 
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        """(verts, vlab, faces, flab, other, fedge, vcell), for a stage that
+        works on the arrays themselves."""
+        return self.verts, self.vlab, self.faces, self.flab, self.other, self.fedge, self.vcell
+
     def with_(self, **changes: np.ndarray) -> LatticeMesh:
         """A copy with some arrays replaced (checked again)."""
         return replace(self, **changes)

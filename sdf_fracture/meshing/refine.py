@@ -518,15 +518,7 @@ def refine_crowded(lat, mesh: LatticeMesh) -> tuple[LatticeMesh, int, tuple[int,
     ``fedge`` -1, new vertices ``vcell`` (-1, -1, -1)), the number of
     regions refined and the evaluations spent (object, pattern).
     """
-    vpos, vlab, faces, flab, other, fedge, vcell = (
-        mesh.verts,
-        mesh.vlab,
-        mesh.faces,
-        mesh.flab,
-        mesh.other,
-        mesh.fedge,
-        mesh.vcell,
-    )
+    vpos, vlab, faces, flab, other, fedge, vcell = mesh.arrays()
     a = lat.arrays
     xp, nrm = a["xp"].astype(np.float64), a["nrm"].astype(np.float64)
     h = lat.h

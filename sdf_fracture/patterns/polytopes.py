@@ -23,7 +23,7 @@ from ..sdf.primitives import Everything, Plane
 from ..sdf.transforms import Rotate, Scale, Translate
 from .base import Pattern
 from .kinds import IntervalBox
-from .voronoi import bisector_planes
+from .voronoi import bisector_planes, padded_walls
 
 
 def convex_halfspaces(node: SDF) -> np.ndarray | None:
@@ -139,17 +139,25 @@ def clip_polytope(
         if res.status != 0 or res.x[3] <= 1e-9 * scale:
             return None
         centre = res.x[:3]
+    got = _intersect(allp, centre, scale)
+    return None if got is None else (got[0], got[1][: len(planes)])
+
+
+def _intersect(allp: np.ndarray, centre: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """(vertices, which rows carry them) of the half-spaces ``allp``
+    (``n . p <= o`` rows) around the interior point ``centre``, by one
+    qhull call; None when qhull finds the polytope degenerate.  A row
+    carries the polytope when a vertex lies within 1e-7 ``scale`` of it."""
     try:
-        hs = HalfspaceIntersection(np.column_stack([a, -allp[:, 3]]), centre)
+        hs = HalfspaceIntersection(np.column_stack([allp[:, :3], -allp[:, 3]]), centre)
     except QhullError:
         return None
     v = hs.intersections
     v = v[np.all(np.isfinite(v), axis=1)]
     if len(v) < 4:
         return None
-    gap = planes[:, 3][None, :] - v @ planes[:, :3].T
-    active = np.any(np.abs(gap) <= 1e-7 * scale, axis=0)
-    return v, active
+    gap = allp[:, 3][None, :] - v @ allp[:, :3].T
+    return v, np.any(np.abs(gap) <= 1e-7 * scale, axis=0)
 
 
 def polytope_moments(cells: list[tuple[np.ndarray, np.ndarray]], tol: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
@@ -381,16 +389,9 @@ def _voronoi_walls(found: tuple, lo: np.ndarray, hi: np.ndarray, corners: np.nda
     1e-6 of the box's diagonal inside cell ∩ box (None where none of the
     seed and four points from it towards the box's centre is), as
     :func:`clip_polytope` searches, all cells at once."""
-    seeds, indptr, _, normals, offsets = found
+    seeds = found[0]
     n = len(seeds)
-    counts = np.diff(indptr)
-    k = max(int(counts.max()), 1)
-    row = np.repeat(np.arange(n), counts)
-    col = np.arange(len(normals)) - indptr[row]
-    nrm = np.zeros((n, k, 3))
-    off = np.zeros((n, k))
-    valid = np.zeros((n, k), bool)
-    nrm[row, col], off[row, col], valid[row, col] = normals, offsets, True
+    _, nrm, off, valid = padded_walls(found)
     beyond = np.einsum("vx,ckx->ckv", corners, nrm) - off[..., None]  # (n, k, 8)
     miss = (valid & (beyond > 1e-12 * size).all(axis=2)).any(axis=1)
     keep = valid & ~(beyond <= 1e-12 * size).all(axis=2)
@@ -420,18 +421,10 @@ def _halfspace_vertices(
     pl: np.ndarray, box: np.ndarray, centre: np.ndarray, size: float
 ) -> tuple[np.ndarray, np.ndarray] | None:
     """(walls ``pl`` active on it and the box's faces it reaches, vertices)
-    of the polytope ``pl`` ∩ box around the interior point ``centre``, by
-    one qhull call; None when qhull finds it degenerate."""
-    allp = np.concatenate([pl, box])
-    try:
-        hs = HalfspaceIntersection(np.column_stack([allp[:, :3], -allp[:, 3]]), centre)
-    except QhullError:
+    of the polytope ``pl`` ∩ box around the interior point ``centre``; None
+    when qhull finds it degenerate."""
+    got = _intersect(np.concatenate([pl, box]), centre, size)
+    if got is None:
         return None
-    v = hs.intersections
-    v = v[np.all(np.isfinite(v), axis=1)]
-    if len(v) < 4:
-        return None
-    gap = allp[:, 3][None, :] - v @ allp[:, :3].T
-    on = np.any(np.abs(gap) <= 1e-7 * size, axis=0)
-    active, faces = on[: len(pl)], on[len(pl) :]
-    return np.concatenate([pl[active], box[faces]]), v
+    v, on = got
+    return np.concatenate([pl[on[: len(pl)]], box[on[len(pl) :]]]), v

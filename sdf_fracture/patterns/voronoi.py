@@ -187,6 +187,24 @@ def bisector_planes(pattern: Pattern) -> tuple[np.ndarray, np.ndarray, np.ndarra
     return seeds, indptr, indices, normals, offsets
 
 
+def padded_walls(found: tuple, pad: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`bisector_planes`' rows as padded arrays, one row a cell:
+    neighbour (n, k) (-1 padding), unit normal (n, k, 3) (zero padding),
+    offset (n, k) (``pad`` padding) and which entries are walls (n, k)."""
+    seeds, indptr, indices, normals, offsets = found
+    n = len(seeds)
+    counts = np.diff(indptr)
+    k = max(int(counts.max()), 1)
+    row = np.repeat(np.arange(n), counts)
+    col = np.arange(len(normals)) - indptr[row]
+    nbrs = np.full((n, k), -1, np.int64)
+    nrm = np.zeros((n, k, 3))
+    off = np.full((n, k), float(pad))
+    valid = np.zeros((n, k), bool)
+    nbrs[row, col], nrm[row, col], off[row, col], valid[row, col] = indices, normals, offsets, True
+    return nbrs, nrm, off, valid
+
+
 def cull_cells(pattern: Pattern, lo: np.ndarray, hi: np.ndarray) -> tuple[Pattern, np.ndarray]:
     """The pattern reduced to the cells that can meet the box ``[lo, hi]``,
     and the original id of each kept cell (:meth:`Pattern.cull`).  Exact

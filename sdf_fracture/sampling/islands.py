@@ -70,7 +70,7 @@ from scipy.spatial import cKDTree
 
 from ..patterns.base import Pattern
 from ..patterns.polytopes import polytope_balls
-from ..patterns.voronoi import bisector_planes
+from ..patterns.voronoi import bisector_planes, padded_walls
 from ..sdf.node import SDF, ArgumentTypeError
 from .chords import CONVEX, EMPTY, WHOLE, castable, cell_shapes, leaf_modes
 from .mass import cell_polytopes
@@ -146,18 +146,9 @@ class _Cells:
         found = bisector_planes(pattern)
         self.voronoi = found is not None
         if self.voronoi:
-            seeds, indptr, indices, normals, offsets = found
-            self.counts = np.diff(indptr)
-            k = int(self.counts.max())
-            row = np.repeat(np.arange(self.n), self.counts)
-            col = np.arange(len(normals)) - indptr[row]
-            self.nbrs = np.full((self.n, k), -1, np.int64)
-            self.normals = np.zeros((self.n, k, 3))
-            self.offsets = np.full((self.n, k), 1e300)  # padding: never the max
-            self.nbrs[row, col] = indices
-            self.normals[row, col] = normals
-            self.offsets[row, col] = offsets
-            self.tree = cKDTree(seeds)
+            # padding walls never the max
+            self.nbrs, self.normals, self.offsets, _ = padded_walls(found, pad=1e300)
+            self.tree = cKDTree(found[0])
 
     def values(self, pts: np.ndarray, cells: np.ndarray) -> np.ndarray:
         """SDF of cell ``cells[k]`` at ``pts[k]`` (m; exact inside, a bound outside)."""

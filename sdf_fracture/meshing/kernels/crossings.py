@@ -39,7 +39,8 @@ def crossing_kernels(f: Any, g: Any, has_pattern: bool, dtype: str, field: dict[
     root_cell = bracketed_root(cell_sampler(g))
     root_sign = bracketed_root(sign_sampler(f))
     unit, lattice_gradient = field["unit"], field["lattice_gradient"]
-    solve, crowded = vertex_kernels(dtype)["funcs"]["solve"], vertex_kernels(dtype)["funcs"]["crowded"]
+    vertex_funcs = vertex_kernels(dtype)["funcs"]
+    solve, crowded = vertex_funcs["solve"], vertex_funcs["crowded"]
     cell_labels = topology_kernels(dtype)["funcs"]["cell_labels"]
 
     @ti.func
