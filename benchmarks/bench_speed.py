@@ -162,7 +162,10 @@ if __name__ == "__main__":
         for k, p in enumerate(points):
             fut = service.submit(shape, sf.voronoi(seeds), sf.Impact(p, (0, 0, -1)), rtol=1e-2, seed=k, meshes=False)
             frac, seconds = fut.result()
-            out["realtime"].append(dict(worker_s=seconds, fragments=len(frac.fragments)))
+            t = frac.timings  # cumulative: cells, then islands, then the hulls (and their bodies)
+            out["realtime"].append(dict(worker_s=seconds, fragments=len(frac.fragments),
+                                        mass_s=t["mass_properties_s"], islands_s=t["islands_s"],
+                                        hulls_s=t["hulls_s"] - t["islands_s"] - t["mass_properties_s"]))
     print("RESULT " + json.dumps(out))
 """
 
@@ -176,7 +179,7 @@ if __name__ == "__main__":
     print("RESULT " + json.dumps(dict(latency_s=s["first_frame_latency_seconds"],
                                       switch_s=s["fracture_latency_seconds"], worker_s=s["fracture_seconds"],
                                       fragments=s["fragments"], frame_ms_p50=s["frame_ms"]["p50"],
-                                      render_ms_p50=s["render_ms"]["p50"])))
+                                      render_ms_p50=s["render_ms"]["p50"], switch_frame_ms=s["switch_frame_ms"])))
 """
 
 
@@ -272,7 +275,8 @@ def stages(sections: set[str], optimize: str) -> list[dict]:
                     f"FractureService real time (meshes=False), request {k}",
                     r["worker_s"],
                     0.1,
-                    f"{r['fragments']} fragments, 64 impact cells, one worker thread",
+                    f"{r['fragments']} fragments, 64 impact cells, one worker thread; mass {r['mass_s']:.3f}, "
+                    f"islands {r['islands_s']:.3f}, hulls {r['hulls_s']:.3f}",
                 )
             try:
                 demo = _child(_DEMO, cache, timeout=600)
@@ -285,7 +289,8 @@ def stages(sections: set[str], optimize: str) -> list[dict]:
                     demo["latency_s"],
                     0.25,
                     f"switched in at {demo['switch_s']:.3f} s, worker {demo['worker_s']:.3f} s, "
-                    f"{demo['fragments']} fragments, render p50 {demo['render_ms_p50']:.0f} ms",
+                    f"{demo['fragments']} fragments, render p50 {demo['render_ms_p50']:.0f} ms, "
+                    f"switch frame {demo['switch_frame_ms']:.0f} ms",
                 )
     return rows
 
