@@ -1,7 +1,7 @@
 PY ?= python3
 OUT ?= out
 
-.PHONY: install demo test lint bench gallery
+.PHONY: install demo test lint bench gallery stress
 
 install:
 	$(PY) -m pip install -q -e ".[test,bench,gallery]"
@@ -11,6 +11,9 @@ demo: install
 
 test: install
 	$(PY) -m pytest -q -rs tests
+
+stress: install
+	$(PY) benchmarks/stress.py --cases 1000
 
 gallery: install
 	$(PY) -m sdf_fracture.cli gallery --out gallery

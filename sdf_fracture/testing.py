@@ -61,8 +61,10 @@ def node_zoo() -> dict[str, SDF]:
     return zoo
 
 
-def _random_primitive(rng: np.random.Generator) -> SDF:
-    u = rng.uniform
+def _random_primitive(rng: np.random.Generator, numbers: np.random.Generator | None = None) -> SDF:
+    """A random primitive: its kind and axes from ``rng``, its numbers from
+    ``numbers`` (default ``rng``: the same draws, in the same order)."""
+    u = (rng if numbers is None else numbers).uniform
     kind = rng.integers(0, 10)
     c = u(-0.5, 0.5, 3)
     if kind == 0:
@@ -87,8 +89,10 @@ def _random_primitive(rng: np.random.Generator) -> SDF:
     return S.cone(u(0.2, 0.7), u(0.3, 1.4), top_radius=u(0.0, 0.2) * rng.integers(0, 2), axis="xyz"[rng.integers(0, 3)])
 
 
-def _unary(rng: np.random.Generator) -> list[Callable[[SDF], SDF]]:
-    u = rng.uniform
+def _unary(rng: np.random.Generator, numbers: np.random.Generator | None = None) -> list[Callable[[SDF], SDF]]:
+    """The unary operations, structure (axes, counts, octaves, noise seeds)
+    from ``rng`` and numbers from ``numbers`` (default ``rng``)."""
+    u = (rng if numbers is None else numbers).uniform
     return [
         lambda s: s.translate(u(-0.4, 0.4, 3)),
         lambda s: s.rotate(u(-3, 3), u(-1, 1, 3) + 1e-3),
@@ -109,28 +113,35 @@ def _unary(rng: np.random.Generator) -> list[Callable[[SDF], SDF]]:
     ]
 
 
-def random_shape(rng: np.random.Generator, depth: int = 6) -> SDF:
-    """A random composition of at most ``depth`` levels (seeded by ``rng``)."""
+def random_shape(rng: np.random.Generator, depth: int = 6, numbers: np.random.Generator | None = None) -> SDF:
+    """A random composition of at most ``depth`` levels (seeded by ``rng``).
+
+    ``numbers``: where the numbers (sizes, offsets, angles, blend radii) come
+    from, the structure (node kinds, arities, axes, counts) still from
+    ``rng``: one ``rng`` state with other ``numbers`` gives the same graph with
+    other parameters, which reuses its compiled kernels.  Default ``rng``.
+    """
+    num = rng if numbers is None else numbers
     if depth <= 1 or rng.random() < 0.2:
-        return _random_primitive(rng)
+        return _random_primitive(rng, numbers)
     for _ in range(20):
         if rng.random() < 0.55:
             n = int(rng.integers(2, 4))
-            kids = [random_shape(rng, depth - 1) for _ in range(n)]
-            k = float(rng.uniform(0.02, 0.3)) if rng.random() < 0.4 else 0.0
+            kids = [random_shape(rng, depth - 1, numbers) for _ in range(n)]
+            k = float(num.uniform(0.02, 0.3)) if rng.random() < 0.4 else 0.0
             op = rng.integers(0, 3)
             if op == 0:
                 return S.union(*kids, k=k)
             if op == 1:
                 return S.intersection(*kids, k=k)
             return S.difference(*kids, k=k)
-        child = random_shape(rng, depth - 1)
-        ops = _unary(rng)
+        child = random_shape(rng, depth - 1, numbers)
+        ops = _unary(rng, numbers)
         try:
             return ops[int(rng.integers(0, len(ops)))](child)
         except ValueError:  # e.g. twist of an unbounded child: pick again
             continue
-    return _random_primitive(rng)
+    return _random_primitive(rng, numbers)
 
 
 def random_tree(rng: np.random.Generator, nodes: int, offset: float = 0.0) -> SDF:

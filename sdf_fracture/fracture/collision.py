@@ -35,6 +35,10 @@ from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
 
 MARGIN = 0.001
 """pybullet's default collision margin for convex hulls (m); hulls are inset by it."""
+THIN_INSET = 0.45
+"""A hull too thin for the margin is inset by this share of its depth, and padded back by as much."""
+MIN_MARGIN = 1e-4
+"""Smallest collision margin a body is given (m)."""
 CONCAVE_TOLERANCE = 0.15
 """A hull more than this fraction larger than its fragment is cut into convex parts."""
 MAX_PARTS = 16
@@ -81,16 +85,19 @@ def hull_mesh(points: np.ndarray) -> trimesh.Trimesh | None:
     return hull_and_inset(points, None)[0]
 
 
-def hull_and_inset(points: np.ndarray, margin: float | None) -> tuple[trimesh.Trimesh | None, np.ndarray | None]:
+def hull_and_inset(
+    points: np.ndarray, margin: float | None
+) -> tuple[trimesh.Trimesh | None, np.ndarray | None, float | None]:
     """:func:`hull_mesh` of ``points`` and, with a ``margin`` (m), its
-    :func:`inset_hull` from the same qhull call; (None, None) for fewer than
-    four points or a flat set."""
+    inset (:func:`inset_hull`) and the margin it was inset by, from the
+    same qhull call; (None, None, None) for fewer than four points or a
+    flat set."""
     if len(points) < 4:
-        return None, None
+        return None, None, None
     try:
         hull = ConvexHull(points)
     except QhullError:
-        return None, None
+        return None, None, None
     verts = hull.points[hull.vertices]
     remap = np.full(len(hull.points), -1, np.int64)
     remap[hull.vertices] = np.arange(len(hull.vertices))
@@ -105,34 +112,49 @@ def hull_and_inset(points: np.ndarray, margin: float | None) -> tuple[trimesh.Tr
     ) < 0
     faces[flip] = faces[flip][:, ::-1]
     mesh = trimesh.Trimesh(verts, faces, process=False)
-    return mesh, (None if margin is None else _inset(hull.equations, verts, margin))
+    if margin is None:
+        return mesh, None, None
+    return (mesh, *_inset(hull.equations, verts, margin))
 
 
 def inset_hull(points: np.ndarray, margin: float) -> np.ndarray:
     """Vertices of the convex hull of ``points`` with every face moved
-    ``margin`` inward (the hull itself if it is too thin for that; the
-    points as they are if qhull finds them flat)."""
+    ``margin`` inward, or less where the hull is too thin for that
+    (:func:`inset_and_margin` says how much); the points as they are if
+    qhull finds them flat."""
+    return inset_and_margin(points, margin)[0]
+
+
+def inset_and_margin(points: np.ndarray, margin: float) -> tuple[np.ndarray, float]:
+    """:func:`inset_hull` of ``points`` and the margin (m) it was inset by:
+    ``margin``, or ``THIN_INSET`` of the depth of a hull whose centre lies
+    within ``2 margin`` of a face (at least ``MIN_MARGIN``), so that the
+    physics engine padding the inset by that margin puts its surface back
+    where the hull's is (padded by the full margin, a 2 mm sliver lying on
+    the ground would start 1 mm into it and jump); ``margin`` for a flat set."""
     try:
         hull = ConvexHull(points)
     except QhullError:
         try:
             hull = ConvexHull(points, qhull_options="QJ")  # nearly flat: joggle the input
         except QhullError:
-            return np.asarray(points, float)
+            return np.asarray(points, float), margin
     return _inset(hull.equations, points[hull.vertices], margin)
 
 
-def _inset(equations: np.ndarray, verts: np.ndarray, margin: float) -> np.ndarray:
+def _inset(equations: np.ndarray, verts: np.ndarray, margin: float) -> tuple[np.ndarray, float]:
     """The hull with faces ``equations`` (qhull's ``n . p + c <= 0``) and
-    vertices ``verts``, every face moved ``margin`` inward (the hull itself
-    when its centre is within ``2 margin`` of a face)."""
+    vertices ``verts``, every face moved inward by ``margin`` or, when the
+    hull's centre is within ``2 margin`` of a face, by ``THIN_INSET`` of
+    that depth; and the margin to pad it by (see :func:`inset_and_margin`)."""
     eq = equations.copy()
     centre = verts.mean(axis=0)
     depth = float((-(eq[:, :3] @ centre + eq[:, 3])).min())  # distance from the centre to the nearest face
-    if depth <= 2 * margin:
-        return verts
-    eq[:, 3] += margin
-    return HalfspaceIntersection(eq, centre).intersections
+    if depth <= 0:
+        return verts, margin
+    inset = margin if depth > 2 * margin else THIN_INSET * depth
+    eq[:, 3] += inset
+    return HalfspaceIntersection(eq, centre).intersections, max(inset, MIN_MARGIN)
 
 
 @dataclass(frozen=True)
@@ -144,7 +166,8 @@ class BodyShape:
     columns (a rotation); ``moments`` (3,) the principal moments (kg m^2);
     ``orientation`` (4,) the quaternion (x, y, z, w) of ``axes``; ``hulls``
     the convex parts' vertices in body coordinates (m), each hull inset by
-    the collision margin it was built with.
+    its entry of ``margins`` (m), the collision margin the physics engine
+    must pad it by.
     """
 
     center_of_mass: np.ndarray
@@ -152,6 +175,7 @@ class BodyShape:
     moments: np.ndarray
     orientation: np.ndarray
     hulls: list[np.ndarray]
+    margins: list[float]
 
 
 def quaternion(axes: np.ndarray) -> np.ndarray:
@@ -175,24 +199,28 @@ def body_shape(
     frame: tuple[np.ndarray, np.ndarray, np.ndarray],
     parts: list[np.ndarray],
     margin: float = MARGIN,
-    insets: list[np.ndarray | None] | None = None,
+    insets: list[tuple[np.ndarray, float] | None] | None = None,
 ) -> BodyShape:
     """The :class:`BodyShape` of a body with principal ``frame`` (centre of
     mass, axes, moments: ``MassProperties.principal_frame``) and convex
     ``parts`` (world vertex sets, m), each hull inset by ``margin`` (m) so
     that the physics engine's collision margin puts its surface back where
-    the part's is.  ``insets``: per part its inset hull (world m) where
-    already known (:func:`hull_and_inset`)."""
+    the part's is (less for a hull too thin for it: :func:`inset_and_margin`).
+    ``insets``: per part its inset hull (world m) and the margin it was inset
+    by, where already known (:func:`hull_and_inset`)."""
     com, axes, moments = frame
-    hulls = []
+    hulls, margins = [], []
     for k, verts in enumerate(parts):
         known = None if insets is None else insets[k]
         if known is not None:
-            hulls.append((np.asarray(known, float) - com) @ axes)
+            hulls.append((np.asarray(known[0], float) - com) @ axes)
+            margins.append(float(known[1]))
             continue
         local = (np.asarray(verts, float) - com) @ axes
-        hulls.append(inset_hull(local, margin) if len(local) >= 4 else local)
-    return BodyShape(com, axes, moments, quaternion(axes), hulls)
+        inset, used = inset_and_margin(local, margin) if len(local) >= 4 else (local, margin)
+        hulls.append(inset)
+        margins.append(float(used))
+    return BodyShape(com, axes, moments, quaternion(axes), hulls, margins)
 
 
 def project(sdf: Callable[[np.ndarray], np.ndarray], points: np.ndarray, steps: int = 3) -> np.ndarray:
@@ -382,6 +410,43 @@ def convex_parts(
     return convex_decomposition(mesh, tolerance)
 
 
+def clip_parts(parts: Sequence[np.ndarray], planes: np.ndarray) -> list[np.ndarray]:
+    """Each convex part (vertex set, m) cut to the convex cell ``planes``
+    (rows ``(n, o)``: ``n . p <= o``, world m).  A fragment's mesh can stray
+    from its cell by up to half a lattice cell where walls meet (at
+    resolution 16 on the fuzz suite's scenes: 5 cm of a 1.5 m object), and
+    its hull with it; neighbours' hulls would then start interpenetrated and
+    be pushed apart at rest.  Parts already inside are kept as they are, a
+    part wholly outside is dropped (all of them: the parts unchanged)."""
+    from ..patterns.polytopes import clip_polytope
+
+    planes = np.asarray(planes, float)
+    out = []
+    for verts in parts:
+        verts = np.asarray(verts, float)
+        scale = float(np.ptp(verts, axis=0).max()) if len(verts) else 0.0
+        over = verts @ planes[:, :3].T - planes[:, 3]
+        if len(verts) < 4 or scale <= 0 or over.max() <= 1e-9 * scale:
+            out.append(verts)
+            continue
+        try:
+            hull = ConvexHull(verts)
+        except QhullError:  # flat: nothing to collide with
+            out.append(verts)
+            continue
+        own = np.column_stack([hull.equations[:, :3], -hull.equations[:, 3]])
+        inner = (over <= 0).all(axis=1)
+        got = clip_polytope(
+            np.vstack([own, planes]),
+            verts.min(axis=0),
+            verts.max(axis=0),
+            inside=verts[inner].mean(axis=0) if inner.any() else verts.mean(axis=0),
+        )
+        if got is not None:
+            out.append(np.unique(np.round(got[0], 12), axis=0))
+    return out or [np.asarray(v, float) for v in parts]
+
+
 def collision_parts(
     meshes: Sequence[trimesh.Trimesh],
     tolerance: float = CONCAVE_TOLERANCE,
@@ -401,12 +466,14 @@ __all__ = [
     "MAX_PARTS",
     "BodyShape",
     "body_shape",
+    "clip_parts",
     "collision_parts",
     "convex_decomposition",
     "convex_parts",
     "extreme_points",
     "hull_and_inset",
     "hull_mesh",
+    "inset_and_margin",
     "inset_hull",
     "project",
     "quaternion",

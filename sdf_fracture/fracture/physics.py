@@ -6,7 +6,11 @@ shape is its convex hull, inset by the collision margin (pybullet pads every
 hull by about a millimetre: fragments that touch exactly would start 2 mm
 interpenetrated and be pushed apart faster than free fall, docs/DESIGN.md); a
 fragment whose hull is more than ``concave_tolerance`` larger than itself is
-cut into convex parts first (``collision.py``).
+cut into convex parts first (``collision.py``) and cut to its cell.  Pieces
+whose hulls still start interpenetrated by more than ``OVERLAP_DEPTH`` (a
+hull of a piece of a non-convex cell, two islands of one cell) do not
+collide with each other until they have come apart, so nothing is pushed
+apart at rest.
 
 The impact gives the detached fragments an impulse: its magnitude comes from
 the energy (|J| = sqrt(2 m E) over their mass m), shared by mass times a
@@ -31,8 +35,11 @@ import pybullet as pb
 from scipy.spatial.transform import Rotation
 
 from ..sdf.node import check_scalar, check_seed
-from .collision import CONCAVE_TOLERANCE
+from .collision import CONCAVE_TOLERANCE, MARGIN
 from .pipeline import Fracture
+
+OVERLAP_DEPTH = 5e-5
+"""Initial interpenetration (m) beyond which two pieces do not collide until they have come apart."""
 
 
 @dataclass
@@ -272,6 +279,9 @@ class PhysicsWorld:
                 angularDamping=0.0,
                 physicsClientId=client,
             )
+            for link, m in enumerate(shape.margins, -1):  # a thin hull's own, smaller margin
+                if m != MARGIN:
+                    pb.changeDynamics(body, link, collisionMargin=m, physicsClientId=client)
             if not sleep:
                 pb.changeDynamics(
                     body, -1, activationState=pb.ACTIVATION_STATE_DISABLE_SLEEPING, physicsClientId=client
@@ -305,6 +315,22 @@ class PhysicsWorld:
             )
             pb.changeConstraint(cid, maxForce=1e12, physicsClientId=client)
             constraints[(b.a, b.b)] = (cid, bond_strength * b.area)
+        # pieces whose hulls start interpenetrated (the hull of a piece of a
+        # non-convex cell covers some of its neighbours'; two islands of one
+        # cell) would be pushed apart at once: such pairs do not collide
+        # until they have come apart (``step``)
+        pb.performCollisionDetection(physicsClientId=client)
+        index = {body: i for i, body in enumerate(bodies)}
+        ghosts = set()
+        for c in pb.getContactPoints(physicsClientId=client):
+            a, b = index.get(c[1]), index.get(c[2])
+            if a is None or b is None or c[8] >= -OVERLAP_DEPTH or (min(a, b), max(a, b)) in constraints:
+                continue
+            ghosts.add((c[1], c[2], c[3], c[4]) if c[1] < c[2] else (c[2], c[1], c[4], c[3]))
+        self._ghosts = sorted(ghosts)
+        self._overlapping = len(self._ghosts)
+        for a, b, la, lb in self._ghosts:
+            pb.setCollisionFilterPair(a, b, la, lb, 0, physicsClientId=client)
         impulses = _impulses(fracture, frs, rng, impulse_scale, cone_deg, falloff)
         for i, (j, point) in impulses.items():
             fr = frs[i]
@@ -332,6 +358,13 @@ class PhysicsWorld:
                     pb.removeConstraint(cid, physicsClientId=client)
                     del self._constraints[key]
                     self.events.append(dict(frame=self.frame, a=key[0], b=key[1], force_n=float(force)))
+        if self._ghosts:  # pairs that started interpenetrated collide again once apart
+            apart = [
+                g for g in self._ghosts if not pb.getClosestPoints(g[0], g[1], 0.0, g[2], g[3], physicsClientId=client)
+            ]
+            for a, b, la, lb in apart:
+                pb.setCollisionFilterPair(a, b, la, lb, 1, physicsClientId=client)
+            self._ghosts = [g for g in self._ghosts if g not in apart]
 
     def poses(self) -> tuple[np.ndarray, np.ndarray]:
         """Positions (n, 3) and quaternions (n, 4; x, y, z, w) mapping every
@@ -361,6 +394,8 @@ class PhysicsWorld:
             bonds_left=len(self._constraints),
             bonds_broken=len(self.events),
             impulse_ns=self._impulse,
+            overlapping_pairs=self._overlapping,
+            overlapping_left=len(self._ghosts),
         )
 
     def close(self) -> None:

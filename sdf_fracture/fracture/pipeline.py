@@ -60,6 +60,7 @@ from scipy.spatial import cKDTree
 
 from ..meshing.fragments import EXTERIOR, INTERIOR, FragmentMesh, mesh_fragments
 from ..patterns.base import Pattern
+from ..patterns.polytopes import box_halfspaces
 from ..patterns.voronoi import cull_cells
 from ..sampling.islands import Islands, find_islands
 from ..sampling.mass import (
@@ -76,6 +77,7 @@ from .collision import (
     MARGIN,
     BodyShape,
     body_shape,
+    clip_parts,
     collision_parts,
     extreme_points,
     hull_and_inset,
@@ -177,6 +179,11 @@ class Bond:
     area: float
 
 
+def _closed(mesh: trimesh.Trimesh) -> bool:
+    """Whether ``mesh`` is a closed, consistently wound, outward solid."""
+    return bool(len(mesh.faces) and mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0)
+
+
 def _components(mesh: trimesh.Trimesh) -> list[np.ndarray]:
     """Face indices of each edge-connected component of ``mesh``."""
     lab = trimesh.graph.connected_component_labels(mesh.face_adjacency, node_count=len(mesh.faces))
@@ -235,7 +242,7 @@ class Fracture:
         self.options = options
         self.timings: dict[str, float] = {}
         self.remeshed: dict[str, Any] = dict(cells=[], boxes=0, volume_m3=0.0)
-        self.island_report: dict[str, Any] = dict(merged=0, merged_volume_m3=0.0, meshed_apart=0)
+        self.island_report: dict[str, Any] = dict(merged=0, merged_volume_m3=0.0, meshed_apart=0, boxed=0)
         self._parts: dict[float, list[list[np.ndarray]]] = {}
         self._bodies: dict[float, list[BodyShape]] = {}
 
@@ -367,17 +374,32 @@ class Fracture:
         """One :class:`Fragment` per island of every non-empty cell (with
         ``meshes=False``: its mesh the convex hull of its rays' boundary
         points)."""
-        self.island_report = dict(merged=0, merged_volume_m3=0.0, meshed_apart=0)
+        self.island_report = dict(merged=0, merged_volume_m3=0.0, meshed_apart=0, boxed=0)
         if not self.meshes:
-            self._insets: list[np.ndarray | None] = []
+            self._insets: list[tuple[np.ndarray, float] | None] = []
             return self._hull_fragments()
         cells = self.cells
         out: list[Fragment] = []
+        broken: list[int] = []
+        floor = BOX_FLOOR * float(np.max(np.ptp(self.shape.bounds, axis=0)))
         for fm in self._meshes:
             c = fm.cell
             if cells.empty[c]:
                 continue
-            for k, (mesh, material, neighbor, uv, props) in enumerate(self._cell_pieces(fm)):
+            pieces = self._cell_pieces(fm)
+            if len(pieces) == 1 and not _closed(pieces[0][0]):
+                broken.append(int(c))  # meshed again below, as a cell too thin for the lattice
+                continue
+            for k, (mesh, material, neighbor, uv, props) in enumerate(pieces):
+                if not _closed(mesh):  # a piece the lattice could not close: its equivalent box
+                    mesh = _box_mesh(*equivalent_box(props), floor)
+                    n = len(mesh.faces)
+                    material, neighbor, uv = (
+                        np.full(n, INTERIOR, np.int8),
+                        np.full(n, -1, np.int64),
+                        np.zeros((n, 3, 2), np.float32),
+                    )
+                    self.island_report["boxed"] += 1
                 out.append(
                     Fragment(
                         len(out),
@@ -395,7 +417,8 @@ class Fracture:
         # a cell too thin for the shared lattice still becomes a fragment:
         # meshed on a lattice of its own, or an equivalent box if even that
         # finds nothing (its mass properties come from the rays either way)
-        meshed = {fm.cell for fm in self._meshes}
+        # and so does a cell whose lattice mesh came out open, flat or inside out
+        meshed = {fm.cell for fm in self._meshes} - set(broken)
         lost = [int(c) for c in np.flatnonzero(~cells.empty) if int(c) not in meshed]
         boxes = 0
         for c in lost:
@@ -559,10 +582,10 @@ class Fracture:
                 if not rays.any():
                     rays = lab == k
                 # the hull and its inset for the physics from one qhull call
-                mesh, inset = hull_and_inset(extreme_points(seg.ends[rays].reshape(-1, 3)), MARGIN)
+                mesh, inset, margin = hull_and_inset(extreme_points(seg.ends[rays].reshape(-1, 3)), MARGIN)
                 if mesh is None:  # too few points: its equivalent box
                     mesh = _box_mesh(*equivalent_box(props), floor)
-                self._insets.append(inset)
+                self._insets.append(None if inset is None else (inset, margin))
                 m = len(mesh.faces)
                 out.append(
                     Fragment(
@@ -655,7 +678,16 @@ class Fracture:
             frs = self.fragments
             per_cell = Counter(fr.cell for fr in frs)
             sdfs = [fr.sdf if per_cell[fr.cell] == 1 else None for fr in frs]
-            self._parts[tol] = collision_parts([fr.mesh for fr in frs], tol, sdfs)
+            parts = collision_parts([fr.mesh for fr in frs], tol, sdfs)
+            # no hull pokes out of its cell into a neighbour's, nor out of the
+            # object's bounds into the ground (non-convex cells: the bounds only)
+            polys = self.cell_polytopes
+            bounds = box_halfspaces(*self.shape.bounds)
+            kept = {int(cid): i for i, cid in enumerate(self.cell_ids)}
+            cuts = [polys[0][kept[fr.cell]] if polys is not None else None for fr in frs]
+            self._parts[tol] = [
+                clip_parts(ps, bounds if cut is None else cut) for ps, cut in zip(parts, cuts, strict=True)
+            ]
             self.timings["hulls_s"] = time.perf_counter() - t0
         return self._parts[tol]
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 import trimesh
-from scipy.spatial import Delaunay
+from scipy.spatial import ConvexHull, Delaunay
 
 from sdf_fracture.fracture.collision import CONCAVE_TOLERANCE, collision_parts, convex_parts, inset_hull
 
@@ -51,11 +51,18 @@ def test_an_open_mesh_falls_back_to_vhacd():
     assert all(len(p) >= 4 and np.isfinite(p).all() for p in parts[0])
 
 
-def test_a_hull_too_thin_to_inset_is_kept_as_it_is():
+def test_a_hull_too_thin_for_the_margin_is_inset_by_less_and_padded_back_by_as_much():
+    from sdf_fracture.fracture.collision import THIN_INSET, inset_and_margin
+
     # 3 mm thick: the centre lies 1.5 mm from two faces, less than twice the 1 mm margin
     slab = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 0.003)], float)
-    kept = inset_hull(slab, 0.001)
-    np.testing.assert_allclose(np.sort(kept, axis=0), np.sort(slab, axis=0))
+    inset, margin = inset_and_margin(slab, 0.001)
+    assert margin == pytest.approx(THIN_INSET * 0.0015)
+    # every face moved in by that margin: the engine's padding puts it back
+    assert np.ptp(inset, axis=0) == pytest.approx(np.array([1, 1, 0.003]) - 2 * margin)
+    np.testing.assert_allclose(np.sort(inset_hull(slab, 0.001), axis=0), np.sort(inset, axis=0))
+    thick, full = inset_and_margin(slab * [1, 1, 10], 0.001)
+    assert full == 0.001
 
 
 def test_body_shape_is_the_parts_in_the_principal_frame_inset_by_the_margin():
@@ -96,9 +103,24 @@ def test_hull_and_inset_from_one_qhull_call_match_the_two_functions():
     from sdf_fracture.fracture.collision import MARGIN, hull_and_inset, hull_mesh
 
     pts = np.random.default_rng(9).normal(size=(300, 3)) * (0.2, 0.1, 0.05)
-    mesh, inset = hull_and_inset(pts, MARGIN)
+    mesh, inset, _ = hull_and_inset(pts, MARGIN)
     ref = hull_mesh(pts)
     assert np.array_equal(mesh.vertices, ref.vertices) and np.array_equal(mesh.faces, ref.faces)
     assert mesh.is_volume and mesh.volume > 0
     assert np.allclose(np.sort(inset, axis=0), np.sort(inset_hull(pts, MARGIN), axis=0))
-    assert hull_and_inset(pts[:3], MARGIN) == (None, None)
+    assert hull_and_inset(pts[:3], MARGIN) == (None, None, None)
+
+
+def test_clip_parts_cuts_a_part_to_its_cell_and_keeps_those_inside():
+    from sdf_fracture.fracture.collision import clip_parts
+
+    cube = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
+    planes = np.array([[1.0, 0, 0, 0.5], [0, 0, 1.0, 2.0]])  # x <= 0.5, z <= 2
+    inside = cube * [0.4, 1, 1]
+    far = cube + [3.0, 0, 0]
+    got = clip_parts([cube, inside, far], planes)
+    assert len(got) == 2  # the part wholly outside is dropped
+    assert got[0][:, 0].max() <= 0.5 + 1e-12
+    assert np.isclose(ConvexHull(got[0]).volume, 0.5)
+    np.testing.assert_array_equal(got[1], inside)  # untouched
+    assert len(clip_parts([far], planes)) == 1  # nothing left: the parts as they were

@@ -121,3 +121,34 @@ def test_principal_frame_diagonalises_the_inertia(slab):
     assert np.allclose(axes.T @ axes, np.eye(3)) and np.linalg.det(axes) > 0
     assert np.allclose(axes.T @ mp.inertia @ axes, np.diag(moments), atol=1e-12 * np.abs(moments).max())
     assert np.array_equal(com, mp.center_of_mass)
+
+
+@pytest.fixture(scope="module")
+def cutout_pieces():
+    """Real-time pieces of non-convex cells: their hulls cover some of their neighbours'."""
+    img = np.zeros((12, 10), int)
+    img[3:9, 2:7] = 1
+    img[5:7, 0:10] = 2
+    img[:, 8:] = 3
+    return sf.fracture(sf.box((1.2, 1.2, 0.3)), sf.cutout(img, 1.4), None, meshes=False, rtol=3e-2)
+
+
+def test_pieces_whose_hulls_start_interpenetrated_do_not_push_each_other(cutout_pieces):
+    with sf.PhysicsWorld(cutout_pieces, 30, gravity_scale=0.0, impulse_scale=0.0) as world:
+        start = world.poses()[0]
+        for _ in range(15):
+            world.step()
+        assert world.stats["overlapping_pairs"] > 0
+        assert np.abs(world.poses()[0] - start).max() < 1e-9
+
+
+def test_pairs_that_started_interpenetrated_collide_again_once_apart(cutout_pieces):
+    import pybullet as pb
+
+    with sf.PhysicsWorld(cutout_pieces, 30, gravity_scale=0.0, impulse_scale=0.0) as world:
+        before = world.stats["overlapping_left"]
+        a = world._ghosts[0][0]
+        pb.resetBasePositionAndOrientation(a, [10.0, 10.0, 10.0], [0, 0, 0, 1], physicsClientId=world._client)
+        world.step()
+        after = world.stats["overlapping_left"]
+    assert after < before

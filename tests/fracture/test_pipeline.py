@@ -284,3 +284,29 @@ def test_options_travel_together_and_read_as_attributes():
     assert again.options == frac.options.__class__(resolution=16, rtol=5e-3, seed=4, meshes=True)
     with pytest.raises(AttributeError):
         frac.rtol = 1e-4  # options are fixed once the fracture is made
+
+
+def test_a_cell_whose_lattice_mesh_came_out_inside_out_is_meshed_again():
+    shape = sf.box(0.8)
+    frac = sf.fracture(shape, sf.voronoi([[-0.2, 0, 0], [0.2, 0, 0], [0, 0.3, 0]]), resolution=16, rtol=3e-2)
+    bad = frac._meshes[0]
+    bad.mesh.faces = bad.mesh.faces[:, ::-1]  # as the lattice left a crumb of a cell at 16
+    assert bad.mesh.volume < 0
+    frs = frac.fragments
+    assert all(fr.mesh.is_watertight and fr.mesh.volume > 0 for fr in frs)
+    assert int(frac.cell_ids[bad.cell]) in frac.remeshed["cells"]
+    assert sum(fr.mass_properties.volume for fr in frs) == pytest.approx(frac.cells.volume.sum())
+
+
+def test_no_collision_hull_pokes_out_of_its_cell():
+    # at 16 the lattice's meshes stray from their cells where walls meet; the hulls must not
+    shape = sf.sphere(0.7)
+    seeds = sf.uniform_seeds(12, (-0.7,) * 3, (0.7,) * 3, seed=3)
+    frac = sf.fracture(shape, sf.voronoi(seeds), resolution=16, rtol=3e-2)
+    kept = {int(c): i for i, c in enumerate(frac.cell_ids)}
+    planes = frac.cell_polytopes[0]
+    size = 1.4
+    for fr, parts in zip(frac.fragments, frac.collision_parts, strict=True):
+        pl = planes[kept[fr.cell]]
+        for p in parts:
+            assert (p @ pl[:, :3].T - pl[:, 3]).max() <= 1e-9 * size
