@@ -43,9 +43,9 @@ import numpy as np
 from .fracture.collision import project
 from .fracture.impact import Impact
 from .patterns import base as _pattern_base
-from .sdf.noise import noise as _noise
 from .sdf import primitives as _prim
 from .sdf.node import SDF
+from .sdf.noise import noise as _noise
 from .testing import random_shape
 
 STRUCTURES = 50
