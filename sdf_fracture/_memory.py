@@ -42,17 +42,23 @@ def gib(nbytes: float) -> str:
     return f"{nbytes / 2**30:.1f} GiB"
 
 
-def check_budget(need: float, what: str, advice: str, scale: float | None = None) -> None:
+def check_budget(
+    need: float, what: str, advice: str, scale: float | None = None, per_item: float | None = None
+) -> None:
     """Raise :class:`MemoryBudgetError` when ``need`` bytes exceed
     ``HEADROOM`` of :func:`available_bytes`; ``what`` names the request,
     ``advice`` what to lower.  ``advice`` may use ``{scaled}``: ``scale`` (a
     quantity the need grows with the square of, such as a resolution)
-    times the square root of the share of the need that fits."""
+    times the square root of the share of the need that fits; and ``{fit}``:
+    how many items of ``per_item`` bytes fit (a need linear in a count)."""
     budget = HEADROOM * available_bytes()
     if need <= budget:
         return
     fraction = (budget / need) ** 0.5
     raise MemoryBudgetError(
         f"{what} would need about {gib(need)}, but {gib(budget)} of memory is available to it "
-        f"({gib(available_bytes())} free); {advice.format(scaled=int(scale * fraction) if scale else None)}"
+        f"({gib(available_bytes())} free); "
+        + advice.format(
+            scaled=int(scale * fraction) if scale else None, fit=int(budget / per_item) if per_item else None
+        )
     )

@@ -285,7 +285,8 @@ def _energies(frac, sim) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     world_axes = np.einsum("fnij,njk->fnik", rot[:-1], axes)  # principal axes at each interval's start
     w_body = np.einsum("fnji,fnj->fni", world_axes, omega)
     kinetic += 0.5 * np.einsum("nk,fnk,fnk->f", moments, w_body, w_body)
-    potential = GRAVITY * np.einsum("n,fn->f", mass, centres[:-1, :, 2])
+    # at each interval's middle, as the mean velocity is (at its start, free fall would gain energy)
+    potential = GRAVITY * np.einsum("n,fn->f", mass, 0.5 * (centres[:-1, :, 2] + centres[1:, :, 2]))
     return kinetic + potential, np.linalg.norm(v, axis=2), mass
 
 

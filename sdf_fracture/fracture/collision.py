@@ -154,7 +154,11 @@ def _inset(equations: np.ndarray, verts: np.ndarray, margin: float) -> tuple[np.
         return verts, margin
     inset = margin if depth > 2 * margin else THIN_INSET * depth
     eq[:, 3] += inset
-    return HalfspaceIntersection(eq, centre).intersections, max(inset, MIN_MARGIN)
+    try:
+        out = HalfspaceIntersection(eq, centre).intersections
+    except QhullError:  # hundreds of nearly coplanar faces: shrink towards the centre instead,
+        out = centre + (verts - centre) * (1.0 - inset / depth)  # which moves every face in by >= inset
+    return out, max(inset, MIN_MARGIN)
 
 
 @dataclass(frozen=True)
@@ -444,6 +448,8 @@ def clip_parts(parts: Sequence[np.ndarray], planes: np.ndarray) -> list[np.ndarr
         )
         if got is not None:
             out.append(np.unique(np.round(got[0], 12), axis=0))
+        elif not (over > 0).all(axis=0).any():  # not wholly outside one plane: qhull gave up, keep it whole
+            out.append(verts)
     return out or [np.asarray(v, float) for v in parts]
 
 

@@ -47,6 +47,7 @@ from functools import lru_cache
 import numpy as np
 import taichi as ti
 
+from .._memory import check_budget
 from ..backends.taichi_backend import DTYPES, KERNELS, compiled
 from ..patterns.base import Pattern
 from ..sdf.node import SDF, ArgumentTypeError, check_scalar, check_seed
@@ -57,6 +58,13 @@ _QUANTUM = 2.0**-50
 
 MAX_PIECES = 8
 """Pieces (cells crossed inside the object) kept per recorded ray for boundary points."""
+
+CELL_BYTES = 64 * 1024
+"""Memory one cell of a pattern may take while its mass properties are
+estimated (bytes: its polytope, lattices, moments and recorded chords; a
+fracture adds its islands and hull); a request for more cells than fit in
+the memory available is refused before it allocates.  ``python
+benchmarks/bench_memory.py --sections cells`` measures it (BENCHMARKS.md)."""
 
 _LOG = logging.getLogger("sdf_fracture.sampling")
 
@@ -593,6 +601,8 @@ def _worst(summary: _Summary, rtol: float, min_fraction: float, moment_rtol: flo
         return math.inf
     ratios = [math.sqrt(float((summary.volume_stderr**2).sum())) / total / rtol]
     big = vol >= min_fraction * total
+    if not big.any():  # thousands of cells, none of min_fraction: the total answers for them all
+        return ratios[0]
     ratios.append(float(np.max(summary.volume_stderr[big] / vol[big])) / rtol)
     size = np.cbrt(vol[big])
     ratios.append(float(np.max(summary.com_stderr[big].max(axis=1) / size)) / moment_rtol)
@@ -635,6 +645,13 @@ def _estimate(
         raise ValueError("mass_properties needs a shape with finite bounds (intersect it with a box)")
     if method not in ("auto", "trace", "chords"):
         raise ValueError(f"method must be 'auto', 'trace' or 'chords', got {method!r}")
+    n_cells = 1 if pattern is None else pattern.n_cells
+    check_budget(
+        n_cells * CELL_BYTES,
+        f"mass properties of {n_cells} cells",
+        "use fewer cells (about {fit} fit; a fracture keeps the cells that meet the object's bounds)",
+        per_item=CELL_BYTES,
+    )
     rng = np.random.default_rng(seed)
     if method != "trace":
         from .chords import castable

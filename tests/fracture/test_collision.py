@@ -124,3 +124,22 @@ def test_clip_parts_cuts_a_part_to_its_cell_and_keeps_those_inside():
     assert np.isclose(ConvexHull(got[0]).volume, 0.5)
     np.testing.assert_array_equal(got[1], inside)  # untouched
     assert len(clip_parts([far], planes)) == 1  # nothing left: the parts as they were
+
+
+def test_an_inset_qhull_gives_up_on_is_a_shrunk_hull(monkeypatch):
+    import importlib
+
+    from scipy.spatial import QhullError
+
+    col = importlib.import_module("sdf_fracture.fracture.collision")
+
+    def fail(*args, **kwargs):
+        raise QhullError("QH6297 Qhull precision error (qh_check_maxout)")
+
+    cube = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
+    monkeypatch.setattr(col, "HalfspaceIntersection", fail)
+    inset, margin = col.inset_and_margin(cube, 0.01)
+    assert margin == 0.01
+    hull = ConvexHull(cube)
+    depth = -(inset @ hull.equations[:, :3].T + hull.equations[:, 3])
+    assert depth.min() >= 0.01 - 1e-12  # every face at least the margin in

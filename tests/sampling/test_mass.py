@@ -265,3 +265,35 @@ def test_a_part_keeps_the_density_and_scales_the_errors_to_its_share():
     np.testing.assert_allclose(half.inertia_stderr, whole.inertia_stderr / 2)
     np.testing.assert_array_equal(half.center_of_mass_stderr, whole.center_of_mass_stderr)
     np.testing.assert_array_equal(half.center_of_mass, [0.1, 0.0, 0.0])
+
+
+@pytest.mark.parametrize("method", ["chords", "trace"])
+def test_cells_all_below_min_fraction_answer_through_the_total(method):
+    # thousands of cells leave none above min_fraction (1e-3 of the total): the total decides
+    shape = sf.sphere(0.5)
+    seeds = sf.uniform_seeds(6, (-0.5,) * 3, (0.5,) * 3, seed=1)
+    out = sf.fragment_mass_properties(shape, sf.voronoi(seeds), rtol=3e-2, min_fraction=0.9, method=method)
+    assert out.volume.sum() == pytest.approx(4 / 3 * np.pi * 0.125, rel=0.05)
+
+
+class _PassedTheGuard(Exception):
+    pass
+
+
+@pytest.mark.parametrize("share, refused", [(0.7, False), (1.6, True)])
+def test_too_many_cells_are_refused_before_anything_is_allocated(monkeypatch, share, refused):
+    from sdf_fracture._memory import HEADROOM, available_bytes
+    from sdf_fracture.sampling import mass
+
+    fit = int(HEADROOM * available_bytes() / mass.CELL_BYTES)  # cells this machine holds now
+    seeds = np.random.default_rng(0).uniform(-0.8, 0.8, (int(share * fit), 3))
+
+    def passed(*args, **kwargs):
+        raise _PassedTheGuard
+
+    monkeypatch.setattr(mass, "cell_polytopes", passed)  # the first big allocation
+    with pytest.raises(sf.MemoryBudgetError if refused else _PassedTheGuard) as err:
+        sf.fragment_mass_properties(sf.csg_scene(), sf.voronoi(seeds), rtol=1e-2)
+    if refused:
+        assert f"mass properties of {len(seeds)} cells" in str(err.value)
+        assert "use fewer cells (about" in str(err.value)
