@@ -453,7 +453,8 @@ def run_case(case: Case, determinism: bool | None = None) -> Outcome:
         return out
     except Exception as exc:  # anything else is a bug
         tb = traceback.extract_tb(exc.__traceback__)[-1]
-        out.failures.append(f"raised {type(exc).__name__}: {exc} ({Path(tb.filename).name}:{tb.lineno})")
+        text = " ".join(str(exc).split())[:300]  # one line, however long the message
+        out.failures.append(f"raised {type(exc).__name__}: {text} ({Path(tb.filename).name}:{tb.lineno})")
     if out.failures:
         out.status = "failed"
     return out

@@ -131,14 +131,14 @@ def inset_and_margin(points: np.ndarray, margin: float) -> tuple[np.ndarray, flo
     within ``2 margin`` of a face (at least ``MIN_MARGIN``), so that the
     physics engine padding the inset by that margin puts its surface back
     where the hull's is (padded by the full margin, a 2 mm sliver lying on
-    the ground would start 1 mm into it and jump); ``margin`` for a flat set."""
+    the ground would start 1 mm into it and jump); ``MIN_MARGIN`` for a flat set."""
     try:
         hull = ConvexHull(points)
     except QhullError:
         try:
             hull = ConvexHull(points, qhull_options="QJ")  # nearly flat: joggle the input
         except QhullError:
-            return np.asarray(points, float), margin
+            return np.asarray(points, float), MIN_MARGIN  # flat: as little padding as there can be
     return _inset(hull.equations, points[hull.vertices], margin)
 
 
@@ -151,7 +151,7 @@ def _inset(equations: np.ndarray, verts: np.ndarray, margin: float) -> tuple[np.
     centre = verts.mean(axis=0)
     depth = float((-(eq[:, :3] @ centre + eq[:, 3])).min())  # distance from the centre to the nearest face
     if depth <= 0:
-        return verts, margin
+        return verts, MIN_MARGIN
     inset = margin if depth > 2 * margin else THIN_INSET * depth
     eq[:, 3] += inset
     try:
@@ -171,7 +171,8 @@ class BodyShape:
     ``orientation`` (4,) the quaternion (x, y, z, w) of ``axes``; ``hulls``
     the convex parts' vertices in body coordinates (m), each hull inset by
     its entry of ``margins`` (m), the collision margin the physics engine
-    must pad it by.
+    must pad it by.  ``hulls[0]`` is the base; the others (the links of a
+    compound) all take the full margin.
     """
 
     center_of_mass: np.ndarray
@@ -221,9 +222,17 @@ def body_shape(
             margins.append(float(known[1]))
             continue
         local = (np.asarray(verts, float) - com) @ axes
-        inset, used = inset_and_margin(local, margin) if len(local) >= 4 else (local, margin)
+        inset, used = inset_and_margin(local, margin) if len(local) >= 4 else (local, MIN_MARGIN)
         hulls.append(inset)
         margins.append(float(used))
+    if len(hulls) > 1:
+        # pybullet gives a body's own margin to its base alone (a link keeps the
+        # default): the thickest part is the base, and a part too thin for the
+        # full margin is left out of the links, where it would stand out of the
+        # fragment by up to the margin (it is thinner than twice the margin)
+        order = sorted(range(len(hulls)), key=lambda k: (-margins[k], -float(np.prod(np.ptp(hulls[k], axis=0)))))
+        keep = [order[0]] + [k for k in order[1:] if margins[k] >= margin]
+        hulls, margins = [hulls[k] for k in keep], [margins[k] for k in keep]
     return BodyShape(com, axes, moments, quaternion(axes), hulls, margins)
 
 

@@ -279,9 +279,8 @@ class PhysicsWorld:
                 angularDamping=0.0,
                 physicsClientId=client,
             )
-            for link, m in enumerate(shape.margins, -1):  # a thin hull's own, smaller margin
-                if m != MARGIN:
-                    pb.changeDynamics(body, link, collisionMargin=m, physicsClientId=client)
+            if shape.margins[0] != MARGIN:  # a thin base's own, smaller margin (links keep the full one)
+                pb.changeDynamics(body, -1, collisionMargin=shape.margins[0], physicsClientId=client)
             if not sleep:
                 pb.changeDynamics(
                     body, -1, activationState=pb.ACTIVATION_STATE_DISABLE_SLEEPING, physicsClientId=client

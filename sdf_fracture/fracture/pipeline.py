@@ -470,6 +470,9 @@ class Fracture:
         if not self._sdf_islands:  # the mesh's connected components, shared by their volumes
             faces_of = _components(fm.mesh)
             meshes = [fm.mesh.submesh([f], append=True) for f in faces_of] if len(faces_of) > 1 else [fm.mesh]
+            solid = [i for i, m in enumerate(meshes) if m.volume > 0]
+            if 0 < len(solid) < len(meshes):  # flat or inside-out debris of the lattice: no piece of its own
+                faces_of, meshes = [faces_of[i] for i in solid], [meshes[i] for i in solid]
             vols = np.array([max(m.volume, 0.0) for m in meshes])
             out = []
             for f, m, v in zip(faces_of, meshes, vols, strict=True):

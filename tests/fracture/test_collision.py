@@ -143,3 +143,19 @@ def test_an_inset_qhull_gives_up_on_is_a_shrunk_hull(monkeypatch):
     hull = ConvexHull(cube)
     depth = -(inset @ hull.equations[:, :3].T + hull.equations[:, 3])
     assert depth.min() >= 0.01 - 1e-12  # every face at least the margin in
+
+
+def test_a_compound_keeps_its_thick_parts_and_makes_the_thickest_its_base():
+    from sdf_fracture.fracture.collision import MARGIN, body_shape
+
+    def box(lo, hi):
+        return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])], float)
+
+    thin = box((0, 0, 0), (0.2, 0.2, 0.0015))  # thinner than twice the margin
+    small = box((0, 0, 0.1), (0.05, 0.05, 0.15))
+    big = box((0.3, 0, 0), (0.6, 0.3, 0.3))
+    shape = body_shape((np.zeros(3), np.eye(3), np.ones(3)), [thin, small, big])
+    assert len(shape.hulls) == 2 and shape.margins == [MARGIN, MARGIN]
+    assert np.ptp(shape.hulls[0], axis=0)[0] == pytest.approx(0.3 - 2 * MARGIN)  # the big one is the base
+    alone = body_shape((np.zeros(3), np.eye(3), np.ones(3)), [thin])
+    assert len(alone.hulls) == 1 and alone.margins[0] < MARGIN  # a thin base keeps its own margin
