@@ -7,7 +7,8 @@ or composition, a random impact (or none) and random options.
 collision hulls, two short simulations, an animated glTF export, a small
 render) and checks:
 
-* nothing raises but a ``ValueError`` (a refusal, whose message is kept);
+* nothing raises but a documented ``ValueError`` (``REFUSALS``: an empty
+  object, an impact that misses it, a request too big for the memory);
 * nothing is NaN or infinite (mass properties, meshes, hulls, poses, pixels);
 * the fragment volumes add up to the object's volume (measured apart)
   within ``VOLUME_SIGMAS`` of their combined standard errors;
@@ -60,6 +61,12 @@ REST_TOL = 1e-3
 """Largest motion (fraction of the object's size) with no impulse and no gravity."""
 ENERGY_SLACK = 0.1
 """Share of the energy budget the finite-difference energy may exceed it by (frame sampling)."""
+REFUSALS = (
+    "the impact point is outside the object",
+    "has no volume inside its bounds",
+    "would need about",  # a MemoryBudgetError
+)
+"""What the refusals of valid-looking input say; any other ValueError is a failure."""
 DETERMINISM_EVERY = 5
 """Every this many cases is run twice and compared byte for byte."""
 PATTERN_KINDS = (
@@ -448,9 +455,13 @@ def run_case(case: Case, determinism: bool | None = None) -> Outcome:
             _, digest = _run(case, again, {})
             if digest != out.digest:
                 out.failures.append("determinism: a second run gave other bytes")
-    except ValueError as exc:  # a documented refusal
-        out.status, out.reason = "refused", f"{type(exc).__name__}: {str(exc).splitlines()[0]}"
-        return out
+    except ValueError as exc:  # a refusal, if it is one of the documented ones
+        text = f"{type(exc).__name__}: {' '.join(str(exc).split())[:300]}"
+        if out.failures or not any(r in str(exc) for r in REFUSALS):
+            out.failures.append(f"raised {text}")
+        else:
+            out.status, out.reason = "refused", text
+            return out
     except Exception as exc:  # anything else is a bug
         tb = traceback.extract_tb(exc.__traceback__)[-1]
         text = " ".join(str(exc).split())[:300]  # one line, however long the message

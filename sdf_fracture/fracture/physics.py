@@ -333,6 +333,8 @@ class PhysicsWorld:
         impulses = _impulses(fracture, frs, rng, impulse_scale, cone_deg, falloff)
         for i, (j, point) in impulses.items():
             fr = frs[i]
+            if not fr.mass > 0:  # a static body takes no push
+                continue
             v = j / fr.mass
             com, axes, diag = rest[i]
             torque = np.cross(point - com, j)

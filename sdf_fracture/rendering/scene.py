@@ -366,11 +366,14 @@ def fracture_scene(
 
     def add(c: int, lo, hi, extra: np.ndarray | None, tint_index: int, label: str, fragment: int) -> None:
         cp, clo, chi = clip(c)
-        if isinstance(cp, str):
-            return
-        lo, hi = np.maximum(lo, clo), np.minimum(hi, chi)
-        if np.any(hi <= lo):
-            return
+        if isinstance(cp, str) or np.any(np.minimum(hi, chi) <= np.maximum(lo, clo)):
+            if fragment < 0:
+                return  # a cell with nothing of the object in it
+            # a fragment its cell's sampled box misses (a small piece of a non-polytope
+            # cell no sample hit): its own box, the pattern evaluated there
+            cp = None
+        else:
+            lo, hi = np.maximum(lo, clo), np.minimum(hi, chi)
         own = np.zeros((0, 4)) if cp is None else cp
         ps = own if extra is None else np.concatenate([own, extra])
         first = sum(len(p) for p in planes)
