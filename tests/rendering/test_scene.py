@@ -33,3 +33,16 @@ def test_cell_walls_from_the_polytopes_match_clipping_anew():
     # and a whole scene builds from them
     _ = frac.fragments
     assert len(fracture_scene(frac, fragments=True).labels) == len(frac.fragments)
+
+
+def test_a_fragment_its_cells_sampled_box_misses_is_still_posed():
+    # a `within` pattern's cells are no polytopes: their boxes come from samples,
+    # which missed a small fragment of this random case (sdf_fracture/fuzz.py)
+    from sdf_fracture import fuzz
+
+    case = fuzz.random_case(806)
+    assert case.pattern_kind == "within" and not case.options["meshes"]
+    frac = sf.fracture(case.shape, case.pattern, case.impact, **case.options)
+    sim = sf.simulate(frac, seconds=0.1, fps=30)
+    scene = fracture_scene(frac, transforms=sim.transforms(sim.n_frames - 1))
+    assert len(scene.pieces) == len(frac.fragments)
