@@ -30,3 +30,4 @@ bench: install
 	$(PY) benchmarks/bench_fracture.py
 	$(PY) benchmarks/bench_render.py
 	$(PY) benchmarks/bench_speed.py
+	$(PY) benchmarks/bench_memory.py

@@ -49,6 +49,11 @@ SIMPLIFY = 1e-3
 """Detail (fraction of the mesh's diagonal) below which a mesh is simplified before it is cut."""
 EXTREME_DIRECTIONS = 128
 """Directions along which :func:`extreme_points` keeps the farthest point."""
+CLIP_TOLERANCE = 1e-5
+"""A part at most this far (m) outside its cell is kept as it is (:func:`clip_parts`): the lattice's
+wall vertices stray by float32 rounding, and so small an overlap pushes nothing apart."""
+CLIP_ROUNDS = 16
+"""Rounds of moving vertices onto the planes they are outside (:func:`clip_parts`)."""
 MIN_PART = 1e-4
 """Parts below this fraction of the fragment's volume are not cut further."""
 
@@ -424,41 +429,39 @@ def convex_parts(
 
 
 def clip_parts(parts: Sequence[np.ndarray], planes: np.ndarray) -> list[np.ndarray]:
-    """Each convex part (vertex set, m) cut to the convex cell ``planes``
-    (rows ``(n, o)``: ``n . p <= o``, world m).  A fragment's mesh can stray
-    from its cell by up to half a lattice cell where walls meet (at
-    resolution 16 on the fuzz suite's scenes: 5 cm of a 1.5 m object), and
-    its hull with it; neighbours' hulls would then start interpenetrated and
-    be pushed apart at rest.  Parts already inside are kept as they are, a
-    part wholly outside is dropped (all of them: the parts unchanged)."""
-    from ..patterns.polytopes import clip_polytope
-
+    """Each convex part (vertex set, m) brought inside the convex cell
+    ``planes`` (rows ``(n, o)``: ``n . p <= o``, world m).  A fragment's mesh
+    can stray from its cell by up to half a lattice cell where walls meet
+    (at resolution 16 on the fuzz suite's scenes: 5 cm of a 1.5 m object),
+    and the simplified solid its convex parts are cut from by a millimetre
+    or two; neighbours' hulls would then start interpenetrated and be pushed
+    apart at rest.  Every vertex outside is moved onto the plane it is
+    furthest outside, a few rounds (the hull of a part that pokes out by
+    ``d`` shrinks back by about ``d``; qhull's exact halfspace intersection
+    cost 5 ms a part, this some 0.05 ms).  Parts within ``CLIP_TOLERANCE``
+    are kept as they are; a part wholly outside one plane is dropped (all of
+    them: the parts unchanged)."""
     planes = np.asarray(planes, float)
+    norm = np.linalg.norm(planes[:, :3], axis=1)
+    unit, off = planes[:, :3] / norm[:, None], planes[:, 3] / norm
     out = []
     for verts in parts:
-        verts = np.asarray(verts, float)
-        scale = float(np.ptp(verts, axis=0).max()) if len(verts) else 0.0
-        over = verts @ planes[:, :3].T - planes[:, 3]
-        if len(verts) < 4 or scale <= 0 or over.max() <= 1e-9 * scale:
-            out.append(verts)
+        v = np.array(verts, float)
+        over = v @ unit.T - off
+        if not len(v) or over.max() <= CLIP_TOLERANCE:
+            out.append(v)
             continue
-        try:
-            hull = ConvexHull(verts)
-        except QhullError:  # flat: nothing to collide with
-            out.append(verts)
-            continue
-        own = np.column_stack([hull.equations[:, :3], -hull.equations[:, 3]])
-        inner = (over <= 0).all(axis=1)
-        got = clip_polytope(
-            np.vstack([own, planes]),
-            verts.min(axis=0),
-            verts.max(axis=0),
-            inside=verts[inner].mean(axis=0) if inner.any() else verts.mean(axis=0),
-        )
-        if got is not None:
-            out.append(np.unique(np.round(got[0], 12), axis=0))
-        elif not (over > 0).all(axis=0).any():  # not wholly outside one plane: qhull gave up, keep it whole
-            out.append(verts)
+        if (over > CLIP_TOLERANCE).all(axis=0).any():
+            continue  # wholly outside the cell
+        for _ in range(CLIP_ROUNDS):
+            j = np.argmax(over, axis=1)
+            d = over[np.arange(len(v)), j]
+            bad = d > 0
+            if not bad.any():
+                break
+            v[bad] -= d[bad, None] * unit[j[bad]]
+            over = v @ unit.T - off
+        out.append(v)
     return out or [np.asarray(v, float) for v in parts]
 
 

@@ -299,6 +299,8 @@ def test_a_cell_whose_lattice_mesh_came_out_inside_out_is_meshed_again():
 
 
 def test_no_collision_hull_pokes_out_of_its_cell():
+    from sdf_fracture.fracture.collision import CLIP_TOLERANCE
+
     # at 16 the lattice's meshes stray from their cells where walls meet; the hulls must not
     shape = sf.sphere(0.7)
     seeds = sf.uniform_seeds(12, (-0.7,) * 3, (0.7,) * 3, seed=3)
@@ -309,4 +311,4 @@ def test_no_collision_hull_pokes_out_of_its_cell():
     for fr, parts in zip(frac.fragments, frac.collision_parts, strict=True):
         pl = planes[kept[fr.cell]]
         for p in parts:
-            assert (p @ pl[:, :3].T - pl[:, 3]).max() <= 1e-9 * size
+            assert (p @ pl[:, :3].T - pl[:, 3]).max() <= CLIP_TOLERANCE + 1e-9 * size
