@@ -438,7 +438,8 @@ def clip_parts(parts: Sequence[np.ndarray], planes: np.ndarray) -> list[np.ndarr
     apart at rest.  Every vertex outside is moved onto the plane it is
     furthest outside, a few rounds (the hull of a part that pokes out by
     ``d`` shrinks back by about ``d``; qhull's exact halfspace intersection
-    cost 5 ms a part, this some 0.05 ms).  Parts within ``CLIP_TOLERANCE``
+    costs 5 ms a part, this some 0.05 ms), and a part still outside after
+    ``CLIP_ROUNDS`` (far out across a corner) is intersected exactly.  Parts within ``CLIP_TOLERANCE``
     are kept as they are; a part wholly outside one plane is dropped (all of
     them: the parts unchanged)."""
     planes = np.asarray(planes, float)
@@ -461,8 +462,31 @@ def clip_parts(parts: Sequence[np.ndarray], planes: np.ndarray) -> list[np.ndarr
                 break
             v[bad] -= d[bad, None] * unit[j[bad]]
             over = v @ unit.T - off
-        out.append(v)
+        if over.max() > CLIP_TOLERANCE:  # far out across a corner: the exact intersection
+            v = _clip_exact(np.asarray(verts, float), planes)
+        if v is not None:
+            out.append(v)
     return out or [np.asarray(v, float) for v in parts]
+
+
+def _clip_exact(verts: np.ndarray, planes: np.ndarray) -> np.ndarray | None:
+    """The vertices of hull(``verts``) ∩ ``planes`` by qhull's halfspace
+    intersection; None when that is empty, ``verts`` when qhull gives up."""
+    from ..patterns.polytopes import clip_polytope
+
+    try:
+        hull = ConvexHull(verts)
+    except QhullError:  # flat: nothing to collide with
+        return verts
+    own = np.column_stack([hull.equations[:, :3], -hull.equations[:, 3]])
+    inner = ((verts @ planes[:, :3].T - planes[:, 3]) <= 0).all(axis=1)
+    got = clip_polytope(
+        np.vstack([own, planes]),
+        verts.min(axis=0),
+        verts.max(axis=0),
+        inside=verts[inner].mean(axis=0) if inner.any() else verts.mean(axis=0),
+    )
+    return None if got is None else np.unique(np.round(got[0], 12), axis=0)
 
 
 def collision_parts(
