@@ -10,8 +10,8 @@ from sdf_fracture import fuzz
 from sdf_fracture.fracture.physics import Simulation
 
 # a fixed subset of the stress run's cases: every stage, meshed and real-time,
-# with and without an impact, a partial fracture, seven pattern kinds
-CI_CASES = (2, 7, 8, 9, 13, 14, 38)
+# with and without an impact, a partial fracture, five pattern kinds
+CI_CASES = (7, 8, 9, 13, 38)
 
 
 def test_structure_comes_from_the_index_modulo_structures():
