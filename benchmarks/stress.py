@@ -8,12 +8,14 @@ tried.
 
 A case's structure comes from ``index % structures``, so a run compiles each
 structure's kernels once (per job).  Writes benchmarks/results/stress.csv
-(one row per case) and exits 1 if any case failed.
+(one row per case; while it runs, ``stress_partial.jsonl`` holds the cases done) and exits 1 if
+any case failed.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import multiprocessing as mp
 import sys
 import time
@@ -105,6 +107,9 @@ def main() -> int:
     ctx = mp.get_context("spawn")
     queue = ctx.Manager().Queue()
     rows: list[dict] = []
+    OUT.mkdir(exist_ok=True)
+    partial = OUT / "stress_partial.jsonl"
+    partial.write_text("")
     t0 = time.perf_counter()
     try:
         from tqdm import tqdm
@@ -122,6 +127,8 @@ def main() -> int:
             except Exception:  # queue.Empty from the manager
                 continue
             rows.append(row)
+            with partial.open("a") as fh:  # a run stopped early keeps what it did
+                fh.write(json.dumps(row) + "\n")
             if row["status"] == "failed":
                 (bar.write if bar is not None else print)(f"case {row['index']} failed: {row['detail']}")
             if bar is not None:
@@ -137,8 +144,8 @@ def main() -> int:
         f"on {args.jobs} processes"
     )
     _table(rows)
-    OUT.mkdir(exist_ok=True)
     write_csv(OUT / "stress.csv", rows)
+    partial.unlink(missing_ok=True)
     return 1 if any(r["status"] == "failed" for r in rows) else 0
 
 
