@@ -437,8 +437,8 @@ def clip_parts(parts: Sequence[np.ndarray], planes: np.ndarray) -> list[np.ndarr
     or two; neighbours' hulls would then start interpenetrated and be pushed
     apart at rest.  Every vertex outside is moved onto the plane it is
     furthest outside, a few rounds (the hull of a part that pokes out by
-    ``d`` shrinks back by about ``d``, far cheaper than qhull's halfspace intersection)
-    ), and a part still outside after
+    ``d`` shrinks back by about ``d``, far cheaper than qhull's halfspace
+    intersection), and a part still outside after
     ``CLIP_ROUNDS`` (far out across a corner) is intersected exactly.  Parts within ``CLIP_TOLERANCE``
     are kept as they are; a part wholly outside one plane is dropped (all of
     them: the parts unchanged)."""
