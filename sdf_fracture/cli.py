@@ -188,10 +188,14 @@ def _load_script(path: Path, name: str):
     return obj() if callable(obj) else obj
 
 
-def load_scene(spec: str):
-    """The CSG scene for ``"csg"``, else ``shape`` (or ``shape()``) of a script."""
+def load_scene(spec: str, resolution: int = 64):
+    """The CSG scene for ``"csg"``, a mesh file (``sf.from_mesh`` at
+    ``resolution``), else ``shape`` (or ``shape()``) of a script."""
     from . import SDF, csg_scene
+    from .sdf.mesh import MESH_SUFFIXES, from_mesh
 
+    if Path(spec).suffix.lower() in MESH_SUFFIXES:
+        return from_mesh(spec, resolution)
     shape = csg_scene() if spec == "csg" else _load_script(Path(spec), "shape")
     if not isinstance(shape, SDF):
         raise ValueError(f"{spec}: shape is not an SDF")
@@ -209,12 +213,24 @@ def load_pattern_spec(spec: str):
     return pattern
 
 
+def parse_interior(text: str | None):
+    """``--interior``: ``R,G,B[,A]`` (0-255), an image file, or a material name."""
+    if text is None:
+        return None
+    parts = text.split(",")
+    if len(parts) in (3, 4):
+        try:
+            return tuple(int(v) for v in parts)
+        except ValueError:
+            raise ValueError(f"--interior {text!r}: a colour is R,G,B[,A] integers 0-255") from None
+    return text
+
+
 def run_fracture(args: argparse.Namespace) -> dict:
     """The ``fracture`` and ``simulate`` commands; nothing is written before
     the work has succeeded, and the outputs land together or not at all
     (:func:`_files.staged_folder`)."""
     from .fracture import Impact, export_animation, fracture, simulate
-    from .meshing import export_meshes
 
     if args.out.exists() and not args.out.is_dir():
         raise ValueError(f"--out {args.out} exists and is not a folder")
@@ -223,7 +239,9 @@ def run_fracture(args: argparse.Namespace) -> dict:
             v = getattr(args, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"--{name} must be a positive number, got {v}")
-    shape = load_scene(args.scene)
+    from .sdf.mesh import MAX_RESOLUTION
+
+    shape = load_scene(args.scene, min(args.resolution, MAX_RESOLUTION))
     pattern = load_pattern_spec(args.pattern)
     impact = Impact(tuple(args.impact), tuple(args.direction), args.energy) if args.impact else None
     frac = fracture(
@@ -236,6 +254,7 @@ def run_fracture(args: argparse.Namespace) -> dict:
         rtol=args.rtol,
         seed=args.seed,
         refine=args.refine,
+        interior=parse_interior(args.interior),
     )
     if args.command == "simulate":
         t0 = time.perf_counter()
@@ -246,19 +265,13 @@ def run_fracture(args: argparse.Namespace) -> dict:
         summary["simulation"] = sim.stats
     else:
         summary = frac.summary()
-        from .meshing.fragments import FragmentMesh
-
-        meshes = [
-            FragmentMesh(f.index, f.mesh, f.material, f.neighbor, np.zeros(len(f.mesh.faces), np.int64), f.uv, 1)
-            for f in frac.fragments
-        ]
     # every output lands together or none does (Ctrl-C, a full disk: the folder stays as it was)
     with staged_folder(args.out) as stage:
         if args.command == "simulate":
             export_animation(frac, sim, stage / "animation.glb")
             sim.save(stage / "poses.npz")
         else:
-            export_meshes(meshes, stage / "fragments.glb")
+            frac.export(stage / "fragments.glb")
         atomic_write(stage / "summary.json", (json.dumps(summary, indent=2) + "\n").encode())
     return summary
 
@@ -300,7 +313,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         ("simulate", "break a scene and animate the fragments; write an animated GLB and poses"),
     ):
         p = sub.add_parser(name, help=text)
-        p.add_argument("scene", help="'csg' (sf.csg_scene()) or a .py file defining shape() or shape")
+        p.add_argument(
+            "scene",
+            help="'csg' (sf.csg_scene()), a mesh file (.obj, .glb, .stl, .ply, ...) or a .py file defining shape()",
+        )
+        p.add_argument(
+            "--interior",
+            help="cut faces' material: R,G,B[,A] (0-255), an image file (a texture) or a material name",
+        )
         p.add_argument("--pattern", required=True, help="a pattern .json (sf.save_pattern) or a .py defining pattern()")
         p.add_argument("--out", type=Path, required=True, help="output folder")
         p.add_argument("--impact", type=float, nargs=3, metavar=("X", "Y", "Z"), help="impact point (m)")

@@ -21,6 +21,13 @@ _LIBRARY_FILES = ("sdf.glsl",)
 _PATTERN_FILES = ("patterns.glsl",)  # written against sf_table; specialised per function
 
 
+NO_GLSL = {
+    "mesh_grid": "a mesh SDF (sf.from_mesh) is a sampled grid of thousands to millions of numbers, more than "
+    "GLSL arrays hold; render it with sf.render (Taichi) or export its fragments' meshes"
+}
+"""Why an instruction without a GLSL function (``glsl=""``) has none."""
+
+
 def shader_dir() -> Path:
     """The ``shaders/`` folder: beside the package in a checkout, or under
     ``<prefix>/share/sdf_fracture/shaders`` when installed."""
@@ -126,6 +133,11 @@ def to_glsl(shape: Node, name: str = "sdf", *, params: str = "inline", library: 
     program = shape.program()
     if program.kinds[program.output] not in (SCALAR, CELL):
         raise ValueError("only distance- or cell-valued graphs compile to GLSL")
+    for op in program.ops:
+        if not INSTRUCTIONS[op.name].glsl:
+            raise ValueError(
+                f"{op.name!r} has no GLSL form: {NO_GLSL.get(op.name, 'it is evaluated by numpy and Taichi only')}"
+            )
     parts = []
     if library:
         parts.append(glsl_library())

@@ -16,24 +16,31 @@ def param_groups(program: Program, op, params: np.ndarray) -> list:
     return [float(params[i]) if size == 1 else params[i : i + size] for i, size in op.param_groups()]
 
 
-def run_program(program: Program, points: np.ndarray) -> np.ndarray:
+def run_program(program: Program, points: np.ndarray, outputs: tuple[int, ...] | None = None) -> np.ndarray | tuple:
     """Run ``program`` on (N, 3) float64 ``points``; intermediates are freed
-    after their last use, so memory stays at a few arrays of N."""
-    params = np.asarray(program.params, dtype=np.float64)
+    after their last use, so memory stays at a few arrays of N.  With
+    ``outputs`` (variable ids), return those variables instead, running only
+    the instructions up to the last of them."""
+    params = program.param_array(np.float64)
+    keep = set(outputs or (program.output,))
     last_use: dict[int, int] = {}
     for i, op in enumerate(program.ops):
         for a in op.args:
             last_use[a] = i
     values: dict[int, np.ndarray] = {0: points}
     for i, op in enumerate(program.ops):
+        if outputs is not None and all(v in values for v in outputs):
+            break
         ins = INSTRUCTIONS[op.name]
         args = [values[a] for a in op.args]
         if ins.table:
             args.append(params)
         values[op.out] = np.asarray(ins.numpy(*args, *param_groups(program, op, params), *op.static), dtype=np.float64)
         for a in op.args:
-            if last_use.get(a) == i and a != program.output:
+            if last_use.get(a) == i and a not in keep:
                 values.pop(a, None)
+    if outputs is not None:
+        return tuple(values[v] for v in outputs)
     return values[program.output]
 
 

@@ -17,25 +17,19 @@ import pygltflib
 import trimesh
 
 from .._files import atomic_write
-from ..meshing.export import _materials
-from ..meshing.fragments import MATERIALS, material_part
+from ..meshing.export import materials, styled_parts
 from .physics import Simulation
 from .pipeline import Fracture
 
 
 def _fragment_scene(fracture: Fracture) -> tuple[trimesh.Scene, list[str]]:
-    mats = _materials()
+    mats = materials(*fracture.look)
     scene = trimesh.Scene()
     names = []
     for fr in fracture.fragments:
         name = f"fragment_{fr.index:04d}"
         names.append(name)
-        parts = []
-        for m, label in enumerate(MATERIALS):
-            if np.any(fr.material == m):
-                part = material_part(fr.mesh, fr.material, fr.uv, label)
-                part.visual = trimesh.visual.TextureVisuals(uv=part.visual.uv, material=mats[label])
-                parts.append(part)
+        parts = [part for _, part in styled_parts(fr.mesh, fr.material, fr.uv, fr.colors, mats)]
         # one node per fragment; its parts are geometry of that node
         scene.add_geometry(parts[0], node_name=name, geom_name=name)
         for k, extra in enumerate(parts[1:]):

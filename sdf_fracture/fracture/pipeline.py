@@ -58,6 +58,7 @@ import trimesh
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from ..meshing.appearance import SourceLook, interior_material
 from ..meshing.fragments import EXTERIOR, INTERIOR, FragmentMesh, mesh_fragments
 from ..patterns.base import Pattern
 from ..patterns.polytopes import box_halfspaces
@@ -71,6 +72,8 @@ from ..sampling.mass import (
     fragment_mass_properties,
     segment_mass_properties,
 )
+from ..sdf.mesh import MAX_RESOLUTION as MAX_MESH_RESOLUTION
+from ..sdf.mesh import as_shape, in_mesh_frame, mesh_nodes
 from ..sdf.node import SDF, ArgumentTypeError, check_scalar, check_seed
 from .collision import (
     CONCAVE_TOLERANCE,
@@ -125,7 +128,9 @@ class Fragment:
     outward triangle mesh in world coordinates with per-face materials.
     ``sdf``: the cell's SDF ``object ∩ cell`` (an island shares it with the
     other islands of its cell).  ``detached``: False for fragments glued to
-    the unbroken rest in a partial fracture.
+    the unbroken rest in a partial fracture.  ``uv``: per-corner texture
+    coordinates: on outer faces cut from a textured mesh the source's UVs,
+    elsewhere planar (metres).
     """
 
     index: int
@@ -139,6 +144,9 @@ class Fragment:
     detached: bool = True
     depth: int = 0
     source: tuple[SDF, Pattern, int] | None = field(default=None, repr=False)
+    colors: np.ndarray | None = field(default=None, repr=False)
+    """Per-corner RGBA (F, 3, 4) uint8 carried over from a source mesh's
+    vertex colours (outer faces; cut faces 0), or None."""
     """(object, pattern, kept cell index) that :attr:`sdf` is built from."""
 
     @cached_property
@@ -207,8 +215,8 @@ class FractureOptions:
     ``density`` (kg/m^3), ``rtol`` (relative accuracy of the volumes),
     ``seed``, ``refine`` (exact crowded corners), ``meshes`` (False: the
     real-time path), ``partial_radius`` (m: only fragments this close to the
-    impact detach; None: all) and ``depth`` (0 for a first fracture, one more
-    for each re-fracture)."""
+    impact detach; None: all), ``depth`` (0 for a first fracture, one more
+    for each re-fracture) and ``interior`` (the cut faces' material)."""
 
     resolution: int = DEFAULT_RESOLUTION
     density: float = DEFAULT_DENSITY
@@ -218,6 +226,8 @@ class FractureOptions:
     meshes: bool = True
     partial_radius: float | None = None
     depth: int = 0
+    interior: Any = None
+    """The cut faces' material (``meshing.appearance.interior_material``)."""
 
 
 class Fracture:
@@ -454,9 +464,74 @@ class Fracture:
             p = self.impact.point_array
             for fr in out:
                 fr.detached = bool(np.linalg.norm(fr.center_of_mass - p) <= self.partial_radius)
+        self._carry_look(out)
         if not out:
             warnings.warn("fracture: no fragment has any volume", stacklevel=2)
         return out
+
+    @cached_property
+    def look(self) -> tuple[Any, Any]:
+        """(exterior material, interior material) of the fragments: the
+        source mesh's material (None: the default colour, or vertex colours)
+        and the cut faces' (``interior=`` of :func:`fracture`)."""
+        found = self._source_look
+        return (found[0].material if found else None), interior_material(self.options.interior)
+
+    @cached_property
+    def _source_look(self) -> tuple[SourceLook, int, int] | None:
+        """The look of the first mesh node the object evaluates that has one,
+        with its program variables (see ``sdf/mesh.py``)."""
+        for node, point_var, value_var in mesh_nodes(self.shape):
+            look = SourceLook.of(node.grid.source) if node.grid.source is not None else None
+            if look is not None:
+                return look, point_var, value_var
+        return None
+
+    def _carry_look(self, fragments: list[Fragment]) -> None:
+        """Give the outer faces lying on a source mesh its UVs and colours
+        (``meshing/appearance.py``); a face is on it when the mesh node's
+        value at its centroid is within a lattice cell of zero."""
+        found = self._source_look
+        if found is None:
+            return
+        t0 = time.perf_counter()
+        look, point_var, value_var = found
+        h = float(np.max(np.ptp(self.shape.bounds, axis=0))) / self.resolution
+        for fr in fragments:
+            outer = np.flatnonzero(fr.material == EXTERIOR)
+            if len(outer) == 0:
+                continue
+            corners = fr.mesh.vertices[fr.mesh.faces[outer]]
+            local, _ = in_mesh_frame(self.shape, corners.reshape(-1, 3), point_var, value_var)
+            _, value = in_mesh_frame(self.shape, corners.mean(axis=1), point_var, value_var)
+            on = np.abs(value) <= h
+            if not np.any(on):
+                continue
+            faces = outer[on]
+            uv, colors = look.transfer(local.reshape(-1, 3, 3)[on])
+            if uv is not None:
+                fr.uv = fr.uv.astype(np.float64)
+                fr.uv[faces] = uv
+            if colors is not None:
+                fr.colors = np.zeros((len(fr.mesh.faces), 3, 4), np.uint8)
+                fr.colors[faces] = colors
+        self.timings["look_s"] = time.perf_counter() - t0
+
+    def export(self, path: Any) -> list[Any]:
+        """Write the fragments' meshes to ``path`` (``.glb``, ``.obj`` with its
+        ``.mtl`` and textures, or ``.ply``) with their look (:attr:`look`);
+        one object per fragment and material, named ``fragment_NNNN_exterior``
+        and ``_interior`` by fragment index.  Returns the files written."""
+        from ..meshing.export import export
+
+        meshes = [
+            FragmentMesh(
+                f.index, f.mesh, f.material, f.neighbor, np.zeros(len(f.mesh.faces), np.int64), f.uv, 1, colors=f.colors
+            )
+            for f in self.fragments
+        ]
+        exterior, interior = self.look
+        return export(meshes, path, exterior=exterior, interior=interior)
 
     def _cell_pieces(
         self, fm: FragmentMesh
@@ -744,6 +819,7 @@ class Fracture:
         kwargs.setdefault("rtol", self.rtol)
         kwargs.setdefault("refine", self.refine)
         kwargs.setdefault("seed", self.seed + 1)
+        kwargs.setdefault("interior", self.options.interior)
         return fracture(fr.sdf, pattern, impact, _depth=self.depth + 1, **kwargs)
 
     def summary(self) -> dict[str, Any]:
@@ -787,7 +863,7 @@ class Fracture:
 
 
 def fracture(
-    shape: SDF,
+    shape: SDF | trimesh.Trimesh | str,
     pattern: Pattern,
     impact: Impact | None = None,
     partial_radius: float | None = None,
@@ -798,9 +874,15 @@ def fracture(
     seed: int = 0,
     refine: bool = False,
     meshes: bool = True,
+    interior: Any = None,
     _depth: int = 0,
 ) -> Fracture:
     """Break ``shape`` with ``pattern`` (see the module notes).
+
+    ``shape``: an SDF, or a triangle mesh (a ``trimesh.Trimesh``, a scene, or
+    a mesh file's path), which becomes :func:`sdf_fracture.from_mesh` at
+    ``resolution`` (call that yourself to choose its grid); its UVs, colours
+    and material carry over to the fragments' outer surfaces.
 
     ``impact``: where it is hit (the pattern's epicenter goes there); None
     uses the pattern where it stands.  ``partial_radius`` (metres): only
@@ -820,9 +902,13 @@ def fracture(
     piece of a non-empty cell one fragment whose mesh and collision hull
     are the convex hull of its rays' boundary points; no bonds (so no
     ``partial_radius``); :meth:`Fracture.meshed` gives the full fracture.
+    ``interior``: the cut faces' material, a colour (r, g, b[, a]), an image
+    (path or array, mapped by the cut faces' planar UVs) or a material name
+    (:func:`sdf_fracture.meshing.appearance.interior_material`).
     """
-    if not isinstance(shape, SDF):
-        raise ArgumentTypeError(f"fracture: expected an SDF shape, got {type(shape).__name__}")
+    if not isinstance(resolution, (int, np.integer)) or not 8 <= resolution <= 4096:
+        raise ValueError(f"fracture: resolution must be an integer in [8, 4096], got {resolution!r}")
+    shape = as_shape(shape, min(int(resolution), MAX_MESH_RESOLUTION), "fracture")
     if not isinstance(pattern, Pattern):
         raise ArgumentTypeError(f"fracture: expected a pattern (sf.voronoi(...), ...), got {type(pattern).__name__}")
     if impact is not None and not isinstance(impact, Impact):
@@ -844,8 +930,6 @@ def fracture(
         partial_radius = check_scalar("partial_radius", partial_radius, positive=True)
         if impact is None:
             raise ValueError("fracture: partial_radius needs an impact to measure from")
-    if not isinstance(resolution, (int, np.integer)) or not 8 <= resolution <= 4096:
-        raise ValueError(f"fracture: resolution must be an integer in [8, 4096], got {resolution!r}")
     lo, hi = shape.bounds
     if impact is not None:
         size = float(np.linalg.norm(hi - lo))
@@ -856,8 +940,9 @@ def fracture(
     n_total = pattern.n_cells
     reduced, keep = pattern.cull(lo, hi)
     log.info("fracture: broad phase kept %d of %d cells", len(keep), n_total)
+    interior_material(interior)  # a bad interior= fails here, before any work
     options = FractureOptions(
-        int(resolution), density, float(rtol), seed, bool(refine), bool(meshes), partial_radius, _depth
+        int(resolution), density, float(rtol), seed, bool(refine), bool(meshes), partial_radius, _depth, interior
     )
     return Fracture(shape, reduced, keep, impact, n_total, options)
 

@@ -13,13 +13,15 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import trimesh
 from trimesh.visual.material import PBRMaterial
 
 from .._files import atomic_write
-from .fragments import MATERIALS, FragmentMesh
+from .appearance import texture_image
+from .fragments import MATERIALS, FragmentMesh, material_part
 
 FORMATS = (".obj", ".ply", ".glb")
 # base colours (RGBA 0-255) of the two materials; renderers and artists replace them
@@ -30,15 +32,46 @@ def _materials() -> dict[str, PBRMaterial]:
     return {name: PBRMaterial(name=name, baseColorFactor=COLOURS[name], roughnessFactor=0.8) for name in MATERIALS}
 
 
-def _scene(items: list[FragmentMesh]) -> trimesh.Scene:
+def materials(exterior: Any = None, interior: Any = None) -> dict[str, Any]:
+    """The two materials by name: the defaults, or the ones given."""
     mats = _materials()
+    if exterior is not None:
+        mats["exterior"] = exterior
+    if interior is not None:
+        mats["interior"] = interior
+    return mats
+
+
+def styled_parts(
+    mesh: trimesh.Trimesh,
+    material: np.ndarray,
+    uv: np.ndarray,
+    colors: np.ndarray | None,
+    mats: dict[str, Any],
+) -> list[tuple[str, trimesh.Trimesh]]:
+    """A fragment's faces split by material, each part with its visuals:
+    the material and UVs, or (outer faces with vertex colours and no
+    exterior texture) the colours."""
+    textured = texture_image(mats["exterior"]) is not None
+    out = []
+    for m, name in enumerate(MATERIALS):
+        if not np.any(material == m):
+            continue
+        part = material_part(mesh, material, uv, name, colors)
+        vertex_colors = part.metadata.pop("vertex_colors", None)
+        if name == "exterior" and vertex_colors is not None and not textured:
+            part.visual = trimesh.visual.ColorVisuals(part, vertex_colors=vertex_colors)
+        else:
+            part.visual = trimesh.visual.TextureVisuals(uv=part.visual.uv, material=mats[name])
+        out.append((name, part))
+    return out
+
+
+def _scene(items: list[FragmentMesh], exterior: Any = None, interior: Any = None) -> trimesh.Scene:
+    mats = materials(exterior, interior)
     scene = trimesh.Scene()
     for fr in items:
-        for name in MATERIALS:
-            if not np.any(fr.material == MATERIALS.index(name)):
-                continue
-            part = fr.part(name)
-            part.visual = trimesh.visual.TextureVisuals(uv=part.visual.uv, material=mats[name])
+        for name, part in styled_parts(fr.mesh, fr.material, fr.uv, fr.colors, mats):
             label = f"fragment_{fr.cell:04d}_{name}"
             scene.add_geometry(part, geom_name=label, node_name=label)
     return scene
@@ -62,10 +95,17 @@ def _combined(items: list[FragmentMesh]) -> trimesh.Trimesh:
 def export(
     meshes: trimesh.Trimesh | FragmentMesh | Sequence[FragmentMesh],
     path: str | os.PathLike,
+    *,
+    exterior: Any = None,
+    interior: Any = None,
 ) -> list[Path]:
     """Write ``meshes`` (one mesh, one fragment or a list of fragments) to
     ``path``, its format taken from the suffix (``.obj``, ``.ply``,
-    ``.glb``).  Returns the files written (an OBJ brings its ``.mtl``)."""
+    ``.glb``).  Returns the files written (an OBJ brings its ``.mtl`` and
+    textures).  ``exterior``, ``interior``: trimesh materials replacing the
+    default colours (``Fracture.look`` gives a fracture's: the source
+    mesh's material and texture, and the cut faces' ``interior=``);
+    fragments with vertex colours and no exterior texture export them."""
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in FORMATS:
@@ -89,7 +129,7 @@ def export(
         scene = trimesh.Scene()
         scene.add_geometry(single, geom_name="mesh", node_name="mesh")
     else:
-        scene = _scene(items)
+        scene = _scene(items, exterior, interior)
     if suffix == ".glb":
         return [atomic_write(path, scene.export(file_type="glb"))]
     mtl = path.with_suffix(".mtl").name

@@ -76,6 +76,8 @@ class FragmentMesh:
     uv: np.ndarray
     n_islands: int
     metadata: dict = field(default_factory=dict)
+    colors: np.ndarray | None = None
+    """Per-corner RGBA (F, 3, 4) uint8 (from a source mesh's vertex colours), or None."""
 
     def islands(self) -> list[trimesh.Trimesh]:
         """One closed mesh per island (debris left out)."""
@@ -84,22 +86,33 @@ class FragmentMesh:
     def part(self, material: str | int) -> trimesh.Trimesh:
         """The faces of one material (``"exterior"`` or ``"interior"``) as an
         open mesh with its own vertices and UVs (for export and rendering)."""
-        return material_part(self.mesh, self.material, self.uv, material)
+        return material_part(self.mesh, self.material, self.uv, material, self.colors)
 
 
 def material_part(
-    mesh: trimesh.Trimesh, face_material: np.ndarray, uv: np.ndarray, material: str | int
+    mesh: trimesh.Trimesh,
+    face_material: np.ndarray,
+    uv: np.ndarray,
+    material: str | int,
+    colors: np.ndarray | None = None,
 ) -> trimesh.Trimesh:
     """The faces of ``mesh`` whose ``face_material`` is ``material``, with one
-    vertex per distinct (position, uv) corner and the UVs as visuals."""
+    vertex per distinct (position, uv[, colour]) corner and the UVs as
+    visuals (``visual.uv``); with per-corner ``colors`` (F, 3, 4) the
+    vertices' colours are in ``metadata["vertex_colors"]``."""
     if material not in (*MATERIALS, 0, 1):
         raise ValueError(f"material must be one of {MATERIALS}, got {material!r}")
     m = MATERIALS.index(material) if isinstance(material, str) else int(material)
     idx = np.flatnonzero(face_material == m)
-    corners = np.concatenate([mesh.vertices[mesh.faces[idx]], uv[idx]], axis=2).reshape(-1, 5)
+    columns = [mesh.vertices[mesh.faces[idx]], uv[idx]]
+    if colors is not None:
+        columns.append(colors[idx].astype(np.float64))
+    corners = np.concatenate(columns, axis=2).reshape(-1, sum(c.shape[2] for c in columns))
     uniq, inverse = np.unique(corners, axis=0, return_inverse=True)
     out = trimesh.Trimesh(uniq[:, :3], inverse.reshape(-1, 3), process=False)
-    out.visual = trimesh.visual.TextureVisuals(uv=uniq[:, 3:])
+    out.visual = trimesh.visual.TextureVisuals(uv=uniq[:, 3:5])
+    if colors is not None:
+        out.metadata["vertex_colors"] = uniq[:, 5:9].astype(np.uint8)
     return out
 
 

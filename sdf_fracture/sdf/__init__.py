@@ -7,6 +7,7 @@ This package wires the two point evaluators in (last, below), so that
 """
 
 from .csg import complement, difference, intersection, union
+from .mesh import MeshSDF, as_shape, from_mesh, load_mesh
 from .modifiers import displace, round_, shell, warp
 from .node import SDF, ArgumentTypeError, Field, Node
 from .noise import Noise, noise
@@ -29,8 +30,10 @@ __all__ = [
     "ArgumentTypeError",
     "SDF",
     "Field",
+    "MeshSDF",
     "Node",
     "Noise",
+    "as_shape",
     "bend",
     "box",
     "capped_cylinder",
@@ -42,7 +45,9 @@ __all__ = [
     "everything",
     "displace",
     "ellipsoid",
+    "from_mesh",
     "intersection",
+    "load_mesh",
     "noise",
     "orient",
     "plane",

@@ -33,6 +33,9 @@ VEC = "vec"
 SCALAR = "scalar"
 CELL = "cell"  # a pattern value: (cell id, distance to the cell's wall) as a vec2
 
+F32_INT = 1 << 24
+"""Integers a float32 parameter array holds exactly: table offsets stay below it."""
+
 
 @dataclass(frozen=True)
 class Instruction:
@@ -62,7 +65,8 @@ class Instruction:
     taichi:
         A ``@ti.func`` with the same argument order.
     glsl:
-        Name of the GLSL function in ``shaders/*.glsl`` with the same order.
+        Name of the GLSL function in ``shaders/*.glsl`` with the same order;
+        empty when the instruction has none (``to_glsl`` then refuses).
     """
 
     name: str
@@ -136,17 +140,26 @@ class Program:
     """
 
     ops: list[Op] = field(default_factory=list)
-    params: list[float] = field(default_factory=list)
+    params: list[float] | np.ndarray = field(default_factory=list)  # a float64 array once finished
     tables: bool = False  # some instruction reads a table appended to params
     kinds: list[str] = field(default_factory=lambda: [VEC])  # variable 0 is the input point
     output: int = -1
+    _arrays: dict[str, np.ndarray] = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def key(self) -> tuple:
         return (tuple((o.name, o.out, o.args, o.static) for o in self.ops), self.output)
 
     def param_array(self, dtype: Any = np.float64) -> np.ndarray:
-        return np.asarray(self.params, dtype=dtype) if self.params else np.zeros(1, dtype=dtype)
+        """The parameters as an array of ``dtype`` (at least one element),
+        made once per dtype: mesh tables hold millions of numbers."""
+        key = np.dtype(dtype).str
+        hit = self._arrays.get(key)
+        if hit is None:
+            hit = np.asarray(self.params, dtype=dtype) if len(self.params) else np.zeros(1, dtype=dtype)
+            hit.setflags(write=False)
+            self._arrays[key] = hit
+        return hit
 
 
 class Builder:
@@ -206,9 +219,18 @@ class Builder:
         """Append the tables after every fixed parameter, so their sizes
         never move another instruction's parameters (no recompiles)."""
         prog = self.program
+        parts = [np.asarray(prog.params, dtype=np.float64)]
+        size = len(prog.params)
         for slot, table in self._tables:
-            prog.params[slot] = float(len(prog.params))
-            prog.params.extend(table.tolist())
+            if size >= F32_INT:
+                raise ValueError(
+                    f"the program's tables need over {F32_INT:,} numbers before the last one starts, more "
+                    "than float32 kernels index exactly: lower the mesh resolution or the number of cells"
+                )
+            parts[0][slot] = float(size)
+            parts.append(table)
+            size += len(table)
+        prog.params = np.concatenate(parts) if len(parts) > 1 else parts[0]
         prog.output = output
         return prog
 

@@ -16,8 +16,13 @@ def test_every_instruction_has_its_glsl_function_in_shaders():
     import sdf_fracture.patterns  # noqa: F401 - registers the pattern instructions
     from sdf_fracture.backends.glsl import pattern_library
 
+    from sdf_fracture.backends.glsl import NO_GLSL
+
     lib = sf.glsl_library() + pattern_library("x")
     for name, ins in INSTRUCTIONS.items():
+        if not ins.glsl:
+            assert name in NO_GLSL, f"{name} has no GLSL function and no reason why"
+            continue
         assert re.search(rf"\b(float|vec2|vec3)\s+{ins.glsl}(_x)?\s*\(", lib), (
             f"{name}: {ins.glsl} missing from shaders/"
         )
