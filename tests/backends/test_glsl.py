@@ -14,9 +14,7 @@ GL_OK, GL_REASON = gl.gl_available()
 
 def test_every_instruction_has_its_glsl_function_in_shaders():
     import sdf_fracture.patterns  # noqa: F401 - registers the pattern instructions
-    from sdf_fracture.backends.glsl import pattern_library
-
-    from sdf_fracture.backends.glsl import NO_GLSL
+    from sdf_fracture.backends.glsl import NO_GLSL, pattern_library
 
     lib = sf.glsl_library() + pattern_library("x")
     for name, ins in INSTRUCTIONS.items():
