@@ -293,6 +293,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         action="store_true",
         help="the real-time demo without a window: one scripted click, the last frame to --out",
     )
+    p_demo.add_argument(
+        "--object",
+        help="with --realtime or --offscreen: break this instead of the CSG scene: a mesh file "
+        "(.obj, .glb, .stl, .ply, ...) or a .py file defining shape()",
+    )
     p_demo.add_argument("--frames", type=int, default=60, help="frames after the fragments appear (--offscreen)")
     p_demo.add_argument("--size", type=int, nargs=2, default=(480, 360), metavar=("W", "H"))
     p_demo.add_argument("--arch", default="cpu", help="Taichi backend: cpu, cuda, vulkan, gpu (default cpu)")
@@ -366,7 +371,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             print("sdf-fracture demo: error: --offscreen needs --out FILE.png", file=sys.stderr)
             return 2
         try:
+            shape = load_scene(args.object) if args.object else None
             summary = run_realtime(
+                shape,
                 size=tuple(args.size),
                 arch=args.arch,
                 offscreen=args.offscreen,
@@ -379,6 +386,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 2
         print(json.dumps(summary, indent=2, default=float))
         return 0
+    if args.command == "demo" and args.object:
+        print("sdf-fracture demo: error: --object needs --realtime or --offscreen", file=sys.stderr)
+        return 2
     if args.command == "demo":
         args.out = args.out or Path("out")
         report = demo(args.out)

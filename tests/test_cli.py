@@ -109,20 +109,23 @@ def test_commands_fail_cleanly(tmp_path, capsys):
 def test_ctrl_c_while_writing_leaves_the_old_outputs(tmp_path, monkeypatch):
     import pytest
 
+    import importlib
+
     import sdf_fracture as sf
-    import sdf_fracture.meshing as meshing
+
+    exporter = importlib.import_module("sdf_fracture.meshing.export")
 
     sf.save_pattern(sf.voronoi(sf.uniform_seeds(4, (-0.75,) * 3, (0.75,) * 3, seed=3)), tmp_path / "p.json")
     out = tmp_path / "frac"
     out.mkdir()
     (out / "summary.json").write_text("the old summary")
-    real = meshing.export_meshes
+    real = exporter.export
 
     def interrupted(meshes, path, *a, **k):
         real(meshes, path, *a, **k)  # the meshes are written, then Ctrl-C
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(meshing, "export_meshes", interrupted)
+    monkeypatch.setattr(exporter, "export", interrupted)
     with pytest.raises(KeyboardInterrupt):
         main(["fracture", "csg", "--pattern", str(tmp_path / "p.json"), "--out", str(out), "--resolution", "16"])
     assert sorted(p.name for p in out.iterdir()) == ["summary.json"]  # no partial outputs, no staging folder

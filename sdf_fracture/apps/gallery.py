@@ -5,7 +5,8 @@ animation, the benchmark plots and a live WebGL2 view, on one static page.
 ``patterns/`` applied where it stands to the object it was written for,
 pieces pushed apart to show the cells), ``out/break.mp4`` and
 ``out/break.gif`` (the CSG scene hit, simulated in pybullet and sphere
-traced frame by frame), ``out/bench/*.png`` (copies of
+traced frame by frame), ``out/meshes/duck.png`` (a textured user mesh
+broken, its fragments rasterised with their texture), ``out/bench/*.png`` (copies of
 ``benchmarks/results``), ``out/scene.glsl`` (the Shadertoy export of one
 scene) and ``out/index.html`` showing them all, with that shader running
 live.  Every file is written atomically.
@@ -90,6 +91,40 @@ def showcase_camera(case: Showcase, scene: Any) -> Camera:
     return Camera.framing(scene.lo, scene.hi, azimuth=case.azimuth, elevation=case.elevation)
 
 
+MESH_SHOWCASE = ("duck.obj", 16, 48)
+"""The user-mesh entry: a pybullet_data mesh (textured, open), its Voronoi
+cells (seeds inside it) and the resolution of its SDF and meshes."""
+
+
+def mesh_showcase(
+    size: tuple[int, int], cells: int = MESH_SHOWCASE[1], resolution: int = MESH_SHOWCASE[2]
+) -> tuple[np.ndarray, str]:
+    """The textured duck of ``pybullet_data`` broken by ``sf.fracture``:
+    its fragments rasterised with the duck's own texture on their outer
+    faces and the interior colour on the cut faces, pushed apart
+    (``apps/meshview.py``).  Returns the image and its caption."""
+    import pybullet_data
+
+    from ..fracture.pipeline import fracture
+    from ..patterns.seeds import seeds_in
+    from ..patterns.voronoi import voronoi
+    from ..sdf.mesh import from_mesh
+    from .meshview import fracture_parts, render_parts
+
+    path = Path(pybullet_data.getDataPath()) / MESH_SHOWCASE[0]
+    shape = from_mesh(path, resolution)
+    frac = fracture(shape, voronoi(seeds_in(shape, cells, seed=4)), resolution=resolution, interior=(205, 120, 60))
+    lo, hi = shape.bounds
+    centre, span = (lo + hi) / 2.0, float(np.max(hi - lo))
+    eye = centre + span * np.array([1.6, -2.2, 1.2])
+    img = render_parts(fracture_parts(frac, explode=0.12), size, eye=eye, target=centre, fov=32.0)
+    caption = (
+        f"pybullet_data's {MESH_SHOWCASE[0]} (textured, not watertight) through sf.from_mesh and sf.fracture: "
+        f"{len(frac.fragments)} fragments keep the duck's texture, cut faces get interior=(205, 120, 60)"
+    )
+    return img, caption
+
+
 def _png(img: np.ndarray) -> bytes:
     import imageio.v3 as iio
 
@@ -140,13 +175,16 @@ def build_gallery(
     source: str | Path | None = None,
     patterns_dir: str | Path | None = None,
     showcases: tuple[Showcase, ...] = SHOWCASES,
+    meshes: bool = True,
     progress: Callable[[str], None] | None = print,
 ) -> Path:
     """Render the gallery into ``out`` (see the module notes) and return the
     path of its ``index.html``.  ``frames``: animation length (>= 2);
     ``spp``: samples per pixel of the stills; ``source``: where
     ``patterns/`` and ``benchmarks/results/`` are (:func:`source_dir`);
-    ``patterns_dir``: the pattern scripts, if not ``source/patterns``."""
+    ``patterns_dir``: the pattern scripts, if not ``source/patterns``;
+    ``meshes``: add the user-mesh entry (:func:`mesh_showcase`; needs
+    headless OpenGL, skipped with a message without it)."""
     import imageio.v3 as iio
 
     from ..rendering.scene import scene_of
@@ -173,6 +211,18 @@ def build_gallery(
         items.append(dict(src=name, caption=f"{case.script} on {case.shape}: {scene.n_pieces} pieces"))
         say(f"gallery: {name} ({time.perf_counter() - t0:.1f} s)")
     sections.append(dict(title="Pattern scripts (patterns/) on standard objects", items=items))
+
+    if meshes:
+        from ..backends.gl import gl_available
+
+        ok, why = gl_available()
+        if ok:
+            img, caption = mesh_showcase(size)
+            atomic_write(out / "meshes" / "duck.png", _png(img))
+            sections.append(dict(title="Your own meshes", items=[dict(src="meshes/duck.png", caption=caption)]))
+            say(f"gallery: meshes/duck.png ({time.perf_counter() - t0:.1f} s)")
+        else:
+            say(f"gallery: no user-mesh entry (no headless OpenGL: {why})")
 
     anim = break_animation(size, frames, progress=say)
     gif = io.BytesIO()

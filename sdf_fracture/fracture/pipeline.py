@@ -487,6 +487,14 @@ class Fracture:
                 return look, point_var, value_var
         return None
 
+    def world_to_source(self, points: Any) -> np.ndarray:
+        """World ``points`` (N, 3, m) mapped into the frame of the source mesh
+        whose look the fragments carry (through the object's transforms)."""
+        found = self._source_look
+        if found is None:
+            raise ValueError("this fracture's object has no source mesh with UVs or colours")
+        return in_mesh_frame(self.shape, np.asarray(points, np.float64), found[1], found[2])[0]
+
     def _carry_look(self, fragments: list[Fragment]) -> None:
         """Give the outer faces lying on a source mesh its UVs and colours
         (``meshing/appearance.py``); a face is on it when the mesh node's

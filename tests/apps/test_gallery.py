@@ -13,7 +13,7 @@ from sdf_fracture.apps import browser, gallery
 def small_gallery(tmp_path_factory):
     out = tmp_path_factory.mktemp("gallery")
     cases = tuple(c for c in gallery.SHOWCASES if c.script in ("brick_wall.py", "clustered_rubble.py"))
-    index = gallery.build_gallery(out, size=(96, 72), frames=3, spp=1, showcases=cases, progress=None)
+    index = gallery.build_gallery(out, size=(96, 72), frames=3, spp=1, showcases=cases, meshes=False, progress=None)
     return out, index
 
 
