@@ -31,3 +31,4 @@ bench: install
 	$(PY) benchmarks/bench_render.py
 	$(PY) benchmarks/bench_speed.py
 	$(PY) benchmarks/bench_memory.py
+	$(PY) benchmarks/bench_mesh.py

@@ -107,9 +107,9 @@ def test_commands_fail_cleanly(tmp_path, capsys):
 
 
 def test_ctrl_c_while_writing_leaves_the_old_outputs(tmp_path, monkeypatch):
-    import pytest
-
     import importlib
+
+    import pytest
 
     import sdf_fracture as sf
 
@@ -130,3 +130,35 @@ def test_ctrl_c_while_writing_leaves_the_old_outputs(tmp_path, monkeypatch):
         main(["fracture", "csg", "--pattern", str(tmp_path / "p.json"), "--out", str(out), "--resolution", "16"])
     assert sorted(p.name for p in out.iterdir()) == ["summary.json"]  # no partial outputs, no staging folder
     assert (out / "summary.json").read_text() == "the old summary"
+
+
+def test_fracture_command_takes_a_mesh_file_and_refuses_bad_ones(tmp_path, capsys):
+    import os
+
+    import pytest
+    import trimesh
+
+    import sdf_fracture as sf
+
+    pybullet_data = pytest.importorskip("pybullet_data")
+    duck = os.path.join(pybullet_data.getDataPath(), "duck.obj")
+    sf.save_pattern(sf.voronoi(sf.uniform_seeds(4, (-0.9, 0.1, -0.5), (0.7, 1.6, 0.6), seed=1)), tmp_path / "p.json")
+    out = tmp_path / "duck"
+    args = ["fracture", duck, "--pattern", str(tmp_path / "p.json"), "--out", str(out), "--resolution", "24"]
+    assert main([*args, "--interior", "10,20,30"]) == 0
+    scene = trimesh.load(out / "fragments.glb")
+    mats = {name.rsplit("_", 1)[1]: g.visual.material for name, g in scene.geometry.items()}
+    assert mats["exterior"].baseColorTexture is not None
+    assert list(mats["interior"].baseColorFactor[:3]) == [10, 20, 30]
+    # bad mesh files: a clear error, nothing written
+    (tmp_path / "broken.obj").write_text("v 0 0 0\nf 1 1 1\n")
+    for bad in (tmp_path / "missing.obj", tmp_path / "broken.obj"):
+        target = tmp_path / f"out_{bad.stem}"
+        assert main(["fracture", str(bad), "--pattern", str(tmp_path / "p.json"), "--out", str(target)]) == 2
+        assert not target.exists()
+    err = capsys.readouterr().err
+    assert "does not exist" in err and ("flat" in err or "empty" in err or "no triangles" in err)
+    bad_interior = ["fracture", duck, "--pattern", str(tmp_path / "p.json"), "--out", str(tmp_path / "x")]
+    assert main([*bad_interior, "--resolution", "16", "--interior", "1,2"]) == 2  # not a colour, not a name
+    assert "interior" in capsys.readouterr().err and not (tmp_path / "x").exists()
+    assert main(["demo", "--object", duck]) == 2

@@ -91,3 +91,21 @@ def test_a_killed_worker_fails_its_request_clearly_and_the_next_one_works():
         frac, seconds = service.submit(shape, pattern, resolution=16, rtol=1e-2).result(timeout=300)
         assert len(frac.fragments) >= 2 and seconds > 0 and service.restarts == 1
         assert [ev.request for ev in service.poll()] == [1]
+
+
+def test_service_breaks_a_mesh_sdf_in_its_worker():
+    import os
+
+    pybullet_data = pytest.importorskip("pybullet_data")
+    shape = sf.from_mesh(os.path.join(pybullet_data.getDataPath(), "bunny.obj"), 24)
+    pattern = sf.voronoi(sf.seeds_in(shape, 6, seed=0))
+    with sf.FractureService() as service:
+        fut = service.submit(shape, pattern, resolution=24, rtol=1e-2, meshes=False)
+        t0 = time.perf_counter()
+        while not fut.done():
+            service.poll()
+            time.sleep(0.01)
+            assert time.perf_counter() - t0 < 300
+        frac, _ = fut.result()
+    assert len(frac.fragments) >= 6
+    assert abs(sum(f.volume for f in frac.fragments) / shape.grid.source.volume - 1) < 0.05
