@@ -112,12 +112,12 @@ def mesh_showcase(
     from .meshview import fracture_parts, render_parts
 
     path = Path(pybullet_data.getDataPath()) / MESH_SHOWCASE[0]
-    shape = from_mesh(path, resolution)
+    shape = from_mesh(path, resolution).rotate(np.pi / 2, "x")  # the OBJ is y-up; the scene z-up
     frac = fracture(shape, voronoi(seeds_in(shape, cells, seed=4)), resolution=resolution, interior=(205, 120, 60))
     lo, hi = shape.bounds
     centre, span = (lo + hi) / 2.0, float(np.max(hi - lo))
-    eye = centre + span * np.array([1.6, -2.2, 1.2])
-    img = render_parts(fracture_parts(frac, explode=0.12), size, eye=eye, target=centre, fov=32.0)
+    eye = centre + span * np.array([-2.0, -1.9, 0.9])
+    img = render_parts(fracture_parts(frac, explode=0.06), size, eye=eye, target=centre, fov=30.0)
     caption = (
         f"pybullet_data's {MESH_SHOWCASE[0]} (textured, not watertight) through sf.from_mesh and sf.fracture: "
         f"{len(frac.fragments)} fragments keep the duck's texture, cut faces get interior=(205, 120, 60)"
