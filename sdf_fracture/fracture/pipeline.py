@@ -58,7 +58,7 @@ import trimesh
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from ..meshing.appearance import SourceLook, interior_material
+from ..meshing.appearance import SourceLook, in_mesh_frame, interior_material
 from ..meshing.fragments import EXTERIOR, INTERIOR, FragmentMesh, mesh_fragments
 from ..patterns.base import Pattern
 from ..patterns.polytopes import box_halfspaces
@@ -73,7 +73,7 @@ from ..sampling.mass import (
     segment_mass_properties,
 )
 from ..sdf.mesh import MAX_RESOLUTION as MAX_MESH_RESOLUTION
-from ..sdf.mesh import as_shape, in_mesh_frame, mesh_nodes
+from ..sdf.mesh import as_shape, mesh_nodes
 from ..sdf.node import SDF, ArgumentTypeError, check_scalar, check_seed
 from .collision import (
     CONCAVE_TOLERANCE,

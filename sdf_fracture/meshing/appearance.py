@@ -32,6 +32,8 @@ from typing import Any
 import numpy as np
 import trimesh
 
+from ..backends.numpy_backend import run_program
+
 DEFAULT_INTERIOR = (190, 95, 70, 255)
 """Interior colour (RGBA 0-255) when the user names none."""
 
@@ -213,3 +215,13 @@ def _texture_material(image: np.ndarray, name: str) -> trimesh.visual.material.P
     if arr.ndim != 3 or arr.shape[2] not in (3, 4) or min(arr.shape[:2]) < 1:
         raise ValueError(f"interior texture must be an (H, W, 3|4) image, got shape {arr.shape}")
     return PBRMaterial(name=name, baseColorTexture=Image.fromarray(arr), roughnessFactor=0.9)
+
+
+def in_mesh_frame(shape: Any, points: np.ndarray, point_var: int, value_var: int) -> tuple[np.ndarray, np.ndarray]:
+    """World ``points`` (N, 3) mapped into a mesh node's frame through the
+    graph's transforms, and the mesh node's own value there (m)."""
+    pts = np.ascontiguousarray(points, np.float64).reshape(-1, 3)
+    if len(pts) == 0:
+        return pts, np.zeros(0)
+    local, value = run_program(shape.program(), pts, outputs=(point_var, value_var))
+    return np.asarray(local, np.float64).reshape(-1, 3), np.asarray(value, np.float64)

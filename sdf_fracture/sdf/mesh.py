@@ -493,7 +493,7 @@ def as_shape(obj: Any, resolution: int = 64, what: str = "expected") -> SDF:
 def mesh_nodes(shape: SDF) -> list[tuple[MeshSDF, int, int]]:
     """The mesh nodes ``shape`` evaluates: (node, point variable, value
     variable) of each ``mesh_grid`` instruction of its program, so that
-    :func:`in_mesh_frame` can map world points into the mesh's frame."""
+    :func:`sdf_fracture.meshing.appearance.in_mesh_frame` can map world points into the mesh's frame."""
     nodes: dict[tuple, MeshSDF] = {}
     stack, seen = [shape], set()
     while stack:
@@ -521,15 +521,3 @@ def mesh_nodes(shape: SDF) -> list[tuple[MeshSDF, int, int]]:
                 out.append((node, op.args[0], op.out))
                 break
     return out
-
-
-def in_mesh_frame(shape: SDF, points: np.ndarray, point_var: int, value_var: int) -> tuple[np.ndarray, np.ndarray]:
-    """World ``points`` (N, 3) mapped into a mesh node's frame through the
-    graph's transforms, and the mesh node's own value there (m)."""
-    from ..backends.numpy_backend import run_program
-
-    pts = np.ascontiguousarray(points, np.float64).reshape(-1, 3)
-    if len(pts) == 0:
-        return pts, np.zeros(0)
-    local, value = run_program(shape.program(), pts, outputs=(point_var, value_var))
-    return np.asarray(local, np.float64).reshape(-1, 3), np.asarray(value, np.float64)
