@@ -217,9 +217,11 @@ def parse_interior(text: str | None):
     """``--interior``: ``R,G,B[,A]`` (0-255), an image file, or a material name."""
     if text is None:
         return None
-    parts = text.split(",")
-    if len(parts) in (3, 4):
+    if "," in text:
+        parts = text.split(",")
         try:
+            if len(parts) not in (3, 4):
+                raise ValueError
             return tuple(int(v) for v in parts)
         except ValueError:
             raise ValueError(f"--interior {text!r}: a colour is R,G,B[,A] integers 0-255") from None

@@ -159,6 +159,8 @@ def test_fracture_command_takes_a_mesh_file_and_refuses_bad_ones(tmp_path, capsy
     err = capsys.readouterr().err
     assert "does not exist" in err and ("flat" in err or "empty" in err or "no triangles" in err)
     bad_interior = ["fracture", duck, "--pattern", str(tmp_path / "p.json"), "--out", str(tmp_path / "x")]
-    assert main([*bad_interior, "--resolution", "16", "--interior", "1,2"]) == 2  # not a colour, not a name
+    assert main([*bad_interior, "--resolution", "16", "--interior", "1,2"]) == 2
+    assert "a colour is R,G,B[,A]" in capsys.readouterr().err and not (tmp_path / "x").exists()
+    assert main([*bad_interior, "--resolution", "16", "--interior", "no/such"]) == 2  # neither colour nor name
     assert "interior" in capsys.readouterr().err and not (tmp_path / "x").exists()
     assert main(["demo", "--object", duck]) == 2

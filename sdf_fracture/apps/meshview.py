@@ -174,8 +174,8 @@ def fracture_parts(frac: Any, explode: float = 0.15) -> list[dict[str, Any]]:
     for fr in frac.fragments:
         shift = fr.center_of_mass - centre
         shift = shift / max(float(np.linalg.norm(shift)), 1e-12) * explode * size
-        for name, part in styled_parts(fr.mesh, fr.material, fr.uv, fr.colors, mats):
-            mat = mats[name]
+        for _, part in styled_parts(fr.mesh, fr.material, fr.uv, fr.colors, mats, fr.on_source):
+            mat = getattr(part.visual, "material", None)
             entry: dict[str, Any] = dict(vertices=np.asarray(part.vertices) + shift, faces=np.asarray(part.faces))
             image = texture_image(mat)
             if image is not None and getattr(part.visual, "uv", None) is not None:

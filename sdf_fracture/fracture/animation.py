@@ -29,7 +29,7 @@ def _fragment_scene(fracture: Fracture) -> tuple[trimesh.Scene, list[str]]:
     for fr in fracture.fragments:
         name = f"fragment_{fr.index:04d}"
         names.append(name)
-        parts = [part for _, part in styled_parts(fr.mesh, fr.material, fr.uv, fr.colors, mats)]
+        parts = [part for _, part in styled_parts(fr.mesh, fr.material, fr.uv, fr.colors, mats, fr.on_source)]
         # one node per fragment; its parts are geometry of that node
         scene.add_geometry(parts[0], node_name=name, geom_name=name)
         for k, extra in enumerate(parts[1:]):

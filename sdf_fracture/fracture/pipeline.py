@@ -144,10 +144,15 @@ class Fragment:
     detached: bool = True
     depth: int = 0
     source: tuple[SDF, Pattern, int] | None = field(default=None, repr=False)
+    """(object, pattern, kept cell index) that :attr:`sdf` is built from."""
     colors: np.ndarray | None = field(default=None, repr=False)
     """Per-corner RGBA (F, 3, 4) uint8 carried over from a source mesh's
     vertex colours (outer faces; cut faces 0), or None."""
-    """(object, pattern, kept cell index) that :attr:`sdf` is built from."""
+    on_source: np.ndarray | None = field(default=None, repr=False)
+    """Per face, True where an outer face lies on a source mesh and carries
+    its look (None: the object has no source mesh with one).  Outer faces
+    off it (the surface of other shapes in the CSG) keep planar UVs and
+    export with the plain exterior material."""
 
     @cached_property
     def sdf(self) -> SDF:
@@ -507,15 +512,18 @@ class Fracture:
         h = float(np.max(np.ptp(self.shape.bounds, axis=0))) / self.resolution
         for fr in fragments:
             outer = np.flatnonzero(fr.material == EXTERIOR)
+            fr.on_source = np.zeros(len(fr.mesh.faces), bool)
             if len(outer) == 0:
                 continue
             corners = fr.mesh.vertices[fr.mesh.faces[outer]]
             local, _ = in_mesh_frame(self.shape, corners.reshape(-1, 3), point_var, value_var)
             _, value = in_mesh_frame(self.shape, corners.mean(axis=1), point_var, value_var)
             on = np.abs(value) <= h
+            fr.on_source = np.zeros(len(fr.mesh.faces), bool)
             if not np.any(on):
                 continue
             faces = outer[on]
+            fr.on_source[faces] = True
             uv, colors = look.transfer(local.reshape(-1, 3, 3)[on])
             if uv is not None:
                 fr.uv = fr.uv.astype(np.float64)
@@ -529,12 +537,22 @@ class Fracture:
         """Write the fragments' meshes to ``path`` (``.glb``, ``.obj`` with its
         ``.mtl`` and textures, or ``.ply``) with their look (:attr:`look`);
         one object per fragment and material, named ``fragment_NNNN_exterior``
-        and ``_interior`` by fragment index.  Returns the files written."""
+        and ``_interior`` by fragment index (and ``_surface``: outer faces off
+        the source mesh, in the plain exterior material).  Returns the files
+        written."""
         from ..meshing.export import export
 
         meshes = [
             FragmentMesh(
-                f.index, f.mesh, f.material, f.neighbor, np.zeros(len(f.mesh.faces), np.int64), f.uv, 1, colors=f.colors
+                f.index,
+                f.mesh,
+                f.material,
+                f.neighbor,
+                np.zeros(len(f.mesh.faces), np.int64),
+                f.uv,
+                1,
+                colors=f.colors,
+                on_source=f.on_source,
             )
             for f in self.fragments
         ]

@@ -48,21 +48,32 @@ def styled_parts(
     uv: np.ndarray,
     colors: np.ndarray | None,
     mats: dict[str, Any],
+    on_source: np.ndarray | None = None,
 ) -> list[tuple[str, trimesh.Trimesh]]:
     """A fragment's faces split by material, each part with its visuals:
     the material and UVs, or (outer faces with vertex colours and no
-    exterior texture) the colours."""
+    exterior texture) the colours.  With ``on_source`` (per face: carries a
+    source mesh's look), outer faces off the source form a third part,
+    ``"surface"``, in the plain exterior material (their UVs are planar,
+    in metres, and mean nothing in the source's texture)."""
     textured = texture_image(mats["exterior"]) is not None
     out = []
-    for m, name in enumerate(MATERIALS):
-        if not np.any(material == m):
+    groups = [("exterior", 0, on_source), ("interior", 1, None)]
+    if on_source is not None:
+        groups.append(("surface", 0, ~np.asarray(on_source, bool)))
+    for name, m, where in groups:
+        chosen = material == m
+        if where is not None:
+            chosen = chosen & where
+        if not np.any(chosen):
             continue
-        part = material_part(mesh, material, uv, name, colors)
+        part = material_part(mesh, material, uv, m, colors, where)
         vertex_colors = part.metadata.pop("vertex_colors", None)
         if name == "exterior" and vertex_colors is not None and not textured:
             part.visual = trimesh.visual.ColorVisuals(part, vertex_colors=vertex_colors)
         else:
-            part.visual = trimesh.visual.TextureVisuals(uv=part.visual.uv, material=mats[name])
+            plain = _materials()["exterior"] if name == "surface" else mats[name]
+            part.visual = trimesh.visual.TextureVisuals(uv=part.visual.uv, material=plain)
         out.append((name, part))
     return out
 
@@ -71,7 +82,7 @@ def _scene(items: list[FragmentMesh], exterior: Any = None, interior: Any = None
     mats = materials(exterior, interior)
     scene = trimesh.Scene()
     for fr in items:
-        for name, part in styled_parts(fr.mesh, fr.material, fr.uv, fr.colors, mats):
+        for name, part in styled_parts(fr.mesh, fr.material, fr.uv, fr.colors, mats, fr.on_source):
             label = f"fragment_{fr.cell:04d}_{name}"
             scene.add_geometry(part, geom_name=label, node_name=label)
     return scene

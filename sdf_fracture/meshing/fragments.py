@@ -78,6 +78,8 @@ class FragmentMesh:
     metadata: dict = field(default_factory=dict)
     colors: np.ndarray | None = None
     """Per-corner RGBA (F, 3, 4) uint8 (from a source mesh's vertex colours), or None."""
+    on_source: np.ndarray | None = None
+    """Per face, True where an outer face carries a source mesh's look, or None."""
 
     def islands(self) -> list[trimesh.Trimesh]:
         """One closed mesh per island (debris left out)."""
@@ -95,15 +97,20 @@ def material_part(
     uv: np.ndarray,
     material: str | int,
     colors: np.ndarray | None = None,
+    where: np.ndarray | None = None,
 ) -> trimesh.Trimesh:
-    """The faces of ``mesh`` whose ``face_material`` is ``material``, with one
-    vertex per distinct (position, uv[, colour]) corner and the UVs as
-    visuals (``visual.uv``); with per-corner ``colors`` (F, 3, 4) the
-    vertices' colours are in ``metadata["vertex_colors"]``."""
+    """The faces of ``mesh`` whose ``face_material`` is ``material`` (and,
+    given ``where``, a per-face mask, only those it marks), with one vertex
+    per distinct (position, uv[, colour]) corner and the UVs as visuals
+    (``visual.uv``); with per-corner ``colors`` (F, 3, 4) the vertices'
+    colours are in ``metadata["vertex_colors"]``."""
     if material not in (*MATERIALS, 0, 1):
         raise ValueError(f"material must be one of {MATERIALS}, got {material!r}")
     m = MATERIALS.index(material) if isinstance(material, str) else int(material)
-    idx = np.flatnonzero(face_material == m)
+    chosen = face_material == m
+    if where is not None:
+        chosen &= np.asarray(where, bool)
+    idx = np.flatnonzero(chosen)
     columns = [mesh.vertices[mesh.faces[idx]], uv[idx]]
     if colors is not None:
         columns.append(colors[idx].astype(np.float64))

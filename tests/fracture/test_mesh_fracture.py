@@ -108,3 +108,17 @@ def test_fracture_takes_a_mesh_or_a_path_and_bad_interior_fails_first(tmp_path):
         sf.fracture(42, sf.slices(2, 0.5))
     with pytest.raises(ValueError, match="does not exist"):
         sf.fracture(tmp_path / "gone.obj", sf.slices(2, 0.5))
+
+
+def test_csg_surface_cut_into_a_mesh_exports_plain_not_textured(tmp_path):
+    duck = sf.from_mesh(os.path.join(DATA, "duck.obj"), 32)
+    cut = duck - sf.sphere(0.6).translate((0.0, 0.9, 0.5))
+    frac = sf.fracture(cut, sf.voronoi(sf.seeds_in(cut, 3, seed=0)), resolution=32, rtol=1e-2)
+    frags = frac.fragments
+    off = sum(int(np.sum((f.material == 0) & ~f.on_source)) for f in frags)
+    on = sum(int(np.sum(f.on_source)) for f in frags)
+    assert off > 50 and on > 500  # the crater's faces are outer faces off the duck
+    scene = trimesh.load(frac.export(tmp_path / "cut.glb")[0])
+    kinds = {name.rsplit("_", 1)[1]: g.visual.material for name, g in scene.geometry.items()}
+    assert set(kinds) == {"exterior", "interior", "surface"}
+    assert kinds["exterior"].baseColorTexture is not None and kinds["surface"].baseColorTexture is None
