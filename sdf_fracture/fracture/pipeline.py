@@ -907,8 +907,9 @@ def fracture(
 
     ``shape``: an SDF, or a triangle mesh (a ``trimesh.Trimesh``, a scene, or
     a mesh file's path), which becomes :func:`sdf_fracture.from_mesh` at
-    ``resolution`` (call that yourself to choose its grid); its UVs, colours
-    and material carry over to the fragments' outer surfaces.
+    ``resolution`` (at most its 1024; call it yourself to choose its grid);
+    its UVs, colours and material carry over to the fragments' outer
+    surfaces.
 
     ``impact``: where it is hit (the pattern's epicenter goes there); None
     uses the pattern where it stands.  ``partial_radius`` (metres): only
