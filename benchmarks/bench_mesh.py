@@ -17,9 +17,13 @@ same points side by side.
    fragments, the fragments' volume (rays) against trimesh's mesh volume for
    watertight meshes, and whether every fragment mesh is watertight.
 
-    python benchmarks/bench_mesh.py [--sections distance,assets] [--quick]
+3. ``compile``: a user's first call, in new processes with empty Taichi
+   caches: the first points kernel and the first ``sf.mesh`` at 48 of the
+   bunny's mesh SDF, beside a CSG sphere-and-box, alternating, two rounds.
 
-writes benchmarks/results/mesh_distance.csv, mesh_assets.csv and mesh.png.
+    python benchmarks/bench_mesh.py [--sections distance,assets,compile] [--quick]
+
+writes benchmarks/results/mesh_distance.csv, mesh_assets.csv, mesh_compile.csv and mesh.png.
 """
 
 from __future__ import annotations
@@ -181,6 +185,46 @@ def section_assets(quick: bool) -> list[dict]:
     return rows
 
 
+_COMPILE = r"""
+import os, sys, time
+import numpy as np
+import sdf_fracture as sf
+sf.init("cpu")
+if sys.argv[1] == "mesh":
+    import pybullet_data
+    shape = sf.from_mesh(os.path.join(pybullet_data.getDataPath(), "bunny.obj"), 48)
+else:
+    shape = sf.sphere(0.8) | sf.box(0.9)
+pts = np.random.default_rng(0).uniform(-1, 1, (1000, 3))
+t = time.perf_counter(); shape.evaluate(pts, backend="taichi"); t1 = time.perf_counter() - t
+t = time.perf_counter(); sf.mesh(shape, 48); t2 = time.perf_counter() - t
+print(f"{t1:.3f} {t2:.3f}")
+"""
+
+
+def section_compile(rounds: int = 2) -> list[dict]:
+    """First calls in new processes with empty Taichi caches: the points
+    kernel and ``sf.mesh`` at 48 of the bunny's mesh SDF beside a CSG
+    sphere-and-box, alternating (what the mesh instruction adds to a
+    user's first call)."""
+    import subprocess
+    import tempfile
+
+    rows = []
+    for r in range(rounds):
+        for kind in ("mesh", "csg"):
+            with tempfile.TemporaryDirectory() as cache:
+                env = dict(os.environ, TI_OFFLINE_CACHE_FILE_PATH=cache)
+                out = subprocess.run(
+                    [sys.executable, "-c", _COMPILE, kind], env=env, capture_output=True, text=True, check=True
+                )
+            t1, t2 = (float(v) for v in out.stdout.split()[-2:])
+            rows.append(dict(round=r, shape=kind, first_points_s=t1, first_mesh_48_s=t2))
+            print(f"round {r} {kind:5s}: first points kernel {t1:.2f} s, first sf.mesh at 48 {t2:.2f} s (empty cache)")
+    write_csv(OUT / "mesh_compile.csv", rows)
+    return rows
+
+
 def plot(dist: list[dict], ass: list[dict]) -> None:
     import matplotlib
 
@@ -214,7 +258,7 @@ def plot(dist: list[dict], ass: list[dict]) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sections", default="distance,assets")
+    ap.add_argument("--sections", default="distance,assets,compile")
     ap.add_argument("--quick", action="store_true", help="the bunny, the duck and an 80k-triangle sphere only")
     args = ap.parse_args()
     sections = set(args.sections.split(","))
@@ -222,6 +266,8 @@ def main() -> None:
     ass = section_assets(args.quick) if "assets" in sections else []
     if dist and ass:
         plot(dist, ass)
+    if "compile" in sections:
+        section_compile()
 
 
 if __name__ == "__main__":

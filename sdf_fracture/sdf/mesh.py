@@ -315,8 +315,11 @@ class MeshSDF(SDF):
 # ---------------------------------------------------------------------------
 def load_mesh(mesh_or_path: Any):
     """A ``trimesh.Trimesh`` from a path (any format trimesh reads: OBJ,
-    GLB/glTF, STL, PLY, OFF, ...; a scene is merged into one mesh with its
-    visuals) or a mesh; ValueError naming what is wrong otherwise."""
+    GLB/glTF, STL, PLY, OFF, ...; COLLADA needs ``pycollada``; a scene is
+    merged into one mesh with its visuals, several textures into one atlas)
+    or a mesh.  ValueError naming what is wrong with the file or the mesh;
+    :class:`ArgumentTypeError` (a ValueError too) for something that is
+    neither a mesh nor a path."""
     import trimesh
 
     mesh = mesh_or_path
@@ -328,8 +331,8 @@ def load_mesh(mesh_or_path: Any):
             mesh = trimesh.load(path, force="mesh", process=False)
         except Exception as exc:  # trimesh raises many types for bad files
             raise ValueError(f"cannot read mesh file {str(path)!r}: {type(exc).__name__}: {exc}") from None
-        if not isinstance(mesh, trimesh.Trimesh):
-            raise ValueError(f"mesh file {str(path)!r} holds no triangles")
+        if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+            raise ValueError(f"mesh file {str(path)!r} holds no triangles (is it a mesh file?)")
     elif isinstance(mesh_or_path, trimesh.Scene):
         mesh = mesh_or_path.to_mesh() if hasattr(mesh_or_path, "to_mesh") else mesh_or_path.dump(concatenate=True)
     if not isinstance(mesh, trimesh.Trimesh):

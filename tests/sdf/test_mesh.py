@@ -167,6 +167,8 @@ def test_bad_input_is_refused_with_a_clear_error(tmp_path, monkeypatch):
         sf.from_mesh(tmp_path / "missing.obj")
     with pytest.raises(ValueError, match="cannot read|holds no triangles|empty"):
         sf.from_mesh(_write(tmp_path / "garbage.glb", "this is not a mesh"))
+    with pytest.raises(ValueError, match="text.obj' holds no triangles"):
+        sf.from_mesh(_write(tmp_path / "text.obj", "just some words\n"))
     with pytest.raises(ValueError, match="empty"):
         sf.from_mesh(trimesh.Trimesh(np.zeros((0, 3)), np.zeros((0, 3), int)))
     box = trimesh.creation.box()
@@ -194,4 +196,4 @@ def test_bad_input_is_refused_with_a_clear_error(tmp_path, monkeypatch):
     monkeypatch.setattr(_memory, "available_bytes", lambda: 1 << 20)
     with pytest.raises(sf.MemoryBudgetError, match="lower resolution"):
         sf.from_mesh(box, 256)
-    assert set(os.listdir(tmp_path)) - before == {"garbage.glb"}
+    assert set(os.listdir(tmp_path)) - before == {"garbage.glb", "text.obj"}
