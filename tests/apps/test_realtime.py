@@ -161,3 +161,19 @@ def test_offscreen_demo_fractures_while_drawing(ggui, tmp_path):
     for name in ("frame_ms", "pending_frame_ms", "physics_frame_ms"):
         s = summary[name]
         assert s["p50"] <= s["p95"] <= s["max"]
+
+
+def test_offscreen_demo_breaks_a_mesh_file(ggui, tmp_path):
+    pybullet_data = pytest.importorskip("pybullet_data")
+    bunny = f"{pybullet_data.getDataPath()}/bunny.obj"
+    out = tmp_path / "bunny.png"
+    cmd = [sys.executable, "-m", "sdf_fracture.cli", "demo", "--offscreen", "--object", bunny]
+    cmd += ["--out", str(out), "--frames", "3", "--size", "240", "180"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    summary = json.loads(r.stdout[r.stdout.index("{") :])
+    assert summary["fragments"] > 1 and summary["first_frame_latency_seconds"] > 0
+    img = iio.imread(out)
+    assert img.shape == (SIZE[1], SIZE[0], 3)
+    below = img[PANEL_ROWS + 4 :].astype(float)
+    assert below.std() > 10  # the bunny's fragments drawn, not an empty sky
