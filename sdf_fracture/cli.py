@@ -188,14 +188,15 @@ def _load_script(path: Path, name: str):
     return obj() if callable(obj) else obj
 
 
-def load_scene(spec: str, resolution: int = 64):
+def load_scene(spec: str, resolution: int = 64, up: str = "z"):
     """The CSG scene for ``"csg"``, a mesh file (``sf.from_mesh`` at
-    ``resolution``), else ``shape`` (or ``shape()``) of a script."""
+    ``resolution``, its ``up`` axis), else ``shape`` (or ``shape()``) of a
+    script."""
     from . import SDF, csg_scene
     from .sdf.mesh import MESH_SUFFIXES, from_mesh
 
     if Path(spec).suffix.lower() in MESH_SUFFIXES:
-        return from_mesh(spec, resolution)
+        return from_mesh(spec, resolution, up=up)
     shape = csg_scene() if spec == "csg" else _load_script(Path(spec), "shape")
     if not isinstance(shape, SDF):
         raise ValueError(f"{spec}: shape is not an SDF")
@@ -243,7 +244,7 @@ def run_fracture(args: argparse.Namespace) -> dict:
                 raise ValueError(f"--{name} must be a positive number, got {v}")
     from .sdf.mesh import MAX_RESOLUTION
 
-    shape = load_scene(args.scene, min(args.resolution, MAX_RESOLUTION))
+    shape = load_scene(args.scene, min(args.resolution, MAX_RESOLUTION), args.up)
     pattern = load_pattern_spec(args.pattern)
     impact = Impact(tuple(args.impact), tuple(args.direction), args.energy) if args.impact else None
     frac = fracture(
@@ -300,6 +301,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="with --realtime or --offscreen: break this instead of the CSG scene: a mesh file "
         "(.obj, .glb, .stl, .ply, ...) or a .py file defining shape()",
     )
+    p_demo.add_argument(
+        "--up", choices=("z", "y", "x"), default="z", help="the --object mesh's up axis (y for glTF; default z)"
+    )
     p_demo.add_argument("--frames", type=int, default=60, help="frames after the fragments appear (--offscreen)")
     p_demo.add_argument("--size", type=int, nargs=2, default=(480, 360), metavar=("W", "H"))
     p_demo.add_argument("--arch", default="cpu", help="Taichi backend: cpu, cuda, vulkan, gpu (default cpu)")
@@ -323,6 +327,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         p.add_argument(
             "scene",
             help="'csg' (sf.csg_scene()), a mesh file (.obj, .glb, .stl, .ply, ...) or a .py file defining shape()",
+        )
+        p.add_argument(
+            "--up", choices=("z", "y", "x"), default="z", help="a mesh file's up axis (y for glTF; default z)"
         )
         p.add_argument(
             "--interior",
@@ -373,7 +380,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print("sdf-fracture demo: error: --offscreen needs --out FILE.png", file=sys.stderr)
             return 2
         try:
-            shape = load_scene(args.object) if args.object else None
+            shape = load_scene(args.object, up=args.up) if args.object else None
             summary = run_realtime(
                 shape,
                 size=tuple(args.size),

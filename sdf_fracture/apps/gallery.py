@@ -112,7 +112,7 @@ def mesh_showcase(
     from .meshview import fracture_parts, render_parts
 
     path = Path(pybullet_data.getDataPath()) / MESH_SHOWCASE[0]
-    shape = from_mesh(path, resolution).rotate(np.pi / 2, "x")  # the OBJ is y-up; the scene z-up
+    shape = from_mesh(path, resolution, up="y")  # the OBJ is y-up; the scene z-up
     frac = fracture(shape, voronoi(seeds_in(shape, cells, seed=4)), resolution=resolution, interior=(205, 120, 60))
     lo, hi = shape.bounds
     centre, span = (lo + hi) / 2.0, float(np.max(hi - lo))

@@ -437,7 +437,11 @@ def build_grid(mesh: Any, resolution: int = 64, band_cells: float = BAND_CELLS) 
     return MeshGrid(lo, h, cells, band, brick_map, samples, (vlo - e, vhi + e), source=mesh)
 
 
-def from_mesh(mesh_or_path: Any, resolution: int = 64, *, band: float = BAND_CELLS) -> SDF:
+UP_AXES = ("z", "y", "x")
+"""Values of ``from_mesh(up=...)``: the mesh's axis that points up."""
+
+
+def from_mesh(mesh_or_path: Any, resolution: int = 64, *, band: float = BAND_CELLS, up: str = "z") -> SDF:
     """The signed distance of a triangle mesh (a ``trimesh.Trimesh``, a
     scene, or a path to any file trimesh reads), as an SDF node: CSG,
     patterns, sampling, meshing and rendering take it like any shape.
@@ -452,6 +456,11 @@ def from_mesh(mesh_or_path: Any, resolution: int = 64, *, band: float = BAND_CEL
         Half-width of the exactly sampled band, in cells (>= 1.5; default
         :data:`BAND_CELLS`).  Beyond it the value is a bound: sphere tracing
         steps by at least ``band`` cells there.
+    up:
+        The mesh's axis that points up: ``"z"`` (the default, as here),
+        ``"y"`` (glTF and most OBJ exports: the node is rotated by +90
+        degrees about x, so the mesh's +y becomes +z) or ``"x"``.  Other
+        than ``"z"`` the result is that rotation of the :class:`MeshSDF`.
 
     The sign comes from the generalized winding number (inside where it
     exceeds 1/2), so meshes with holes or non-manifold edges still get an
@@ -467,9 +476,16 @@ def from_mesh(mesh_or_path: Any, resolution: int = 64, *, band: float = BAND_CEL
     mesh, NaN vertices, a mesh enclosing no volume, and a resolution whose
     grid would not fit in memory (:class:`sdf_fracture.MemoryBudgetError`).
     """
+    if up not in UP_AXES:
+        raise ValueError(f"up must be one of {UP_AXES}, got {up!r}")
     mesh = load_mesh(mesh_or_path)
     grid = build_grid(mesh, resolution, band)
-    return MeshSDF((), (), (grid,))
+    node = MeshSDF((), (), (grid,))
+    if up == "y":
+        return node.rotate(math.pi / 2, "x")
+    if up == "x":
+        return node.rotate(-math.pi / 2, "y")
+    return node
 
 
 MESH_SUFFIXES = (".obj", ".glb", ".gltf", ".stl", ".ply", ".off", ".dae", ".3mf")
@@ -477,16 +493,17 @@ MESH_SUFFIXES = (".obj", ".glb", ".gltf", ".stl", ".ply", ".off", ".dae", ".3mf"
 works through :func:`from_mesh`)."""
 
 
-def as_shape(obj: Any, resolution: int = 64, what: str = "expected") -> SDF:
+def as_shape(obj: Any, resolution: int = 64, what: str = "expected", up: str = "z") -> SDF:
     """``obj`` if it is an SDF; a mesh (``trimesh.Trimesh`` or scene) or a
-    mesh file's path through :func:`from_mesh` at ``resolution``; otherwise
-    :class:`ArgumentTypeError` (``what`` names the caller)."""
+    mesh file's path through :func:`from_mesh` at ``resolution`` (with
+    ``up``); otherwise :class:`ArgumentTypeError` (``what`` names the
+    caller)."""
     if isinstance(obj, SDF):
         return obj
     if isinstance(obj, (str, os.PathLike)) and Path(obj).suffix.lower() in MESH_SUFFIXES:
-        return from_mesh(obj, resolution)
+        return from_mesh(obj, resolution, up=up)
     if type(obj).__module__.startswith("trimesh"):
-        return from_mesh(obj, resolution)
+        return from_mesh(obj, resolution, up=up)
     raise ArgumentTypeError(
         f"{what}: expected an SDF shape, a trimesh mesh or a mesh file ({', '.join(MESH_SUFFIXES)}), "
         f"got {type(obj).__name__}"

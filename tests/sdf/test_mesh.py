@@ -197,3 +197,18 @@ def test_bad_input_is_refused_with_a_clear_error(tmp_path, monkeypatch):
     with pytest.raises(sf.MemoryBudgetError, match="lower resolution"):
         sf.from_mesh(box, 256)
     assert set(os.listdir(tmp_path)) - before == {"garbage.glb", "text.obj"}
+
+
+def test_up_axis_turns_a_y_up_mesh_upright(bunny_mesh):
+    upright = sf.from_mesh(bunny_mesh, 24, up="y")
+    lying = sf.from_mesh(bunny_mesh, 24)
+    lo, hi = upright.bounds
+    llo, lhi = lying.bounds
+    assert np.allclose(hi[2] - lo[2], lhi[1] - llo[1]) and np.allclose(hi[1] - lo[1], lhi[2] - llo[2])
+    p = np.random.default_rng(6).uniform(-1, 1, (200, 3))
+    # the mesh's +y is +z: the upright node at (x, y, z) is the lying one at (x, z, -y)
+    assert np.allclose(upright(p), lying(np.stack([p[:, 0], p[:, 2], -p[:, 1]], axis=1)))
+    x_up = sf.from_mesh(bunny_mesh, 24, up="x")
+    assert np.allclose(x_up.bounds[1][2] - x_up.bounds[0][2], lhi[0] - llo[0])
+    with pytest.raises(ValueError, match="up must be one of"):
+        sf.from_mesh(bunny_mesh, 24, up="w")
