@@ -12,6 +12,22 @@ import threading
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
+
+
+def read_image(path: str | os.PathLike, what: str) -> np.ndarray:
+    """The image at ``path`` (any format imageio reads) as an array;
+    ValueError naming ``what`` when the file is missing or unreadable."""
+    import imageio.v3 as iio
+
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{what} {str(path)!r} does not exist")
+    try:
+        return iio.imread(path)
+    except Exception as exc:  # imageio raises many types for bad files
+        raise ValueError(f"cannot read {what} {str(path)!r}: {exc}") from None
+
 
 def atomic_write(path: str | os.PathLike, data: bytes) -> Path:
     """Write ``data`` to ``path`` through a temporary file in the same folder

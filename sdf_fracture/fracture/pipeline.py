@@ -516,10 +516,12 @@ class Fracture:
             if len(outer) == 0:
                 continue
             corners = fr.mesh.vertices[fr.mesh.faces[outer]]
-            local, _ = in_mesh_frame(self.shape, corners.reshape(-1, 3), point_var, value_var)
-            _, value = in_mesh_frame(self.shape, corners.mean(axis=1), point_var, value_var)
-            on = np.abs(value) <= h
-            fr.on_source = np.zeros(len(fr.mesh.faces), bool)
+            n = len(outer)
+            local, value = in_mesh_frame(
+                self.shape, np.concatenate([corners.reshape(-1, 3), corners.mean(axis=1)]), point_var, value_var
+            )
+            local = local[: 3 * n]
+            on = np.abs(value[3 * n :]) <= h
             if not np.any(on):
                 continue
             faces = outer[on]

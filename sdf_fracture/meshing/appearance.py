@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 import trimesh
 
+from .._files import read_image
 from ..backends.numpy_backend import run_program
 
 DEFAULT_INTERIOR = (190, 95, 70, 255)
@@ -82,11 +83,11 @@ class SourceLook:
             return (np.zeros((0, 3, 2)) if self.uv is not None else None), (
                 np.zeros((0, 3, 4), np.uint8) if self.colors is not None else None
             )
-        centroid = corners.mean(axis=1)
-        _, tri_c, _ = igl.point_mesh_squared_distance(centroid, self.vertices, self.faces)
         flat = corners.reshape(-1, 3)
-        _, tri_v, _ = igl.point_mesh_squared_distance(flat, self.vertices, self.faces)
-        tri_v = tri_v.reshape(f, 3)
+        _, tri_all, _ = igl.point_mesh_squared_distance(
+            np.concatenate([flat, corners.mean(axis=1)]), self.vertices, self.faces
+        )
+        tri_v, tri_c = tri_all[: 3 * f].reshape(f, 3), tri_all[3 * f :]
         same = self.chart[tri_v] == self.chart[tri_c][:, None]
         tri = np.where(same, tri_v, tri_c[:, None]).reshape(-1)
         triangles = self.vertices[self.faces[tri]]
@@ -173,15 +174,7 @@ def interior_material(spec: Any = None) -> trimesh.visual.material.PBRMaterial:
     if isinstance(spec, (str, os.PathLike)):
         path = Path(spec)
         if path.suffix.lower() in (".png", ".jpg", ".jpeg", ".bmp", ".tga", ".webp"):
-            if not path.is_file():
-                raise ValueError(f"interior texture {str(path)!r} does not exist")
-            import imageio.v3 as iio
-
-            try:
-                image = iio.imread(path)
-            except Exception as exc:  # imageio raises many types for bad files
-                raise ValueError(f"cannot read interior texture {str(path)!r}: {exc}") from None
-            return _texture_material(image, "interior")
+            return _texture_material(read_image(path, "interior texture"), "interior")
         name = str(spec)
         if not name or not name.replace("_", "").replace("-", "").replace(".", "").isalnum():
             raise ValueError(f"interior material name {name!r} must be letters, digits, '_', '-' or '.'")

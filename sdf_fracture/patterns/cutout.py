@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._files import read_image
 from ..sdf.csg import complement, union
 from ..sdf.node import check_scalar
 from .base import Pattern
@@ -54,15 +55,7 @@ class Cutout(Pattern):
 
 def _labels(image) -> np.ndarray:
     if isinstance(image, (str, Path)):
-        import imageio.v3 as iio
-
-        path = Path(image)
-        if not path.is_file():
-            raise ValueError(f"cutout image {str(path)!r} does not exist")
-        try:
-            image = iio.imread(path)
-        except Exception as exc:  # imageio raises many types for bad files
-            raise ValueError(f"cannot read cutout image {str(path)!r}: {exc}") from None
+        image = read_image(image, "cutout image")
     arr = np.asarray(image)
     if arr.ndim == 3:  # colours: one label per distinct RGB(A) value
         flat = arr.reshape(-1, arr.shape[2])

@@ -123,12 +123,13 @@ class MeshGrid:
         """Bytes of the table the kernels read (float64 in the program)."""
         return 8 * (_HEADER + self.brick_map.size + self.samples.size)
 
+    def header(self) -> np.ndarray:
+        """The table's first numbers: lo (3), h, cells (3), brick, band, bricks."""
+        return np.asarray([*self.lo, self.h, *self.cells, BRICK, self.band, self.brick_map.size], np.float64)
+
     def table(self) -> np.ndarray:
         """The instruction's table: header, brick map, samples."""
-        header = [*self.lo, self.h, *self.cells, BRICK, self.band, self.brick_map.size]
-        return np.concatenate(
-            [np.asarray(header, np.float64), self.brick_map.astype(np.float64), self.samples.reshape(-1)]
-        )
+        return np.concatenate([self.header(), self.brick_map.astype(np.float64), self.samples.reshape(-1)])
 
 
 def _edge_slopes(s: np.ndarray) -> list[np.ndarray]:
@@ -512,8 +513,10 @@ def as_shape(obj: Any, resolution: int = 64, what: str = "expected", up: str = "
 
 def mesh_nodes(shape: SDF) -> list[tuple[MeshSDF, int, int]]:
     """The mesh nodes ``shape`` evaluates: (node, point variable, value
-    variable) of each ``mesh_grid`` instruction of its program, so that
-    :func:`sdf_fracture.meshing.appearance.in_mesh_frame` can map world points into the mesh's frame."""
+    variable) of each ``mesh_grid`` instruction of its program (matched by
+    the table's header), so that
+    :func:`sdf_fracture.meshing.appearance.in_mesh_frame` can map world
+    points into the mesh's frame."""
     nodes: dict[tuple, MeshSDF] = {}
     stack, seen = [shape], set()
     while stack:
@@ -522,8 +525,7 @@ def mesh_nodes(shape: SDF) -> list[tuple[MeshSDF, int, int]]:
             continue
         seen.add(id(n))
         if isinstance(n, MeshSDF):
-            g = n.grid
-            nodes[(*g.lo.tolist(), g.h, *g.cells.tolist(), g.samples.shape[0])] = n
+            nodes[tuple(n.grid.header().tolist())] = n
         stack.extend(n.children)
     if not nodes:
         return []
@@ -531,13 +533,9 @@ def mesh_nodes(shape: SDF) -> list[tuple[MeshSDF, int, int]]:
     prm = program.param_array(np.float64)
     out = []
     for op in program.ops:
-        if op.name != "mesh_grid":
-            continue
-        off = int(prm[op.p0])
-        head = prm[off : off + _HEADER]
-        key = (*head[:4].tolist(), *head[4:7].astype(np.int64).tolist())
-        for k, node in nodes.items():
-            if tuple(k[:7]) == tuple(key) and node.grid.brick_map.size == int(head[9]):
+        if op.name == "mesh_grid":
+            off = int(prm[op.p0])
+            node = nodes.get(tuple(prm[off : off + _HEADER].tolist()))
+            if node is not None:
                 out.append((node, op.args[0], op.out))
-                break
     return out
