@@ -35,7 +35,7 @@ import pybullet as pb
 from scipy.spatial.transform import Rotation
 
 from ..sdf.node import check_scalar, check_seed
-from .collision import CONCAVE_TOLERANCE, MARGIN
+from .collision import CONCAVE_TOLERANCE, MARGIN, BodyShape
 from .pipeline import Fracture
 
 OVERLAP_DEPTH = 5e-5
@@ -144,6 +144,50 @@ def _connect() -> int:
     return pb.connect(pb.DIRECT)
 
 
+def create_body(
+    client: int, mass: float, shape: BodyShape, friction: float, restitution: float, sleep: bool = True
+) -> int:
+    """A pybullet body of ``mass`` kg (0: static) from ``shape`` (its
+    principal frame and inset convex parts, :class:`collision.BodyShape`):
+    one hull, or a compound whose parts hang off the base on fixed,
+    massless links.  Returns its body id."""
+    com, diag, quat = shape.center_of_mass, shape.moments, shape.orientation
+    shapes = [pb.createCollisionShape(pb.GEOM_MESH, vertices=h.tolist(), physicsClientId=client) for h in shape.hulls]
+    if len(shapes) == 1:
+        body = pb.createMultiBody(
+            mass, shapes[0], basePosition=com.tolist(), baseOrientation=quat.tolist(), physicsClientId=client
+        )
+    else:
+        # a compound: massless-joint links would be heavier; attach the parts to one base
+        n = len(shapes) - 1
+        body = pb.createMultiBody(
+            mass,
+            shapes[0],
+            basePosition=com.tolist(),
+            baseOrientation=quat.tolist(),
+            linkMasses=[0.0] * n,
+            linkCollisionShapeIndices=shapes[1:],
+            linkVisualShapeIndices=[-1] * n,
+            linkPositions=[[0, 0, 0]] * n,
+            linkOrientations=[[0, 0, 0, 1]] * n,
+            linkInertialFramePositions=[[0, 0, 0]] * n,
+            linkInertialFrameOrientations=[[0, 0, 0, 1]] * n,
+            linkParentIndices=[0] * n,
+            linkJointTypes=[pb.JOINT_FIXED] * n,
+            linkJointAxis=[[0, 0, 1]] * n,
+            physicsClientId=client,
+        )
+    dyn = dict(lateralFriction=friction, restitution=restitution, linearDamping=0.0, angularDamping=0.0)
+    if mass > 0:
+        dyn["localInertiaDiagonal"] = diag.tolist()
+    pb.changeDynamics(body, -1, physicsClientId=client, **dyn)
+    if shape.margins[0] != MARGIN:  # a thin base's own, smaller margin (links keep the full one)
+        pb.changeDynamics(body, -1, collisionMargin=shape.margins[0], physicsClientId=client)
+    if not sleep:
+        pb.changeDynamics(body, -1, activationState=pb.ACTIVATION_STATE_DISABLE_SLEEPING, physicsClientId=client)
+    return body
+
+
 class PhysicsWorld:
     """A live pybullet world holding the fragments of ``fracture`` (options
     as for :func:`simulate`): call :meth:`step` once per frame of ``1 / fps``
@@ -241,50 +285,8 @@ class PhysicsWorld:
         bodies_of = fracture.body_shapes(concave_tolerance)  # cached (a service computes them in its worker)
         for fr in frs:
             shape = bodies_of[fr.index]
-            com, axes, diag, quat = shape.center_of_mass, shape.axes, shape.moments, shape.orientation
-            shapes = [
-                pb.createCollisionShape(pb.GEOM_MESH, vertices=h.tolist(), physicsClientId=client) for h in shape.hulls
-            ]
-            if len(shapes) == 1:
-                body = pb.createMultiBody(
-                    fr.mass, shapes[0], basePosition=com.tolist(), baseOrientation=quat.tolist(), physicsClientId=client
-                )
-            else:
-                # a compound: massless-joint links would be heavier; attach the parts to one base
-                n = len(shapes) - 1
-                body = pb.createMultiBody(
-                    fr.mass,
-                    shapes[0],
-                    basePosition=com.tolist(),
-                    baseOrientation=quat.tolist(),
-                    linkMasses=[0.0] * n,
-                    linkCollisionShapeIndices=shapes[1:],
-                    linkVisualShapeIndices=[-1] * n,
-                    linkPositions=[[0, 0, 0]] * n,
-                    linkOrientations=[[0, 0, 0, 1]] * n,
-                    linkInertialFramePositions=[[0, 0, 0]] * n,
-                    linkInertialFrameOrientations=[[0, 0, 0, 1]] * n,
-                    linkParentIndices=[0] * n,
-                    linkJointTypes=[pb.JOINT_FIXED] * n,
-                    linkJointAxis=[[0, 0, 1]] * n,
-                    physicsClientId=client,
-                )
-            pb.changeDynamics(
-                body,
-                -1,
-                localInertiaDiagonal=diag.tolist(),
-                lateralFriction=friction,
-                restitution=restitution,
-                linearDamping=0.0,
-                angularDamping=0.0,
-                physicsClientId=client,
-            )
-            if shape.margins[0] != MARGIN:  # a thin base's own, smaller margin (links keep the full one)
-                pb.changeDynamics(body, -1, collisionMargin=shape.margins[0], physicsClientId=client)
-            if not sleep:
-                pb.changeDynamics(
-                    body, -1, activationState=pb.ACTIVATION_STATE_DISABLE_SLEEPING, physicsClientId=client
-                )
+            com, axes, diag = shape.center_of_mass, shape.axes, shape.moments
+            body = create_body(client, fr.mass, shape, friction, restitution, sleep)
             bodies.append(body)
             rest.append((com, axes, diag))
         # glue between bonded, glued neighbours (which do not collide)

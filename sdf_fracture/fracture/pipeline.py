@@ -185,11 +185,46 @@ class Fragment:
 @dataclass
 class Bond:
     """Glue between fragments ``a`` and ``b`` (indices) over ``area`` m^2 of
-    shared cut face."""
+    shared cut face.
+
+    The face's geometry, for stress (``destruction/stress.py``): ``center``
+    (3,) its area centroid (world m, rest pose), ``normal`` (3,) its mean
+    unit normal pointing from ``a`` into ``b``, ``second_moment`` (3, 3) the
+    area tensor ``integral((x - center)(x - center)^T dA)`` (m^4) and
+    ``corners`` (k, 3) its vertices (world m) where stress peaks."""
 
     a: int
     b: int
     area: float
+    center: np.ndarray | None = field(default=None, repr=False)
+    normal: np.ndarray | None = field(default=None, repr=False)
+    second_moment: np.ndarray | None = field(default=None, repr=False)
+    corners: np.ndarray | None = field(default=None, repr=False)
+
+
+MAX_BOND_CORNERS = 64
+"""Vertices kept per bond face (its convex hull's, at most this many) for the peak stress."""
+
+
+def _bond_geometry(a: int, b: int, tri: np.ndarray, normals: np.ndarray, areas: np.ndarray) -> Bond:
+    """A :class:`Bond` from the seam triangles ``tri`` (k, 3, 3) of fragment
+    ``a`` facing ``b`` (their outward normals and areas)."""
+    total = float(areas.sum())
+    cen = tri.mean(axis=1)
+    center = (areas[:, None] * cen).sum(axis=0) / total
+    n = (areas[:, None] * normals).sum(axis=0)
+    n = n / max(float(np.linalg.norm(n)), 1e-30)
+    v = tri - center
+    s = v.sum(axis=1)
+    # integral of x x^T over a triangle with corners v_j: A/12 (sum v_j v_j^T + s s^T)
+    second = np.einsum("k,kij->ij", areas / 12.0, np.einsum("kci,kcj->kij", v, v) + np.einsum("ki,kj->kij", s, s))
+    pts = np.unique(tri.reshape(-1, 3), axis=0)
+    if len(pts) > MAX_BOND_CORNERS:  # the in-plane extremes carry the peak stress
+        u = np.linalg.svd(second)[0][:, :2]
+        ang = np.linspace(0, 2 * np.pi, MAX_BOND_CORNERS, endpoint=False)
+        dirs = np.stack([np.cos(ang), np.sin(ang)], 1) @ u.T
+        pts = np.unique(pts[np.argmax((pts - center) @ dirs.T, axis=0)], axis=0)
+    return Bond(a, b, total, center, n, second, pts)
 
 
 def _closed(mesh: trimesh.Trimesh) -> bool:
@@ -761,13 +796,17 @@ class Fracture:
         seams = [(fr, np.flatnonzero(fr.neighbor >= 0)) for fr in frs]
         seam_keys = [keys(fr, inner) for fr, inner in seams]
         owner = {(kept_of[fr.cell], k): fr.index for (fr, _), ks in zip(seams, seam_keys, strict=True) for k in ks}
-        area: dict[tuple[int, int], float] = {}
+        faces: dict[tuple[int, int], list[int]] = {}
         for (fr, inner), ks in zip(seams, seam_keys, strict=True):
-            for fi, k, a in zip(inner.tolist(), ks, fr.mesh.area_faces[inner].tolist(), strict=True):
+            for fi, k in zip(inner.tolist(), ks, strict=True):
                 other = owner.get((int(fr.neighbor[fi]), k))
                 if other is not None and other > fr.index:
-                    area[(fr.index, other)] = area.get((fr.index, other), 0.0) + a
-        return [Bond(a, b, s) for (a, b), s in sorted(area.items())]
+                    faces.setdefault((fr.index, other), []).append(fi)
+        out = []
+        for (a, b), fis in sorted(faces.items()):
+            m = frs[a].mesh
+            out.append(_bond_geometry(a, b, m.vertices[m.faces[fis]], m.face_normals[fis], m.area_faces[fis]))
+        return out
 
     def convex_parts(self, tolerance: float | None = None) -> list[list[np.ndarray]]:
         """Per fragment, the vertex sets (world, m) of its convex collision
