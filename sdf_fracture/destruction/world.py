@@ -275,7 +275,7 @@ class DestructionWorld:
         self.graph.mass = self.graph.mass * ratio
         self.solver = StressSolver(self.graph, stress_iterations)
         self.intact = np.ones(self.graph.n_bonds, bool)
-        self.damage = np.zeros(self.graph.n_bonds)  # J/m^2 taken
+        self.damage = np.zeros(self.graph.n_bonds)  # J/m^2 taken, at most the toughness
         vol = float(self.graph.volume.sum())
         self.chunk_size = (vol / len(frs)) ** (1 / 3)
         self.alive = np.ones(len(frs), bool)
@@ -283,6 +283,7 @@ class DestructionWorld:
         self._actors: dict[int, _Actor] = {}
         self._next_id = 0
         self._pose_cache: dict[int, np.ndarray] = {}
+        self._prepared: dict[int, Fracture] = {}  # chunk -> its pieces, computed ahead (prefracture)
         self._settled: dict[int, bytes] = {}  # anchored clusters whose own weight is solved, by their state
         self._chunk_pose = np.tile(np.eye(4), (len(frs), 1, 1))  # last known pose of every chunk (removed: frozen)
         self._client = _connect()
@@ -461,8 +462,8 @@ class DestructionWorld:
         tough = self.material.toughness
         left = tough - self.damage[bonds]
         taken = np.minimum(dose, left)
-        self.damage[bonds] += dose
-        broken = bonds[self.damage[bonds] >= tough]
+        self.damage[bonds] = np.minimum(self.damage[bonds] + dose, tough)
+        broken = bonds[dose >= left]
         self._break(broken, cause)
         return broken.tolist(), float((taken * g.area[bonds]).sum())
 
@@ -586,38 +587,23 @@ class DestructionWorld:
             return 0
         if len(self._chunks) - 1 + self.refracture_pieces > self.max_fragments:
             return 0
-        frac, index = ch.source
-        fr = frac.fragments[index] if ch.depth == 0 else frac.fragments[index]
         pose = self._pose(actor)
         inv = np.linalg.inv(pose)
-        rest_p = inv[:3, :3] @ p + inv[:3, 3]
-        rest_d = inv[:3, :3] @ d
-        lo, hi = fr.mesh.bounds
-        pattern = self.material.pattern_for(
-            lo - 0.5 * (lo + hi), hi - 0.5 * (lo + hi), self.refracture_pieces, self.seed + i
-        )
-        inside = float(fr.sdf(rest_p[None])[0])
-        if inside > 0:  # the hit point is on the surface or just off it: the centre of the chunk instead
-            rest_p = ch.com
-        try:
-            sub = frac.refracture(
-                fr,
-                pattern,
-                Impact(tuple(rest_p), tuple(rest_d), float(energy), rotation=None),
-                meshes=False,
-                resolution=REFRACTURE_RESOLUTION,
-                seed=self.seed + i + 1,
-            )
-            pieces = sub.fragments
-            shapes = sub.body_shapes()
-        except ValueError:
+        sub = self._prepared.pop(i, None)
+        if sub is None:
+            sub = self._sub_fracture(i, inv[:3, :3] @ p + inv[:3, 3], inv[:3, :3] @ d, energy)
+        if sub is None:
             return 0
+        pieces = sub.fragments
+        shapes = sub.body_shapes()
         if len(pieces) < 2:
             return 0
         v, w, c = self._velocity(actor)
         self._remove(actor)
         self.alive[i] = False
-        ratio = self.material.density / sub.density
+        # the pieces weigh what the chunk did (their rays' volumes sum to its
+        # within their error), so that moving as it did they carry its momentum
+        ratio = ch.mass / sum(pfr.mass for pfr in pieces)
         made = []
         for pfr, shape in zip(pieces, shapes, strict=True):
             mp = pfr.mass_properties
@@ -648,6 +634,52 @@ class DestructionWorld:
             chunks=tuple(int(a.chunks[0]) for a in made),
         )
         return len(made)
+
+    def _sub_fracture(self, i: int, point: np.ndarray, direction: np.ndarray, energy: float) -> Fracture | None:
+        """Chunk ``i`` broken by its material's pattern placed at ``point``
+        (rest pose; the chunk's centre if the point is outside it), on the
+        real-time path (hull pieces from rays); None if it cannot be."""
+        ch = self._chunks[i]
+        frac, index = ch.source
+        fr = frac.fragments[index]
+        lo, hi = fr.mesh.bounds
+        mid = 0.5 * (lo + hi)
+        pattern = self.material.pattern_for(lo - mid, hi - mid, self.refracture_pieces, self.seed + i)
+        if not float(fr.sdf(np.asarray(point, float)[None])[0]) < 0:
+            point = ch.com
+        if not np.linalg.norm(direction) > 0:
+            direction = np.array([0.0, 0.0, -1.0])
+        try:
+            sub = frac.refracture(
+                fr,
+                pattern,
+                Impact(tuple(point), tuple(direction), float(max(energy, 1e-9)), rotation=None),
+                meshes=False,
+                resolution=REFRACTURE_RESOLUTION,
+                seed=self.seed + i + 1,
+            )
+            _ = sub.fragments, sub.body_shapes()
+        except ValueError:
+            return None
+        return sub
+
+    def prefracture(self, progress: Callable[[int, int], None] | None = None) -> int:
+        """Compute now, for every live chunk that may still break again
+        (``refracture_depth``), its pieces (its material's pattern about its
+        centre), so that a re-fracture in the loop costs no fracture work;
+        returns how many were prepared.  ``progress(done, total)``."""
+        todo = [
+            i
+            for i in range(self.n_chunks)
+            if self.alive[i] and self._chunks[i].depth < self.refracture_depth and i not in self._prepared
+        ]
+        for k, i in enumerate(todo):
+            sub = self._sub_fracture(i, self._chunks[i].com, np.array([0.0, 0.0, -1.0]), 1.0)
+            if sub is not None:
+                self._prepared[i] = sub
+            if progress:
+                progress(k + 1, len(todo))
+        return len(self._prepared)
 
     def _grow(self, mass: float, com: np.ndarray, volume: float) -> None:
         g = self.graph
