@@ -304,6 +304,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     p_demo.add_argument(
         "--up", choices=("z", "y", "x"), default="z", help="the --object mesh's up axis (y for glTF; default z)"
     )
+    p_demo.add_argument(
+        "--structure",
+        choices=("wall", "pillar", "tower", "vase"),
+        help="with --realtime or --offscreen: a destruction demo: shoot this pre-fractured, anchored "
+        "structure; pieces fall and break again on landing",
+    )
+    p_demo.add_argument(
+        "--energy", type=float, default=None, help="impact energy in J (default 150; 400 with --structure)"
+    )
     p_demo.add_argument("--frames", type=int, default=60, help="frames after the fragments appear (--offscreen)")
     p_demo.add_argument("--size", type=int, nargs=2, default=(480, 360), metavar=("W", "H"))
     p_demo.add_argument("--arch", default="cpu", help="Taichi backend: cpu, cuda, vulkan, gpu (default cpu)")
@@ -379,10 +388,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.offscreen and args.out is None:
             print("sdf-fracture demo: error: --offscreen needs --out FILE.png", file=sys.stderr)
             return 2
+        if args.structure and args.object:
+            print("sdf-fracture demo: error: --structure and --object are exclusive", file=sys.stderr)
+            return 2
         try:
             shape = load_scene(args.object, up=args.up) if args.object else None
+            energy = args.energy if args.energy is not None else (400.0 if args.structure else 150.0)
             summary = run_realtime(
                 shape,
+                structure=args.structure,
+                energy=energy,
                 size=tuple(args.size),
                 arch=args.arch,
                 offscreen=args.offscreen,
@@ -395,8 +410,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 2
         print(json.dumps(summary, indent=2, default=float))
         return 0
-    if args.command == "demo" and args.object:
-        print("sdf-fracture demo: error: --object needs --realtime or --offscreen", file=sys.stderr)
+    if args.command == "demo" and (args.object or args.structure):
+        flag = "--object" if args.object else "--structure"
+        print(f"sdf-fracture demo: error: {flag} needs --realtime or --offscreen", file=sys.stderr)
         return 2
     if args.command == "demo":
         args.out = args.out or Path("out")

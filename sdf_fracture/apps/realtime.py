@@ -279,6 +279,126 @@ class _Demo:
             self.world = None
 
 
+class _DestructionDemo:
+    """State of a destruction demo run: a pre-fractured structure standing in
+    a :class:`~sdf_fracture.destruction.DestructionWorld`; a click shoots it
+    at once (no worker: its chunks are computed before the window opens),
+    pieces fall and break again when they land; impacts flash and damaging
+    contacts raise dust (the world's events)."""
+
+    FLASH_FRAMES = 8
+    DUST_FRAMES = 14
+
+    def __init__(self, name: str, size: tuple[int, int], energy: float, fps: float, seed: int):
+        from ..destruction.structures import structure
+
+        t0 = time.perf_counter()
+        self.structure = structure(name, seed=seed)
+        _ = self.structure.fracture.fragments, self.structure.fracture.bonds, self.structure.fracture.body_shapes()
+        self.prefracture_seconds = time.perf_counter() - t0
+        self.size, self.energy, self.fps, self.seed = size, energy, fps, seed
+        self.rest = fracture_scene(self.structure.fracture, fragments=True)
+        self.camera = default_camera(shape_scene(self.structure.fracture.shape))
+        self.pending: Future | None = None
+        self.submitted_at = 0.0
+        self.fracture_seconds: float | None = None
+        self.latency_seconds: float | None = None
+        self.frame_latency_seconds: float | None = None
+        self.world: Any = None
+        self.effects: list[list] = []  # [kind, point, frames left]
+        self._hit = False
+        self.reset()
+
+    def _new_world(self) -> None:
+        from ..destruction.world import DestructionWorld
+
+        s = self.structure
+        self.world = DestructionWorld(s.fracture, s.material, anchors=s.anchors, fps=self.fps, seed=self.seed)
+        self.world.on("impact", lambda e: self.effects.append(["flash", e.point, self.FLASH_FRAMES]))
+        self.world.on("contact", lambda e: self.effects.append(["dust", e.point, self.DUST_FRAMES]))
+
+    @property
+    def fragments(self) -> int:
+        return self.world.stats["moving"] if self.world is not None else 0
+
+    def target(self) -> np.ndarray:
+        """Where a scripted shot aims: the centre of the chunk nearest the
+        middle of the structure's lower third (a tower's middle is empty)."""
+        lo, hi = (np.asarray(b, float) for b in self.structure.fracture.shape.bounds)
+        aim = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2] + (hi[2] - lo[2]) / 3])
+        coms = np.array([f.center_of_mass for f in self.structure.fracture.fragments])
+        return coms[int(np.argmin(np.linalg.norm(coms - aim, axis=1)))]
+
+    def click(self, u: float, v: float) -> str:
+        """Shoot at window point (u, v): 'hit' or 'missed'."""
+        origin, direction = cursor_ray(self.camera, self.size, u, v)
+        t0 = time.perf_counter()
+        got = self.world.pick(origin, direction)
+        if got is None:
+            self.status = "missed: click the structure to shoot it"
+            return "missed"
+        self.submitted_at = t0
+        out = self.world.hit(got[0], direction, self.energy)
+        self.fracture_seconds = time.perf_counter() - t0
+        self.latency_seconds = self.fracture_seconds
+        self._hit = True
+        self.status = f"{out['bonds_broken']} bonds broke, {out['bodies_freed']} pieces (r: reset)"
+        return "submitted"
+
+    def poll(self) -> bool:
+        """True in the frame after a hit (the loop times the latency to it)."""
+        hit, self._hit = self._hit, False
+        return hit
+
+    def fail(self, exc: BaseException) -> None:
+        self.status = f"hit failed: {type(exc).__name__}"
+
+    def step(self) -> None:
+        self.world.step()
+        self.scene = self.rest.posed(self.world.transforms())
+
+    def decorate(self, image: np.ndarray) -> np.ndarray:
+        """``image`` with the live effects drawn over it: a flash where a hit
+        landed, grey dust where a piece broke on a contact."""
+        if not self.effects:
+            return image
+        h, w = image.shape[:2]
+        out = image.astype(np.float32)
+        yy, xx = np.mgrid[0:h, 0:w]
+        keep = []
+        for eff in self.effects:
+            kind, point, left = eff
+            try:
+                x, y = pixel_of_box_center(self.camera, (w, h), point, point)
+            except ValueError:
+                continue
+            if kind == "flash":
+                k = left / self.FLASH_FRAMES
+                radius, colour, strength = 0.06 * w * (1.5 - 0.5 * k), np.array([255, 230, 160]), 0.9 * k
+            else:
+                k = left / self.DUST_FRAMES
+                radius, colour, strength = 0.05 * w * (2.0 - k), np.array([170, 160, 150]), 0.6 * k
+            a = strength * np.exp(-((xx - x) ** 2 + (yy - y) ** 2) / (2 * radius**2))[..., None]
+            out = out * (1 - a) + colour * a
+            eff[2] -= 1
+            if eff[2] > 0:
+                keep.append(eff)
+        self.effects = keep
+        return np.clip(out, 0, 255).astype(np.uint8)
+
+    def reset(self) -> None:
+        self.close_world()
+        self._new_world()
+        self.effects = []
+        self.scene = self.rest.posed(self.world.transforms())
+        self.status = "click the structure to shoot it"
+
+    def close_world(self) -> None:
+        if self.world is not None:
+            self.world.close()
+            self.world = None
+
+
 def _draw_panel(
     window: Any, size: tuple[int, int], times: dict[str, Any], demo: _Demo, pending_s: float | None
 ) -> None:
@@ -352,6 +472,7 @@ def run_realtime(
     seed: int = 0,
     max_render_ms: float | None = 150.0,
     max_fps: float | None = 30.0,
+    structure: str | None = None,
 ) -> dict[str, Any]:
     """Run the demo (see the module notes); returns the summary of its frame times.
 
@@ -378,6 +499,17 @@ def run_realtime(
     Interactive mode runs until ESC or the window closes; scripted clicks
     apply there too, and ``out`` gets the last rendered image (without the
     panel).  A scripted click that misses the object raises ValueError.
+
+    ``structure``: a destruction demo instead (one of
+    ``destruction.structures.STRUCTURES``: "wall", "pillar", "tower",
+    "vase"): the structure is fractured before the window opens
+    (``prefracture_seconds`` in the summary) and stands, anchored, in a
+    :class:`~sdf_fracture.destruction.DestructionWorld`; each click shoots it
+    with ``energy`` at once, pieces fall and break again on landing, hits
+    flash and damaging contacts raise dust.  ``fracture_seconds`` is then the
+    hit's own time (damage, splits), ``fracture_latency_seconds`` the same
+    from the click, and ``first_frame_latency_seconds`` click to the end of
+    the frame that shows it.  Clicks are taken at any time (shoot again).
 
     ``stats``: path of a JSON file with per-frame times (ms: render, physics,
     poll, display, total), whether a fracture was pending in that frame, and
@@ -419,6 +551,13 @@ def run_realtime(
         max_render_ms = check_scalar("max_render_ms", max_render_ms, positive=True)
     if max_fps is not None:
         max_fps = check_scalar("max_fps", max_fps, positive=True)
+    if structure is not None:
+        from ..destruction.structures import STRUCTURES
+
+        if structure not in STRUCTURES:
+            raise ValueError(f"unknown structure {structure!r}; structures: {', '.join(STRUCTURES)}")
+        if shape is not None or pattern is not None:
+            raise ValueError("structure= brings its own object and pattern: leave shape and pattern out")
     shape = scenes.csg_scene() if shape is None else shape
     if not isinstance(shape, SDF) or not shape.bounded:
         raise ValueError(f"shape must be a bounded SDF, got {shape!r}")
@@ -437,15 +576,25 @@ def run_realtime(
     last_image = last_buffer = last_scene = None
     last_scale = 0
     try:
+        if structure is not None:  # fractured first: the window opens on a structure ready to break
+            demo = _DestructionDemo(structure, wh, energy, fps, seed)
+            shape = demo.structure.fracture.shape
         window = _open_window(wh, offscreen)  # first: a failure here should leave no worker behind
         canvas = window.get_canvas()
-        service = FractureService(arch=arch)
-        warm = service.warm_up(shape, pattern, seed=seed, meshes=False)  # the worker compiles while the window draws
-        preconnect()  # the physics client of the first click's world, opened while nothing waits on it
+        if structure is None:
+            service = FractureService(arch=arch)
+            warm = service.warm_up(
+                shape, pattern, seed=seed, meshes=False
+            )  # the worker compiles while the window draws
+            preconnect()  # the physics client of the first click's world, opened while nothing waits on it
+            demo = _Demo(shape, pattern, wh, energy, fps, resolution, rtol, seed, service)
+        else:
+            warm = Future()
+            warm.set_result(None)
         started = time.perf_counter()
-        demo = _Demo(shape, pattern, wh, energy, fps, resolution, rtol, seed, service)
         if script is None:
-            script = [(1, *pixel_of_box_center(demo.camera, wh, *shape.bounds))] if offscreen else []
+            aim = shape.bounds if structure is None else (demo.target(), demo.target())
+            script = [(1, *pixel_of_box_center(demo.camera, wh, *aim))] if offscreen else []
         shown = dict(total_ms=0.0, render_ms=0.0, physics_ms=0.0)
         frame, tail, next_click = 0, 0, 0
         while True:
@@ -489,8 +638,9 @@ def run_realtime(
             else:
                 image = last_image
             last_scene, last_scale = demo.scene, now
+            shown_image = demo.decorate(image) if isinstance(demo, _DestructionDemo) else image
             t3 = time.perf_counter()
-            canvas.set_image(np.ascontiguousarray(image[::-1].transpose(1, 0, 2)))
+            canvas.set_image(np.ascontiguousarray(shown_image[::-1].transpose(1, 0, 2)))
             pending_s = time.perf_counter() - demo.submitted_at if demo.pending is not None else None
             _draw_panel(window, wh, shown, demo, pending_s)
             if offscreen:
@@ -544,6 +694,16 @@ def run_realtime(
                     if tail >= frames:
                         break
         summary = _summary(records, demo, wh, str(arch))
+        if isinstance(demo, _DestructionDemo):
+            summary |= dict(
+                structure=structure,
+                prefracture_seconds=demo.prefracture_seconds,
+                chunks=demo.world.n_chunks,
+                bonds_broken=int((~demo.world.intact).sum()),
+                events={
+                    k: sum(e.kind == k for e in demo.world.events) for k in ("impact", "contact", "break", "split")
+                },
+            )
         if out_path is not None:
             import imageio.v3 as iio
 
@@ -577,7 +737,7 @@ def _next_scale(scale: int, render_ms: float, budget_ms: float) -> int:
     return scale
 
 
-def _summary(records: list[dict[str, Any]], demo: _Demo, size: tuple[int, int], arch: str) -> dict[str, Any]:
+def _summary(records: list[dict[str, Any]], demo: Any, size: tuple[int, int], arch: str) -> dict[str, Any]:
     def ms(key: str, which) -> dict[str, float] | None:
         return _percentiles([r[key] for r in records if which(r)])
 

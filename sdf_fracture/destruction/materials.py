@@ -18,7 +18,8 @@ take, how much stress its glue holds and how it slides and bounces:
 
 The presets' values are textbook orders of magnitude (fracture energies
 from about 10 J/m^2 for glass to thousands for wood across the grain;
-concrete's tensile strength a tenth of its compressive), rounded; they are
+concrete's tensile strength a tenth of its compressive; masonry's is its
+mortar's, a hundredth of its compressive), rounded; they are
 starting points for artists, who tune with :meth:`Material.replace`.
 """
 
@@ -109,6 +110,7 @@ MATERIALS: dict[str, Material] = {
         Material("stone", 2600, 60, 8e6, 100e6, 12e6, 6.0, 0.7, 0.1, "voronoi"),
         Material("concrete", 2400, 100, 3e6, 30e6, 4e6, 5.0, 0.7, 0.05, "voronoi"),
         Material("wood", 600, 2000, 10e6, 30e6, 8e6, 10.0, 0.5, 0.2, "slices"),
+        Material("masonry", 1900, 20, 0.1e6, 10e6, 0.3e6, 3.0, 0.7, 0.05, "bricks"),
     )
 }
 """The presets by name."""

@@ -43,6 +43,12 @@ SHEAR_MODULUS = 0.4
 MAX_ITERATIONS = 200
 """Conjugate-gradient iterations per solve (per cluster and step)."""
 
+REGULARISATION = 1e-9
+"""Stiffness floor per dof, as a fraction of the mean diagonal of its kind (moves, turns)."""
+
+MAX_SYSTEMS = 64
+"""Assembled cluster systems (and warm starts) kept for reuse."""
+
 TOLERANCE = 1e-5
 """Relative residual at which a solve stops early."""
 
@@ -62,7 +68,10 @@ def _pcg(a, b, x, diag, tol, maxiter) -> tuple[np.ndarray, int]:
     it = 0
     while it < maxiter and float(np.linalg.norm(r)) > tol * bn:
         ap = a @ p
-        alpha = rz / float(p @ ap)
+        pap = float(p @ ap)
+        if not pap > 0:  # no descent left (round-off at convergence)
+            break
+        alpha = rz / pap
         x += alpha * p
         r -= alpha * ap
         z = inv * r
@@ -201,11 +210,52 @@ class StressSolver:
         self.tolerance = float(tolerance)
         self._warm: dict[bytes, np.ndarray] = {}
         self._corners: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._systems: dict[bytes, tuple] = {}
         g = graph
         if g.n_bonds:
             self._length = np.maximum(np.linalg.norm(g.center[g.b] - g.center[g.a], axis=1), 1e-9)
         else:
             self._length = np.zeros(0)
+
+    def _system(self, nodes: np.ndarray, held: np.ndarray, bonds: np.ndarray, pos: np.ndarray):
+        """The cluster's assembled stiffness over its free dofs and the maps
+        back to the bonds (cached by cluster, held chunks and bonds: a
+        cluster whose bonds did not change reuses it)."""
+        key = nodes.tobytes() + held.tobytes() + bonds.tobytes()
+        got = self._systems.get(key)
+        if got is not None:
+            return got
+        g = self.graph
+        bmat, bth, kc, kr = self._element(bonds, g.center, g.bond_center[bonds], g.normal[bonds])
+        ke = np.einsum("kji,kjl,klm->kim", bmat, kc, bmat) + np.einsum("kji,kjl,klm->kim", bth, kr, bth)
+        # assemble over 6 dofs per node (u, theta), held nodes' dofs removed
+        dof = np.concatenate(
+            [6 * pos[g.a[bonds]][:, None] + np.arange(6), 6 * pos[g.b[bonds]][:, None] + np.arange(6)], 1
+        )
+        free = np.repeat(~held, 6)
+        index = np.full(6 * len(nodes), -1, np.int64)
+        index[free] = np.arange(int(free.sum()))
+        d = index[dof]
+        rows = np.broadcast_to(d[:, :, None], ke.shape)
+        cols = np.broadcast_to(d[:, None, :], ke.shape)
+        ok = (rows >= 0) & (cols >= 0)
+        nf = int(free.sum())
+        kmat = sp.csr_matrix((ke[ok], (rows[ok], cols[ok])), shape=(nf, nf))
+        # a floor under every dof's stiffness (1e-9 of the mean, separately for
+        # moves and turns): a chunk held by one tiny face has next to no
+        # stiffness about some axis, and the system must stay definite
+        diag = kmat.diagonal()
+        floor = np.zeros(nf)
+        kinds = np.tile(np.arange(6) >= 3, len(nodes))[free]
+        for k in (False, True):
+            sel = kinds == k
+            if sel.any():
+                floor[sel] = REGULARISATION * max(float(diag[sel].mean()), 1e-30)
+        kmat = (kmat + sp.diags(floor)).tocsr()
+        if len(self._systems) >= MAX_SYSTEMS:
+            self._systems.pop(next(iter(self._systems)))
+        self._systems[key] = (kmat, dof, free, bmat, bth)
+        return self._systems[key]
 
     def _corner_table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Every bond's corners about its centre, padded: (m, k, 3), their
@@ -256,6 +306,7 @@ class StressSolver:
         *,
         anchored: np.ndarray | None = None,
         rotation: np.ndarray | None = None,
+        direct: bool = False,
     ) -> BondStress:
         """Stresses in the intact bonds among ``nodes`` (chunk indices of one
         cluster) under ``forces`` and ``torques`` (n_nodes, 3; N and N m,
@@ -263,7 +314,9 @@ class StressSolver:
         (default the graph's) marks chunks held by the world; with none the
         loads are relieved by the cluster's rigid acceleration.
         ``rotation`` (3, 3): the cluster's rotation from rest to now (the
-        loads are turned into the rest frame the graph is stored in)."""
+        loads are turned into the rest frame the graph is stored in).
+        ``direct``: solve by scipy's sparse LU instead (the reference the
+        benchmark measures the CG against; unbounded time)."""
         g = self.graph
         nodes = np.asarray(nodes, np.int64)
         held = (g.anchored if anchored is None else np.asarray(anchored, bool))[nodes]
@@ -295,27 +348,22 @@ class StressSolver:
             # chunks' own rotational inertia is left out: their size is the lattice's
             held = np.zeros(len(nodes), bool)
             held[int(np.argmax(m))] = True
-        bmat, bth, kc, kr = self._element(bonds, g.center, g.bond_center[bonds], g.normal[bonds])
-        ke = np.einsum("kji,kjl,klm->kim", bmat, kc, bmat) + np.einsum("kji,kjl,klm->kim", bth, kr, bth)
-        # assemble over 6 dofs per node (u, theta), held nodes' dofs removed
-        dof = np.concatenate(
-            [6 * pos[g.a[bonds]][:, None] + np.arange(6), 6 * pos[g.b[bonds]][:, None] + np.arange(6)], 1
-        )
-        free = np.repeat(~held, 6)
-        index = np.full(6 * len(nodes), -1, np.int64)
-        index[free] = np.arange(int(free.sum()))
-        d = index[dof]
-        rows = np.broadcast_to(d[:, :, None], ke.shape)
-        cols = np.broadcast_to(d[:, None, :], ke.shape)
-        ok = (rows >= 0) & (cols >= 0)
-        nf = int(free.sum())
-        kmat = sp.csr_matrix((ke[ok], (rows[ok], cols[ok])), shape=(nf, nf))
+        system = self._system(nodes, held, bonds, pos)
+        kmat, dof, free, bmat, bth = system
+        nf = kmat.shape[0]
         rhs = np.concatenate([f, t], 1).reshape(-1)[free]
         key = nodes.tobytes() + held.tobytes()
         x0 = self._warm.get(key)
         if x0 is None or len(x0) != nf:
             x0 = np.zeros(nf)
-        sol, iters = _pcg(kmat, rhs, x0, kmat.diagonal(), self.tolerance, self.max_iterations)
+        if direct:
+            from scipy.sparse.linalg import spsolve
+
+            sol, iters = spsolve(kmat.tocsc(), rhs), 0
+        else:
+            sol, iters = _pcg(kmat, rhs, x0, kmat.diagonal(), self.tolerance, self.max_iterations)
+        if key not in self._warm and len(self._warm) >= MAX_SYSTEMS:
+            self._warm.pop(next(iter(self._warm)))
         self._warm[key] = sol
         scale = float(np.linalg.norm(rhs))
         residual = float(np.linalg.norm(kmat @ sol - rhs) / scale) if scale else 0.0

@@ -4,7 +4,8 @@ Each is an SDF object standing on the ground (z = 0, metres) cut by a
 pattern into chunks (``sf.fracture(..., meshes=True)``), with the material
 and anchors it is meant for: a brick wall (concrete, anchored to the
 ground), a pillar (concrete, Voronoi chunks, anchored), a tower of two
-pillars and a lintel, and a vase (ceramic, free: it is dropped).
+posts and a lintel (masonry: its mortar is weak in tension, so a cantilever
+breaks under its own weight), and a vase (ceramic, free: it is dropped).
 """
 
 from __future__ import annotations
@@ -61,7 +62,7 @@ def structure(name: str, resolution: int = STRUCTURE_RESOLUTION, seed: int = 0) 
             | sdf.translate(sdf.box((1.1, 0.25, 0.25)), (0.0, 0.0, 1.325))
         )
         pattern = _voronoi((-0.55, -0.125, 0.0), (0.55, 0.125, 1.45), 40, seed + 3)
-        return Structure(name, fracture(shape, pattern, None, resolution=resolution, rtol=3e-3), "concrete", "ground")
+        return Structure(name, fracture(shape, pattern, None, resolution=resolution, rtol=3e-3), "masonry", "ground")
     # vase: a 0.3 m ceramic cup, 1.5 cm walls, 16 Voronoi chunks
     outer = sdf.capped_cylinder(0.1, 0.3)
     shape = sdf.translate(outer - sdf.translate(sdf.capped_cylinder(0.085, 0.3), (0.0, 0.0, 0.02)), (0.0, 0.0, 0.15))

@@ -863,6 +863,33 @@ class DestructionWorld:
         self._pose_cache.clear()
         return out
 
+    def chunk_mesh(self, i: int) -> Any:
+        """Chunk ``i``'s rest-pose triangle mesh (world m; a re-fractured
+        piece's is its hull)."""
+        frac, index = self._chunks[i].source
+        return frac.fragments[index].mesh
+
+    def pick(self, origin: Any, direction: Any) -> tuple[np.ndarray, int] | None:
+        """First point (world m) where the ray ``origin + t direction`` meets
+        a live chunk as it stands now, and that chunk; None if it misses."""
+        import trimesh
+
+        o = check_vec3("ray origin", origin)
+        d = unit_vector("ray direction", direction)
+        t = self.transforms()
+        live = np.flatnonzero(self.alive)
+        meshes = []
+        for i in live.tolist():
+            m = self.chunk_mesh(i)
+            meshes.append(trimesh.Trimesh(m.vertices @ t[i, :3, :3].T + t[i, :3, 3], m.faces, process=False))
+        owner = np.repeat(live, [len(m.faces) for m in meshes])
+        scene = trimesh.util.concatenate(meshes)
+        locs, _, tri = scene.ray.intersects_location(o[None], d[None], multiple_hits=True)
+        if not len(locs):
+            return None
+        k = int(np.argmin((locs - o) @ d))
+        return locs[k], int(owner[tri[k]])
+
     def actors(self) -> list[dict[str, Any]]:
         """The bodies now: id, chunks, mass (kg), static, anchored, frozen."""
         return [

@@ -802,10 +802,46 @@ class Fracture:
                 other = owner.get((int(fr.neighbor[fi]), k))
                 if other is not None and other > fr.index:
                     faces.setdefault((fr.index, other), []).append(fi)
-        out = []
+        out = {}
         for (a, b), fis in sorted(faces.items()):
             m = frs[a].mesh
-            out.append(_bond_geometry(a, b, m.vertices[m.faces[fis]], m.face_normals[fis], m.area_faces[fis]))
+            out[(a, b)] = _bond_geometry(a, b, m.vertices[m.faces[fis]], m.face_normals[fis], m.area_faces[fis])
+        out.update(self._thin_bonds())
+        return [out[k] for k in sorted(out)]
+
+    def _thin_bonds(self) -> dict[tuple[int, int], Bond]:
+        """Bonds of the fragments meshed on a lattice of their own (cells too
+        thin for the shared one: no seam is shared with them): their cut
+        faces within half a lattice cell of a neighbour's surface."""
+        frs = self.fragments
+        thin = set(self.remeshed["cells"])
+        if not thin:
+            return {}
+        lo, hi = self.shape.bounds
+        tol = 0.5 * float(np.max(np.asarray(hi) - np.asarray(lo))) / self.resolution
+        out: dict[tuple[int, int], Bond] = {}
+        for t in (fr for fr in frs if fr.cell in thin):
+            cut = np.flatnonzero(t.material == INTERIOR)
+            if not len(cut):
+                continue
+            tlo, thi = t.mesh.bounds
+            cen = t.mesh.triangles_center[cut]
+            for o in frs:
+                if o.index == t.index or (o.cell in thin and o.index < t.index):
+                    continue  # two thin fragments are paired once
+                olo, ohi = o.mesh.bounds
+                if np.any(olo > thi + tol) or np.any(ohi < tlo - tol):
+                    continue
+                _, dist, _ = trimesh.proximity.closest_point(o.mesh, cen)
+                near = cut[dist <= tol]
+                if not len(near):
+                    continue
+                m = t.mesh
+                tri, nrm, area = m.vertices[m.faces[near]], m.face_normals[near], m.area_faces[near]
+                a, b = (t.index, o.index) if t.index < o.index else (o.index, t.index)
+                if a != t.index:
+                    nrm = -nrm  # from a into b
+                out[(a, b)] = _bond_geometry(a, b, tri, nrm, area)
         return out
 
     def convex_parts(self, tolerance: float | None = None) -> list[list[np.ndarray]]:

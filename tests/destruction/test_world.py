@@ -37,6 +37,23 @@ def _centres(world: DestructionWorld) -> np.ndarray:
     return np.einsum("kij,kj->ki", t[:, :3, :3], c) + t[:, :3, 3]
 
 
+def test_structures_hold_together(wall, vase):
+    # every chunk is bonded to the rest, thin cells meshed apart included
+    tower = structure("tower")
+    assert tower.fracture.fragments and tower.fracture.remeshed["cells"]  # it has such cells
+    for s in (wall, vase, tower):
+        g = sf.destruction.SupportGraph.from_fracture(s.fracture)
+        assert len(g.components(np.arange(g.n_nodes), np.ones(g.n_bonds, bool))) == 1
+    with _world(tower) as w:
+        for _ in range(120):
+            w.step()
+        assert w.stats["bodies"] == 1 and not w.events  # masonry stands under its own weight
+        w.hit((-0.4, -0.125, 0.3), (0, 1, 0), 400.0)  # shot at a post's foot, the lintel breaks off
+        for _ in range(150):
+            w.step()
+        assert any(e.cause == "stress" for e in w.events)
+
+
 def test_anchored_wall_stands_for_5_s(wall):
     with _world(wall) as w:
         before = _centres(w)
