@@ -5,7 +5,9 @@ animation, the benchmark plots and a live WebGL2 view, on one static page.
 ``patterns/`` applied where it stands to the object it was written for,
 pieces pushed apart to show the cells), ``out/break.mp4`` and
 ``out/break.gif`` (the CSG scene hit, simulated in pybullet and sphere
-traced frame by frame), ``out/meshes/duck.png`` (a textured user mesh
+traced frame by frame), ``out/collapse.gif`` (a masonry tower shot in a
+destruction world: its lintel breaks off and pieces break on landing),
+``out/meshes/duck.png`` (a textured user mesh
 broken, its fragments rasterised with their texture), ``out/bench/*.png`` (copies of
 ``benchmarks/results``), ``out/scene.glsl`` (the Shadertoy export of one
 scene) and ``out/index.html`` showing them all, with that shader running
@@ -166,6 +168,42 @@ def break_animation(
     return out
 
 
+def collapse_animation(
+    size: tuple[int, int],
+    frames: int,
+    *,
+    spp: int = 1,
+    seconds: float = 3.0,
+    progress: Callable[[str], None] | None = None,
+) -> tuple[list[np.ndarray], dict[str, Any]]:
+    """Frames of a collapsing structure: the masonry tower
+    (``destruction.structures``) shot at the foot of a post with 400 J in a
+    :class:`DestructionWorld`; the lintel breaks off under its own weight
+    (stress) and pieces break again where they land.  Sphere traced at
+    ``frames`` evenly spaced instants of ``seconds`` (fixed camera); also
+    returns the world's event counts."""
+    from ..destruction.structures import structure
+    from ..destruction.world import DestructionWorld
+    from ..rendering.scene import fracture_scene, shape_scene
+    from ..rendering.tracer import Renderer, default_camera
+
+    s = structure("tower")
+    with DestructionWorld(s.fracture, s.material, anchors=s.anchors, fps=30.0) as world:
+        world.hit((-0.4, -0.125, 0.3), (0.0, 1.0, 0.0), 400.0)
+        sim = world.record(seconds)
+        counts = {k: sum(e.kind == k for e in world.events) for k in ("break", "split", "contact")}
+        counts["stress_breaks"] = sum(e.cause == "stress" for e in world.events)
+    rest = fracture_scene(s.fracture, fragments=True)
+    cam = default_camera(shape_scene(s.fracture.shape))
+    r = Renderer(size)
+    out = []
+    for k, f in enumerate(np.linspace(0, sim.n_frames - 1, frames).round().astype(int)):
+        out.append(r.render(rest.posed(sim.transforms(int(f))), cam, spp=spp))
+        if progress:
+            progress(f"collapse frame {k + 1}/{frames}")
+    return out, counts
+
+
 def build_gallery(
     out: str | Path = "gallery",
     *,
@@ -235,6 +273,17 @@ def build_gallery(
         anim_items.append(dict(src="break.mp4", caption="The same break as MP4 (H.264)"))
     except Exception as exc:  # noqa: BLE001 - no ffmpeg: the GIF stands alone
         say(f"gallery: no MP4 ({type(exc).__name__}: {exc}); install imageio-ffmpeg")
+    collapse, counts = collapse_animation(size, frames, progress=say)
+    gif = io.BytesIO()
+    iio.imwrite(gif, np.stack(collapse), extension=".gif", duration=1000 / 15, loop=0)
+    atomic_write(out / "collapse.gif", gif.getvalue())
+    anim_items.append(
+        dict(
+            src="collapse.gif",
+            caption=f"A masonry tower shot at a post's foot (DestructionWorld): {counts['stress_breaks']} bonds "
+            f"break under stress, {counts['break']} in all, {counts['contact']} damaging landings",
+        )
+    )
     sections.append(dict(title="Break animation", items=anim_items))
     say(f"gallery: animation ({time.perf_counter() - t0:.1f} s)")
 

@@ -20,10 +20,10 @@ def small_gallery(tmp_path_factory):
 def test_gallery_files_are_written(small_gallery):
     out, index = small_gallery
     assert index == out / "index.html"
-    for name in ("patterns/brick_wall.png", "patterns/clustered_rubble.png", "break.gif", "scene.glsl"):
+    for name in ("patterns/brick_wall.png", "patterns/clustered_rubble.png", "break.gif", "collapse.gif", "scene.glsl"):
         assert (out / name).is_file(), name
     html = index.read_text()
-    assert "mainImage" in html and "patterns/brick_wall.png" in html
+    assert "mainImage" in html and "patterns/brick_wall.png" in html and "collapse.gif" in html
     assert not list(out.rglob("*.tmp*"))  # atomic writes leave nothing behind
 
 

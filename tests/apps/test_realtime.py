@@ -177,3 +177,28 @@ def test_offscreen_demo_breaks_a_mesh_file(ggui, tmp_path):
     assert img.shape == (SIZE[1], SIZE[0], 3)
     below = img[PANEL_ROWS + 4 :].astype(float)
     assert below.std() > 10  # the bunny's fragments drawn, not an empty sky
+
+
+def test_offscreen_destruction_demo_shoots_a_structure(ggui, tmp_path):
+    out = tmp_path / "tower.png"
+    cmd = [sys.executable, "-m", "sdf_fracture.cli", "demo", "--offscreen", "--structure", "tower"]
+    cmd += ["--out", str(out), "--frames", "20", "--size", "240", "180"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    summary = json.loads(r.stdout[r.stdout.index("{") :])
+    assert summary["structure"] == "tower" and summary["prefracture_seconds"] > 0
+    assert summary["events"]["impact"] == 1 and summary["events"]["break"] >= 1
+    assert summary["fragments"] >= 1 and summary["first_frame_latency_seconds"] > 0
+    img = iio.imread(out)
+    assert img.shape == (SIZE[1], SIZE[0], 3) and img[PANEL_ROWS + 4 :].std() > 10
+
+
+def test_destruction_demo_flags():
+    from sdf_fracture.cli import main
+
+    assert main(["demo", "--structure", "wall"]) == 2  # needs --realtime or --offscreen
+    assert main(["demo", "--offscreen", "--out", "x.png", "--structure", "wall", "--object", "a.obj"]) == 2
+    with pytest.raises(ValueError, match="unknown structure"):
+        run_realtime(structure="bridge", offscreen=True)
+    with pytest.raises(ValueError, match="leave shape and pattern out"):
+        run_realtime(sf.sphere(1.0), structure="wall", offscreen=True)
