@@ -32,3 +32,4 @@ bench: install
 	$(PY) benchmarks/bench_speed.py
 	$(PY) benchmarks/bench_memory.py
 	$(PY) benchmarks/bench_mesh.py
+	$(PY) benchmarks/bench_destruction.py

@@ -70,6 +70,15 @@ EVENT_KINDS = ("impact", "contact", "break", "split", "refracture", "frozen", "r
 REST_SPEED = 0.05
 """Speed (m/s, and rad/s for spin) under which a body counts as at rest for ``freeze_after``."""
 
+LOAD_TOLERANCE = 0.02
+"""A cluster's stresses are solved again when its loads (forces, and torques
+over the chunk size) moved by more than this fraction of its weight (L1
+over its chunks) since the last solve, or its bonds changed."""
+
+SKIP_OVERLOAD = 0.8
+"""A cluster whose last solve left a bond above this fraction of its
+strength is solved every frame, whatever its loads did."""
+
 REFRACTURE_RESOLUTION = 24
 """Lattice cells along a re-fractured chunk's longest side (its pieces come from rays)."""
 
@@ -284,7 +293,7 @@ class DestructionWorld:
         self._next_id = 0
         self._pose_cache: dict[int, np.ndarray] = {}
         self._prepared: dict[int, Fracture] = {}  # chunk -> its pieces, computed ahead (prefracture)
-        self._settled: dict[int, bytes] = {}  # anchored clusters whose own weight is solved, by their state
+        self._settled: dict[int, tuple] = {}  # per cluster: (bonds, loads, torques, peak overload) of its last solve
         self._chunk_pose = np.tile(np.eye(4), (len(frs), 1, 1))  # last known pose of every chunk (removed: frozen)
         self._client = _connect()
         try:
@@ -795,18 +804,26 @@ class DestructionWorld:
         for a in list(self._actors.values()):
             if len(a.chunks) < 2 or not (a.anchored or a.id in loaded):
                 continue
-            key = a.chunks.tobytes() + self.intact.tobytes()
-            if a.id not in loaded and self._settled.get(a.id) == key:
-                continue  # an anchored cluster under its own weight only, solved before: nothing changed
-            self._settled[a.id] = key
             fa = forces.copy()
             if a.anchored:  # gravity loads the anchored clusters; a moving one falls with it
                 fa[a.chunks] += g.mass[a.chunks, None] * np.array([0.0, 0.0, -self.gravity])
+            key = a.chunks.tobytes() + self.intact.tobytes()
+            last = self._settled.get(a.id)
+            weight = self.gravity * float(g.mass[a.chunks].sum())
+            if last is not None and last[0] == key and last[3] <= SKIP_OVERLOAD:
+                # the bonds are those of the last solve and it left them well
+                # below failure: solve again only if the loads moved enough
+                df = float(np.abs(fa[a.chunks] - last[1]).sum())
+                dt = float(np.abs(torques[a.chunks] - last[2]).sum()) / self.chunk_size
+                if df + dt <= LOAD_TOLERANCE * max(weight, 1e-12):
+                    continue
             rot = None if a.static else self._pose(a)[:3, :3]
             res = self.solver.solve(a.chunks, fa, torques, self.intact, rotation=rot)
+            over = res.overload(m.tensile_strength, m.compressive_strength, m.shear_strength)
+            self._settled[a.id] = (key, fa[a.chunks].copy(), torques[a.chunks].copy(), float(over.max(initial=0.0)))
             if not len(res.bonds):
                 continue
-            over = res.bonds[res.overload(m.tensile_strength, m.compressive_strength, m.shear_strength) > 1.0]
+            over = res.bonds[over > 1.0]
             if len(over):
                 self._break(over, "stress")
                 touched.add(a.id)
