@@ -529,6 +529,10 @@ class DestructionWorld:
         self._pose_cache.clear()
         new = self._split(touched, p)
         hit_actor = self._actors.get(int(self._actor_of[target]))
+        if hit_actor is not None and hit_actor.frozen:  # frozen debris that is hit moves again
+            pose = self._pose(hit_actor)
+            self._remove(hit_actor)
+            hit_actor = self._spawn(hit_actor.chunks, pose, np.zeros(3), np.zeros(3), np.zeros(3))
         movers = [a for a in new if not a.static]
         if hit_actor is not None and not hit_actor.static and hit_actor not in movers:
             movers.append(hit_actor)

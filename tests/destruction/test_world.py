@@ -253,3 +253,26 @@ def test_bad_input(wall):
     w.close()
     with pytest.raises(RuntimeError, match="closed"):
         w.step()
+
+
+def test_pick_and_impact_objects(wall):
+    with _world(wall) as w:
+        got = w.pick((0.0, -2.0, 0.4), (0, 1, 0))
+        assert got is not None
+        point, chunk = got
+        np.testing.assert_allclose(point, (0.0, -0.1, 0.4), atol=1e-3)  # the wall's front face
+        assert w.chunk_mesh(chunk).contains([[0.0, -0.09, 0.4]])[0]
+        assert w.pick((0.0, -2.0, 3.0), (0, 1, 0)) is None  # over the wall
+        out = w.hit(sf.Impact(tuple(point), (0, 1, 0), 300.0))
+        assert out["bonds_broken"] >= 1
+
+
+def test_frozen_debris_moves_again_when_hit(vase):
+    with _world(vase, ground=-1.0, freeze_after=0.25) as w:
+        for _ in range(150):
+            w.step()
+        frozen = [a for a in w.actors() if a["frozen"]]
+        assert frozen
+        i = frozen[0]["chunks"][0]
+        w.hit(_centres(w)[i], (1, 0, 0), 5.0)
+        assert not w.actors()[[a["chunks"][0] for a in w.actors()].index(i)]["static"]
