@@ -4,7 +4,7 @@ OUT ?= out
 .PHONY: install demo test lint bench gallery stress
 
 install:
-	$(PY) -m pip install -q -e ".[test,bench,gallery]"
+	$(PY) -m pip install -q -e ".[test,bench,gallery,cluster]"
 
 demo: install
 	$(PY) -m sdf_fracture.cli demo --out $(OUT)

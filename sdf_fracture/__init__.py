@@ -69,6 +69,8 @@ _EXPORTS: dict[str, str] = {
     "export_animation": ".fracture",
     "export_meshes": ".meshing",
     "fracture": ".fracture",
+    "fracture_batch": ".scale",
+    "Job": ".scale",
     "fragment_mass_properties": ".sampling",
     "from_mesh": ".sdf",
     "find_islands": ".sampling",

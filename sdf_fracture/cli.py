@@ -1,11 +1,12 @@
-"""Command line: ``sdf-fracture demo|fracture|simulate|gallery``.
+"""Command line: ``sdf-fracture demo|fracture|simulate|batch|gallery``.
 
 ``demo [--out DIR]`` breaks the embedded CSG scene at an impact, simulates the
 fragments in pybullet and writes an animated GLB, the poses, the GLSL shader,
 slices of the field and of the pattern, and a JSON report.  ``fracture SCENE
 --pattern P --out DIR`` writes the fragment meshes (GLB) and a JSON summary;
-``simulate`` also animates them.  Outputs are written atomically: a failed run
-leaves nothing half-written.
+``simulate`` also animates them.  ``batch MANIFEST --out DIR [--ray auto|ADDRESS]
+[--workers N]`` fractures every job of a manifest (``sf.fracture_batch``).
+Outputs are written atomically: a failed run leaves nothing half-written.
 """
 
 from __future__ import annotations
@@ -317,6 +318,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     p_demo.add_argument("--size", type=int, nargs=2, default=(480, 360), metavar=("W", "H"))
     p_demo.add_argument("--arch", default="cpu", help="Taichi backend: cpu, cuda, vulkan, gpu (default cpu)")
     p_demo.add_argument("--stats", type=Path, help="with --realtime: write per-frame times (JSON) here")
+    p_batch = sub.add_parser("batch", help="fracture every job of a manifest, locally or on a Ray cluster")
+    p_batch.add_argument("manifest", type=Path, help='a JSON manifest: {"jobs": [{"id", "object", "pattern", ...}]}')
+    p_batch.add_argument("--out", type=Path, required=True, help="results folder: one folder per job")
+    p_batch.add_argument("--ray", default=None, metavar="auto|ADDRESS", help="run on Ray actors (auto, host:port)")
+    p_batch.add_argument("--workers", type=int, default=2, help="worker processes or actors (default 2)")
+    p_batch.add_argument("--retries", type=int, default=1, help="extra tries of a failing job (default 1)")
+    p_batch.add_argument("--arch", default="cpu", help="Taichi backend of the workers (cuda actors ask Ray for a GPU)")
     p_gal = sub.add_parser("gallery", help="render the gallery (patterns, break animation, live shader) into a folder")
     p_gal.add_argument("--out", type=Path, default=Path("gallery"), help="output folder (default: gallery)")
     p_gal.add_argument("--size", type=int, nargs=2, default=(480, 360), metavar=("W", "H"))
@@ -372,6 +380,20 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 2
         print(json.dumps({k: v for k, v in summary.items() if not k.endswith("_list")}, indent=2))
         return 0
+    if args.command == "batch":
+        from .scale.batch import fracture_batch, load_manifest
+
+        try:
+            jobs = load_manifest(args.manifest)
+            report = fracture_batch(
+                jobs, args.out, args.ray, workers=args.workers, retries=args.retries, arch=args.arch
+            )
+        except (ValueError, OSError) as exc:
+            print(f"sdf-fracture batch: error: {exc}", file=sys.stderr)
+            return 2
+        print(report.table())
+        atomic_write(args.out / "batch.json", (json.dumps(report.to_dict(), indent=2) + "\n").encode())
+        return 1 if report.failed else 0
     if args.command == "gallery":
         from .apps.gallery import build_gallery
 
