@@ -33,3 +33,4 @@ bench: install
 	$(PY) benchmarks/bench_memory.py
 	$(PY) benchmarks/bench_mesh.py
 	$(PY) benchmarks/bench_destruction.py
+	$(PY) benchmarks/bench_batch.py

@@ -29,6 +29,24 @@ def read_image(path: str | os.PathLike, what: str) -> np.ndarray:
         raise ValueError(f"cannot read {what} {str(path)!r}: {exc}") from None
 
 
+def load_script(path: str | os.PathLike, name: str):
+    """Run the Python file at ``path`` and return its ``name`` (called, if
+    callable): a scene script's ``shape()``; FileNotFoundError if there is
+    no file, ValueError if it defines no ``name``."""
+    import importlib.util
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no such file: {path}")
+    spec = importlib.util.spec_from_file_location(f"sdf_fracture_user_{path.stem}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    obj = getattr(module, name, None)
+    if obj is None:
+        raise ValueError(f"{path} defines no {name!r}")
+    return obj() if callable(obj) else obj
+
+
 def atomic_write(path: str | os.PathLike, data: bytes) -> Path:
     """Write ``data`` to ``path`` through a temporary file in the same folder
     and an atomic rename; the temporary file is removed on any failure."""

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._files import atomic_write, staged_folder
+from ._files import atomic_write, load_script, staged_folder
 
 
 def slice_image(values: np.ndarray, scale: float) -> np.ndarray:
@@ -175,20 +175,6 @@ def demo(out: Path, resolution: int = 512) -> dict:
     return report
 
 
-def _load_script(path: Path, name: str):
-    import importlib.util
-
-    if not path.is_file():
-        raise FileNotFoundError(f"no such file: {path}")
-    spec = importlib.util.spec_from_file_location(f"sdf_fracture_user_{path.stem}", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    obj = getattr(module, name, None)
-    if obj is None:
-        raise ValueError(f"{path} defines no {name!r}")
-    return obj() if callable(obj) else obj
-
-
 def load_scene(spec: str, resolution: int = 64, up: str = "z"):
     """The CSG scene for ``"csg"``, a mesh file (``sf.from_mesh`` at
     ``resolution``, its ``up`` axis), else ``shape`` (or ``shape()``) of a
@@ -198,7 +184,7 @@ def load_scene(spec: str, resolution: int = 64, up: str = "z"):
 
     if Path(spec).suffix.lower() in MESH_SUFFIXES:
         return from_mesh(spec, resolution, up=up)
-    shape = csg_scene() if spec == "csg" else _load_script(Path(spec), "shape")
+    shape = csg_scene() if spec == "csg" else load_script(Path(spec), "shape")
     if not isinstance(shape, SDF):
         raise ValueError(f"{spec}: shape is not an SDF")
     return shape
@@ -209,7 +195,7 @@ def load_pattern_spec(spec: str):
     from . import Pattern, load_pattern
 
     path = Path(spec)
-    pattern = load_pattern(path) if path.suffix == ".json" else _load_script(path, "pattern")
+    pattern = load_pattern(path) if path.suffix == ".json" else load_script(path, "pattern")
     if not isinstance(pattern, Pattern):
         raise ValueError(f"{spec}: pattern is not a Pattern")
     return pattern

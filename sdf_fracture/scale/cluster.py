@@ -93,7 +93,7 @@ def _actor_class():
             runtime.init(arch)
 
         def run(self, job_dict: dict) -> tuple[str, Any]:
-            from .batch import execute
+            from .jobs import execute
 
             return execute(job_dict)
 

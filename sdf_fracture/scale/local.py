@@ -13,7 +13,7 @@ from typing import Any
 def _serve(conn, arch: str) -> None:
     """A worker's loop: run each job dict received, send back its outcome."""
     from .. import runtime
-    from .batch import execute
+    from .jobs import execute
 
     runtime.init(arch)
     while True:
