@@ -6,7 +6,8 @@ animation, the benchmark plots and a live WebGL2 view, on one static page.
 pieces pushed apart to show the cells), ``out/break.mp4`` and
 ``out/break.gif`` (the CSG scene hit, simulated in pybullet and sphere
 traced frame by frame), ``out/collapse.gif`` (a masonry tower shot in a
-destruction world: its lintel breaks off and pieces break on landing),
+destruction world: the lintel's weight brings the other post down and pieces
+break on landing),
 ``out/meshes/duck.png`` (a textured user mesh
 broken, its fragments rasterised with their texture), ``out/bench/*.png`` (copies of
 ``benchmarks/results``), ``out/scene.glsl`` (the Shadertoy export of one
@@ -178,8 +179,8 @@ def collapse_animation(
 ) -> tuple[list[np.ndarray], dict[str, Any]]:
     """Frames of a collapsing structure: the masonry tower
     (``destruction.structures``) shot at the foot of a post with 400 J in a
-    :class:`DestructionWorld`; the lintel breaks off under its own weight
-    (stress) and pieces break again where they land.  Sphere traced at
+    :class:`DestructionWorld`; the lintel's weight, no longer carried by the
+    shot post, bends the other past its mortar's strength (stress) and pieces break again where they land.  Sphere traced at
     ``frames`` evenly spaced instants of ``seconds`` (fixed camera); also
     returns the world's event counts."""
     from ..destruction.structures import structure

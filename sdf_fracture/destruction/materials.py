@@ -41,7 +41,7 @@ class Material:
     """A destructible material (see the module notes for each field's role).
 
     ``density`` kg/m^3; ``toughness`` J/m^2; strengths Pa; ``break_speed``
-    m/s; ``friction`` and ``restitution`` dimensionless (>= 0);
+    m/s; ``friction`` (>= 0) and ``restitution`` (within [0, 1]) dimensionless;
     ``pattern`` one of :data:`PATTERN_FAMILIES`.
     """
 
@@ -63,6 +63,11 @@ class Material:
             object.__setattr__(self, f, check_scalar(f"material {self.name!r}: {f}", getattr(self, f), positive=True))
         for f in ("break_speed", "friction", "restitution"):
             object.__setattr__(self, f, check_scalar(f"material {self.name!r}: {f}", getattr(self, f), nonneg=True))
+        if self.restitution > 1:
+            raise ValueError(
+                f"material {self.name!r}: restitution must be within [0, 1] (above 1 bounces add energy), "
+                f"got {self.restitution!r}"
+            )
         if self.pattern not in PATTERN_FAMILIES:
             raise ValueError(
                 f"material {self.name!r}: pattern must be one of {', '.join(PATTERN_FAMILIES)}, got {self.pattern!r}"
@@ -92,7 +97,8 @@ class Material:
         if self.pattern == "radial":
             sectors = max(3, int(round(np.sqrt(pieces * 2))))
             rings = max(1, int(pieces) // sectors)
-            return pt.radial(rings, sectors, radius=float(np.linalg.norm(size)) / 2, seed=seed).placed(at=centre)
+            radius = float(np.linalg.norm(size)) / 2
+            return pt.radial(rings, sectors, radius=radius, center_radius=0.1 * radius, seed=seed).placed(at=centre)
         if self.pattern == "slices":
             axis = int(np.argmax(size))
             t = float(size[axis]) / int(pieces)

@@ -15,11 +15,13 @@ What breaks bonds:
   whose face centre is ``d`` from ``p``, with
   ``k(d) = s / (4 pi (d^2 + s^2 / 4)^(3/2))`` (``s`` the chunks' mean size);
   a bond breaks when its accumulated damage reaches the material's
-  toughness (J/m^2).  The kernel is the one for which the cracks opened by
-  a hit have about ``E / toughness`` of area (a ball of radius ``r`` holds
-  some ``4 pi r^3 / s`` of bond area), so the energy and the toughness set
-  how much breaks; damage adds up over hits, so two half hits break what
-  one full hit breaks.  ``radius=`` overrides: every bond within it breaks.
+  toughness (J/m^2), so the energy and the toughness set how much breaks.
+  Where the kernel summed over the structure's bond areas exceeds 1 (large
+  structures), it is divided by that sum, so the damage a hit deposits
+  never adds up to more than its energy; the sum counts the broken bonds
+  too, so it depends on where the hit lands, not on what broke before, and
+  damage adds up over hits: two half hits break what one full hit breaks.
+  ``radius=`` overrides: every bond within it breaks.
   What the cracks did not take pushes the pieces freed near the hit.
 - **Contacts**: after each frame, a contact between bodies whose impulse
   ``J`` over the reduced mass ``m`` (and ``1 + restitution``) says they met at
@@ -66,6 +68,9 @@ from .stress import StressSolver, SupportGraph
 
 EVENT_KINDS = ("impact", "contact", "break", "split", "refracture", "frozen", "removed")
 """What :meth:`DestructionWorld.on` can listen to (``"*"``: everything)."""
+
+HIT_REACH = 0.25
+"""How far (in chunk sizes) a hit point may lie from the surface of the piece it hits."""
 
 REST_SPEED = 0.05
 """Speed (m/s, and rad/s for spin) under which a body counts as at rest for ``freeze_after``."""
@@ -166,11 +171,21 @@ def _check_anchors(anchors: Any, fracture: Fracture, ground: float | None, n: in
             raise ValueError(f"anchor plane through {p.tolist()}: it touches no chunk (anchors outside the object)")
         return out
     arr = np.asarray(anchors)
+    if arr.dtype.kind == "b" and arr.shape == (n,):
+        if not arr.any():
+            raise ValueError("anchors: the mask anchors no chunk")
+        return arr.astype(bool)
     if arr.dtype.kind in "iu" and arr.ndim == 1:
         if len(arr) and (arr.min() < 0 or arr.max() >= n):
             raise ValueError(f"anchor chunk indices must be in [0, {n}), got {arr.tolist()}")
+        if len(np.unique(arr)) != len(arr):
+            raise ValueError(
+                f"anchor chunk indices repeat ({arr.tolist()}): for a point, give floats, e.g. [[0.0, 0.0, 0.1]]"
+            )
         out[arr] = True
         return out
+    if arr.dtype.kind == "f" and arr.shape == (3,):
+        arr = arr[None]  # one point
     if arr.dtype.kind == "f" and arr.ndim == 2 and arr.shape[1] == 3:
         if not np.isfinite(arr).all():
             raise ValueError("anchor points must be finite")
@@ -180,7 +195,10 @@ def _check_anchors(anchors: Any, fracture: Fracture, ground: float | None, n: in
                 raise ValueError(f"anchor point {p.tolist()} is outside the object (in no chunk)")
             out[inside[0]] = True
         return out
-    raise ValueError("anchors must be None, 'ground', chunk indices (ints), points (k, 3) or dict(point=, normal=)")
+    raise ValueError(
+        "anchors must be None, 'ground', chunk indices (ints), a bool mask over the chunks, "
+        "points (floats, (3,) or (k, 3)) or dict(point=, normal=)"
+    )
 
 
 class DestructionWorld:
@@ -190,9 +208,10 @@ class DestructionWorld:
     glue), at rest where it was fractured.  ``material``: a
     :class:`Material` or a preset name (``materials.MATERIALS``); its
     density replaces the fracture's for every mass.  ``anchors``: None,
-    ``"ground"`` (chunks touching the ground plane), chunk indices, points
-    (k, 3; the chunk holding each) or ``dict(point=, normal=)`` (chunks
-    touching that plane).  ``ground``: height of the ground plane (m;
+    ``"ground"`` (chunks touching the ground plane), chunk indices (ints),
+    a bool mask over the chunks, points (floats, (3,) or (k, 3): the chunk
+    holding each) or ``dict(point=, normal=)`` (chunks touching that
+    plane).  ``ground``: height of the ground plane (m;
     default the object's lowest point; NaN for none).  ``stress``: run the
     stress solver (``stress_iterations`` CG iterations per cluster and
     frame).  ``contact_damage``: contacts damage bonds.  ``max_bodies``:
@@ -466,8 +485,7 @@ class DestructionWorld:
         if not len(bonds) or energy <= 0:
             return [], 0.0
         d = np.linalg.norm(self._bond_points(bonds) - point, axis=1)
-        s = self.chunk_size
-        dose = energy * s / (4 * np.pi * (d * d + 0.25 * s * s) ** 1.5)  # J/m^2
+        dose = energy * self._kernel(d) / self._kernel_mass(point, actors)  # J/m^2
         tough = self.material.toughness
         left = tough - self.damage[bonds]
         taken = np.minimum(dose, left)
@@ -476,14 +494,43 @@ class DestructionWorld:
         self._break(broken, cause)
         return broken.tolist(), float((taken * g.area[bonds]).sum())
 
-    def _break(self, bonds: np.ndarray, cause: str) -> None:
+    def _kernel(self, d: np.ndarray) -> np.ndarray:
+        """The damage kernel (1/m^2) at distances ``d`` (m) from a hit."""
+        s = self.chunk_size
+        return s / (4 * np.pi * (d * d + 0.25 * s * s) ** 1.5)
+
+    def _kernel_mass(self, point: np.ndarray, actors: Sequence[int] | None) -> float:
+        """What the kernel at ``point`` adds up to over the bonds' areas (the
+        broken ones too, where they are now: their share is lost), at least
+        1: dividing by it keeps a hit's damage, summed over the bonds, within
+        its energy, whatever the structure's size, and the same for every
+        hit at the same place (so damage still adds up linearly)."""
         g = self.graph
-        for bi in np.asarray(bonds, np.int64).tolist():
-            if not self.intact[bi]:
-                continue
-            self.intact[bi] = False
-            pts = self._bond_points(np.array([bi]))[0] if self._actor_of[g.a[bi]] in self._actors else None
-            self._emit("break", point=pts, chunks=(int(g.a[bi]), int(g.b[bi])), cause=cause)
+        if actors is None:
+            live = np.flatnonzero(np.isin(self._actor_of[g.a], list(self._actors)))
+        else:
+            live = np.flatnonzero(np.isin(self._actor_of[g.a], np.asarray(list(actors), np.int64)))
+        if not len(live):
+            return 1.0
+        where = np.empty((len(live), 3))
+        for k, bi in enumerate(live.tolist()):
+            t = self._pose(self._actors[int(self._actor_of[g.a[bi]])])
+            where[k] = t[:3, :3] @ g.bond_center[bi] + t[:3, 3]
+        total = float((g.area[live] * self._kernel(np.linalg.norm(where - point, axis=1))).sum())
+        return max(total, 1.0)
+
+    def _break(self, bonds: np.ndarray, cause: str) -> None:
+        """Break ``bonds`` (all of them, then one event each: a callback
+        that raises cannot leave a hit half applied)."""
+        g = self.graph
+        bonds = np.unique(np.asarray(bonds, np.int64))
+        bonds = bonds[self.intact[bonds]]
+        if not len(bonds):
+            return
+        points = self._bond_points(bonds)
+        self.intact[bonds] = False
+        for bi, pt in zip(bonds.tolist(), points, strict=True):
+            self._emit("break", point=pt, chunks=(int(g.a[bi]), int(g.b[bi])), cause=cause)
 
     def hit(
         self,
@@ -513,9 +560,13 @@ class DestructionWorld:
         if cone > 90:
             raise ValueError(f"cone_deg must be within [0, 90] degrees, got {cone_deg!r}")
         self._check_open()
-        target = self._chunk_at(p)
-        if target is None:
-            raise ValueError(f"hit: the point {p.tolist()} is not on any piece (farther than a chunk from all)")
+        target, gap = self._chunk_at(p)
+        if target is None or gap > HIT_REACH * self.chunk_size:
+            far = "no piece is near it" if target is None else f"{gap:.3g} m from the nearest piece's surface"
+            raise ValueError(
+                f"hit: the point {p.tolist()} is not on a piece ({far}; at most {HIT_REACH:g} chunk sizes, "
+                f"{HIT_REACH * self.chunk_size:.3g} m)"
+            )
         self._emit("impact", point=p, energy=energy, bodies=(int(self._actor_of[target]),), chunks=(target,))
         before = set(self._actors)
         if radius is not None:
@@ -552,17 +603,27 @@ class DestructionWorld:
             refractured=refr,
         )
 
-    def _chunk_at(self, p: np.ndarray) -> int | None:
-        """The live chunk nearest ``p`` (by its centre now), if within a few chunk sizes."""
+    def _chunk_at(self, p: np.ndarray) -> tuple[int | None, float]:
+        """The live chunk whose surface (as it stands now) is nearest ``p``
+        among those whose centre is within 3 chunk sizes, and that distance
+        (m; inf if none is that close)."""
+        import trimesh
+
         best, best_d = None, math.inf
         for actor in self._actors.values():
             t = self._pose(actor)
-            cs = np.array([self._chunks[i].com for i in actor.chunks]) @ t[:3, :3].T + t[:3, 3]
-            dd = np.linalg.norm(cs - p, axis=1)
-            k = int(np.argmin(dd))
-            if dd[k] < best_d:
-                best, best_d = int(actor.chunks[k]), float(dd[k])
-        return best if best is not None and best_d <= 3 * self.chunk_size + 1e-9 else None
+            inv = np.linalg.inv(t)
+            q = inv[:3, :3] @ p + inv[:3, 3]  # the point in the rest pose
+            for i in actor.chunks.tolist():
+                if np.linalg.norm(self._chunks[i].com - q) > 3 * self.chunk_size:
+                    continue
+                mesh = self.chunk_mesh(i)
+                dist = float(trimesh.proximity.closest_point(mesh, q[None])[1][0])
+                if mesh.contains(q[None])[0]:
+                    dist = 0.0
+                if dist < best_d:
+                    best, best_d = i, dist
+        return best, best_d
 
     def _push(self, movers: list[_Actor], p: np.ndarray, d: np.ndarray, energy: float, cone: float) -> None:
         """Share ``energy`` J among ``movers`` by mass and closeness, each
@@ -657,7 +718,10 @@ class DestructionWorld:
         fr = frac.fragments[index]
         lo, hi = fr.mesh.bounds
         mid = 0.5 * (lo + hi)
-        pattern = self.material.pattern_for(lo - mid, hi - mid, self.refracture_pieces, self.seed + i)
+        try:
+            pattern = self.material.pattern_for(lo - mid, hi - mid, self.refracture_pieces, self.seed + i)
+        except ValueError:
+            return None
         if not float(fr.sdf(np.asarray(point, float)[None])[0]) < 0:
             point = ch.com
         if not np.linalg.norm(direction) > 0:
@@ -878,6 +942,7 @@ class DestructionWorld:
     def transforms(self) -> np.ndarray:
         """(n_chunks, 4, 4) world-from-rest transforms of every chunk now
         (removed and re-fractured chunks keep their last pose; see :attr:`alive`)."""
+        self._check_open()
         out = self._chunk_pose.copy()
         for a in self._actors.values():
             out[a.chunks] = self._pose(a)
@@ -895,6 +960,7 @@ class DestructionWorld:
         a live chunk as it stands now, and that chunk; None if it misses."""
         import trimesh
 
+        self._check_open()
         o = check_vec3("ray origin", origin)
         d = unit_vector("ray direction", direction)
         t = self.transforms()
@@ -919,18 +985,23 @@ class DestructionWorld:
         ]
 
     def energy(self) -> dict[str, float]:
-        """Kinetic and potential energy (J; potential above z = 0) of the moving bodies."""
+        """Kinetic energy of the moving bodies and potential energy (above
+        the ground plane, or z = 0 without one) of every body in the world,
+        static ones included, so that a part set free does not add any;
+        removed debris takes its share away (J)."""
+        self._check_open()
         c = self._client
         kin = pot = 0.0
+        z0 = self.ground if self.ground is not None else 0.0
         for a in self._actors.values():
+            p, q = pb.getBasePositionAndOrientation(a.body, physicsClientId=c)
+            pot += a.mass * self.gravity * (p[2] - z0)
             if a.static:
                 continue
-            p, q = pb.getBasePositionAndOrientation(a.body, physicsClientId=c)
             v, w = pb.getBaseVelocity(a.body, physicsClientId=c)
             r = Rotation.from_quat(q).as_matrix()
             wl = r.T @ np.array(w)
             kin += 0.5 * a.mass * float(np.dot(v, v)) + 0.5 * float(wl @ (a.moments * wl))
-            pot += a.mass * self.gravity * p[2]
         return dict(kinetic_j=kin, potential_j=pot, total_j=kin + pot)
 
     @property
@@ -949,8 +1020,12 @@ class DestructionWorld:
 
     def record(self, seconds: float) -> Simulation:
         """Step for ``seconds`` and return the chunks' poses per frame (the
-        frame before the first step included) with the events."""
+        frame before the first step included) with the events of these
+        frames (kind, frame, cause, chunks, energy; :attr:`events` has them
+        all, whole)."""
         seconds = check_scalar("seconds", seconds, positive=True)
+        self._check_open()
+        first_event = len(self.events)
         n_frames = int(round(seconds * self.fps)) + 1
         frames = []
         for f in range(n_frames):
@@ -965,7 +1040,10 @@ class DestructionWorld:
             k = len(t)
             pos[f, :k] = t[:, :3, 3]
             quat[f, :k] = Rotation.from_matrix(t[:, :3, :3]).as_quat()
-        events = [dict(kind=e.kind, frame=e.frame, cause=e.cause, chunks=list(e.chunks)) for e in self.events]
+        events = [
+            dict(kind=e.kind, frame=e.frame, cause=e.cause, chunks=list(e.chunks), energy_j=e.energy)
+            for e in self.events[first_event:]
+        ]
         return Simulation(pos, quat, np.arange(n_frames) / self.fps, self.fps, events, self.stats)
 
     def close(self) -> None:

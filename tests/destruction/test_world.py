@@ -201,7 +201,7 @@ def test_stress_breaks_a_weak_cantilever():
 
 def test_lone_chunk_refractures(vase):
     with _world(vase, ground=-1.0, refracture_depth=1, refracture_pieces=6) as w:
-        w.hit((0.0, 0.0, 0.2), (0, 0, -1), 5000.0)  # everything comes apart
+        w.hit((0.0925, 0.0, 0.2), (0, 0, -1), 5000.0)  # everything comes apart (a point in the wall)
         lone = [a for a in w.actors() if len(a["chunks"]) == 1 and not a["static"]]
         i = lone[0]["chunks"][0]
         mass = sum(ch.mass for ch, ok in zip(w._chunks, w.alive, strict=True) if ok)
@@ -246,7 +246,7 @@ def test_bad_input(wall):
     with pytest.raises(ValueError, match="meshes=True"):
         DestructionWorld(sf.fracture(frac.shape, frac.pattern, None, resolution=16, meshes=False))
     with _world(wall) as w:
-        with pytest.raises(ValueError, match="not on any piece"):
+        with pytest.raises(ValueError, match="not on a piece"):
             w.hit((10.0, 0.0, 0.0), (0, 1, 0), 10.0)
         with pytest.raises(ValueError, match="energy"):
             w.hit((0.0, -0.1, 0.4), (0, 1, 0), -1.0)
@@ -276,3 +276,54 @@ def test_frozen_debris_moves_again_when_hit(vase):
         i = frozen[0]["chunks"][0]
         w.hit(_centres(w)[i], (1, 0, 0), 5.0)
         assert not w.actors()[[a["chunks"][0] for a in w.actors()].index(i)]["static"]
+
+
+def test_hit_energy_bounds_the_damage():
+    # a wall of 80 bricks: the kernel summed over its bonds exceeds 1, and is scaled down
+    shape = sf.translate(sf.box((2.0, 0.2, 1.0)), (0, 0, 0.5))
+    pattern = sf.bricks(8, 10, size=(0.2, 0.125)).placed(at=(0, 0, 0.5), normal=(0, 0, 1))
+    frac = sf.fracture(shape, pattern, None, resolution=48, rtol=3e-3)
+    for name, energy in (("wood", 50.0), ("wood", 500.0), ("concrete", 50.0)):
+        with DestructionWorld(frac, name, anchors="ground") as w:
+            out = w.hit((0.0, -0.1, 0.55), (0, 1, 0), energy)
+            assert out["energy_spent_j"] <= energy * (1 + 1e-9)
+            taken = float((w.damage * w.graph.area).sum())
+            assert taken <= energy * (1 + 1e-9)
+
+
+def test_small_glass_chunks_refracture():
+    one = sf.fracture(sf.translate(sf.sphere(0.05), (0, 0, 0.5)), sf.voronoi([[0.0, 0.0, 0.5]]), resolution=16)
+    with DestructionWorld(one, "glass", ground=0.0, refracture_depth=1) as w:
+        assert w.prefracture() == 1
+        out = w.hit((0.0, 0.0, 0.55), (0, 0, -1), 100.0)
+        assert out["refractured"] >= 2
+
+
+def test_reviewed_inputs(wall):
+    with pytest.raises(ValueError, match="restitution must be within"):
+        sf.material("wood").replace(restitution=1.5)
+    with pytest.raises(ValueError, match="indices repeat"):
+        DestructionWorld(wall.fracture, anchors=(0, 0, 0))
+    with _world(wall, anchors=np.array([0.0, -0.05, 0.05])) as w:  # one point, as floats
+        assert w.graph.anchored.sum() == 1
+    with _world(wall) as w:
+        with pytest.raises(ValueError, match="from the nearest piece's surface"):
+            w.hit((0.0, -0.45, 0.4), (0, 1, 0), 10.0)  # 0.35 m in front of the wall
+        assert w.energy()["potential_j"] > 0  # the anchored wall's weight counts too
+    for read in (w.energy, w.transforms, lambda: w.pick((0, -2, 0.4), (0, 1, 0)), lambda: w.record(0.1)):
+        with pytest.raises(RuntimeError, match="closed"):
+            read()
+
+
+def test_freed_parts_add_no_energy():
+    tower = structure("tower")
+    with _world(tower) as w:
+        e0 = w.energy()["total_j"]
+        out = w.hit((-0.4, -0.125, 0.3), (0, 1, 0), 400.0)
+        e1 = w.energy()["total_j"]
+        assert e1 - e0 == pytest.approx(out["energy_pushed_j"], rel=1e-6, abs=1e-6)
+        worst = -np.inf
+        for _ in range(60):  # stress frees the rest: its potential energy was counted already
+            w.step()
+            worst = max(worst, w.energy()["total_j"] - e1)
+        assert worst <= 1e-3 * abs(e1)

@@ -73,5 +73,6 @@ def files_of():
 @pytest.fixture(scope="session")
 def local_run(assets, tmp_path_factory):
     out = tmp_path_factory.mktemp("local")
-    report = fracture_batch(_small_jobs(assets), out, workers=2, progress=False)
+    missing = Job("missing", str(assets / "nope.py"), str(assets / "pattern.py"))
+    report = fracture_batch(_small_jobs(assets) + [missing], out, workers=2, retries=1, progress=False)
     return out, report

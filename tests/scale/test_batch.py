@@ -9,12 +9,12 @@ from pathlib import Path
 import pytest
 
 from sdf_fracture.cli import main
-from sdf_fracture.scale import Job, fracture_batch, load_manifest
+from sdf_fracture.scale import fracture_batch, load_manifest
 
 
 def test_batch_of_eight_jobs(local_run):
     out, report = local_run
-    assert [j["status"] for j in report.jobs] == ["done"] * 8 and not report.failed
+    assert [j["status"] for j in report.jobs[:8]] == ["done"] * 8
     for k in range(8):
         folder = out / f"job{k}"
         assert (folder / "summary.json").is_file() and (folder / "fragments.glb").is_file()
@@ -23,7 +23,7 @@ def test_batch_of_eight_jobs(local_run):
         assert "timings_s" not in summary  # the summary's bytes do not depend on the run
     assert (out / "job1" / "animation.glb").is_file() and (out / "job1" / "poses.npz").is_file()
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no staging folder left
-    assert "8 jobs: 8 done" in report.table()
+    assert "9 jobs: 8 done, 0 skipped, 1 failed" in report.table()
 
 
 def test_same_jobs_same_bytes_and_reruns_skip(assets, local_run, tmp_path, jobs_of, files_of):
@@ -38,14 +38,13 @@ def test_same_jobs_same_bytes_and_reruns_skip(assets, local_run, tmp_path, jobs_
     assert {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*")} == before
 
 
-def test_a_bad_job_is_reported_and_the_others_finish(assets, tmp_path, jobs_of):
-    jobs = jobs_of(assets, 2) + [Job("missing", str(assets / "nope.py"), str(assets / "pattern.py"))]
-    report = fracture_batch(jobs, tmp_path, workers=2, retries=1, progress=False)
+def test_a_bad_job_is_reported_and_the_others_finish(local_run):
+    out, report = local_run
     bad = report.failed
-    assert [j["id"] for j in bad] == ["missing"] and bad[0]["tries"] == 2
+    assert [j["id"] for j in bad] == ["missing"] and bad[0]["tries"] == 2  # tried again, then reported
     assert "does not exist" in bad[0]["error"]
-    assert not (tmp_path / "missing").exists()
-    assert (tmp_path / "job0").is_dir() and (tmp_path / "job1").is_dir()
+    assert not (out / "missing").exists()
+    assert sum(j["status"] == "done" for j in report.jobs) == 8
 
 
 def test_a_worker_killed_mid_job_loses_nothing(assets, tmp_path, jobs_of):
