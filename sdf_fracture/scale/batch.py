@@ -204,7 +204,12 @@ def fracture_batch(
     ``progress``: a progress bar (tqdm) on stderr.  ``on_event(kind, job_id,
     worker)``: called with "started", "done", "failed" and "lost" (its worker
     died) as they happen; ``worker.kill()`` ends that worker (for tests of
-    what a dying worker does).  Returns a :class:`BatchReport`."""
+    what a dying worker does).  Returns a :class:`BatchReport`.
+
+    Local workers are spawned processes, which import the calling script
+    again: a script that calls this needs the ``if __name__ == "__main__":``
+    guard (without it the workers die as they start, and after
+    ``local.MAX_FAILED_STARTS`` of them this raises RuntimeError saying so)."""
     if isinstance(jobs, (str, os.PathLike)):
         jobs = load_manifest(jobs)
     jobs = _check_unique(jobs)
@@ -228,7 +233,17 @@ def fracture_batch(
         connect(cluster)  # an unreachable address fails here, before anything is written
         pool_factory = lambda: RayPool(workers, arch)  # noqa: E731
         backend = "ray"
+    created = not out_dir.exists()
     out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        return _run(jobs, out_dir, pool_factory, backend, workers, retries, progress, on_event)
+    except BaseException:
+        if created and not any(out_dir.iterdir()):
+            out_dir.rmdir()  # a batch that wrote nothing leaves nothing
+        raise
+
+
+def _run(jobs, out_dir, pool_factory, backend, workers, retries, progress, on_event) -> BatchReport:
     report: dict[str, dict] = {j.id: dict(id=j.id, status="pending", tries=0) for j in jobs}
     todo = []
     for j in jobs:

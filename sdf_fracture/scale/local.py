@@ -16,6 +16,7 @@ def _serve(conn, arch: str) -> None:
     from .jobs import execute
 
     runtime.init(arch)
+    conn.send("ready")
     while True:
         try:
             msg = conn.recv()
@@ -36,6 +37,7 @@ class _Worker:
         self.process.start()
         child.close()
         self.job: Any = None
+        self.ready = False  # it sent "ready": it started and initialised Taichi
 
     @property
     def pid(self) -> int | None:
@@ -57,6 +59,10 @@ class _Worker:
         self.conn.close()
 
 
+MAX_FAILED_STARTS = 3
+"""Workers in a row that may die before they start before the batch gives up."""
+
+
 class LocalPool:
     """``n`` worker processes (spawned: no state copied from the caller)."""
 
@@ -64,6 +70,7 @@ class LocalPool:
         self._ctx = mp.get_context("spawn")
         self._arch = arch
         self._count = 0
+        self._failed_starts = 0
         self.workers = [self._new() for _ in range(n)]
 
     def _new(self) -> _Worker:
@@ -100,15 +107,32 @@ class LocalPool:
             if w.job is None:
                 continue
             outcome = None
-            if w.conn.poll():
+            while w.conn.poll():
                 try:
-                    outcome = w.conn.recv()
+                    msg = w.conn.recv()
                 except (EOFError, OSError):
-                    outcome = None
+                    break
+                if msg == "ready":
+                    w.ready = True
+                    continue
+                outcome = msg
+                break
+            if outcome is None and w.process.is_alive():
+                continue  # only its start-up message: the job is still running
             job = w.job
             if outcome is None:  # it died mid-job: a fresh worker takes its place
                 w.job = None
                 w.close()
+                if not w.ready:
+                    self._failed_starts += 1
+                    if self._failed_starts >= MAX_FAILED_STARTS:
+                        raise RuntimeError(
+                            f"fracture_batch: {self._failed_starts} worker processes died before they started. "
+                            'A script that calls fracture_batch needs the `if __name__ == "__main__":` guard '
+                            "(workers are spawned: they import the script again)"
+                        )
+                else:
+                    self._failed_starts = 0
                 self.workers[self.workers.index(w)] = self._new()
                 out.append((job, w, ("lost", None)))
             else:

@@ -138,3 +138,20 @@ def test_the_core_does_not_import_ray():
     code = "import sdf_fracture as sf, sdf_fracture.scale, sys; sf.fracture_batch; print('ray' in sys.modules)"
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=os.environ | {})
     assert r.stdout.strip() == "False", r.stderr[-2000:]
+
+
+def test_a_script_without_the_main_guard_is_told(tmp_path):
+    import subprocess
+    import sys
+
+    import sdf_fracture as sf
+
+    script = tmp_path / "noguard.py"
+    script.write_text(
+        "import sdf_fracture as sf\n"
+        f"jobs = [sf.Job('a', 'csg', {str(Path(sf.__file__).parents[1] / 'patterns' / 'rock.py')!r}, resolution=16)]\n"
+        f"sf.fracture_batch(jobs, {str(tmp_path / 'out')!r}, workers=1, progress=False)\n"
+    )
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert r.returncode != 0 and 'needs the `if __name__ == "__main__":` guard' in r.stderr
+    assert not (tmp_path / "out").exists()  # nothing left behind
