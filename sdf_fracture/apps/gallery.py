@@ -151,21 +151,28 @@ def break_animation(
     from ..patterns.seeds import impact_seeds
     from ..patterns.voronoi import voronoi
     from ..rendering.scene import fracture_scene
-    from ..rendering.tracer import Renderer, scene_and_camera
+    from ..rendering.tracer import scene_and_camera
     from ..scenes import csg_scene
 
     shape = csg_scene()
     seeds = impact_seeds(32, 1.0, falloff=1.5, inner_radius=0.1, seed=0)
     frac = fracture(shape, voronoi(seeds), Impact((0.55, 0.2, 0.75), (0, 0, -1), 150.0), resolution=48, rtol=3e-3)
     sim = simulate(frac, seconds=seconds, fps=30)
-    rest = fracture_scene(frac, fragments=True)
     _, cam = scene_and_camera(frac, simulation=sim, frame=0)  # one camera that sees every frame
+    return _frames(fracture_scene(frac, fragments=True), sim, cam, size, frames, spp, progress, "break")
+
+
+def _frames(rest, sim, camera, size, frames, spp, progress, what: str) -> list[np.ndarray]:
+    """``frames`` sphere-traced images of the ``rest`` scene at evenly spaced
+    poses of ``sim``, seen by ``camera``."""
+    from ..rendering.tracer import Renderer
+
     r = Renderer(size)
     out = []
     for k, f in enumerate(np.linspace(0, sim.n_frames - 1, frames).round().astype(int)):
-        out.append(r.render(rest.posed(sim.transforms(int(f))), cam, spp=spp))
+        out.append(r.render(rest.posed(sim.transforms(int(f))), camera, spp=spp))
         if progress:
-            progress(f"break frame {k + 1}/{frames}")
+            progress(f"{what} frame {k + 1}/{frames}")
     return out
 
 
@@ -186,7 +193,7 @@ def collapse_animation(
     from ..destruction.structures import structure
     from ..destruction.world import DestructionWorld
     from ..rendering.scene import fracture_scene, shape_scene
-    from ..rendering.tracer import Renderer, default_camera
+    from ..rendering.tracer import default_camera
 
     s = structure("tower")
     with DestructionWorld(s.fracture, s.material, anchors=s.anchors, fps=30.0) as world:
@@ -194,15 +201,9 @@ def collapse_animation(
         sim = world.record(seconds)
         counts = {k: sum(e.kind == k for e in world.events) for k in ("break", "split", "contact")}
         counts["stress_breaks"] = sum(e.cause == "stress" for e in world.events)
-    rest = fracture_scene(s.fracture, fragments=True)
     cam = default_camera(shape_scene(s.fracture.shape))
-    r = Renderer(size)
-    out = []
-    for k, f in enumerate(np.linspace(0, sim.n_frames - 1, frames).round().astype(int)):
-        out.append(r.render(rest.posed(sim.transforms(int(f))), cam, spp=spp))
-        if progress:
-            progress(f"collapse frame {k + 1}/{frames}")
-    return out, counts
+    rest = fracture_scene(s.fracture, fragments=True)
+    return _frames(rest, sim, cam, size, frames, spp, progress, "collapse"), counts
 
 
 def build_gallery(

@@ -61,6 +61,7 @@ from ..fracture.collision import MARGIN, BodyShape, quaternion
 from ..fracture.impact import Impact
 from ..fracture.physics import Simulation, _connect, create_body
 from ..fracture.pipeline import Fracture
+from ..sampling.mass import principal_axes
 from ..sdf.node import check_scalar, check_seed, check_vec3, unit_vector
 from .materials import Material
 from .materials import material as preset
@@ -141,6 +142,23 @@ class _Chunk:
     margins: list[float]
     depth: int = 0
     source: Any = None  # (fracture, fragment index) it came from
+
+    @classmethod
+    def of(cls, fracture: Fracture, index: int, shape: BodyShape, ratio: float, depth: int = 0) -> _Chunk:
+        """Fragment ``index`` of ``fracture`` with its body ``shape``, its mass
+        and inertia scaled by ``ratio``."""
+        mp = fracture.fragments[index].mass_properties
+        hulls = [h @ shape.axes.T + shape.center_of_mass for h in shape.hulls]
+        return cls(
+            mp.mass * ratio,
+            mp.center_of_mass.copy(),
+            mp.inertia * ratio,
+            mp.volume,
+            hulls,
+            list(shape.margins),
+            depth,
+            (fracture, index),
+        )
 
 
 def _check_anchors(anchors: Any, fracture: Fracture, ground: float | None, n: int) -> np.ndarray:
@@ -289,16 +307,7 @@ class DestructionWorld:
         anchored = _check_anchors(anchors, fracture, self.ground, len(frs))
         ratio = self.material.density / fracture.density
         shapes = fracture.body_shapes()
-        self._chunks: list[_Chunk] = []
-        for fr, shape in zip(frs, shapes, strict=True):
-            mp = fr.mass_properties
-            hulls = [h @ shape.axes.T + shape.center_of_mass for h in shape.hulls]
-            self._chunks.append(
-                _Chunk(
-                    mp.mass * ratio, mp.center_of_mass.copy(), mp.inertia * ratio, mp.volume, hulls, list(shape.margins)
-                )
-            )
-            self._chunks[-1].source = (fracture, fr.index)
+        self._chunks = [_Chunk.of(fracture, fr.index, shape, ratio) for fr, shape in zip(frs, shapes, strict=True)]
         self.graph = SupportGraph.from_fracture(fracture, anchored)
         self.graph.mass = self.graph.mass * ratio
         self.solver = StressSolver(self.graph, stress_iterations)
@@ -364,10 +373,7 @@ class DestructionWorld:
         for i, mi, ci in zip(chunks, ms, cs, strict=True):
             d = ci - com
             inertia += self._chunks[i].inertia + mi * ((d @ d) * np.eye(3) - np.outer(d, d))
-        w, v = np.linalg.eigh(inertia)
-        if np.linalg.det(v) < 0:
-            v[:, 0] = -v[:, 0]
-        return m, com, v, np.maximum(w, 1e-9 * max(float(w.max()), 1e-30))
+        return (m, com, *principal_axes(inertia))
 
     def _spawn(
         self,
@@ -464,7 +470,8 @@ class DestructionWorld:
 
     # -- breaking -----------------------------------------------------------
     def _bond_points(self, bonds: np.ndarray) -> np.ndarray:
-        """World positions now of the face centres of intact ``bonds``."""
+        """World positions now of the face centres of ``bonds`` (each moves
+        with its chunk ``a``'s body, which must be live)."""
         out = np.empty((len(bonds), 3))
         for k, bi in enumerate(bonds.tolist()):
             t = self._pose(self._actors[int(self._actor_of[self.graph.a[bi]])])
@@ -476,16 +483,24 @@ class DestructionWorld:
     ) -> tuple[list[int], float]:
         """Damage from ``energy`` J at ``point`` on the intact bonds (of
         ``actors``, or all): returns the bonds it broke and the energy (J)
-        their cracks and the partial damage took."""
+        their cracks and the partial damage took.
+
+        The kernel is divided by what it adds up to over the bonds' areas
+        when that exceeds 1, so a hit's damage summed over the bonds stays
+        within its energy whatever the structure's size.  That sum counts
+        the broken bonds too (where they are now: their share is lost), so
+        it is the same for every hit at the same place and damage still
+        adds up linearly."""
         g = self.graph
-        bonds = np.flatnonzero(self.intact)
-        if actors is not None:
-            owners = self._actor_of[g.a[bonds]]
-            bonds = bonds[np.isin(owners, np.asarray(list(actors), np.int64))]
-        if not len(bonds) or energy <= 0:
+        owners = np.asarray([i for i in (self._actors if actors is None else actors) if i in self._actors], np.int64)
+        live = np.flatnonzero(np.isin(self._actor_of[g.a], owners))
+        if not len(live) or energy <= 0:
             return [], 0.0
-        d = np.linalg.norm(self._bond_points(bonds) - point, axis=1)
-        dose = energy * self._kernel(d) / self._kernel_mass(point, actors)  # J/m^2
+        k = self._kernel(np.linalg.norm(self._bond_points(live) - point, axis=1))
+        mass = max(float((g.area[live] * k).sum()), 1.0)
+        sel = self.intact[live]
+        bonds = live[sel]
+        dose = energy * k[sel] / mass  # J/m^2
         tough = self.material.toughness
         left = tough - self.damage[bonds]
         taken = np.minimum(dose, left)
@@ -498,26 +513,6 @@ class DestructionWorld:
         """The damage kernel (1/m^2) at distances ``d`` (m) from a hit."""
         s = self.chunk_size
         return s / (4 * np.pi * (d * d + 0.25 * s * s) ** 1.5)
-
-    def _kernel_mass(self, point: np.ndarray, actors: Sequence[int] | None) -> float:
-        """What the kernel at ``point`` adds up to over the bonds' areas (the
-        broken ones too, where they are now: their share is lost), at least
-        1: dividing by it keeps a hit's damage, summed over the bonds, within
-        its energy, whatever the structure's size, and the same for every
-        hit at the same place (so damage still adds up linearly)."""
-        g = self.graph
-        if actors is None:
-            live = np.flatnonzero(np.isin(self._actor_of[g.a], list(self._actors)))
-        else:
-            live = np.flatnonzero(np.isin(self._actor_of[g.a], np.asarray(list(actors), np.int64)))
-        if not len(live):
-            return 1.0
-        where = np.empty((len(live), 3))
-        for k, bi in enumerate(live.tolist()):
-            t = self._pose(self._actors[int(self._actor_of[g.a[bi]])])
-            where[k] = t[:3, :3] @ g.bond_center[bi] + t[:3, 3]
-        total = float((g.area[live] * self._kernel(np.linalg.norm(where - point, axis=1))).sum())
-        return max(total, 1.0)
 
     def _break(self, bonds: np.ndarray, cause: str) -> None:
         """Break ``bonds`` (all of them, then one event each: a callback
@@ -680,22 +675,9 @@ class DestructionWorld:
         ratio = ch.mass / sum(pfr.mass for pfr in pieces)
         made = []
         for pfr, shape in zip(pieces, shapes, strict=True):
-            mp = pfr.mass_properties
-            hulls = [h @ shape.axes.T + shape.center_of_mass for h in shape.hulls]
-            self._chunks.append(
-                _Chunk(
-                    mp.mass * ratio,
-                    mp.center_of_mass.copy(),
-                    mp.inertia * ratio,
-                    mp.volume,
-                    hulls,
-                    list(shape.margins),
-                    ch.depth + 1,
-                    (sub, pfr.index),
-                )
-            )
+            self._chunks.append(_Chunk.of(sub, pfr.index, shape, ratio, ch.depth + 1))
             j = len(self._chunks) - 1
-            self._grow(mp.mass * ratio, mp.center_of_mass, mp.volume)
+            self._grow(self._chunks[j])
             self._chunk_pose = np.concatenate([self._chunk_pose, pose[None]])
             self.alive = np.append(self.alive, True)
             self._actor_of = np.append(self._actor_of, -1)
@@ -758,11 +740,12 @@ class DestructionWorld:
                 progress(k + 1, len(todo))
         return len(self._prepared)
 
-    def _grow(self, mass: float, com: np.ndarray, volume: float) -> None:
+    def _grow(self, ch: _Chunk) -> None:
+        """A node for the new chunk ``ch`` in the support graph (no bonds)."""
         g = self.graph
-        g.mass = np.append(g.mass, mass)
-        g.center = np.vstack([g.center, com[None]])
-        g.volume = np.append(g.volume, volume)
+        g.mass = np.append(g.mass, ch.mass)
+        g.center = np.vstack([g.center, ch.com[None]])
+        g.volume = np.append(g.volume, ch.volume)
         g.anchored = np.append(g.anchored, False)
 
     # -- stepping -----------------------------------------------------------

@@ -121,11 +121,17 @@ class MassProperties:
         """(centre of mass (m), principal axes as the columns of a rotation
         (right-handed), principal moments (kg m^2, ascending, floored at 1e-9
         of the largest so that no body gets a zero moment))."""
-        w, v = np.linalg.eigh(self.inertia)
-        if np.linalg.det(v) < 0:
-            v[:, 0] = -v[:, 0]
-        floor = 1e-9 * max(float(w.max()), 1e-30)
-        return self.center_of_mass, v, np.maximum(w, floor)
+        return (self.center_of_mass, *principal_axes(self.inertia))
+
+
+def principal_axes(inertia: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Principal axes of an inertia tensor (kg m^2) as the columns of a
+    rotation (right-handed) and its principal moments (ascending, floored
+    at 1e-9 of the largest so that no body gets a zero moment)."""
+    w, v = np.linalg.eigh(inertia)
+    if np.linalg.det(v) < 0:
+        v[:, 0] = -v[:, 0]
+    return v, np.maximum(w, 1e-9 * max(float(w.max()), 1e-30))
 
 
 @dataclass
