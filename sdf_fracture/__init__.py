@@ -70,6 +70,7 @@ _EXPORTS: dict[str, str] = {
     "export_meshes": ".meshing",
     "fracture": ".fracture",
     "fracture_batch": ".scale",
+    "fracture_split": ".scale",
     "Job": ".scale",
     "fragment_mass_properties": ".sampling",
     "from_mesh": ".sdf",

@@ -295,6 +295,10 @@ class Fracture:
         self.island_report: dict[str, Any] = dict(merged=0, merged_volume_m3=0.0, meshed_apart=0, boxed=0)
         self._parts: dict[float, list[list[np.ndarray]]] = {}
         self._bodies: dict[float, list[BodyShape]] = {}
+        self._group: np.ndarray | None = None
+        """Kept-cell indices this object computes alone (``scale/split.py``), or None: all."""
+        self._total_volume: float | None = None
+        """The whole object's volume (m^3) crumbs are measured against, when ``cells`` holds only a group."""
 
     resolution = property(lambda self: self.options.resolution, doc="Meshing cells along the longest side.")
     density = property(lambda self: self.options.density, doc="Density (kg/m^3).")
@@ -326,7 +330,13 @@ class Fracture:
             if not self.meshes:
                 warnings.simplefilter("ignore")
             out = fragment_mass_properties(
-                self.shape, self.pattern, density=self.density, rtol=self.rtol, seed=self.seed, **budget
+                self.shape,
+                self.pattern,
+                density=self.density,
+                rtol=self.rtol,
+                seed=self.seed,
+                cells=self._group,
+                **budget,
             )
         self.timings["mass_properties_s"] = time.perf_counter() - t0
         log.info(
@@ -395,7 +405,7 @@ class Fracture:
         vol = np.zeros(n)
         if seg is not None:
             np.add.at(vol, lab, np.linalg.norm(seg.ends[:, 1] - seg.ends[:, 0], axis=1) * seg.area / self.cells.runs)
-        big = vol >= MIN_ISLAND * max(self.cells.total_volume, 1e-300)
+        big = vol >= MIN_ISLAND * max(self.island_total_volume, 1e-300)
         if not big.any():
             big[int(np.argmax(vol if vol.any() else isl.volume_estimate(c)))] = True
         remap = np.full(n, -1, np.int64)
@@ -411,11 +421,21 @@ class Fracture:
             self.island_report["merged_volume_m3"] += float(vol[k])
         return int(big.sum()), remap[lab], remap, ~big[lab]
 
+    @property
+    def island_total_volume(self) -> float:
+        """The object's volume (m^3) that ``MIN_ISLAND`` is a fraction of: the
+        estimate every cell's rays were judged by (``cells.reference_volume``,
+        the same in every group of a split fracture), else the cells' total."""
+        if self._total_volume is not None:
+            return self._total_volume
+        ref = self.cells.reference_volume
+        return float(ref) if ref is not None else self.cells.total_volume
+
     # -- fragments: meshes and islands --------------------------------------
     @cached_property
     def _meshes(self) -> list[FragmentMesh]:
         t0 = time.perf_counter()
-        out = mesh_fragments(self.shape, self.pattern, self.resolution, refine=self.refine)
+        out = mesh_fragments(self.shape, self.pattern, self.resolution, refine=self.refine, cells=self._group)
         self.timings["meshing_s"] = time.perf_counter() - t0
         return out
 

@@ -43,8 +43,10 @@ import numpy as np
 import scipy.sparse as sp
 import trimesh
 from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 from ..patterns.base import Pattern
+from ..sampling.mass import check_cells
 from ..sdf.node import SDF, ArgumentTypeError
 from .junctions import split_junction_cells
 from .kernels import SUB
@@ -134,6 +136,7 @@ def mesh_fragments(
     min_island_volume: float | None = None,
     dtype: str = "f32",
     refine: bool = True,
+    cells: Any = None,
 ) -> list[FragmentMesh]:
     """Meshes of the fragments ``shape ∩ cell i`` of ``pattern`` (see the
     module notes), one per cell whose piece the lattice sees (a piece thinner
@@ -151,6 +154,14 @@ def mesh_fragments(
     lattice mesh (corners up to ~0.8 cells off where four or more fragments
     meet within a cell).  ``metadata`` also holds the shared ``evaluations``,
     ``pattern_evaluations``, ``cell_size`` and ``refined_regions``.
+
+    ``cells`` (cell indices): mesh only those cells, on the part of the same
+    lattice within ``HALO`` cells of them, each mesh identical to the one a
+    call over all cells gives (so groups of cells meshed apart share their
+    seams exactly); the others are left out.  Convex polytope cells
+    (Voronoi, slices, bricks) narrow the lattice to the cells' neighbourhood;
+    other patterns keep every lattice block near a wall (the same meshes, no
+    less work).
     """
     if not isinstance(shape, SDF):
         raise ArgumentTypeError(f"mesh_fragments: expected an SDF shape, got {type(shape).__name__}")
@@ -171,11 +182,13 @@ def mesh_fragments(
     if not isinstance(refine, (bool, np.bool_)):
         raise ValueError(f"mesh_fragments: refine must be True or False, got {refine!r}")
     resolution = check_resolution(resolution)
+    group = None if cells is None else check_cells(cells, pattern.n_cells)
     lat, centre = lattice(shape, pattern, resolution, bounds, dtype)
-    lat.sample(lat.cull())
+    within = None if group is None else _region(shape, pattern, lat, centre, group)
+    lat.sample(lat.cull(within))
     lat.edges(normals=method == "dc")
     vpos, vlab, faces, elab, missing = lat.dual(use_qef=method == "dc", per_loop=False)
-    if missing:
+    if missing and group is None:  # a group's lattice ends in a halo of broken cells, left out below
         warnings.warn(
             f"mesh_fragments: {missing} lattice lookups found no samples; meshes may have holes", stacklevel=2
         )
@@ -242,7 +255,64 @@ def mesh_fragments(
         junction_splits=n_split,
         refined_regions=n_refined,
     )
-    return _split(verts, vlab, faces, flab, other, island, uv, meta, debris_volume)
+    out = _split(verts, vlab, faces, flab, other, island, uv, meta, debris_volume)
+    if group is not None:
+        mine = np.zeros(pattern.n_cells, bool)
+        mine[group] = True
+        out = [fm for fm in out if mine[fm.cell]]
+    return out
+
+
+HALO = 12
+"""Lattice cells around a group of cells (``mesh_fragments(cells=...)``)
+that are meshed too, so that every vertex and face of the group's cells
+sees the same samples as on the whole lattice (its dual vertices, the faces
+around its crossing edges and the junction splits reach two to three
+cells; ``tests/meshing/test_fragments.py`` checks the meshes are identical)."""
+
+
+def _region(shape: SDF, pattern: Pattern, lat, centre: np.ndarray, group: np.ndarray):
+    """``within`` for :meth:`Lattice.cull`: the blocks within ``HALO``
+    lattice cells of the cells ``group`` (local frame)."""
+    from ..sampling.mass import cell_polytopes
+
+    halo = HALO * lat.h
+    polys = cell_polytopes(shape, pattern)
+    if polys is None:  # not convex polytopes: a block away from the group's cells is one wholly inside another cell
+        mine = np.zeros(pattern.n_cells, bool)
+        mine[group] = True
+
+        def within(centres: np.ndarray, half: float) -> np.ndarray:
+            cid, wall = pattern.evaluate(centres + centre)
+            return mine[cid] | (wall <= half + halo)
+
+        return within
+    planes, verts = polys
+    cells = [int(c) for c in group if verts[c] is not None]
+    if not cells:
+        return lambda centres, half: np.zeros(len(centres), bool)
+    unit = []
+    for c in cells:
+        pl = np.asarray(planes[c], float)
+        norm = np.linalg.norm(pl[:, :3], axis=1, keepdims=True)
+        # n . x <= o in the local frame, unit normals
+        unit.append(np.column_stack([pl[:, :3] / norm, (pl[:, 3:] - pl[:, :3] @ centre[:, None]) / norm]))
+    mids = np.array([verts[c].mean(axis=0) - centre for c in cells])
+    rads = np.array([np.linalg.norm(verts[c] - centre - m, axis=1).max() for c, m in zip(cells, mids, strict=True)])
+
+    def within(centres: np.ndarray, half: float) -> np.ndarray:
+        out = np.zeros(len(centres), bool)
+        tree = cKDTree(centres)
+        reach = half + halo
+        for pl, m, r in zip(unit, mids, rads, strict=True):
+            near = np.asarray(tree.query_ball_point(m, r + reach), np.int64)
+            near = near[~out[near]]
+            if len(near):
+                # within reach of every face plane of the cell (a superset of the points within reach of it)
+                out[near[(centres[near] @ pl[:, :3].T - pl[:, 3]).max(axis=1) <= reach]] = True
+        return out
+
+    return within
 
 
 def _islands(faces: np.ndarray, n_verts: int) -> np.ndarray:

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -148,14 +149,17 @@ class Lattice:
                 keep[cand[wall <= self.pattern.lipschitz * r]] = True
         return keep
 
-    def cull(self) -> np.ndarray:
+    def cull(self, within: Callable[[np.ndarray, float], np.ndarray] | None = None) -> np.ndarray:
         """Integer coordinates (M, 3) of the sub-blocks that may hold surface
-        (or, for fragments, cell walls inside the object)."""
-        h, n, lo = self.h, self.n, self.lo
+        (or, for fragments, cell walls inside the object).  ``within``
+        (block centres (K, 3) local m, half-diagonal m -> bool (K,)) keeps
+        only the blocks it accepts at every level (a region of the lattice;
+        it must accept every block that meets the region)."""
+        n = self.n
         size = _TOPCELLS
         nb = -(-n // size)
         cur = np.stack(np.meshgrid(*(np.arange(k) for k in nb), indexing="ij"), -1).reshape(-1, 3).astype(np.int32)
-        cur = cur[self._keep(lo + (cur + 0.5) * size * h, math.sqrt(3) * size * h / 2)]
+        cur = self._cull_level(cur, size, within)
         self._check_memory(len(cur), size)
         # blocks of 32 cells, then 8, then the sub-blocks of 4
         for child in (2 * SUB, SUB):
@@ -164,10 +168,21 @@ class Lattice:
             cur = (cur[:, None, :] * f + off[None]).reshape(-1, 3)
             cur = cur[np.all(cur * child < n, axis=1)]
             size = child
-            cur = cur[self._keep(lo + (cur + 0.5) * size * h, math.sqrt(3) * size * h / 2)]
+            cur = self._cull_level(cur, size, within)
             if size > SUB:
                 self._check_memory(len(cur), size)
         return np.ascontiguousarray(cur, np.int32)
+
+    def _cull_level(
+        self, cur: np.ndarray, size: int, within: Callable[[np.ndarray, float], np.ndarray] | None
+    ) -> np.ndarray:
+        """The blocks ``cur`` of ``size`` cells that may hold surface or walls (and lie ``within``)."""
+        centres = self.lo + (cur + 0.5) * size * self.h
+        half = math.sqrt(3) * size * self.h / 2
+        if within is not None and len(cur):
+            inside = within(centres, half)
+            cur, centres = cur[inside], centres[inside]
+        return cur[self._keep(centres, half)]
 
     def _check_memory(self, kept: int, size: int) -> None:
         """Refuse a lattice that will not fit as soon as a culling level

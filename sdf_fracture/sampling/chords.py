@@ -35,6 +35,7 @@ results are bit-identical whatever the thread count.
 
 import hashlib
 import linecache
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -64,6 +65,9 @@ SURFACE_QUANTILE = 0.02
 """Of the normals the first rays met in a cell, the quantile of ``|n . d|``
 a ray direction d is scored by (the rays should cross the surface, not
 graze it)."""
+
+SURFACE_SEED = 12345
+"""Seeds (with the cell's index) the choice of the points whose normals a cell keeps (:meth:`ChordCaster.see_surfaces`)."""
 
 _QUANTUM = 2.0**-50
 
@@ -547,22 +551,24 @@ class ChordCaster:
         self.normals = self.wall[..., :3]
         self.surface: np.ndarray | None = None  # per cell, normals the rays met (see :meth:`see_surfaces`)
 
-    def see_surfaces(self, shape, got: dict, center: np.ndarray, most: int = 48) -> None:
+    def see_surfaces(self, shape, got: dict, center: np.ndarray, cells: np.ndarray, most: int = 48) -> None:
         """From recorded pieces (:meth:`level`), the object's unit normals
-        where the rays entered or left it inside each cell, at most ``most``
-        per cell (gradients of ``shape``, world frame, by central differences),
-        which later lattices of the cell keep from grazing."""
+        where the rays entered or left it inside each of ``cells``, at most
+        ``most`` per cell (gradients of ``shape``, world frame, by central
+        differences), which later lattices of the cell keep from grazing.
+        Which points a cell keeps is a fixed choice of its own (not the
+        estimate's randomness, nor dependent on other cells)."""
         segs = recorded_segments(got, self.n_cells, center, self.scale)
-        rng = np.random.default_rng(12345)  # which points: a fixed choice, not the estimate's randomness
-        out = np.zeros((self.n_cells, most, 3))
+        out = np.zeros((self.n_cells, most, 3)) if self.surface is None else self.surface
         eps = 1e-6 * self.scale
         pts, owner = [], []
-        for c, (ends, _, _) in enumerate(segs):
-            p = ends.reshape(-1, 3)
+        for c in np.asarray(cells, np.int64):
+            p = segs[c][0].reshape(-1, 3)
             if len(p) > 4 * most:
-                p = p[rng.choice(len(p), 4 * most, replace=False)]
+                p = p[np.random.default_rng([SURFACE_SEED, int(c)]).choice(len(p), 4 * most, replace=False)]
             pts.append(p)
             owner.append(np.full(len(p), c))
+        self.surface = out
         if not pts:
             return
         p = np.concatenate(pts)
@@ -574,20 +580,32 @@ class ChordCaster:
         g /= np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-300)
         order = np.argsort(owner, kind="stable")
         cuts = np.searchsorted(owner[order], np.arange(self.n_cells + 1))
-        for c in range(self.n_cells):
+        for c in np.asarray(cells, np.int64):
             rows = g[order[cuts[c] : cuts[c + 1]]][:most]
             out[c, : len(rows)] = rows
-        self.surface = out
 
     def level(
-        self, cells: np.ndarray, rays: np.ndarray, runs: int, rng: np.random.Generator, record: bool = False
+        self,
+        cells: np.ndarray,
+        rays: np.ndarray,
+        runs: int,
+        rngs: Sequence[np.random.Generator],
+        record: bool = False,
     ) -> tuple[np.ndarray, int, dict | None]:
         """Per-run normalised moments (runs, len(cells), 20): the fragment's
         10 and the polytope's 10, from a lattice of about ``rays[k]`` rays per
-        run over cell ``cells[k]``; the walk steps spent; with ``record``, the
-        pieces of every ray (dict of per-ray arrays)."""
+        run over cell ``cells[k]``, its orientations and offsets drawn from
+        ``rngs[k]`` (each cell its own stream, so a cell's lattices do not
+        depend on which other cells share the call); the walk steps spent;
+        with ``record``, the pieces of every ray (dict of per-ray arrays)."""
         nc = len(cells)
-        rot = _random_rotations(rng, nc * runs * CANDIDATES).reshape(nc, runs, CANDIDATES, 3, 3)
+        if len(rngs) != nc:
+            raise ValueError(f"level: {nc} cells but {len(rngs)} random streams")
+        rot = np.empty((nc, runs, CANDIDATES, 3, 3))
+        shift = np.empty((nc, runs, 2))
+        for k, g in enumerate(rngs):
+            rot[k] = _random_rotations(g, runs * CANDIDATES).reshape(runs, CANDIDATES, 3, 3)
+            shift[k] = g.uniform(0.0, 1.0, (runs, 2))
         # the ray direction (third column) farthest from lying in a face of the cell
         score = np.abs(np.einsum("crai,cki->crak", rot[..., 2], self.normals[cells])).min(axis=3)
         if len(self.flat_normals):
@@ -599,14 +617,14 @@ class ChordCaster:
             # and, where the rays met curved surfaces in the cell, from grazing them
             # (a silhouette is where the chord has its square-root edge)
             seen = self.surface[cells]  # (nc, m, 3), zero rows where nothing was seen
-            graze = np.abs(np.einsum("crai,cmi->cram", rot[..., 2], seen))
-            lowest = np.quantile(
-                np.where(np.linalg.norm(seen, axis=2)[:, None, None, :] > 0, graze, np.inf), SURFACE_QUANTILE, axis=3
-            )
-            score = np.minimum(score, np.where(np.isfinite(lowest), lowest, 1.0))
+            has = np.linalg.norm(seen, axis=2) > 0
+            steer = np.flatnonzero(has.any(axis=1))  # the cells that saw some surface
+            if len(steer):
+                graze = np.abs(np.einsum("crai,cmi->cram", rot[steer, ..., 2], seen[steer]))
+                lowest = np.quantile(np.where(has[steer][:, None, None, :], graze, np.inf), SURFACE_QUANTILE, axis=3)
+                score[steer] = np.minimum(score[steer], np.where(np.isfinite(lowest), lowest, 1.0))
         pick = score.argmax(axis=2)
         rot = np.take_along_axis(rot, pick[:, :, None, None, None], axis=2)[:, :, 0]  # (nc, runs, 3, 3)
-        shift = rng.uniform(0.0, 1.0, (nc, runs, 2))
         proj = np.einsum("ckj,crji->crki", self.padded[cells], rot)  # coordinates along u, v, d
         lo, hi = proj.min(axis=2), proj.max(axis=2)  # (nc, runs, 3)
         ext = np.maximum(hi - lo, 1e-12 * self.scale)

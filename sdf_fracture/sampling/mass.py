@@ -43,6 +43,7 @@ import math
 import warnings
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 import taichi as ti
@@ -50,6 +51,7 @@ import taichi as ti
 from .._memory import check_budget
 from ..backends.taichi_backend import DTYPES, KERNELS, compiled
 from ..patterns.base import Pattern
+from ..patterns.polytopes import box_halfspaces
 from ..sdf.node import SDF, ArgumentTypeError, check_scalar, check_seed
 from .roots import bracketed_root, cell_sampler, march_step, next_eval
 
@@ -175,6 +177,9 @@ class FragmentMassProperties:
     converged: bool
     evaluations: int = 0
     boundary_segments: list[RaySegments] | None = None
+    reference_volume: float | None = None
+    """The object's volume (m^3) that ``min_fraction`` was measured against
+    (the exact-chord path, several cells, refining), else None."""
 
     def __len__(self) -> int:
         return len(self.volume)
@@ -542,6 +547,7 @@ class _Estimate:
     evaluations: int
     worst: float
     density: float
+    reference: float | None = None
 
 
 def _summarise(mom: np.ndarray, scale: float, centre: np.ndarray, rho: float) -> _Summary:
@@ -632,6 +638,7 @@ def _estimate(
     moment_rtol: float,
     boundary_rays: int = 0,
     method: str = "auto",
+    cells: np.ndarray | None = None,
 ) -> _Estimate:
     if not isinstance(shape, SDF):
         raise ArgumentTypeError(f"mass_properties: expected an SDF shape, got {type(shape).__name__}")
@@ -681,14 +688,20 @@ def _estimate(
                     runs,
                     min_rays,
                     max_rays,
-                    rng,
+                    seed,
                     dtype,
                     frac,
                     mtol,
                     bool(boundary_rays),
+                    cells,
                 ),
                 tol,
             )
+    if cells is not None:
+        raise ValueError(
+            "cells= needs the exact-chord path (hard CSG of analytic primitives cut by convex cells); "
+            "sphere tracing estimates every cell at once"
+        )
     est = _Estimator(shape, pattern, dtype, min_step)
     rays = min(min_rays, max_rays)
     rate = 1.0  # assumed until two levels measure it: error ~ rays^-rate (module notes: rays^-1 to rays^-1.3)
@@ -757,13 +770,12 @@ def _cell_polytopes(pattern: Pattern | None, lo_t: tuple, hi_t: tuple) -> tuple[
     return pattern_polytopes(pattern, np.array(lo_t), np.array(hi_t))
 
 
-def _cell_ratios(summary: _Summary, rtol: float, min_fraction: float, moment_rtol: float) -> np.ndarray:
+def _cell_ratios(summary: _Summary, rtol: float, min_fraction: float, moment_rtol: float, total: float) -> np.ndarray:
     """Per cell, its standard errors over what the tolerances allow (see
-    :func:`_worst`); a cell below ``min_fraction`` of the total answers for
-    its volume's error relative to that fraction of the total."""
+    :func:`_worst`); a cell below ``min_fraction`` of ``total`` (m^3) answers for
+    its volume's error relative to that fraction of it."""
     vol = summary.volume
-    total = max(float(vol.sum()), 1e-300)
-    floor = min_fraction * total
+    floor = min_fraction * max(float(total), 1e-300)
     ratio = summary.volume_stderr / (rtol * np.maximum(vol, floor))
     big = vol >= floor
     size = np.cbrt(np.where(big, vol, 1.0))
@@ -771,6 +783,37 @@ def _cell_ratios(summary: _Summary, rtol: float, min_fraction: float, moment_rto
     scale_i = np.maximum(np.abs(summary.inertia).max(axis=(1, 2)), 1e-300)
     inertia = summary.inertia_stderr.max(axis=(1, 2)) / scale_i / moment_rtol
     return np.where(big, np.maximum(ratio, np.maximum(com, inertia)), ratio)
+
+
+REFERENCE_RAYS = 4096
+"""Rays per run of the object's own volume estimate (two runs, the bounds as
+one cell) that the exact-chord path measures ``min_fraction`` against when
+there are several cells: one number every cell can be judged by without the
+others' estimates, so a cell's rays do not depend on which cells share the
+call (:func:`fragment_mass_properties`' ``cells``)."""
+
+SEE_SURFACES_CELL_RAYS = 1 << 15
+"""Rays (all runs) a cell's next level must need before the normals its first
+rays met are gathered to steer its later lattices (a few hundred
+microseconds of numpy a cell, which pays once its kernel work is larger)."""
+
+
+def check_cells(cells: Any, n_cells: int) -> np.ndarray:
+    """``cells`` as sorted unique cell indices in ``[0, n_cells)``, or a
+    ValueError that says what is wrong."""
+    arr = np.asarray(cells)
+    if arr.ndim != 1 or (arr.size and arr.dtype.kind not in "iu"):
+        raise ValueError(f"cells must be a 1-D sequence of integer cell indices, got {cells!r}")
+    if arr.size and (int(arr.min()) < 0 or int(arr.max()) >= n_cells):
+        raise ValueError(f"cells must be cell indices in [0, {n_cells}), got values from {arr.min()} to {arr.max()}")
+    return np.unique(arr.astype(np.int64))
+
+
+def cell_stream(seed: int, cell: int) -> np.random.Generator:
+    """The random stream of cell ``cell``'s ray lattices on the exact-chord
+    path for ``seed``: each cell its own, so that its estimate is the same
+    whichever cells are computed with it."""
+    return np.random.default_rng([int(seed), 1, int(cell)])
 
 
 def _estimate_chords(
@@ -782,14 +825,20 @@ def _estimate_chords(
     runs: int,
     min_rays: int,
     max_rays: int,
-    rng: np.random.Generator,
+    seed: int,
     dtype: str,
     frac: float,
     mtol: float,
     record: bool,
+    cells: np.ndarray | None = None,
 ) -> _Estimate:
     """The exact-chord estimator (:mod:`.chords`): every convex cell its own
-    lattices, refined per cell."""
+    lattices, refined per cell.  Each cell's result depends on its own
+    polytope, the object, the seed and the totals every cell shares (the
+    object's reference volume, the first-level rays of all kept cells, which
+    split ``max_rays``), never on the other cells' rays: ``cells`` (indices)
+    computes only those (the others come back empty) with the same numbers
+    as a call over all."""
     from ..patterns.polytopes import polytope_balls, polytope_moments
     from .chords import LEAVES, ChordCaster, lattice_rays, leaf_modes, recorded_segments
 
@@ -808,6 +857,8 @@ def _estimate_chords(
         near = shape(mid) <= shape.lipschitz * rad * (1 + 1e-9) + 1e-12 * scale
         keep[idx[~near]] = False
         idx, mid, rad = idx[near], mid[near], rad[near]
+    # every kept cell's first-level rays (geometry alone), which split the budget
+    all_kept = idx
     local_planes, local_verts, unit = [], [], []
     for c in range(n):
         if keep[c]:
@@ -819,12 +870,6 @@ def _estimate_chords(
         else:
             local_planes.append(np.zeros((0, 4)))
             local_verts.append(None)
-    pstart = np.concatenate([[0], np.cumsum([len(p) for p in local_planes])])
-    local = shape.translate(-centre)
-    modes = np.zeros((n, sum(op.name in LEAVES for op in local.program().ops)), np.int32)
-    if len(idx):
-        modes[idx] = leaf_modes(local.program(), [local_verts[c] for c in idx], mid - centre, rad)
-    caster = ChordCaster(local, np.concatenate(local_planes), pstart, local_verts, scale, dtype, modes)
     exact = np.zeros((n, 10))
     area = np.zeros(n)
     if len(idx):
@@ -834,6 +879,28 @@ def _estimate_chords(
     box_area = 2 * float((hi - lo)[0] * (hi - lo)[1] + (hi - lo)[1] * (hi - lo)[2] + (hi - lo)[0] * (hi - lo)[2])
     rays = np.zeros(n, np.int64)
     rays[idx] = lattice_rays(area[idx], box_area, min_rays, MIN_CELL_RAYS)
+    # max_rays caps a run's rays over all kept cells: each its share, by its first level
+    first_total = max(int(rays[all_kept].sum()), 1)
+    cap = np.maximum(np.floor(max_rays * (rays / first_total)).astype(np.int64), rays)
+    if cells is not None:
+        chosen = np.zeros(n, bool)
+        chosen[np.asarray(cells, np.int64)] = True
+        keep &= chosen
+        idx_pos = chosen[idx]
+        idx, mid, rad = idx[idx_pos], mid[idx_pos], rad[idx_pos]
+    pstart = np.concatenate([[0], np.cumsum([len(p) for p in local_planes])])
+    local = shape.translate(-centre)
+    modes = np.zeros((n, sum(op.name in LEAVES for op in local.program().ops)), np.int32)
+    if len(idx):
+        modes[idx] = leaf_modes(local.program(), [local_verts[c] for c in idx], mid - centre, rad)
+    caster = ChordCaster(local, np.concatenate(local_planes), pstart, local_verts, scale, dtype, modes)
+    streams = {int(c): cell_stream(seed, int(c)) for c in idx}
+    # min_fraction is of the object's volume: one estimate every cell shares
+    total = (
+        _reference_volume(shape, caster, seed, dtype)
+        if len(all_kept) > 1 and bool(np.any(cap[all_kept] > rays[all_kept]))
+        else None
+    )
     mom = np.zeros((runs, n, 10))
     pending = idx
     evaluations = 0
@@ -842,7 +909,7 @@ def _estimate_chords(
     summary = _summarise(mom, scale, centre, rho)
     first = True
     while len(pending):
-        got, spent, rec = caster.level(pending, rays[pending], runs, rng, first)
+        got, spent, rec = caster.level(pending, rays[pending], runs, [streams[int(c)] for c in pending], first)
         evaluations += spent
         if first and record:
             segments = recorded_segments(rec, n, centre, scale)
@@ -852,7 +919,8 @@ def _estimate_chords(
         beta = frag[..., 0].mean(axis=0) > 0.5 * poly[..., 0].mean(axis=0)
         mom[:, pending] = np.where(beta[None, :, None], frag + (exact[pending][None] - poly), frag)
         summary = _summarise(mom, scale, centre, rho)
-        ratio = np.where(keep, _cell_ratios(summary, tol, frac, mtol), 0.0)
+        ref = float(summary.volume.sum()) if total is None else total
+        ratio = np.where(keep, _cell_ratios(summary, tol, frac, mtol, ref), 0.0)
         worst = float(ratio.max())
         _LOG.info(
             "mass properties (exact chords): %d cells re-sampled, %d rays a run, worst error %.3g of tolerance",
@@ -860,20 +928,18 @@ def _estimate_chords(
             int(rays[pending].sum()),
             worst,
         )
-        # max_rays caps the rays a run spends over all cells, as on the traced path
-        fail = (ratio > 1) & (rays.sum() < max_rays)
         if not math.isfinite(worst):
             break
-        pending = np.nonzero(fail)[0]
+        pending = np.nonzero((ratio > 1) & (rays < cap))[0]
         # error ~ rays^-1 on the lattices (silhouettes and edges): aim 20% below
         grow = np.clip(1.2 * ratio[pending], 1.5, 64.0)
-        if first and len(pending) and (rays[pending] * grow).sum() * runs >= SEE_SURFACES_RAYS:
-            caster.see_surfaces(local, rec, np.zeros(3))  # later lattices cross the surfaces the first met
+        more = np.minimum(np.maximum((rays[pending] * (grow - 1)).astype(np.int64), 1), cap[pending] - rays[pending])
+        if first and len(pending):
+            # later lattices of a cell with many rays to come cross the surfaces its first met
+            big = pending[(rays[pending] + more) * runs >= SEE_SURFACES_CELL_RAYS]
+            if len(big):
+                caster.see_surfaces(local, rec, np.zeros(3), big)
         first = False
-        more = np.maximum((rays[pending] * (grow - 1)).astype(np.int64), 1)
-        room = max_rays - int(rays.sum())
-        if len(more) and more.sum() > room:
-            more = np.maximum((more * (room / more.sum())).astype(np.int64), 1)
         rays[pending] += more
     if record:
         summary.segments = (
@@ -881,7 +947,31 @@ def _estimate_chords(
             if segments is not None
             else [RaySegments(np.zeros((0, 2, 3)), np.zeros(0, np.int64), np.zeros(0)) for _ in range(n)]
         )
-    return _Estimate(summary, int(rays.sum()), worst <= 1, evaluations, worst, rho)
+    return _Estimate(summary, int(rays[idx].sum()), worst <= 1, evaluations, worst, rho, total)
+
+
+def _reference_volume(shape: SDF, caster, seed: int, dtype: str) -> float:
+    """The object's volume (m^3) inside its bounds from two runs of
+    ``REFERENCE_RAYS`` rays over the bounds as one cell (the caster's
+    compiled kernel; its own random stream)."""
+    from .chords import ChordCaster
+
+    lo, hi = shape.bounds
+    centre = (lo + hi) / 2
+    planes = np.asarray(box_halfspaces(lo, hi), float)
+    local_planes = np.column_stack([planes[:, :3], planes[:, 3] - planes[:, :3] @ centre])
+    corners = np.array(np.meshgrid(*zip(lo, hi, strict=True), indexing="ij")).reshape(3, -1).T - centre
+    one = ChordCaster(
+        shape.translate(-centre),
+        local_planes,
+        np.array([0, len(local_planes)]),
+        [corners],
+        caster.scale,
+        dtype,
+        np.zeros((1, caster.modes.shape[1]), np.int32),
+    )
+    got, _, _ = one.level(np.array([0]), np.array([REFERENCE_RAYS]), 2, [np.random.default_rng([int(seed), 0])])
+    return float(got[..., 0].mean()) * caster.scale**3
 
 
 def mass_properties(
@@ -944,6 +1034,7 @@ def fragment_mass_properties(
     min_step: float | None = None,
     boundary_rays: int = 0,
     method: str = "auto",
+    cells: Any = None,
 ) -> FragmentMassProperties:
     """Mass properties of every fragment ``shape ∩ cell i`` of ``pattern`` in
     one pass: each ray walks the cells inside the object (see the module
@@ -963,12 +1054,18 @@ def fragment_mass_properties(
     every ray of the first level is kept, cell by cell, and a cell that
     fills most of its polytope takes the polytope's exact moments less what
     the rays find missing, so its pieces agree with it to within the error
-    bars rather than to rounding.  Other options as :func:`mass_properties`.
+    bars rather than to rounding.  ``cells``: cell indices to compute (the
+    others come back empty), each with the same numbers as in a call over
+    all cells (exact-chord path only: every cell its own random stream,
+    :func:`cell_stream`); ``rays`` and ``evaluations`` are then theirs.
+    Other options as :func:`mass_properties`.
     """
     if not isinstance(pattern, Pattern):
         raise ArgumentTypeError(f"expected a pattern (sf.voronoi(...), ...), got {type(pattern).__name__}")
     if not isinstance(boundary_rays, int) or isinstance(boundary_rays, bool) or boundary_rays < 0:
         raise ValueError(f"boundary_rays must be a non-negative integer, got {boundary_rays!r}")
+    if cells is not None:
+        cells = check_cells(cells, pattern.n_cells)
     est = _estimate(
         shape,
         pattern,
@@ -984,6 +1081,7 @@ def fragment_mass_properties(
         1e-2 if moment_rtol is None else moment_rtol,
         boundary_rays,
         method,
+        cells,
     )
     s, rho = est.summary, est.density
     return FragmentMassProperties(
@@ -1001,6 +1099,7 @@ def fragment_mass_properties(
         converged=est.converged,
         evaluations=est.evaluations,
         boundary_segments=s.segments,
+        reference_volume=est.reference,
     )
 
 

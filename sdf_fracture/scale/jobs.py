@@ -153,11 +153,20 @@ def run_job(job: Job) -> dict[str, bytes]:
 
 
 def execute(job_dict: dict) -> tuple[str, Any]:
-    """Run one job in a worker: ("ok", (files, info)) or ("error", message)."""
+    """Run one job in a worker: ("ok", (files, info)) or ("error", message).
+    A dict with ``task="group"`` is one group of a split fracture
+    (``split.py``): ("ok", (pickled result, info))."""
     t0 = time.perf_counter()
     try:
-        job = Job(**(job_dict | dict(outputs=tuple(job_dict["outputs"]), render_size=tuple(job_dict["render_size"]))))
-        files = run_job(job)
+        if job_dict.get("task") == "group":
+            from .split import run_group
+
+            files: Any = run_group(job_dict["payload"])
+        else:
+            job = Job(
+                **(job_dict | dict(outputs=tuple(job_dict["outputs"]), render_size=tuple(job_dict["render_size"])))
+            )
+            files = run_job(job)
     except Exception as exc:  # noqa: BLE001 - any failure of a job is reported, not raised
         last = traceback.extract_tb(exc.__traceback__)[-1:] if exc.__traceback__ else []
         where = f" ({Path(last[0].filename).name}:{last[0].lineno})" if last else ""
