@@ -263,7 +263,7 @@ def mesh_fragments(
     return out
 
 
-HALO = 12
+HALO = 6
 """Lattice cells around a group of cells (``mesh_fragments(cells=...)``)
 that are meshed too, so that every vertex and face of the group's cells
 sees the same samples as on the whole lattice (its dual vertices, the faces

@@ -558,7 +558,7 @@ class ChordCaster:
         differences), which later lattices of the cell keep from grazing.
         Which points a cell keeps is a fixed choice of its own (not the
         estimate's randomness, nor dependent on other cells)."""
-        segs = recorded_segments(got, self.n_cells, center, self.scale)
+        segs = recorded_segments(got, self.n_cells, center, self.scale, np.asarray(cells, np.int64))
         out = np.zeros((self.n_cells, most, 3)) if self.surface is None else self.surface
         eps = 1e-6 * self.scale
         pts, owner = [], []
@@ -694,11 +694,19 @@ class ChordCaster:
         return mom, walks + int(n_rays.sum()), got
 
 
-def recorded_segments(got: dict, n_cells: int, center: np.ndarray, scale: float):
+def recorded_segments(got: dict, n_cells: int, center: np.ndarray, scale: float, cells: np.ndarray | None = None):
     """Per cell (world metres) the ends of the recorded pieces, their runs
-    and the cross-section each ray stands for (see ``RaySegments``)."""
+    and the cross-section each ray stands for (see ``RaySegments``); with
+    ``cells``, only those cells' (the others' empty)."""
     ff, fi, offsets, rec = got["ff"], got["fi"], got["offsets"], got["rec"]
-    ray, piece = np.nonzero(np.isfinite(rec[..., 0]))
+    if cells is not None:  # only the rays of the lattices of those cells
+        frames = np.flatnonzero(np.isin(fi[:, 0], cells))
+        rows = np.concatenate([np.arange(offsets[f], offsets[f + 1]) for f in frames]) if len(frames) else []
+        rows = np.asarray(rows, np.int64)
+        ray, piece = np.nonzero(np.isfinite(rec[rows, :, 0]))
+        ray = rows[ray]
+    else:
+        ray, piece = np.nonzero(np.isfinite(rec[..., 0]))
     frame = np.searchsorted(offsets, ray, side="right") - 1
     i = ray - offsets[frame]
     mu = fi[frame, 2]

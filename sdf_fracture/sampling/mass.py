@@ -5,7 +5,12 @@ means and standard errors, refinement until ``rtol``).  Where the SDF graph
 is hard CSG of analytic primitives and the pattern's cells are convex
 polytopes (Voronoi cells, slices, bricks, box cells), rays are cast exactly
 (:mod:`.chords`): every cell gets its own lattices, refined per cell, and a
-control variate from its polytope's exact moments.  Everything else (smooth
+control variate from its polytope's exact moments.  A cell's lattices come
+from its own random stream (:func:`cell_stream`), and its refinement
+depends only on its own estimate, the object's reference volume
+(``REFERENCE_RAYS``) and its share of ``max_rays``: so a cell computed
+alone (``cells=``) gets the bits it gets among all, which is what lets a
+fracture split across workers (``scale/split.py``).  Everything else (smooth
 blends, noise, twists, tori, radial or warped cells) is sphere traced, as
 described below; ``method="trace"`` asks for the tracer everywhere.
 
@@ -746,11 +751,6 @@ def _finish(est: _Estimate, tol: float) -> _Estimate:
 MIN_CELL_RAYS = 64
 """Least rays per run a cell's first lattice gets on the exact-chord path."""
 
-SEE_SURFACES_RAYS = 1 << 20
-"""Rays (all runs) the levels after the first must need before the normals
-the first rays met are gathered to steer them (about 20 ms of numpy, which
-pays once the kernel runs for a tenth of a second)."""
-
 
 def cell_polytopes(shape: SDF, pattern: Pattern | None) -> tuple[list, list] | None:
     """Every cell of ``pattern`` (one cell: the shape's bounds without one)
@@ -785,17 +785,19 @@ def _cell_ratios(summary: _Summary, rtol: float, min_fraction: float, moment_rto
     return np.where(big, np.maximum(ratio, np.maximum(com, inertia)), ratio)
 
 
-REFERENCE_RAYS = 4096
+REFERENCE_RAYS = 1024
 """Rays per run of the object's own volume estimate (two runs, the bounds as
 one cell) that the exact-chord path measures ``min_fraction`` against when
 there are several cells: one number every cell can be judged by without the
 others' estimates, so a cell's rays do not depend on which cells share the
 call (:func:`fragment_mass_properties`' ``cells``)."""
 
-SEE_SURFACES_CELL_RAYS = 1 << 15
+SEE_SURFACES_CELL_RAYS = 1 << 13
 """Rays (all runs) a cell's next level must need before the normals its first
-rays met are gathered to steer its later lattices (a few hundred
-microseconds of numpy a cell, which pays once its kernel work is larger)."""
+rays met are gathered to steer its later lattices (a cell's own decision, so
+that it does not depend on the other cells; on the CSG scene's 32 cells at
+rtol 1e-4 steering every cell that refines this far gave a worst error of
+7.8e-5 where 1 << 15 gave 1.9e-4, in the same time within noise)."""
 
 
 def check_cells(cells: Any, n_cells: int) -> np.ndarray:

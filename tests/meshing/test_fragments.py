@@ -215,3 +215,29 @@ def test_same_input_same_fragments():
     assert [f.cell for f in a] == [f.cell for f in b]
     for fa, fb in zip(a, b, strict=True):
         assert np.array_equal(fa.mesh.vertices, fb.mesh.vertices) and np.array_equal(fa.mesh.faces, fb.mesh.faces)
+
+
+@pytest.mark.parametrize("kind", ["voronoi", "radial"])
+def test_a_group_of_cells_meshes_as_on_the_whole_lattice(kind):
+    # the lattice near a group alone gives its cells the very same meshes, so
+    # groups meshed apart share their seams (convex cells narrow the lattice
+    # to the group; other patterns keep every block near a wall)
+    if kind == "voronoi":
+        shape = sf.csg_scene()
+        pattern = sf.voronoi(sf.uniform_seeds(48, *shape.bounds, seed=4))
+    else:
+        shape = sf.box((1.2, 1.2, 0.05))
+        pattern = sf.radial(3, 8, radius=0.8)
+    full = {fm.cell: fm for fm in sf.mesh_fragments(shape, pattern, 40, refine=False)}
+    mid = np.array([fm.mesh.centroid for fm in full.values()])
+    cells = np.array(list(full))
+    left = cells[mid[:, 0] < np.median(mid[:, 0])]
+    got = {fm.cell: fm for fm in sf.mesh_fragments(shape, pattern, 40, refine=False, cells=left)}
+    assert sorted(got) == sorted(left.tolist())
+    for c in left:
+        a, b = full[c], got[c]
+        assert np.array_equal(a.mesh.vertices, b.mesh.vertices) and np.array_equal(a.mesh.faces, b.mesh.faces)
+        for name in ("material", "neighbor", "island", "uv"):
+            assert np.array_equal(getattr(a, name), getattr(b, name)), (c, name)
+    with pytest.raises(ValueError, match="cell indices"):
+        sf.mesh_fragments(shape, pattern, 16, cells=[-1])

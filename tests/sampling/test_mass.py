@@ -297,3 +297,29 @@ def test_too_many_cells_are_refused_before_anything_is_allocated(monkeypatch, sh
     if refused:
         assert f"mass properties of {len(seeds)} cells" in str(err.value)
         assert "use fewer cells (about" in str(err.value)
+
+
+def test_a_subset_of_cells_gets_the_numbers_of_a_call_over_all():
+    # each cell its own random stream and one reference volume for all:
+    # computing some cells alone (a split fracture's group) changes nothing
+    shape = sf.csg_scene()
+    pattern = sf.voronoi(sf.impact_seeds(64, 1.0, falloff=1.5, inner_radius=0.1, seed=0))
+    kw = dict(rtol=1e-3, min_rays=4096, boundary_rays=4096, seed=3)
+    full = fragment_mass_properties(shape, pattern, **kw)
+    sub = np.arange(1, pattern.n_cells, 3)
+    part = fragment_mass_properties(shape, pattern, cells=sub[::-1], **kw)  # any order
+    for name in ("volume", "volume_stderr", "center_of_mass", "inertia", "inertia_stderr", "empty"):
+        assert np.array_equal(getattr(full, name)[sub], getattr(part, name)[sub]), name
+    for c in sub:
+        assert np.array_equal(full.boundary_segments[c].ends, part.boundary_segments[c].ends)
+    others = np.setdiff1d(np.arange(pattern.n_cells), sub)
+    assert part.empty[others].all() and not part.volume[others].any()
+    assert part.reference_volume == full.reference_volume
+    assert full.reference_volume == pytest.approx(full.total_volume, rel=1e-2)
+    assert part.rays < full.rays
+    with pytest.raises(ValueError, match=r"cell indices in \[0, 64\)"):
+        fragment_mass_properties(shape, pattern, cells=[0, 64])
+    with pytest.raises(ValueError, match="integer cell indices"):
+        fragment_mass_properties(shape, pattern, cells=[0.5])
+    with pytest.raises(ValueError, match="exact-chord path"):
+        fragment_mass_properties(shape, pattern, cells=[0], method="trace")

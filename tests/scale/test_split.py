@@ -1,0 +1,133 @@
+"""One huge object split across workers: the merged fracture is the one a
+single process computes (fragments, volumes, meshes, seams, bonds)."""
+
+import pickle
+
+import numpy as np
+import pytest
+
+import sdf_fracture as sf
+from sdf_fracture.scale import split
+from sdf_fracture.scale.split import GroupTask, fracture_split, spatial_groups
+
+
+def _same(one, two) -> tuple[int, int]:
+    """Assert that two fractures have the same fragments and bonds, bit for bit."""
+    fa, fb = one.fragments, two.fragments
+    assert len(fa) == len(fb)
+    for x, y in zip(fa, fb, strict=True):
+        assert (x.index, x.cell, x.island, x.detached) == (y.index, y.cell, y.island, y.detached)
+        assert x.volume == y.volume and x.mass == y.mass
+        assert np.array_equal(x.center_of_mass, y.center_of_mass)
+        assert np.array_equal(x.mass_properties.inertia, y.mass_properties.inertia)
+        assert np.array_equal(x.mesh.vertices, y.mesh.vertices) and np.array_equal(x.mesh.faces, y.mesh.faces)
+        for name in ("material", "neighbor", "uv"):
+            assert np.array_equal(getattr(x, name), getattr(y, name)), (x.index, name)
+        assert x.source[2] == y.source[2]
+    ba, bb = one.bonds, two.bonds
+    assert [(b.a, b.b, b.area) for b in ba] == [(b.a, b.b, b.area) for b in bb]
+    assert all(np.array_equal(p.center, q.center) for p, q in zip(ba, bb, strict=True))
+    return len(fa), len(ba)
+
+
+def test_2000_cells_over_two_workers_match_one_process():
+    shape = sf.csg_scene()
+    seeds = np.random.default_rng(5).uniform(-0.75, 0.75, (2000, 3))
+    kw = dict(resolution=64, rtol=1e-2)
+    one = sf.fracture(shape, sf.voronoi(seeds), **kw)
+    two = fracture_split(shape, sf.voronoi(seeds), workers=2, progress=False, **kw)
+    fragments, bonds = _same(one, two)
+    assert fragments > 900 and bonds > 4000
+    assert np.array_equal(one.cells.volume, two.cells.volume)
+    assert one.remeshed == two.remeshed and one.remeshed["cells"]  # cells too thin for the lattice too
+    assert two.timings["groups"] == 2 and len(two.timings["group_s"]) == 2
+    # the seams between the two groups are shared: bonds across them, as in one process
+    groups = spatial_groups(split._cell_centres(two), 2)
+    side = np.zeros(len(two.cell_ids), int)
+    side[groups[1]] = 1
+    kept = {int(c): i for i, c in enumerate(two.cell_ids)}
+    across = [b for b in two.bonds if side[kept[two.fragments[b.a].cell]] != side[kept[two.fragments[b.b].cell]]]
+    assert len(across) > 50
+    assert two.collision_parts  # what comes after the fragments works on the merged fracture
+
+
+def test_a_traced_object_and_a_partial_fracture_in_this_process():
+    # a torus is sphere traced: the caller estimates every cell once and the
+    # groups get their rows; partial fracture detaches the same fragments
+    shape = sf.torus(0.8, 0.3)
+    seeds = np.random.default_rng(2).uniform(-1, 1, (60, 3)) * [1.1, 1.1, 0.35]
+    hit = sf.Impact((0.8, 0.0, 0.3), (0, 0, -1))
+    kw = dict(resolution=32, rtol=1e-2, partial_radius=0.5)
+    one = sf.fracture(shape, sf.voronoi(seeds), hit, **kw)
+    two = fracture_split(shape, sf.voronoi(seeds), hit, groups=3, workers=0, progress=False, **kw)
+    _same(one, two)
+    assert 0 < sum(f.detached for f in two.fragments) < len(two.fragments)
+    assert two.glued_clusters() == one.glued_clusters()
+
+
+def test_groups_are_coherent_equal_and_the_same_every_time():
+    pts = np.random.default_rng(0).uniform(-1, 1, (1001, 3)) * [3, 1, 1]
+    for k in (1, 2, 3, 7):
+        g = spatial_groups(pts, k)
+        assert len(g) == k
+        assert np.array_equal(np.sort(np.concatenate(g)), np.arange(len(pts)))
+        sizes = [len(x) for x in g]
+        assert max(sizes) - min(sizes) <= 1 + k // 2
+        assert all(np.array_equal(a, b) for a, b in zip(g, spatial_groups(pts, k), strict=True))
+    left, right = spatial_groups(pts, 2)
+    assert pts[left, 0].max() <= pts[right, 0].min()  # cut across the longest side
+    with pytest.raises(ValueError, match="groups"):
+        spatial_groups(pts, 0)
+
+
+class _FlakyPool:
+    """A pool whose first run of each task loses its worker, and whose task
+    ``bad`` always fails."""
+
+    def __init__(self):
+        self.runs: list[str] = []
+        self.pending: list = []
+
+    def idle(self):
+        return True
+
+    def busy(self):
+        return bool(self.pending)
+
+    def submit(self, task):
+        self.runs.append(task.id)
+        first = self.runs.count(task.id) == 1
+        outcome = ("lost", None) if first else ("error", "boom") if task.id == "bad" else ("ok", (task.payload, {}))
+        self.pending.append((task, None, outcome))
+
+    def wait(self):
+        out, self.pending = self.pending, []
+        return out
+
+    def close(self):
+        pass
+
+
+def test_a_lost_group_runs_again_and_a_failing_one_is_reported():
+    pool = _FlakyPool()
+    good = GroupTask("good", pickle.dumps(dict(x=1)))
+    assert split._drive(pool, [good], retries=1, progress=False) == {"good": dict(x=1)}
+    assert pool.runs == ["good", "good"]  # lost once, not counted as a try
+    pool = _FlakyPool()
+    with pytest.raises(RuntimeError, match="bad failed 2 times: boom"):
+        split._drive(pool, [GroupTask("bad", b"")], retries=1, progress=False)
+    assert pool.runs == ["bad"] * 3
+
+
+def test_bad_input_is_refused_before_any_work():
+    shape, pattern = sf.sphere(0.5), sf.voronoi(sf.uniform_seeds(8, (-0.5,) * 3, (0.5,) * 3, seed=1))
+    with pytest.raises(ValueError, match="meshes=False"):
+        fracture_split(shape, pattern, meshes=False)
+    with pytest.raises(ValueError, match="workers"):
+        fracture_split(shape, pattern, workers=-1)
+    with pytest.raises(ValueError, match="groups"):
+        fracture_split(shape, pattern, groups=0)
+    with pytest.raises(ValueError, match="resolution"):
+        fracture_split(shape, pattern, resolution=2, workers=0)
+    with pytest.raises(ValueError, match="workers=0"):
+        fracture_split(shape, pattern, cluster="127.0.0.1:9", workers=0)
