@@ -34,3 +34,4 @@ bench: install
 	$(PY) benchmarks/bench_mesh.py
 	$(PY) benchmarks/bench_destruction.py
 	$(PY) benchmarks/bench_batch.py
+	$(PY) benchmarks/bench_split.py

@@ -155,11 +155,11 @@ def run_job(job: Job) -> dict[str, bytes]:
 def execute(job_dict: dict) -> tuple[str, Any]:
     """Run one job in a worker: ("ok", (files, info)) or ("error", message).
     A dict with ``task="group"`` is one group of a split fracture
-    (``split.py``): ("ok", (pickled result, info))."""
+    (``groups.py``): ("ok", (pickled result, info))."""
     t0 = time.perf_counter()
     try:
         if job_dict.get("task") == "group":
-            from .split import run_group
+            from .groups import run_group
 
             files: Any = run_group(job_dict["payload"])
         else:

@@ -84,7 +84,7 @@ def test_block_bytes_bound_what_meshing_allocates():
     kept = []
     real = sparse.Lattice.cull
     try:
-        sparse.Lattice.cull = lambda self: kept.append(real(self)) or kept[-1]
+        sparse.Lattice.cull = lambda self, *a: kept.append(real(self, *a)) or kept[-1]
         sf.mesh_fragments(sf.csg_scene(), pattern, 128)  # compiles, fills the scratch pool
         sparse._SCRATCH.__init__()  # drop the pool so the peak counts it
         tracemalloc.start()

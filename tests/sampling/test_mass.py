@@ -67,7 +67,11 @@ def test_csg_scene_fragments_match_exact_polyhedral_references():
     ref = fragment_volumes(csg_scene_manifold, seeds)
     assert _rel(ref.sum(), sf.scenes.CSG_SCENE_VOLUME) <= 1e-7  # the reference itself
     assert len(fm) == 32 and fm.converged
-    assert _rel(fm.total_volume, sf.scenes.CSG_SCENE_VOLUME) <= 1e-5
+    # the total within three of its standard errors (about 8e-6 of it here;
+    # over seeds 0-5 the error was 0.3 to 1.7 of them, up to 1.5e-5)
+    total_err = fm.total_volume - sf.scenes.CSG_SCENE_VOLUME
+    assert abs(total_err) <= 3 * np.sqrt((fm.volume_stderr**2).sum())
+    assert _rel(fm.total_volume, sf.scenes.CSG_SCENE_VOLUME) <= 3e-5
     big = ref > 1e-3 * ref.sum()
     assert big.sum() >= 20
     # rtol is each fragment's standard error: the worst of 30 lies within 3 of them

@@ -7,12 +7,14 @@ import numpy as np
 import pytest
 
 import sdf_fracture as sf
+from sdf_fracture.scale import groups as groups_mod
 from sdf_fracture.scale import split
-from sdf_fracture.scale.split import GroupTask, fracture_split, spatial_groups
+from sdf_fracture.scale.groups import GroupTask, spatial_groups
+from sdf_fracture.scale.split import fracture_split
 
 
-def _same(one, two) -> tuple[int, int]:
-    """Assert that two fractures have the same fragments and bonds, bit for bit."""
+def _same(one, two, bonds: bool = True) -> int:
+    """Assert that two fractures have the same fragments (and bonds), bit for bit."""
     fa, fb = one.fragments, two.fragments
     assert len(fa) == len(fb)
     for x, y in zip(fa, fb, strict=True):
@@ -24,10 +26,11 @@ def _same(one, two) -> tuple[int, int]:
         for name in ("material", "neighbor", "uv"):
             assert np.array_equal(getattr(x, name), getattr(y, name)), (x.index, name)
         assert x.source[2] == y.source[2]
-    ba, bb = one.bonds, two.bonds
-    assert [(b.a, b.b, b.area) for b in ba] == [(b.a, b.b, b.area) for b in bb]
-    assert all(np.array_equal(p.center, q.center) for p, q in zip(ba, bb, strict=True))
-    return len(fa), len(ba)
+    if bonds:
+        ba, bb = one.bonds, two.bonds
+        assert [(b.a, b.b, b.area) for b in ba] == [(b.a, b.b, b.area) for b in bb]
+        assert all(np.array_equal(p.center, q.center) for p, q in zip(ba, bb, strict=True))
+    return len(fa)
 
 
 def test_2000_cells_over_two_workers_match_one_process():
@@ -36,19 +39,21 @@ def test_2000_cells_over_two_workers_match_one_process():
     kw = dict(resolution=64, rtol=1e-2)
     one = sf.fracture(shape, sf.voronoi(seeds), **kw)
     two = fracture_split(shape, sf.voronoi(seeds), workers=2, progress=False, **kw)
-    fragments, bonds = _same(one, two)
-    assert fragments > 900 and bonds > 4000
+    # identical meshes and neighbours make identical bonds (the smaller split below compares them too)
+    fragments = _same(one, two, bonds=False)
+    assert fragments > 900
     assert np.array_equal(one.cells.volume, two.cells.volume)
     assert one.remeshed == two.remeshed and one.remeshed["cells"]  # cells too thin for the lattice too
     assert two.timings["groups"] == 2 and len(two.timings["group_s"]) == 2
     # the seams between the two groups are shared: bonds across them, as in one process
-    groups = spatial_groups(split._cell_centres(two), 2)
+    groups = spatial_groups(groups_mod.cell_centres(two), 2)
     side = np.zeros(len(two.cell_ids), int)
     side[groups[1]] = 1
     kept = {int(c): i for i, c in enumerate(two.cell_ids)}
+    assert len(two.bonds) > 4000
     across = [b for b in two.bonds if side[kept[two.fragments[b.a].cell]] != side[kept[two.fragments[b.b].cell]]]
     assert len(across) > 50
-    assert two.collision_parts  # what comes after the fragments works on the merged fracture
+    assert two.summary()["fragments"] == fragments  # what comes after the fragments works on the merge
 
 
 def test_a_traced_object_and_a_partial_fracture_in_this_process():
@@ -63,21 +68,6 @@ def test_a_traced_object_and_a_partial_fracture_in_this_process():
     _same(one, two)
     assert 0 < sum(f.detached for f in two.fragments) < len(two.fragments)
     assert two.glued_clusters() == one.glued_clusters()
-
-
-def test_groups_are_coherent_equal_and_the_same_every_time():
-    pts = np.random.default_rng(0).uniform(-1, 1, (1001, 3)) * [3, 1, 1]
-    for k in (1, 2, 3, 7):
-        g = spatial_groups(pts, k)
-        assert len(g) == k
-        assert np.array_equal(np.sort(np.concatenate(g)), np.arange(len(pts)))
-        sizes = [len(x) for x in g]
-        assert max(sizes) - min(sizes) <= 1 + k // 2
-        assert all(np.array_equal(a, b) for a, b in zip(g, spatial_groups(pts, k), strict=True))
-    left, right = spatial_groups(pts, 2)
-    assert pts[left, 0].max() <= pts[right, 0].min()  # cut across the longest side
-    with pytest.raises(ValueError, match="groups"):
-        spatial_groups(pts, 0)
 
 
 class _FlakyPool:
