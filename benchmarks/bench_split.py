@@ -98,11 +98,18 @@ def plot(rows: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 3.2))
-    ax.barh([r["way"] for r in rows], [r["seconds"] for r in rows], color="#4a7ab0")
+    def label(way: str) -> str:
+        if way == "one":
+            return "one process"
+        kind, size = way.split("-")
+        workers, groups = size.split("x")
+        return f"{'Ray' if kind == 'ray' else 'local'}: {workers} worker{'s' * (workers != '1')}, {groups} groups"
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.2))
+    ax.barh([label(r["way"]) for r in rows], [float(r["seconds"]) for r in rows], color="#4a7ab0")
     ax.invert_yaxis()
     ax.set_xlabel("seconds (new process, warm Taichi cache)")
-    ax.set_title(f"one fracture of {rows[0]['cells']} cells: one process against split over workers")
+    ax.set_title(f"one fracture of {rows[0]['cells']} cells, split or not (same bits)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
