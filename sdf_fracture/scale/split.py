@@ -147,6 +147,9 @@ def fracture_split(
         pool_factory = lambda: LocalPool(workers, arch)  # noqa: E731
     t0 = time.perf_counter()
     members = spatial_groups(cell_centres(frac), k)
+    if not members:  # the broad phase kept no cell: nothing to send anywhere
+        _ = frac.fragments
+        return frac
     from ..sampling.chords import castable
 
     # the sphere tracer estimates every cell at once: here, once, shipped to the groups by rows

@@ -121,3 +121,9 @@ def test_bad_input_is_refused_before_any_work():
         fracture_split(shape, pattern, resolution=2, workers=0)
     with pytest.raises(ValueError, match="workers=0"):
         fracture_split(shape, pattern, cluster="127.0.0.1:9", workers=0)
+    with pytest.raises(ValueError, match="cannot reach the Ray cluster"):
+        fracture_split(shape, pattern, cluster="127.0.0.1:9", workers=1)
+    # seeds far off: one cell holds the whole object, one group however many are asked for
+    far = sf.voronoi(sf.uniform_seeds(4, (5, 5, 5), (6, 6, 6), seed=1))
+    one = fracture_split(shape, far, resolution=24, groups=3, workers=0, progress=False)
+    assert len(one.fragments) == 1 and one.timings["groups"] == 1
