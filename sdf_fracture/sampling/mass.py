@@ -701,6 +701,7 @@ def _estimate(
                     cells,
                 ),
                 tol,
+                cells is not None,
             )
     if cells is not None:
         raise ValueError(
@@ -736,8 +737,8 @@ def _estimate(
     return _finish(_Estimate(summary, rays, worst <= 1, evaluations, worst, rho), tol)
 
 
-def _finish(est: _Estimate, tol: float) -> _Estimate:
-    if est.summary.volume.sum() <= 0:
+def _finish(est: _Estimate, tol: float, subset: bool = False) -> _Estimate:
+    if est.summary.volume.sum() <= 0 and not subset:  # a subset of cells may all miss the object
         raise ValueError("the shape has no volume inside its bounds (empty shape?)")
     if not est.converged:
         warnings.warn(
@@ -786,11 +787,17 @@ def _cell_ratios(summary: _Summary, rtol: float, min_fraction: float, moment_rto
 
 
 REFERENCE_RAYS = 1024
-"""Rays per run of the object's own volume estimate (two runs, the bounds as
-one cell) that the exact-chord path measures ``min_fraction`` against when
-there are several cells: one number every cell can be judged by without the
-others' estimates, so a cell's rays do not depend on which cells share the
-call (:func:`fragment_mass_properties`' ``cells``)."""
+"""Rays per run of the object's own volume estimate (the bounds as one cell)
+that the exact-chord path measures ``min_fraction`` against when there are
+several cells: one number every cell can be judged by without the others'
+estimates, so a cell's rays do not depend on which cells share the call
+(:func:`fragment_mass_properties`' ``cells``).  About 2 ms."""
+REFERENCE_RUNS = 4
+"""Runs of the reference volume estimate."""
+REFERENCE_RTOL = 0.02
+"""Relative standard error the reference volume estimate refines to."""
+REFERENCE_MAX_RAYS = 1 << 18
+"""Most rays per run the reference volume estimate spends (a sparse object)."""
 
 SEE_SURFACES_CELL_RAYS = 1 << 13
 """Rays (all runs) a cell's next level must need before the normals its first
@@ -898,11 +905,8 @@ def _estimate_chords(
     caster = ChordCaster(local, np.concatenate(local_planes), pstart, local_verts, scale, dtype, modes)
     streams = {int(c): cell_stream(seed, int(c)) for c in idx}
     # min_fraction is of the object's volume: one estimate every cell shares
-    total = (
-        _reference_volume(shape, caster, seed, dtype)
-        if len(all_kept) > 1 and bool(np.any(cap[all_kept] > rays[all_kept]))
-        else None
-    )
+    # (not on a fixed budget, min_rays == max_rays: nothing refines there)
+    total = _reference_volume(shape, caster, seed, dtype) if len(all_kept) > 1 and min_rays < max_rays else None
     mom = np.zeros((runs, n, 10))
     pending = idx
     evaluations = 0
@@ -953,9 +957,11 @@ def _estimate_chords(
 
 
 def _reference_volume(shape: SDF, caster, seed: int, dtype: str) -> float:
-    """The object's volume (m^3) inside its bounds from two runs of
-    ``REFERENCE_RAYS`` rays over the bounds as one cell (the caster's
-    compiled kernel; its own random stream)."""
+    """The object's volume (m^3) inside its bounds from ``REFERENCE_RUNS``
+    runs of ``REFERENCE_RAYS`` rays over the bounds as one cell (the
+    caster's compiled kernel; its own random stream), four times the rays
+    while its standard error exceeds ``REFERENCE_RTOL`` of it (a sparse
+    object: two small spheres far apart), up to ``REFERENCE_MAX_RAYS``."""
     from .chords import ChordCaster
 
     lo, hi = shape.bounds
@@ -972,8 +978,15 @@ def _reference_volume(shape: SDF, caster, seed: int, dtype: str) -> float:
         dtype,
         np.zeros((1, caster.modes.shape[1]), np.int32),
     )
-    got, _, _ = one.level(np.array([0]), np.array([REFERENCE_RAYS]), 2, [np.random.default_rng([int(seed), 0])])
-    return float(got[..., 0].mean()) * caster.scale**3
+    stream = np.random.default_rng([int(seed), 0])
+    rays = REFERENCE_RAYS
+    while True:
+        got, _, _ = one.level(np.array([0]), np.array([rays]), REFERENCE_RUNS, [stream])
+        v = got[:, 0, 0]
+        mean, err = float(v.mean()), float(v.std(ddof=1) / math.sqrt(len(v)))
+        if (mean > 0 and err <= REFERENCE_RTOL * mean) or rays >= REFERENCE_MAX_RAYS:
+            return max(mean, 0.0) * caster.scale**3
+        rays *= 4
 
 
 def mass_properties(
@@ -1000,7 +1013,8 @@ def mass_properties(
     missed.  ``method``: ``"auto"`` (exact chords where the graph allows, see
     the module notes; else sphere tracing), ``"chords"`` (ValueError where it
     does not) or ``"trace"``.  On the exact path ``max_rays`` caps a run's
-    rays over all cells.  Same arguments and seed give bit-identical results.
+    rays over all cells, each cell getting its share in proportion to its
+    first level.  Same arguments and seed give bit-identical results.
     """
     est = _estimate(shape, None, density, rtol, runs, min_rays, max_rays, seed, dtype, min_step, 1e-3, rtol, 0, method)
     s, rho = est.summary, est.density

@@ -8,6 +8,7 @@ from __future__ import annotations
 import os
 import pickle
 import time
+import warnings
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -126,7 +127,10 @@ def run_group(payload: bytes) -> bytes:
     if req.get("cells") is not None:
         frac.__dict__["cells"] = req["cells"]
         frac._total_volume = req["total_volume"]
-    frags = frac.fragments
+    with warnings.catch_warnings():
+        # a group whose cells all miss the object is no news; the merge says so for the whole
+        warnings.filterwarnings("ignore", message="fracture: no fragment has any volume")
+        frags = frac.fragments
     for fr in frags:
         fr.source = None  # the caller has the object and pattern: not sent back
     out = dict(
@@ -208,11 +212,14 @@ def _merge_islands(n: int, parts: list[dict]) -> Islands | None:
     )
 
 
-def merge_groups(frac: Fracture, parts: list[dict]) -> Fracture:
-    """Fill ``frac`` (placed and culled, nothing computed) with the groups'
-    results, as one process would have computed them (module notes)."""
+def merge_groups(frac: Fracture, parts: list[dict], cells: FragmentMassProperties | None = None) -> Fracture:
+    """Fill ``frac`` (placed and culled) with the groups' results, as one
+    process would have computed them (module notes); ``cells``: the mass
+    properties of every cell when the caller computed them (the sphere
+    tracer), else they are merged from the groups'."""
     n = len(frac.cell_ids)
-    frac.__dict__["cells"] = cells = _merge_cells(n, parts)
+    mass_s = frac.timings.get("mass_properties_s")
+    frac.__dict__["cells"] = cells = _merge_cells(n, parts) if cells is None else cells
     islands = _merge_islands(n, parts)
     if islands is not None:
         frac.__dict__["islands"] = islands
@@ -228,6 +235,8 @@ def merge_groups(frac: Fracture, parts: list[dict]) -> Fracture:
         fr.index = i
         fr.source = (frac.shape, frac.pattern, kept_of[fr.cell])
     frac.__dict__["fragments"] = out
+    if not out:
+        warnings.warn("fracture: no fragment has any volume", stacklevel=3)
     frac.remeshed = dict(
         cells=lost,
         boxes=int(sum(p["remeshed"]["boxes"] for p in parts)),
@@ -241,7 +250,9 @@ def merge_groups(frac: Fracture, parts: list[dict]) -> Fracture:
     frac.timings.update(
         groups=len(parts),
         group_s=[float(p["timings"]["group_s"]) for p in parts],
-        mass_properties_s=max(float(p["timings"].get("mass_properties_s", 0.0)) for p in parts),
+        mass_properties_s=mass_s
+        if mass_s is not None
+        else max(float(p["timings"].get("mass_properties_s", 0.0)) for p in parts),
         meshing_s=max(float(p["timings"].get("meshing_s", 0.0)) for p in parts),
     )
     return frac

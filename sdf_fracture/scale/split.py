@@ -25,11 +25,19 @@ The merge orders the fragments as one process does (the lattice's fragments
 by cell and piece, then the cells meshed on their own, by cell) and numbers
 them; bonds, hulls and everything after are computed from the merged
 fragments as usual.  ``tests/scale/test_split.py`` checks 2,000 cells over
-two workers against one process: the same volumes, meshes and bonds.
+two workers against one process (the same volumes, meshes and neighbours,
+bit for bit, and bonds across the groups), and a traced object's bonds;
+``benchmarks/bench_split.py`` compares digests of the fragments and bonds
+of the 2,000 cells on one process, local workers and Ray actors.  Bit for
+bit holds where the workers run the caller's Taichi arch on the same kind of
+CPU (others may round differently).
 
 A worker that dies mid-group loses nothing (its group runs again on a fresh
-worker); a group that fails is tried again up to ``retries`` times, then the
-split raises with its error.
+worker, up to ``MAX_LOST`` times); a group that fails is tried again up to
+``retries`` times, then the split raises with its error.  Every group still
+culls and measures the polytopes of all kept cells (their shares of
+``max_rays`` come from them): cheap next to its own work at thousands of
+cells, not at millions.
 """
 
 from __future__ import annotations
@@ -111,7 +119,9 @@ def fracture_split(
     ``workers=0`` runs the groups one after another in this process) or
     Ray actors (``cluster="auto"`` or an address, as for
     :func:`fracture_batch`), and merged into the fracture one process gives
-    (module notes): the same fragments, volumes, meshes and bonds.
+    (module notes): the same fragments, volumes, meshes and bonds, bit for
+    bit, where the workers run the caller's Taichi arch on the same kind of
+    CPU (other CPUs or a GPU may round differently).
     Other arguments as for :func:`sf.fracture` (``meshes=False``, the
     real-time path, is refused: it is one worker's work).  Returns a
     :class:`Fracture` whose ``timings`` hold each group's seconds.
@@ -121,15 +131,17 @@ def fracture_split(
     from ..fracture.pipeline import DEFAULT_RESOLUTION, fracture
     from ..sampling.mass import cell_polytopes
 
-    if kwargs.get("meshes", True) is False:
+    if "meshes" in kwargs and not kwargs["meshes"]:
         raise ValueError("fracture_split: meshes=False (the real-time path) runs in one process; use sf.fracture")
-    if not isinstance(workers, int) or isinstance(workers, bool) or workers < 0:
-        raise ValueError(f"fracture_split: workers must be an integer >= 0 (0: this process), got {workers!r}")
-    if not isinstance(retries, int) or isinstance(retries, bool) or retries < 0:
-        raise ValueError(f"fracture_split: retries must be an integer >= 0, got {retries!r}")
-    k = max(workers, 1) if groups is None else groups
-    if not isinstance(k, int) or isinstance(k, bool) or k < 1:
-        raise ValueError(f"fracture_split: groups must be an integer >= 1, got {groups!r}")
+
+    def whole(name: str, v: Any, least: int) -> int:
+        if not isinstance(v, (int, np.integer)) or isinstance(v, (bool, np.bool_)) or v < least:
+            raise ValueError(f"fracture_split: {name} must be an integer >= {least}, got {v!r}")
+        return int(v)
+
+    workers = whole("workers (0: this process)", workers, 0)
+    retries = whole("retries", retries, 0)
+    k = max(workers, 1) if groups is None else whole("groups", groups, 1)
     if cluster is not None and workers == 0:
         raise ValueError("fracture_split: workers=0 runs in this process; give workers >= 1 with a cluster")
     res = DEFAULT_RESOLUTION if resolution is None else resolution
@@ -156,26 +168,38 @@ def fracture_split(
     cells = None if castable(frac.shape.program()) and cell_polytopes(frac.shape, frac.pattern) else frac.cells
     tasks = [GroupTask(f"group-{i}", _request(frac, g, cells)) for i, g in enumerate(members)]
     parts = _drive(pool_factory(), tasks, retries, progress)
-    merge_groups(frac, [parts[t.id] for t in tasks])
+    merge_groups(frac, [parts[t.id] for t in tasks], cells)
     frac.timings["split_s"] = time.perf_counter() - t0
     return frac
 
 
+MAX_LOST = 3
+"""Times a group may lose its worker (killed, out of memory) before the split gives up."""
+
+
 def _drive(pool, tasks: list[GroupTask], retries: int, progress: bool) -> dict[str, dict]:
-    """Run ``tasks`` on ``pool``: a lost one (its worker died) runs again, a
-    failed one up to ``retries`` more times, then RuntimeError."""
+    """Run ``tasks`` on ``pool``: a lost one (its worker died) runs again, up
+    to ``MAX_LOST`` times; a failed one up to ``retries`` more times; then
+    RuntimeError."""
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=len(tasks), unit="group", desc="fracture_split")
     queue, tries, done = list(tasks), {t.id: 0 for t in tasks}, {}
+    lost = dict.fromkeys(tries, 0)
     try:
         while queue or pool.busy():
             while queue and pool.idle():
                 pool.submit(queue.pop(0))
             for task, _, (kind, value) in pool.wait():
                 if kind == "lost":
+                    lost[task.id] += 1
+                    if lost[task.id] > MAX_LOST:
+                        raise RuntimeError(
+                            f"fracture_split: {task.id} lost its worker {lost[task.id]} times (killed, or out "
+                            "of memory?); use more groups, or a lower resolution"
+                        )
                     queue.insert(0, task)
                     continue
                 tries[task.id] += 1

@@ -104,6 +104,10 @@ def test_a_lost_group_runs_again_and_a_failing_one_is_reported():
     assert split._drive(pool, [good], retries=1, progress=False) == {"good": dict(x=1)}
     assert pool.runs == ["good", "good"]  # lost once, not counted as a try
     pool = _FlakyPool()
+    pool.submit = lambda task: pool.pending.append((task, None, ("lost", None)))  # it kills every worker
+    with pytest.raises(RuntimeError, match="lost its worker 4 times"):
+        split._drive(pool, [good], retries=1, progress=False)
+    pool = _FlakyPool()
     with pytest.raises(RuntimeError, match="bad failed 2 times: boom"):
         split._drive(pool, [GroupTask("bad", b"")], retries=1, progress=False)
     assert pool.runs == ["bad"] * 3
@@ -117,12 +121,19 @@ def test_bad_input_is_refused_before_any_work():
         fracture_split(shape, pattern, workers=-1)
     with pytest.raises(ValueError, match="groups"):
         fracture_split(shape, pattern, groups=0)
+    with pytest.raises(ValueError, match="meshes=False"):
+        fracture_split(shape, pattern, meshes=np.False_)
     with pytest.raises(ValueError, match="resolution"):
         fracture_split(shape, pattern, resolution=2, workers=0)
     with pytest.raises(ValueError, match="workers=0"):
         fracture_split(shape, pattern, cluster="127.0.0.1:9", workers=0)
     with pytest.raises(ValueError, match="cannot reach the Ray cluster"):
         fracture_split(shape, pattern, cluster="127.0.0.1:9", workers=1)
+    # a group whose cells all miss the object (the corners of a sphere's box) is no error
+    four = sf.voronoi(np.array([[0.2, 0.2, 0.2], [-0.3, 0.0, 0.0], [0.0, -0.3, 0.1], [0.49, 0.49, 0.49]]))
+    a = sf.fracture(shape, four, resolution=24, rtol=1e-2)
+    b = fracture_split(shape, four, resolution=24, rtol=1e-2, groups=4, workers=0, progress=False)
+    assert a.cells.empty[3] and _same(a, b) == 3
     # seeds far off: one cell holds the whole object, one group however many are asked for
     far = sf.voronoi(sf.uniform_seeds(4, (5, 5, 5), (6, 6, 6), seed=1))
     one = fracture_split(shape, far, resolution=24, groups=3, workers=0, progress=False)
