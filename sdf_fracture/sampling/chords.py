@@ -488,10 +488,10 @@ def _kernel(program: Program, dtype: str) -> Any:
     return KERNELS.put(key, ns["chords"])
 
 
-def _random_rotations(rng: np.random.Generator, n: int) -> np.ndarray:
-    q = rng.normal(size=(n, 4))
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = q.T
+def _rotations(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) of the quaternions ``q`` (..., 4) (normalised here)."""
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = np.moveaxis(q, -1, 0)
     return np.stack(
         [
             np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
@@ -556,33 +556,50 @@ class ChordCaster:
         where the rays entered or left it inside each of ``cells``, at most
         ``most`` per cell (gradients of ``shape``, world frame, by central
         differences), which later lattices of the cell keep from grazing.
-        Which points a cell keeps is a fixed choice of its own (not the
-        estimate's randomness, nor dependent on other cells)."""
-        segs = recorded_segments(got, self.n_cells, center, self.scale, np.asarray(cells, np.int64))
+        The points are ``4 most`` of the ends of the cell's recorded pieces,
+        a fixed choice of its own (not the estimate's randomness, nor
+        dependent on other cells); only the chosen ends are computed."""
+        ff, fi, offsets, rec = got["ff"], got["fi"], got["offsets"], got["rec"]
+        cells = np.asarray(cells, np.int64)
         out = np.zeros((self.n_cells, most, 3)) if self.surface is None else self.surface
-        eps = 1e-6 * self.scale
-        pts, owner = [], []
-        for c in np.asarray(cells, np.int64):
-            p = segs[c][0].reshape(-1, 3)
-            if len(p) > 4 * most:
-                p = p[np.random.default_rng([SURFACE_SEED, int(c)]).choice(len(p), 4 * most, replace=False)]
-            pts.append(p)
-            owner.append(np.full(len(p), c))
         self.surface = out
-        if not pts:
+        frame_cell = fi[:, 0]
+        by_cell = np.argsort(frame_cell, kind="stable")
+        cuts = np.searchsorted(frame_cell[by_cell], np.arange(self.n_cells + 1))
+        chosen_ray, chosen_piece, chosen_end, owners = [], [], [], []
+        for c in cells:
+            frames = by_cell[cuts[c] : cuts[c + 1]]  # its lattices, in order
+            if not len(frames):
+                continue
+            rows = np.concatenate([np.arange(offsets[f], offsets[f + 1]) for f in frames])
+            ray, piece = np.nonzero(np.isfinite(rec[rows, :, 0]))  # its pieces, ray by ray
+            k = np.arange(2 * len(ray))  # the pieces' ends: (start, end) of each in turn
+            if len(k) > 4 * most:
+                k = np.random.default_rng([SURFACE_SEED, int(c)]).choice(len(k), 4 * most, replace=False)
+            chosen_ray.append(rows[ray[k // 2]])
+            chosen_piece.append(piece[k // 2])
+            chosen_end.append(k % 2)
+            owners.append(np.full(len(k), c))
+        if not owners:
             return
-        p = np.concatenate(pts)
-        owner = np.concatenate(owner)
-        f = shape(p)
-        on = np.abs(f) <= 1e-9 * self.scale  # on the object's surface, not on a wall inside it
+        hit, piece, end = np.concatenate(chosen_ray), np.concatenate(chosen_piece), np.concatenate(chosen_end)
+        owner = np.concatenate(owners)
+        frame = np.searchsorted(offsets, hit, side="right") - 1
+        i = hit - offsets[frame]
+        mu = fi[frame, 2]
+        o = ff[frame, 0:3] + (i % mu)[:, None] * ff[frame, 3:6] + (i // mu)[:, None] * ff[frame, 6:9] + center
+        p = o + rec[hit, piece, end][:, None] * ff[frame, 9:12]
+        eps = 1e-6 * self.scale
+        fval = shape(p)
+        on = np.abs(fval) <= 1e-9 * self.scale  # on the object's surface, not on a wall inside it
         p, owner = p[on], owner[on]
         g = np.stack([shape(p + eps * e) - shape(p - eps * e) for e in np.eye(3)], axis=1)
         g /= np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-300)
         order = np.argsort(owner, kind="stable")
-        cuts = np.searchsorted(owner[order], np.arange(self.n_cells + 1))
-        for c in np.asarray(cells, np.int64):
-            rows = g[order[cuts[c] : cuts[c + 1]]][:most]
-            out[c, : len(rows)] = rows
+        cut = np.searchsorted(owner[order], np.arange(self.n_cells + 1))
+        for c in cells:
+            got_c = g[order[cut[c] : cut[c + 1]]][:most]
+            out[c, : len(got_c)] = got_c
 
     def level(
         self,
@@ -601,11 +618,12 @@ class ChordCaster:
         nc = len(cells)
         if len(rngs) != nc:
             raise ValueError(f"level: {nc} cells but {len(rngs)} random streams")
-        rot = np.empty((nc, runs, CANDIDATES, 3, 3))
+        q = np.empty((nc, runs * CANDIDATES, 4))
         shift = np.empty((nc, runs, 2))
-        for k, g in enumerate(rngs):
-            rot[k] = _random_rotations(g, runs * CANDIDATES).reshape(runs, CANDIDATES, 3, 3)
+        for k, g in enumerate(rngs):  # each cell's draws from its own stream, then one conversion for all
+            q[k] = g.normal(size=(runs * CANDIDATES, 4))
             shift[k] = g.uniform(0.0, 1.0, (runs, 2))
+        rot = _rotations(q).reshape(nc, runs, CANDIDATES, 3, 3)
         # the ray direction (third column) farthest from lying in a face of the cell
         score = np.abs(np.einsum("crai,cki->crak", rot[..., 2], self.normals[cells])).min(axis=3)
         if len(self.flat_normals):
@@ -621,7 +639,10 @@ class ChordCaster:
             steer = np.flatnonzero(has.any(axis=1))  # the cells that saw some surface
             if len(steer):
                 graze = np.abs(np.einsum("crai,cmi->cram", rot[steer, ..., 2], seen[steer]))
-                lowest = np.quantile(np.where(has[steer][:, None, None, :], graze, np.inf), SURFACE_QUANTILE, axis=3)
+                with np.errstate(invalid="ignore"):  # a cell that saw one normal: inf - inf where it interpolates
+                    lowest = np.quantile(
+                        np.where(has[steer][:, None, None, :], graze, np.inf), SURFACE_QUANTILE, axis=3
+                    )
                 score[steer] = np.minimum(score[steer], np.where(np.isfinite(lowest), lowest, 1.0))
         pick = score.argmax(axis=2)
         rot = np.take_along_axis(rot, pick[:, :, None, None, None], axis=2)[:, :, 0]  # (nc, runs, 3, 3)
