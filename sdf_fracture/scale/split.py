@@ -26,7 +26,7 @@ by cell and piece, then the cells meshed on their own, by cell) and numbers
 them; bonds, hulls and everything after are computed from the merged
 fragments as usual.  ``tests/scale/test_split.py`` checks 2,000 cells over
 two workers against one process (the same volumes, meshes and neighbours,
-bit for bit, and bonds across the groups), and a traced object's bonds;
+bit for bit, and cut faces across the groups), and a traced object's bonds;
 ``benchmarks/bench_split.py`` compares digests of the fragments and bonds
 of the 2,000 cells on one process, local workers and Ray actors.  Bit for
 bit holds where the workers run the caller's Taichi arch on the same kind of

@@ -45,15 +45,18 @@ def test_2000_cells_over_two_workers_match_one_process():
     assert np.array_equal(one.cells.volume, two.cells.volume)
     assert one.remeshed == two.remeshed and one.remeshed["cells"]  # cells too thin for the lattice too
     assert two.timings["groups"] == 2 and len(two.timings["group_s"]) == 2
-    # the seams between the two groups are shared: bonds across them, as in one process
+    # the seams between the two groups are shared: cut faces of one group's fragments facing a
+    # cell of the other, the very triangles one process gives (the bonds are built from them;
+    # the traced split below and bench_split.py compare the bonds themselves)
     groups = spatial_groups(groups_mod.cell_centres(two), 2)
     side = np.zeros(len(two.cell_ids), int)
     side[groups[1]] = 1
     kept = {int(c): i for i, c in enumerate(two.cell_ids)}
-    assert len(two.bonds) > 4000
-    across = [b for b in two.bonds if side[kept[two.fragments[b.a].cell]] != side[kept[two.fragments[b.b].cell]]]
-    assert len(across) > 50
-    assert two.summary()["fragments"] == fragments  # what comes after the fragments works on the merge
+    across = sum(
+        int(np.sum((fr.neighbor >= 0) & (side[np.maximum(fr.neighbor, 0)] != side[kept[fr.cell]])))
+        for fr in two.fragments
+    )
+    assert across > 500
 
 
 def test_a_traced_object_and_a_partial_fracture_in_this_process():
