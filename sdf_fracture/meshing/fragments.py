@@ -274,6 +274,7 @@ cells; ``tests/meshing/test_fragments.py`` checks the meshes are identical)."""
 def _region(shape: SDF, pattern: Pattern, lat, centre: np.ndarray, group: np.ndarray):
     """``within`` for :meth:`Lattice.cull`: the blocks within ``HALO``
     lattice cells of the cells ``group`` (local frame)."""
+    from ..patterns.polytopes import polytope_balls
     from ..sampling.mass import cell_polytopes
 
     halo = HALO * lat.h
@@ -297,8 +298,8 @@ def _region(shape: SDF, pattern: Pattern, lat, centre: np.ndarray, group: np.nda
         norm = np.linalg.norm(pl[:, :3], axis=1, keepdims=True)
         # n . x <= o in the local frame, unit normals
         unit.append(np.column_stack([pl[:, :3] / norm, (pl[:, 3:] - pl[:, :3] @ centre[:, None]) / norm]))
-    mids = np.array([verts[c].mean(axis=0) - centre for c in cells])
-    rads = np.array([np.linalg.norm(verts[c] - centre - m, axis=1).max() for c, m in zip(cells, mids, strict=True)])
+    mids, rads = polytope_balls(verts, cells)
+    mids = mids - centre
 
     def within(centres: np.ndarray, half: float) -> np.ndarray:
         out = np.zeros(len(centres), bool)

@@ -715,19 +715,11 @@ class ChordCaster:
         return mom, walks + int(n_rays.sum()), got
 
 
-def recorded_segments(got: dict, n_cells: int, center: np.ndarray, scale: float, cells: np.ndarray | None = None):
+def recorded_segments(got: dict, n_cells: int, center: np.ndarray, scale: float):
     """Per cell (world metres) the ends of the recorded pieces, their runs
-    and the cross-section each ray stands for (see ``RaySegments``); with
-    ``cells``, only those cells' (the others' empty)."""
+    and the cross-section each ray stands for (see ``RaySegments``)."""
     ff, fi, offsets, rec = got["ff"], got["fi"], got["offsets"], got["rec"]
-    if cells is not None:  # only the rays of the lattices of those cells
-        frames = np.flatnonzero(np.isin(fi[:, 0], cells))
-        rows = np.concatenate([np.arange(offsets[f], offsets[f + 1]) for f in frames]) if len(frames) else []
-        rows = np.asarray(rows, np.int64)
-        ray, piece = np.nonzero(np.isfinite(rec[rows, :, 0]))
-        ray = rows[ray]
-    else:
-        ray, piece = np.nonzero(np.isfinite(rec[..., 0]))
+    ray, piece = np.nonzero(np.isfinite(rec[..., 0]))
     frame = np.searchsorted(offsets, ray, side="right") - 1
     i = ray - offsets[frame]
     mu = fi[frame, 2]

@@ -866,8 +866,6 @@ def _estimate_chords(
         near = shape(mid) <= shape.lipschitz * rad * (1 + 1e-9) + 1e-12 * scale
         keep[idx[~near]] = False
         idx, mid, rad = idx[near], mid[near], rad[near]
-    # every kept cell's first-level rays (geometry alone), which split the budget
-    all_kept = idx
     local_planes, local_verts, unit = [], [], []
     for c in range(n):
         if keep[c]:
@@ -888,15 +886,16 @@ def _estimate_chords(
     box_area = 2 * float((hi - lo)[0] * (hi - lo)[1] + (hi - lo)[1] * (hi - lo)[2] + (hi - lo)[0] * (hi - lo)[2])
     rays = np.zeros(n, np.int64)
     rays[idx] = lattice_rays(area[idx], box_area, min_rays, MIN_CELL_RAYS)
-    # max_rays caps a run's rays over all kept cells: each its share, by its first level
-    first_total = max(int(rays[all_kept].sum()), 1)
-    cap = np.maximum(np.floor(max_rays * (rays / first_total)).astype(np.int64), rays)
+    # max_rays caps a run's rays over all kept cells: each its share, by its
+    # first level (geometry alone, the same whichever cells are computed)
+    n_kept = len(idx)
+    cap = np.maximum(np.floor(max_rays * (rays / max(int(rays.sum()), 1))).astype(np.int64), rays)
     if cells is not None:
         chosen = np.zeros(n, bool)
         chosen[np.asarray(cells, np.int64)] = True
         keep &= chosen
-        idx_pos = chosen[idx]
-        idx, mid, rad = idx[idx_pos], mid[idx_pos], rad[idx_pos]
+        sel = chosen[idx]
+        idx, mid, rad = idx[sel], mid[sel], rad[sel]
     pstart = np.concatenate([[0], np.cumsum([len(p) for p in local_planes])])
     local = shape.translate(-centre)
     modes = np.zeros((n, sum(op.name in LEAVES for op in local.program().ops)), np.int32)
@@ -906,7 +905,7 @@ def _estimate_chords(
     streams = {int(c): cell_stream(seed, int(c)) for c in idx}
     # min_fraction is of the object's volume: one estimate every cell shares
     # (not on a fixed budget, min_rays == max_rays: nothing refines there)
-    total = _reference_volume(shape, caster, seed, dtype) if len(all_kept) > 1 and min_rays < max_rays else None
+    total = _reference_volume(shape, local, caster, seed, dtype) if n_kept > 1 and min_rays < max_rays else None
     mom = np.zeros((runs, n, 10))
     pending = idx
     evaluations = 0
@@ -956,10 +955,11 @@ def _estimate_chords(
     return _Estimate(summary, int(rays[idx].sum()), worst <= 1, evaluations, worst, rho, total)
 
 
-def _reference_volume(shape: SDF, caster, seed: int, dtype: str) -> float:
+def _reference_volume(shape: SDF, local: SDF, caster, seed: int, dtype: str) -> float:
     """The object's volume (m^3) inside its bounds from ``REFERENCE_RUNS``
     runs of ``REFERENCE_RAYS`` rays over the bounds as one cell (the
-    caster's compiled kernel; its own random stream), four times the rays
+    caster's compiled kernel, ``local`` being ``shape`` in the caster's
+    frame; its own random stream), four times the rays
     while its standard error exceeds ``REFERENCE_RTOL`` of it (a sparse
     object: two small spheres far apart), up to ``REFERENCE_MAX_RAYS``."""
     from .chords import ChordCaster
@@ -970,7 +970,7 @@ def _reference_volume(shape: SDF, caster, seed: int, dtype: str) -> float:
     local_planes = np.column_stack([planes[:, :3], planes[:, 3] - planes[:, :3] @ centre])
     corners = np.array(np.meshgrid(*zip(lo, hi, strict=True), indexing="ij")).reshape(3, -1).T - centre
     one = ChordCaster(
-        shape.translate(-centre),
+        local,
         local_planes,
         np.array([0, len(local_planes)]),
         [corners],

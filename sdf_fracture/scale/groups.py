@@ -9,7 +9,7 @@ import os
 import pickle
 import time
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -61,15 +61,15 @@ def cell_centres(frac: Fracture) -> np.ndarray:
     """A point for each kept cell: its polytope's vertex mean, or (cells that
     are not convex polytopes) the mean of the points of a coarse grid over
     the object's bounds that fall in it."""
+    from ..patterns.polytopes import polytope_balls
     from ..sampling.mass import cell_polytopes
 
     polys = cell_polytopes(frac.shape, frac.pattern)
     lo, hi = frac.shape.bounds
     out = np.tile((lo + hi) / 2, (frac.pattern.n_cells, 1))
     if polys is not None:
-        for c, v in enumerate(polys[1]):
-            if v is not None:
-                out[c] = v.mean(axis=0)
+        idx = [c for c, v in enumerate(polys[1]) if v is not None]
+        out[idx] = polytope_balls(polys[1], idx)[0]
         return out
     axes = [np.linspace(a, b, 48) for a, b in zip(lo, hi, strict=True)]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
@@ -81,37 +81,28 @@ def cell_centres(frac: Fracture) -> np.ndarray:
     return out
 
 
+_ROWS = ("volume", "volume_stderr", "mass", "center_of_mass", "center_of_mass_stderr", "inertia", "inertia_stderr")
+"""The per-cell arrays of a ``FragmentMassProperties`` (with ``empty`` and
+``boundary_segments``) that a group owns rows of."""
+
+
 def group_rows(cells: FragmentMassProperties, group: np.ndarray) -> FragmentMassProperties:
     """``cells`` with every cell outside ``group`` empty (the rows a worker needs)."""
-    from ..sampling.mass import FragmentMassProperties
-
     mask = np.zeros(len(cells), bool)
     mask[group] = True
 
     def keep(a: np.ndarray) -> np.ndarray:
-        shape = (len(mask),) + (1,) * (a.ndim - 1)
-        return np.where(mask.reshape(shape), a, 0)
+        return np.where(mask.reshape((len(mask),) + (1,) * (a.ndim - 1)), a, 0)
 
     segs = cells.boundary_segments
-    if segs is not None:
-        empty = type(segs[0])(np.zeros((0, 2, 3)), np.zeros(0, np.int64), np.zeros(0)) if segs else None
+    if segs:
+        empty = type(segs[0])(np.zeros((0, 2, 3)), np.zeros(0, np.int64), np.zeros(0))
         segs = [s if mask[c] else empty for c, s in enumerate(segs)]
-    return FragmentMassProperties(
-        volume=keep(cells.volume),
-        volume_stderr=keep(cells.volume_stderr),
-        mass=keep(cells.mass),
-        center_of_mass=keep(cells.center_of_mass),
-        center_of_mass_stderr=keep(cells.center_of_mass_stderr),
-        inertia=keep(cells.inertia),
-        inertia_stderr=keep(cells.inertia_stderr),
+    return replace(
+        cells,
+        **{k: keep(getattr(cells, k)) for k in _ROWS},
         empty=np.where(mask, cells.empty, True),
-        density=cells.density,
-        rays=cells.rays,
-        runs=cells.runs,
-        converged=cells.converged,
-        evaluations=cells.evaluations,
         boundary_segments=segs,
-        reference_volume=cells.reference_volume,
     )
 
 
@@ -148,21 +139,9 @@ def run_group(payload: bytes) -> bytes:
 
 
 def _merge_cells(n: int, parts: list[dict]) -> FragmentMassProperties:
-    from ..sampling.mass import FragmentMassProperties
-
+    """The groups' mass properties as one: each cell's rows from its group."""
     first = parts[0]["cells"]
-    arrays = {
-        k: np.array(getattr(first, k))
-        for k in (
-            "volume",
-            "volume_stderr",
-            "mass",
-            "center_of_mass",
-            "center_of_mass_stderr",
-            "inertia",
-            "inertia_stderr",
-        )
-    }
+    arrays = {k: np.array(getattr(first, k)) for k in _ROWS}
     empty = np.ones(n, bool)
     segs = list(first.boundary_segments) if first.boundary_segments is not None else None
     for p in parts:
@@ -174,16 +153,14 @@ def _merge_cells(n: int, parts: list[dict]) -> FragmentMassProperties:
             for i in g:
                 segs[i] = c.boundary_segments[i]
     cells = [p["cells"] for p in parts]
-    return FragmentMassProperties(
+    return replace(
+        first,
         **arrays,
         empty=empty,
-        density=first.density,
         rays=int(sum(c.rays for c in cells)),
-        runs=first.runs,
         converged=all(c.converged for c in cells),
         evaluations=int(sum(c.evaluations for c in cells)),
         boundary_segments=segs,
-        reference_volume=first.reference_volume,
     )
 
 
