@@ -53,3 +53,26 @@ def test_bad_job_reported_on_ray(ray_run):
     _, report, _ = ray_run
     assert [j["id"] for j in report.failed] == ["missing"]
     assert sum(j["status"] == "done" for j in report.jobs) == 8
+
+
+def test_a_rerun_on_ray_after_an_interruption_skips_finished_jobs(
+    cluster, assets, jobs_of, local_run, tmp_path, files_of
+):
+    # the caller dies (here: an exception from its callback) once the first job is written,
+    # with the other still running on its actor; the rerun skips the written one only
+    jobs = jobs_of(assets)[:2]
+
+    def stop(kind, job_id, worker):
+        if kind == "done":
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        fracture_batch(jobs, tmp_path, "auto", workers=2, progress=False, on_event=stop)
+    written = sorted(p.name for p in tmp_path.iterdir())
+    assert len(written) == 1  # whole job folders only, no half-written one
+    rerun = fracture_batch(jobs, tmp_path, "auto", workers=1, progress=False)
+    status = {j["id"]: j["status"] for j in rerun.jobs}
+    assert status[written[0]] == "skipped" and sorted(status.values()) == ["done", "skipped"]
+    local, _ = local_run
+    for job in jobs:
+        assert files_of(tmp_path / job.id) == files_of(local / job.id)
