@@ -10,6 +10,8 @@ the part whose hull exceeds it most is split by the best of six planes
 (three principal axes of its vertices, each at a third and two thirds of
 its extent; best = smallest sum of the two hulls), until the hulls together
 exceed the fragment by at most the tolerance, or ``MAX_PARTS`` parts exist.
+The hulls (the first test and the candidates' scores, twelve a cut) are
+manifold3d's quickhull, which gives qhull's volumes in about half the time.
 On the 19 fragments of README's "Break something" (12 of them concave) this
 took 0.67 s and left the concave ones' hulls 12 % (median) and at most 15 %
 above their volume; pybullet's V-HACD took 2.5-4.5 s there and returned one
@@ -330,19 +332,21 @@ def _manifold(mesh: trimesh.Trimesh):
 
 
 def _hull_volume(points: np.ndarray) -> float:
+    """The volume (m^3) of the points' hull; 0 when they span no volume.
+    Manifold's quickhull: the same volumes as qhull's (to ~1e-15) in half
+    the time, which matters for the cut candidates' scores."""
+    import manifold3d
+
     if len(points) < 4:
         return 0.0
-    try:
-        return float(ConvexHull(points).volume)
-    except QhullError:  # flat or degenerate: no volume
-        return 0.0
+    return float(manifold3d.Manifold.hull_points(np.ascontiguousarray(points, float)).volume())
 
 
 def _split(part: _Part, total: float) -> tuple[_Part, _Part] | None:
     """The best cut of ``part`` (smallest sum of the two hulls), or None
     when no candidate plane makes the hulls smaller.  Candidates are scored
-    by the exact hulls of the two sides (qhull over the part's vertices on
-    that side and its edges' crossings of the plane); only the winner is cut
+    by the exact hulls of the two sides (quickhull over the part's vertices
+    on that side and its edges' crossings of the plane); only the winner is cut
     as a solid."""
     mesh = part.solid.to_mesh()
     verts = np.asarray(mesh.vert_properties[:, :3], float)
@@ -417,13 +421,14 @@ def convex_parts(
     outward mesh: its hull (vertices projected onto ``sdf`` when given: the
     SDF of this piece alone), or :func:`convex_decomposition` when the hull
     is more than ``tolerance`` larger than the mesh."""
+    import manifold3d
+
     verts = np.asarray(mesh.vertices, float)
-    try:
-        hull = ConvexHull(verts)
-    except (QhullError, ValueError):  # flat, or fewer than four points
+    hull = manifold3d.Manifold.hull_points(np.ascontiguousarray(verts)) if len(verts) >= 4 else None
+    if hull is None or hull.is_empty():  # flat, or fewer than four points
         return [verts]
-    if hull.volume <= (1.0 + tolerance) * max(mesh.volume, 1e-30):
-        v = verts[hull.vertices]
+    if hull.volume() <= (1.0 + tolerance) * max(mesh.volume, 1e-30):
+        v = np.array(hull.to_mesh64().vert_properties[:, :3], float)  # a subset of ``verts``
         return [project(sdf, v) if sdf is not None else v]
     return convex_decomposition(mesh, tolerance)
 

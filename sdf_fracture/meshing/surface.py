@@ -64,16 +64,20 @@ def lattice(shape: SDF, pattern: Any, resolution: int, bounds: Any, dtype: str) 
         raise ValueError(f"mesh: dtype must be 'f32' or 'f64', got {dtype!r}")
     centre = (lo + hi) / 2
     h = float(np.max(hi - lo)) / resolution
-    local = shape.translate(-centre)
-    if bounds is not None:
-        slo, shi = shape.bounds
-        if not (np.all(slo >= lo) and np.all(shi <= hi)):
-            local = local & box(hi - lo)
     # a padding cell all round so a surface on the bounds still closes, one
     # more for the shift below, then whole sub-blocks
     ext = hi - lo
     n = np.ceil(ext / h - 1e-9).astype(np.int64) + 3
     n = -(-n // SUB) * SUB
+    # the shape is always clipped to a box, whose size is a run-time
+    # parameter of the compiled kernels: to the bounds where it pokes out of
+    # them, else to twice the lattice (which changes no sample: inside the
+    # shape its distance bound is at most the distance to its bounds), so
+    # meshing a piece over a box of its own (a thin cell) reuses the
+    # kernels of the whole lattice instead of compiling its own (~2 s)
+    slo, shi = shape.bounds
+    clip = bounds is not None and not (np.all(slo >= lo) and np.all(shi <= hi))
+    local = shape.translate(-centre) & box(hi - lo if clip else 2.0 * n * h)
     # default bounds are the shape's own: keep its flat faces there off the
     # lattice planes (samples of exactly zero on a face cost marching cubes
     # 3.0e-4 of the CSG scene's volume at 256, against 1.8e-4 half a cell off)
