@@ -50,9 +50,10 @@ import weakref
 from pathlib import Path
 from typing import Any
 
-import taichi as ti
 from taichi.lang import kernel_impl as _kernel_impl
 from taichi.lang.ast import ast_transformer_utils as _ast_utils
+
+from ._taichi import ti
 
 _ARCHES = {
     "cpu": lambda: ti.cpu,
@@ -159,7 +160,7 @@ _CACHE_INDEX = "ticache.tcb"
 _LOG = logging.getLogger("sdf_fracture.runtime")
 _PROBE = """
 import os, sys
-import taichi as ti
+from ._taichi import ti
 ti.init(arch=ti.cpu, offline_cache=True, offline_cache_file_path=sys.argv[1], log_level=ti.ERROR)
 @ti.kernel
 def probe(x: ti.i32) -> ti.i32:

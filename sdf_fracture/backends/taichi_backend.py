@@ -22,9 +22,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import taichi as ti
 
 from .. import runtime
+from .._taichi import ti
 from ..sdf.node import Node, register_backend
 from ..sdf.program import CELL, INSTRUCTIONS, SCALAR, Program
 

@@ -32,6 +32,7 @@ twice on both sides, and every edge of a dual mesh has two faces.
 from __future__ import annotations
 
 import functools
+from pathlib import Path
 
 import numpy as np
 
@@ -221,7 +222,55 @@ def _build_dual():
     return loop_count, edge_loop, connected
 
 
-LOOP_COUNT, EDGE_LOOP, TRI_COUNT, TRIS, MAX_TRIS = _build()
-DUAL_LOOP_COUNT, DUAL_EDGE_LOOP, CONNECTED = _build_dual()
-AMBIGUOUS = np.array([sum(1 << f for f in _ambiguous_faces(c)) for c in range(256)], np.int32)
+SHIPPED = Path(__file__).with_name("tables.npz")
+"""The tables as :func:`build_tables` makes them, shipped with the package:
+building them takes some 0.5 s of pure Python, loading them 1 ms (every new
+process imports this module).  :func:`write_tables` writes the file
+again; the tests check it equals a fresh build."""
+NAMES = (
+    "LOOP_COUNT",
+    "EDGE_LOOP",
+    "TRI_COUNT",
+    "TRIS",
+    "DUAL_LOOP_COUNT",
+    "DUAL_EDGE_LOOP",
+    "CONNECTED",
+    "AMBIGUOUS",
+)
+
+
+def build_tables() -> dict[str, np.ndarray]:
+    """Every table (``NAMES``), generated from the rules above."""
+    loop_count, edge_loop, tri_count, tris, _ = _build()
+    dual_loop_count, dual_edge_loop, connected = _build_dual()
+    ambiguous = np.array([sum(1 << f for f in _ambiguous_faces(c)) for c in range(256)], np.int32)
+    return dict(
+        zip(
+            NAMES,
+            (loop_count, edge_loop, tri_count, tris, dual_loop_count, dual_edge_loop, connected, ambiguous),
+            strict=True,
+        )
+    )
+
+
+def _load() -> dict[str, np.ndarray]:
+    """The shipped tables, or a fresh build where the file is missing or unreadable."""
+    try:
+        with np.load(SHIPPED) as z:
+            return {k: z[k] for k in NAMES}
+    except (OSError, KeyError, ValueError):
+        return build_tables()
+
+
+_T = _load()
+LOOP_COUNT, EDGE_LOOP, TRI_COUNT, TRIS = (_T[k] for k in NAMES[:4])
+DUAL_LOOP_COUNT, DUAL_EDGE_LOOP, CONNECTED, AMBIGUOUS = (_T[k] for k in NAMES[4:])
+MAX_TRIS = TRIS.shape[1] // 3
 EDGE_CORNERS = np.array(EDGES, np.int32)
+
+
+def write_tables() -> Path:
+    """Write :data:`SHIPPED` again from :func:`build_tables` (after a change
+    to the rules); returns its path."""
+    np.savez_compressed(SHIPPED, **build_tables())
+    return SHIPPED

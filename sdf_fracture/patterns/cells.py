@@ -14,9 +14,9 @@ by side here.  A point whose cell has no wall (a single Voronoi seed) reports
 import math
 
 import numpy as np
-import taichi as ti
 from scipy.spatial import cKDTree
 
+from .._taichi import ti
 from ..sdf.program import CELL, SCALAR, VEC, instruction
 
 NO_WALL = 1e30

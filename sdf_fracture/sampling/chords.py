@@ -39,8 +39,8 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-import taichi as ti
 
+from .._taichi import ti
 from ..backends.taichi_backend import DTYPES, KERNELS, _param_exprs
 from ..sdf.program import INSTRUCTIONS, SCALAR, Program
 

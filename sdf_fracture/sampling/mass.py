@@ -51,9 +51,9 @@ from functools import lru_cache
 from typing import Any
 
 import numpy as np
-import taichi as ti
 
 from .._memory import check_budget
+from .._taichi import ti
 from ..backends.taichi_backend import DTYPES, KERNELS, compiled
 from ..patterns.base import Pattern
 from ..patterns.polytopes import box_halfspaces

@@ -10,7 +10,7 @@ always shrinks to ``tol``.
 ``ti.template()`` annotations at compile time.)
 """
 
-import taichi as ti
+from .._taichi import ti
 
 
 def bracketed_root(sample):

@@ -18,8 +18,8 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import taichi as ti
 
+from .._taichi import ti
 from ..backends.taichi_backend import DTYPES, KERNELS, compiled
 from ..sdf.node import SDF, ArgumentTypeError, check_scalar
 from .roots import march_step, next_eval

@@ -16,8 +16,8 @@ import math
 from typing import Any
 
 import numpy as np
-import taichi as ti
 
+from .._taichi import ti
 from .node import SDF, ArgumentTypeError, box_expand, box_intersection, box_union, check_scalar, sdf_methods
 from .program import SCALAR, Builder, instruction
 

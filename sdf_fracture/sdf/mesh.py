@@ -34,8 +34,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import taichi as ti
 
+from .._taichi import ti
 from .node import SDF, ArgumentTypeError, check_scalar
 from .program import F32_INT, VEC, instruction
 

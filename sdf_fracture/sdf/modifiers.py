@@ -9,8 +9,8 @@ noise.lipschitz`` (times sqrt(3) for the three channels of a warp).
 import math
 
 import numpy as np
-import taichi as ti
 
+from .._taichi import ti
 from .node import SDF, ArgumentTypeError, Field, box_expand, check_scalar, sdf_methods
 from .noise import Noise
 from .program import SCALAR, VEC, instruction

@@ -18,8 +18,8 @@ than the largest change between neighbouring grid points.
 """
 
 import numpy as np
-import taichi as ti
 
+from .._taichi import ti
 from .node import Field, check_scalar
 from .program import VEC, instruction
 

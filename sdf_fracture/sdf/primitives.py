@@ -9,8 +9,8 @@ built along z and mapped onto x or y by an exact cyclic permutation.
 from typing import Any
 
 import numpy as np
-import taichi as ti
 
+from .._taichi import ti
 from .node import (
     INF3,
     SDF,

@@ -10,8 +10,8 @@ import math
 from typing import Any
 
 import numpy as np
-import taichi as ti
 
+from .._taichi import ti
 from .node import (
     SDF,
     ArgumentTypeError,

@@ -63,3 +63,15 @@ def test_dual_tables_join_faces_only_where_ambiguous():
     assert tables.DUAL_LOOP_COUNT[64 * 0b00001001 + 0] == 2
     amb = int(tables.AMBIGUOUS[0b00001001])
     assert tables.DUAL_LOOP_COUNT[64 * 0b00001001 + amb] == 1
+
+
+def test_the_shipped_tables_are_a_fresh_build():
+    fresh = tables.build_tables()
+    assert tables.SHIPPED.is_file()
+    with np.load(tables.SHIPPED) as shipped:
+        assert sorted(shipped.files) == sorted(tables.NAMES)
+        for name in tables.NAMES:
+            assert shipped[name].dtype == fresh[name].dtype, name
+            np.testing.assert_array_equal(shipped[name], fresh[name], err_msg=name)
+            np.testing.assert_array_equal(getattr(tables, name), fresh[name], err_msg=name)
+    assert tables.MAX_TRIS == fresh["TRIS"].shape[1] // 3

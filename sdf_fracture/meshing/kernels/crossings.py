@@ -11,8 +11,7 @@ shape and pattern structure.
 
 from typing import Any
 
-import taichi as ti
-
+from ..._taichi import ti
 from ...backends.taichi_backend import DTYPES
 from ...sampling.roots import bracketed_root, cell_sampler, sign_sampler
 from .storage import (

@@ -9,8 +9,7 @@ use (``lattice_gradient``), compiled per shape and pattern structure.
 
 from typing import Any
 
-import taichi as ti
-
+from ..._taichi import ti
 from ...backends.taichi_backend import DTYPES
 from .storage import CURVED_TOL, I3, KINK_TOL, OCTANT_RADIUS, SMOOTH_TOL, SUB, corner, local, octant, slot
 

@@ -12,8 +12,8 @@ around an edge (:func:`ring_cell`).
 # ``ti.template()`` annotations at compile time.)
 
 import numpy as np
-import taichi as ti
 
+from ..._taichi import ti
 from .. import tables
 
 SUB = 4  # lattice points per sub-block side

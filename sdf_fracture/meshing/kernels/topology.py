@@ -13,8 +13,7 @@ table's loops) so that ``vertices.py`` writes them in one pass.
 
 from typing import Any
 
-import taichi as ti
-
+from ..._taichi import ti
 from ...backends.taichi_backend import DTYPES, KERNELS
 from .storage import I3, SUB, corner, local, nslot, ring_cell, slot
 

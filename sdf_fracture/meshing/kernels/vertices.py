@@ -9,8 +9,7 @@ per dtype.
 
 from typing import Any
 
-import taichi as ti
-
+from ..._taichi import ti
 from ...backends.taichi_backend import DTYPES, KERNELS
 from .. import tables
 from .storage import (

@@ -8,8 +8,7 @@ pieces a ray's box test lists (``ray_box``, ``collect``).
 
 from typing import Any
 
-import taichi as ti
-
+from ..._taichi import ti
 from .layout import BIG, MAX_CANDIDATES
 
 

@@ -8,8 +8,7 @@ picking).
 
 from typing import Any
 
-import taichi as ti
-
+from ..._taichi import ti
 from .. import look
 from .layout import (
     BIG,
