@@ -98,11 +98,13 @@ def run(seed):
     out["hulls"] = time.perf_counter() - t
     return frac, out
 
+t_setup = time.perf_counter() - t0  # import, sf.init and the scene (the modules it loads)
 frac, first = run(0)
 t = time.perf_counter()
 sim = sf.simulate(frac, seconds=2.0, fps=30)
 first["simulate"] = time.perf_counter() - t
 first["import"] = t_import
+first["setup"] = t_setup
 first["total"] = time.perf_counter() - t0
 _, again = run(1)
 print("RESULT " + json.dumps(dict(first=first, again=again, fragments=len(frac.fragments))))
@@ -218,7 +220,7 @@ def stages(sections: set[str], optimize: str) -> list[dict]:
             warm = _child(_README, cache, optimize=optimize)
         for label, res, target in (("empty Taichi cache", cold, 20.0), ("warm Taichi cache", warm, 4.0)):
             f = res["first"]
-            parts = ", ".join(f"{k} {f[k]:.2f}" for k in ("import", "cells", "fragments", "hulls", "simulate"))
+            parts = ", ".join(f"{k} {f[k]:.2f}" for k in ("setup", "cells", "fragments", "hulls", "simulate"))
             _row(rows, f"README example, new process, {label}", f["total"], target, parts)
         a = warm["again"]
         _row(

@@ -373,14 +373,15 @@ class PhysicsWorld:
         """Positions (n, 3) and quaternions (n, 4; x, y, z, w) mapping every
         fragment's rest-pose vertices ``v`` to ``R(q) v + t`` now."""
         n = len(self._bodies)
-        pos, quat = np.zeros((n, 3)), np.zeros((n, 4))
-        for i, body in enumerate(self._bodies):
-            p, q = pb.getBasePositionAndOrientation(body, physicsClientId=self._client)
-            com, axes, _ = self._rest[i]
-            r = Rotation.from_quat(q).as_matrix() @ axes.T  # rest pose -> now
-            pos[i] = np.array(p) - r @ com
-            quat[i] = Rotation.from_matrix(r).as_quat()
-        return pos, quat
+        if not n:
+            return np.zeros((0, 3)), np.zeros((0, 4))
+        got = [pb.getBasePositionAndOrientation(body, physicsClientId=self._client) for body in self._bodies]
+        p = np.array([g[0] for g in got], float)
+        com = np.array([r[0] for r in self._rest], float)
+        axes = np.array([r[1] for r in self._rest], float)
+        # rest pose -> now, for all bodies in one pass each
+        r = Rotation.from_quat(np.array([g[1] for g in got], float)).as_matrix() @ axes.transpose(0, 2, 1)
+        return p - np.einsum("nij,nj->ni", r, com), Rotation.from_matrix(r).as_quat()
 
     def transforms(self) -> np.ndarray:
         """(n, 4, 4) rigid transforms of every fragment now (world from rest)."""

@@ -809,9 +809,12 @@ class Fracture:
         kept_of = {int(cid): i for i, cid in enumerate(self.cell_ids)}
 
         def keys(fr: Fragment, faces: np.ndarray) -> list[bytes]:
-            # a seam triangle by its corners, in any order (both sides hold the same floats)
-            tri = fr.mesh.vertices[fr.mesh.faces[faces]]
-            return [b"".join(sorted(c.tobytes() for c in t)) for t in tri]
+            # a seam triangle by its corners, in any order (both sides hold the
+            # same floats): the corners' bits ordered, as one 72-byte string
+            bits = np.ascontiguousarray(fr.mesh.vertices[fr.mesh.faces[faces]], np.float64).view(np.uint64)
+            order = np.lexsort((bits[:, :, 2], bits[:, :, 1], bits[:, :, 0]), axis=-1)
+            rows = np.ascontiguousarray(np.take_along_axis(bits, order[:, :, None], axis=1)).reshape(len(bits), 9)
+            return rows.view("S72").ravel().tolist()
 
         seams = [(fr, np.flatnonzero(fr.neighbor >= 0)) for fr in frs]
         seam_keys = [keys(fr, inner) for fr, inner in seams]
