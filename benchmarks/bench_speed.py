@@ -362,9 +362,10 @@ def accuracy(quick: bool, full: bool) -> list[dict]:
     from references import fragment_volumes, voronoi_cell_manifold
 
     import sdf_fracture as sf
+    from sdf_fracture.sampling.mass import clear_reference_cache
 
     rows = []
-    chords = (1e-2, 1e-3, 1e-4) if quick else (1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5, 4e-6)
+    chords = (1e-2, 1e-3, 1e-4) if quick else (1e-2, 3e-3, 2e-3, 1e-3, 5e-4, 3e-4, 1e-4, 3e-5, 1e-5, 4e-6)
     traced = (1e-2,) if quick else (1e-2, 3e-3, 1e-3) + ((3e-4,) if full else ())
     segs = (64, 128, 256) if quick else (64, 128, 256, 512, 1024, 2048)
     for case, shape, seeds, solid_of, curved in _cases(quick):
@@ -375,6 +376,7 @@ def accuracy(quick: bool, full: bool) -> list[dict]:
                 shape, pattern, rtol=1e-1, method="trace" if method == "sphere tracing" else "auto"
             )
             for rtol in rtols:
+                clear_reference_cache()  # each estimate as an object's first (its reference volume too)
                 t = time.perf_counter()
                 m = sf.fragment_mass_properties(
                     shape, pattern, rtol=rtol, method="trace" if method == "sphere tracing" else "auto"

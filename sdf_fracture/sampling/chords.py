@@ -35,6 +35,7 @@ results are bit-identical whatever the thread count.
 
 import hashlib
 import linecache
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -488,6 +489,31 @@ def _kernel(program: Program, dtype: str) -> Any:
     return KERNELS.put(key, ns["chords"])
 
 
+def _directions(q: np.ndarray) -> np.ndarray:
+    """The third columns (..., 3) of :func:`_rotations` of ``q`` (the same
+    numbers), without the other six entries."""
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    return np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], -1)
+
+
+def _low_quantile(a: np.ndarray, q: float) -> np.ndarray:
+    """``np.quantile(a, q, axis=-1)`` (its linear method) for a small ``q``
+    from the two order statistics it needs (a partition, not a sort); inf
+    where they are: ``np.quantile`` gives nan there."""
+    n = a.shape[-1]
+    pos = q * (n - 1)
+    lo = int(math.floor(pos))
+    hi = min(lo + 1, n - 1)
+    t = pos - lo
+    part = np.partition(a, (lo, hi), axis=-1)
+    a0, a1 = part[..., lo], part[..., hi]
+    with np.errstate(invalid="ignore"):
+        # numpy's lerp: from the upper end when t >= 0.5 (bitwise its answer)
+        out = a1 - (a1 - a0) * (1 - t) if t >= 0.5 else a0 + (a1 - a0) * t
+    return np.where(np.isinf(a1), np.inf, out)
+
+
 def _rotations(q: np.ndarray) -> np.ndarray:
     """Rotation matrices (..., 3, 3) of the quaternions ``q`` (..., 4) (normalised here)."""
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
@@ -593,7 +619,10 @@ class ChordCaster:
         fval = shape(p)
         on = np.abs(fval) <= 1e-9 * self.scale  # on the object's surface, not on a wall inside it
         p, owner = p[on], owner[on]
-        g = np.stack([shape(p + eps * e) - shape(p - eps * e) for e in np.eye(3)], axis=1)
+        # the six offset points in one evaluation: +x, -x, +y, -y, +z, -z
+        step = np.concatenate([eps * np.eye(3), -eps * np.eye(3)])[[0, 3, 1, 4, 2, 5]]
+        f6 = np.asarray(shape((p[None] + step[:, None]).reshape(-1, 3))).reshape(6, len(p))
+        g = np.stack([f6[0] - f6[1], f6[2] - f6[3], f6[4] - f6[5]], axis=1)
         g /= np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-300)
         order = np.argsort(owner, kind="stable")
         cut = np.searchsorted(owner[order], np.arange(self.n_cells + 1))
@@ -623,30 +652,31 @@ class ChordCaster:
         for k, g in enumerate(rngs):  # each cell's draws from its own stream, then one conversion for all
             q[k] = g.normal(size=(runs * CANDIDATES, 4))
             shift[k] = g.uniform(0.0, 1.0, (runs, 2))
-        rot = _rotations(q).reshape(nc, runs, CANDIDATES, 3, 3)
-        # the ray direction (third column) farthest from lying in a face of the cell
-        score = np.abs(np.einsum("crai,cki->crak", rot[..., 2], self.normals[cells])).min(axis=3)
+        # the candidates' ray directions alone (the third columns of their
+        # rotations), (nc, runs * CANDIDATES, 3); the picked ones' full rotations below
+        d = _directions(q)
+        # the ray direction farthest from lying in a face of the cell: one
+        # batched product per cell against its walls and the primitives' flat faces
+        score = np.abs(d @ self.normals[cells].transpose(0, 2, 1)).min(axis=2)
         if len(self.flat_normals):
-            score = np.minimum(score, np.abs(rot[..., 2] @ self.flat_normals.T).min(axis=3))
+            score = np.minimum(score, np.abs(d @ self.flat_normals.T).min(axis=2))
         if len(self.axes):
-            along = np.abs(rot[..., 2] @ self.axes.T).max(axis=3)
+            along = np.abs(d @ self.axes.T).max(axis=2)
             score = np.minimum(score, np.sqrt(np.maximum(1.0 - along**2, 0.0)))
         if self.surface is not None:
             # and, where the rays met curved surfaces in the cell, from grazing them
             # (a silhouette is where the chord has its square-root edge)
             seen = self.surface[cells]  # (nc, m, 3), zero rows where nothing was seen
-            has = np.linalg.norm(seen, axis=2) > 0
+            has = np.einsum("cmi,cmi->cm", seen, seen) > 0
             steer = np.flatnonzero(has.any(axis=1))  # the cells that saw some surface
             if len(steer):
-                graze = np.abs(np.einsum("crai,cmi->cram", rot[steer, ..., 2], seen[steer]))
-                with np.errstate(invalid="ignore"):  # a cell that saw one normal: inf - inf where it interpolates
-                    lowest = np.quantile(
-                        np.where(has[steer][:, None, None, :], graze, np.inf), SURFACE_QUANTILE, axis=3
-                    )
+                graze = np.abs(d[steer] @ seen[steer].transpose(0, 2, 1))
+                lowest = _low_quantile(np.where(has[steer][:, None, :], graze, np.inf), SURFACE_QUANTILE)
                 score[steer] = np.minimum(score[steer], np.where(np.isfinite(lowest), lowest, 1.0))
-        pick = score.argmax(axis=2)
-        rot = np.take_along_axis(rot, pick[:, :, None, None, None], axis=2)[:, :, 0]  # (nc, runs, 3, 3)
-        proj = np.einsum("ckj,crji->crki", self.padded[cells], rot)  # coordinates along u, v, d
+        pick = score.reshape(nc, runs, CANDIDATES).argmax(axis=2)
+        q = np.take_along_axis(q.reshape(nc, runs, CANDIDATES, 4), pick[:, :, None, None], axis=2)[:, :, 0]
+        rot = _rotations(q)  # (nc, runs, 3, 3)
+        proj = self.padded[cells][:, None] @ rot  # (nc, runs, kv, 3): coordinates along u, v, d
         lo, hi = proj.min(axis=2), proj.max(axis=2)  # (nc, runs, 3)
         ext = np.maximum(hi - lo, 1e-12 * self.scale)
         h = np.sqrt(ext[..., 0] * ext[..., 1] / np.asarray(rays, np.float64)[:, None])
@@ -711,7 +741,7 @@ class ChordCaster:
         walks = int(acc[:, :, 20].sum())
         got = None
         if record:
-            got = dict(ff=ff, fi=fi, n_rays=n_rays, offsets=offsets, rec=rec.astype(np.float64))
+            got = dict(ff=ff, fi=fi, n_rays=n_rays, offsets=offsets, rec=rec.astype(np.float64, copy=False))
         return mom, walks + int(n_rays.sum()), got
 
 

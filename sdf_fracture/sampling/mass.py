@@ -43,9 +43,11 @@ of the bounds' half-diagonal, so objects far from the origin or at any scale
 keep their relative precision; kernels are float64 by default.
 """
 
+import hashlib
 import logging
 import math
 import warnings
+from collections import OrderedDict
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
@@ -798,6 +800,16 @@ REFERENCE_RTOL = 0.02
 """Relative standard error the reference volume estimate refines to."""
 REFERENCE_MAX_RAYS = 1 << 18
 """Most rays per run the reference volume estimate spends (a sparse object)."""
+REFERENCE_CACHE_SIZE = 32
+"""Objects whose reference volume is remembered (:func:`clear_reference_cache`)."""
+_REFERENCE_CACHE: OrderedDict[tuple, float] = OrderedDict()
+
+
+def clear_reference_cache() -> None:
+    """Forget the remembered reference volumes (each object's costs 2-4 ms
+    again on its next estimate; for timing a first fracture)."""
+    _REFERENCE_CACHE.clear()
+
 
 SEE_SURFACES_CELL_RAYS = 1 << 13
 """Rays (all runs) a cell's next level must need before the normals its first
@@ -965,6 +977,24 @@ def _reference_volume(shape: SDF, local: SDF, caster, seed: int, dtype: str) -> 
     from .chords import ChordCaster
 
     lo, hi = shape.bounds
+    # a function of the object (structure, parameters, bounds), the seed and
+    # the precision alone: remembered, as a real-time loop breaks one object
+    # many times (the same number, bit for bit)
+    program = local.program()
+    key = (
+        program.key,
+        hashlib.sha1(program.param_array(np.float64).tobytes()).hexdigest(),
+        np.asarray(lo, np.float64).tobytes(),
+        np.asarray(hi, np.float64).tobytes(),
+        int(seed),
+        dtype,
+        float(caster.scale),
+        int(caster.modes.shape[1]),
+    )
+    hit = _REFERENCE_CACHE.get(key)
+    if hit is not None:
+        _REFERENCE_CACHE.move_to_end(key)
+        return hit
     centre = (lo + hi) / 2
     planes = np.asarray(box_halfspaces(lo, hi), float)
     local_planes = np.column_stack([planes[:, :3], planes[:, 3] - planes[:, :3] @ centre])
@@ -985,7 +1015,11 @@ def _reference_volume(shape: SDF, local: SDF, caster, seed: int, dtype: str) -> 
         v = got[:, 0, 0]
         mean, err = float(v.mean()), float(v.std(ddof=1) / math.sqrt(len(v)))
         if (mean > 0 and err <= REFERENCE_RTOL * mean) or rays >= REFERENCE_MAX_RAYS:
-            return max(mean, 0.0) * caster.scale**3
+            out = max(mean, 0.0) * caster.scale**3
+            _REFERENCE_CACHE[key] = out
+            while len(_REFERENCE_CACHE) > REFERENCE_CACHE_SIZE:
+                _REFERENCE_CACHE.popitem(last=False)
+            return out
         rays *= 4
 
 

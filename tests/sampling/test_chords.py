@@ -198,11 +198,17 @@ def test_box_cells_and_placed_patterns_take_the_exact_path():
 
 
 def test_same_seed_same_bits_and_bad_input():
+    from sdf_fracture.sampling import mass
+
     shape = sf.csg_scene()
     pattern = sf.voronoi(sf.uniform_seeds(16, (-0.7,) * 3, (0.7,) * 3, seed=2))
+    mass.clear_reference_cache()
     a = fragment_mass_properties(shape, pattern, rtol=1e-3, seed=5, method="chords")
-    b = fragment_mass_properties(shape, pattern, rtol=1e-3, seed=5, method="chords")
+    assert len(mass._REFERENCE_CACHE) == 1
+    b = fragment_mass_properties(shape, pattern, rtol=1e-3, seed=5, method="chords")  # the remembered reference
     assert np.array_equal(a.volume, b.volume) and np.array_equal(a.inertia, b.inertia)
+    fragment_mass_properties(shape.translate((0.01, 0, 0)), pattern, rtol=1e-2, seed=5, method="chords")
+    assert len(mass._REFERENCE_CACHE) == 2  # another object, its own reference
     c = fragment_mass_properties(shape, pattern, rtol=1e-3, seed=6, method="chords")
     assert not np.array_equal(a.volume, c.volume)
     with pytest.raises(ValueError, match="method='chords' needs"):
@@ -211,6 +217,21 @@ def test_same_seed_same_bits_and_bad_input():
         mass_properties(shape, method="exact")
     with pytest.raises(ValueError, match="method='chords' needs"):
         fragment_mass_properties(shape, sf.radial(3, 8), method="chords")
+
+
+def test_low_quantile_is_numpys_linear_quantile():
+    from sdf_fracture.sampling.chords import _low_quantile
+
+    rng = np.random.default_rng(3)
+    a = rng.uniform(size=(5, 7, 48))
+    a[0, :, 1:] = np.inf  # one finite value: numpy interpolates inf - inf there
+    a[1, 0, :] = np.inf
+    for q in (0.0, 0.02, 0.3, 0.6):
+        ref = np.quantile(a, q, axis=-1)
+        got = _low_quantile(a, q)
+        finite = np.isfinite(ref)
+        assert np.array_equal(got[finite], ref[finite])
+        assert not np.isfinite(got[~finite]).any()
 
 
 def test_batch_enumeration_matches_qhull_on_cells_outside_the_box():
