@@ -11,13 +11,26 @@ the compiled kernel; only a change of structure compiles.
 
 The generated module also defines ``sdf(p, prm)`` as a ``ti.func``, which later
 stages (sphere tracing, meshing, rendering) call inside their own kernels via
-:func:`compiled`.
+:func:`compiled`.  Its instructions' bodies are pasted into it as text (their
+locals renamed, their parameters replaced by the arguments, a parameter the
+body writes to copied first, as Taichi copies arguments) rather than called:
+Taichi inlines every ``ti.func`` call anyway, but a call costs its frontend a
+parse and argument copies, and LLVM the temporaries, at each of the places the
+meshing kernels inline ``sdf``.  The same numbers bit for bit
+(``tests/backends/test_taichi_backend.py`` runs every instruction both ways);
+an instruction whose body is not plain text (a closure, an early ``return``)
+is called as before.
 """
 
 from __future__ import annotations
 
+import ast
+import builtins
+import copy
 import hashlib
+import inspect
 import linecache
+import textwrap
 from dataclasses import dataclass
 from typing import Any
 
@@ -100,15 +113,145 @@ def _param_exprs(op) -> list[str]:
     ]
 
 
-def generate_source(program: Program, dtype: str = "f32") -> str:
-    """Python/Taichi source of the ``sdf`` ti.func and two kernels."""
+@dataclass(frozen=True)
+class _Body:
+    """An instruction's ``ti.func`` as text to paste: its parameters, which
+    of them its body assigns to, its statements before the final ``return``
+    and that return's expression (ASTs), and the module globals it reads."""
+
+    params: tuple[str, ...]
+    assigned: frozenset[str]
+    locals_: frozenset[str]
+    statements: tuple[ast.stmt, ...]
+    result: ast.expr
+    globals_: dict[str, Any]
+
+
+_BODIES: dict[str, _Body | None] = {}
+
+
+def _body(name: str) -> _Body | None:
+    """The inlinable form of instruction ``name``'s ``ti.func`` (once per
+    instruction), or None where it is not straight text: a closure, a
+    ``return`` anywhere but last, no source."""
+    if name in _BODIES:
+        return _BODIES[name]
+    out = None
+    fn = getattr(getattr(INSTRUCTIONS[name].taichi, "func", None), "func", None)
+    if fn is not None and not fn.__code__.co_freevars:
+        try:
+            tree = ast.parse(textwrap.dedent(inspect.getsource(fn))).body[0]
+        except (OSError, TypeError, SyntaxError):
+            tree = None
+        if isinstance(tree, ast.FunctionDef) and not tree.args.vararg and not tree.args.kwarg:
+            body = list(tree.body)
+            if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+                body = body[1:]  # the docstring
+            returns = [n for n in ast.walk(tree) if isinstance(n, ast.Return)]
+            if body and isinstance(body[-1], ast.Return) and body[-1].value is not None and len(returns) == 1:
+                params = tuple(a.arg for a in tree.args.args)
+                stored = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)}
+                # a parameter written to (whole, or an element of it) is copied first, as Taichi does
+                written = set(stored) & set(params)
+                for n in ast.walk(tree):
+                    if isinstance(n, (ast.Subscript, ast.Attribute)) and isinstance(n.ctx, ast.Store):
+                        base = n.value
+                        while isinstance(base, (ast.Subscript, ast.Attribute)):
+                            base = base.value
+                        if isinstance(base, ast.Name) and base.id in params:
+                            written.add(base.id)
+                loads = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Load)}
+                free = loads - stored - set(params)
+                missing = [g for g in free if g not in fn.__globals__ and not hasattr(builtins, g)]
+                if not missing:
+                    out = _Body(
+                        params,
+                        frozenset(written),
+                        frozenset(stored - set(params)),
+                        tuple(body[:-1]),
+                        body[-1].value,
+                        {g: fn.__globals__[g] for g in free if g in fn.__globals__},
+                    )
+    _BODIES[name] = out
+    return out
+
+
+class _Rename(ast.NodeTransformer):
+    """Names of one pasted body: its locals prefixed, its parameters
+    replaced by the caller's expressions (or their copies), its globals by
+    the generated module's aliases for them."""
+
+    def __init__(self, mapping: dict[str, ast.expr]):
+        self.mapping = mapping
+
+    def visit_Name(self, node: ast.Name) -> ast.AST:
+        hit = self.mapping.get(node.id)
+        if hit is None:
+            return node
+        if isinstance(hit, ast.Name):
+            return ast.copy_location(ast.Name(hit.id, node.ctx), node)
+        return ast.copy_location(copy.deepcopy(hit), node)
+
+
+def _pasted(op, args: list[str], namespace: dict[str, Any]) -> list[str] | None:
+    """Lines computing ``v{op.out}`` with instruction ``op``'s body pasted in
+    (no ``ti.func`` call), or None to call it instead."""
+    body = _body(op.name)
+    if body is None or len(args) != len(body.params):
+        return None
+    prefix = f"_{op.out}_"
+    mapping: dict[str, ast.expr] = {}
+    lines = []
+    uses: dict[str, int] = {}
+    for node in ast.walk(ast.Module(body=[*body.statements, ast.Expr(body.result)], type_ignores=[])):
+        if isinstance(node, ast.Name) and node.id in body.params:
+            uses[node.id] = uses.get(node.id, 0) + 1
+    for param, arg in zip(body.params, args, strict=True):
+        expr = ast.parse(arg, mode="eval").body
+        simple = isinstance(expr, (ast.Name, ast.Constant)) or (
+            isinstance(expr, ast.Subscript) and isinstance(expr.value, ast.Name)
+        )
+        if param in body.assigned or (not simple and uses.get(param, 0) > 1):
+            lines.append(f"    {prefix}{param} = {arg}")
+            mapping[param] = ast.Name(prefix + param, ast.Load())
+        else:
+            mapping[param] = expr
+    for name in body.locals_:
+        mapping[name] = ast.Name(prefix + name, ast.Load())
+    for name, value in body.globals_.items():
+        if namespace.setdefault(name, value) is not value:  # another object of that name: an alias
+            alias = f"G_{op.name}_{name}"
+            namespace[alias] = value
+            mapping[name] = ast.Name(alias, ast.Load())
+    rename = _Rename(mapping)
+    for st in body.statements:
+        text = ast.unparse(rename.visit(copy.deepcopy(st)))
+        lines += ["    " + ln for ln in text.splitlines()]
+    lines.append(f"    v{op.out} = {ast.unparse(rename.visit(copy.deepcopy(body.result)))}")
+    return lines
+
+
+PASTE = True
+"""Paste the instructions' bodies into the generated ``sdf`` rather than call
+their ``ti.func`` (module notes: the same numbers, less for Taichi and LLVM
+to compile at each of the thirty-odd places the meshing kernels inline it)."""
+
+
+def generate_source(program: Program, dtype: str = "f32", namespace: dict[str, Any] | None = None) -> str:
+    """Python/Taichi source of the ``sdf`` ti.func and two kernels; with a
+    ``namespace`` (the one the source will run in) and :data:`PASTE`, the
+    instructions' bodies pasted in, the globals they read added to it."""
     lines = ["@ti.func", "def sdf(v0, prm: ti.template()):"]
     for op in program.ops:
         args = [f"v{a}" for a in op.args]
         if INSTRUCTIONS[op.name].table:
             args.append("prm")
         args += _param_exprs(op) + [str(s) for s in op.static]
-        lines.append(f"    v{op.out} = T_{op.name}({', '.join(args)})")
+        pasted = _pasted(op, args, namespace) if namespace is not None and PASTE else None
+        if pasted is None:
+            lines.append(f"    v{op.out} = T_{op.name}({', '.join(args)})")
+        else:
+            lines += pasted
     lines.append(f"    return v{program.output}")
     out_t = "ti.types.vector(2, F)" if program.kinds[program.output] == CELL else "F"
     lines += [
@@ -148,13 +291,13 @@ def compiled(node: Node, dtype: str = "f32") -> CompiledSDF:
     hit = KERNELS.get(("sdf", *cache_key))
     if hit is not None:
         return hit
-    source = generate_source(program, dtype)
+    namespace: dict[str, Any] = {"ti": ti, "F": DTYPES[dtype][0]}
+    namespace.update({f"T_{name}": ins.taichi for name, ins in INSTRUCTIONS.items()})
+    source = generate_source(program, dtype, namespace)
     digest = hashlib.sha1(source.encode()).hexdigest()[:16]
     filename = f"<sdf_fracture-kernel-{digest}-{dtype}>"
     # Taichi reads kernel source through inspect/linecache
     linecache.cache[filename] = (len(source), None, source.splitlines(True), filename)
-    namespace: dict[str, Any] = {"ti": ti, "F": DTYPES[dtype][0]}
-    namespace.update({f"T_{name}": ins.taichi for name, ins in INSTRUCTIONS.items()})
     exec(compile(source, filename, "exec", dont_inherit=True), namespace)  # noqa: S102 - our own generated code
     _STATS["builds"] += 1
     return KERNELS.put(("sdf", *cache_key), CompiledSDF(cache_key, dtype, source, namespace))

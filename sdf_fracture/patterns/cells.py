@@ -17,6 +17,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .._taichi import ti
+from .._ti_math import dot3, norm3, norm_sqr3
 from ..sdf.program import CELL, SCALAR, VEC, instruction
 
 NO_WALL = 1e30
@@ -39,7 +40,7 @@ def _np_interval_box(p, lo, hi):
 @ti.func
 def ti_interval_box(p, lo, hi):
     q = ti.max(lo - p, p - hi)
-    return ti.max(q, 0.0).norm() + ti.min(ti.max(q[0], q[1], q[2]), 0.0)
+    return norm3(ti.max(q, 0.0)) + ti.min(ti.max(q[0], q[1], q[2]), 0.0)
 
 
 instruction(
@@ -350,7 +351,7 @@ def ti_voronoi(p, prm: ti.template(), off):
         c[a] = ti.cast(ti.math.clamp(cf[a], 0.0, 0.0 + dims[a] - 1), ti.i32)
     bi = ti.cast(prm[rep0 + (c[0] * dims[1] + c[1]) * dims[2] + c[2]], ti.i32)
     s1 = ti.Vector([prm[s0 + 3 * bi], prm[s0 + 3 * bi + 1], prm[s0 + 3 * bi + 2]])
-    best = (x - s1).norm_sqr()
+    best = norm_sqr3(x - s1)
     # walk; each pass also takes the walls of the current seed, so the last
     # pass (the one that finds no nearer neighbour) leaves the answer
     wall = 0.0 * x[0] + BIG
@@ -364,15 +365,15 @@ def ti_voronoi(p, prm: ti.template(), off):
         for t in range(ti.cast(prm[nb0 + bi], ti.i32), ti.cast(prm[nb0 + bi + 1], ti.i32)):
             j = ti.cast(prm[nb0 + n + 1 + t], ti.i32)
             sj = ti.Vector([prm[s0 + 3 * j], prm[s0 + 3 * j + 1], prm[s0 + 3 * j + 2]])
-            d2 = (x - sj).norm_sqr()
+            d2 = norm_sqr3(x - sj)
             if d2 < best:
                 best = d2
                 nxt = j
                 moving = 1
             e = sj - s1
-            le = e.norm()
+            le = norm3(e)
             if le > 0:  # seeds are merged far above float32 resolution; guard anyway
-                wall = ti.min(wall, 0.5 * le - u.dot(e) / le)
+                wall = ti.min(wall, 0.5 * le - dot3(u, e) / le)
         bi = nxt
     return ti.Vector([0.0 * x[0] + bi, wall])
 

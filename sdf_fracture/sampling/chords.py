@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from .._taichi import ti
+from .._ti_math import dot3
 from ..backends.taichi_backend import DTYPES, KERNELS, _param_exprs
 from ..sdf.program import INSTRUCTIONS, SCALAR, Program
 
@@ -99,7 +100,7 @@ def _quadric(a, b, c):
 @ti.func
 def R_sphere(o, d, c, r):
     oc = o - c
-    return _quadric(d.dot(d), oc.dot(d), oc.dot(oc) - r * r)
+    return _quadric(dot3(d, d), dot3(oc, d), dot3(oc, oc) - r * r)
 
 
 @ti.func
@@ -147,12 +148,12 @@ def R_capsule(o, d, a, bb, r):
     # convex: one interval, the hull of the wall's (a cylinder about a-b, cut
     # to the segment) and the two end balls'
     ba = bb - a
-    ln = ti.sqrt(ba.dot(ba))
+    ln = ti.sqrt(dot3(ba, ba))
     u = ba / ti.max(ln, 1e-300)
     oa = o - a
-    dp = d - d.dot(u) * u
-    op = oa - oa.dot(u) * u
-    wall = _slab(oa.dot(u), d.dot(u), 0.0 * r, ln, _quadric(dp.dot(dp), op.dot(dp), op.dot(op) - r * r))
+    dp = d - dot3(d, u) * u
+    op = oa - dot3(oa, u) * u
+    wall = _slab(dot3(oa, u), dot3(d, u), 0.0 * r, ln, _quadric(dot3(dp, dp), dot3(op, dp), dot3(op, op) - r * r))
     end_a = R_sphere(o, d, a, r)
     end_b = R_sphere(o, d, bb, r)
     lo = ti.min(end_a[0], end_b[0])
@@ -165,8 +166,8 @@ def R_capsule(o, d, a, bb, r):
 
 @ti.func
 def R_plane(o, d, n, offset):
-    nd = n.dot(d)
-    val = n.dot(o) - offset
+    nd = dot3(n, d)
+    val = dot3(n, o) - offset
     z = 0.0 * val
     iv = ti.Vector([z + BIG, z - BIG])
     if nd > 0:
@@ -182,7 +183,7 @@ def R_plane(o, d, n, offset):
 def R_ellipsoid(o, d, radii):
     oe = o / radii
     de = d / radii
-    return _quadric(de.dot(de), oe.dot(de), oe.dot(oe) - 1.0)
+    return _quadric(dot3(de, de), dot3(oe, de), dot3(oe, oe) - 1.0)
 
 
 @ti.func

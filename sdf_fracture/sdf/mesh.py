@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from .._taichi import ti
+from .._ti_math import norm3
 from .node import SDF, ArgumentTypeError, check_scalar
 from .program import F32_INT, VEC, instruction
 
@@ -261,7 +262,7 @@ def ti_mesh_grid(p, prm: ti.template(), off):
     map0 = base + 10
     data0 = map0 + ti.cast(prm[base + 9], ti.i32)
     x = (p - lo) / h
-    ext = ti.max(ti.max(-x, x - cells), 0.0).norm() * h
+    ext = norm3(ti.max(ti.max(-x, x - cells), 0.0)) * h
     out = band + ext
     if ext <= 0:
         nb = ti.cast(cells, ti.i32) // brick

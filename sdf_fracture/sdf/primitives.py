@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from .._taichi import ti
+from .._ti_math import dot3, norm3
 from .node import (
     INF3,
     SDF,
@@ -33,7 +34,7 @@ def _np_sphere(p, c, r):
 
 @ti.func
 def ti_sphere(p, c, r):
-    return (p - c).norm() - r
+    return norm3(p - c) - r
 
 
 instruction("sphere", args=[VEC], params=[3, 1], numpy=_np_sphere, taichi=ti_sphere, glsl="fSphere")
@@ -73,7 +74,7 @@ def _np_round_box(p, c, h, r):
 @ti.func
 def ti_round_box(p, c, h, r):
     q = ti.abs(p - c) - h + r
-    return ti.max(q, 0.0).norm() + ti.min(ti.max(q[0], q[1], q[2]), 0.0) - r
+    return norm3(ti.max(q, 0.0)) + ti.min(ti.max(q[0], q[1], q[2]), 0.0) - r
 
 
 instruction("round_box", args=[VEC], params=[3, 3, 1], numpy=_np_round_box, taichi=ti_round_box, glsl="fRoundBox")
@@ -254,8 +255,8 @@ def ti_capsule(p, a, bb, r):
     pa = p - a
     ba = bb - a
     # a == b gives pa . ba = 0, hence h = 0 (no literal-typed variable: f64 stays f64)
-    h = ti.math.clamp(pa.dot(ba) / ti.max(ba.dot(ba), 1e-30), 0.0, 1.0)
-    return (pa - h * ba).norm() - r
+    h = ti.math.clamp(dot3(pa, ba) / ti.max(dot3(ba, ba), 1e-30), 0.0, 1.0)
+    return norm3(pa - h * ba) - r
 
 
 instruction("capsule", args=[VEC], params=[3, 3, 1], numpy=_np_capsule, taichi=ti_capsule, glsl="fCapsule")
@@ -333,7 +334,7 @@ def _np_plane(p, n, offset):
 
 @ti.func
 def ti_plane(p, n, offset):
-    return p.dot(n) - offset
+    return dot3(p, n) - offset
 
 
 instruction("plane", args=[VEC], params=[3, 1], numpy=_np_plane, taichi=ti_plane, glsl="fPlane")
@@ -378,7 +379,7 @@ def _np_ellipsoid(p, radii):
 
 @ti.func
 def ti_ellipsoid(p, radii):
-    return ((p / radii).norm() - 1.0) * ti.min(radii[0], radii[1], radii[2])
+    return (norm3(p / radii) - 1.0) * ti.min(radii[0], radii[1], radii[2])
 
 
 instruction("ellipsoid", args=[VEC], params=[3], numpy=_np_ellipsoid, taichi=ti_ellipsoid, glsl="fEllipsoid")

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from .._taichi import ti
+from .._ti_math import dot3
 from .node import (
     SDF,
     ArgumentTypeError,
@@ -44,7 +45,7 @@ def _np_linear(p, r0, r1, r2):
 
 @ti.func
 def ti_linear(p, r0, r1, r2):
-    return ti.Vector([p.dot(r0), p.dot(r1), p.dot(r2)])
+    return ti.Vector([dot3(p, r0), dot3(p, r1), dot3(p, r2)])
 
 
 def _np_mul_point(p, s):

@@ -12,6 +12,7 @@ shape and pattern structure.
 from typing import Any
 
 from ..._taichi import ti
+from ..._ti_math import dot3, norm3, outer3
 from ...backends.taichi_backend import DTYPES
 from ...sampling.roots import bracketed_root, cell_sampler, sign_sampler
 from .storage import (
@@ -152,24 +153,25 @@ def crossing_kernels(f: Any, g: Any, has_pattern: bool, dtype: str, field: dict[
                     # gradient, and the ends' values differ by its step):
                     # the edge lies on it, as the region of one piece of a
                     # CSG of planes is convex
-                    lmin = ti.min(la.norm(), lb.norm())
-                    if (la - lb).norm() <= SMOOTH_TOL * lmin and ti.abs(
-                        fb - fa - 0.5 * (la + lb).dot(d)
-                    ) <= SMOOTH_TOL * lmin:
+                    lmin = ti.min(norm3(la), norm3(lb))
+                    if (
+                        norm3(la - lb) <= SMOOTH_TOL * lmin
+                        and ti.abs(fb - fa - 0.5 * dot3(la + lb, d)) <= SMOOTH_TOL * lmin
+                    ):
                         ga = la
                         gb = lb
                         use = True
                 if use:
-                    da = ga.dot(d)
-                    db = gb.dot(d)
+                    da = dot3(ga, d)
+                    db = dot3(gb, d)
                     t = fa / (fa - fb)
                     for _ in range(4):
                         pv, pd = hermite(t, fa, da, fb, db)
                         if pd != 0:
                             t = ti.min(ti.max(t - pv / pd, 0.0), 1.0)
                     gt = (1.0 - t) * ga + t * gb
-                    slope = gt.dot(d)
-                    if ti.abs(slope) > 0.1 * gt.norm():
+                    slope = dot3(gt, d)
+                    if ti.abs(slope) > 0.1 * norm3(gt):
                         ft = f(p0 + t * h * d, prm)
                         n_eval += 1
                         step = ft / slope
@@ -253,7 +255,7 @@ def crossing_kernels(f: Any, g: Any, has_pattern: bool, dtype: str, field: dict[
                                         mean += 0.25 * val
                                     n_eval += 4
                                     grad = g4 / (4.0 * eps)
-                                    pred = grad.dot(xin - x)
+                                    pred = dot3(grad, xin - x)
                                     if inside and ti.abs(mean - pred) <= 0.1 * ti.abs(pred):
                                         nv = g4
                                         found = True
@@ -263,7 +265,7 @@ def crossing_kernels(f: Any, g: Any, has_pattern: bool, dtype: str, field: dict[
                                 off = tetra(c)
                                 nv += off * wall_signed(x + eps * off, pprm, ca)
                             n_eval += 4
-            nn = nv.norm()
+            nn = norm3(nv)
             if nn > 0:
                 nv = nv / nn
             xp[e] = x
@@ -288,10 +290,10 @@ def crossing_kernels(f: Any, g: Any, has_pattern: bool, dtype: str, field: dict[
                     gv += off * f(pos + 0.05 * h * off, prm)
                 gv = gv / (0.2 * h)
                 fv = f(pos, prm)
-                g2 = gv.dot(gv)
+                g2 = dot3(gv, gv)
                 if g2 > 0:
                     step = fv * gv / g2
-                    if step.norm() < h:
+                    if norm3(step) < h:
                         pos -= step
             vpos[which[i]] = pos
 
@@ -381,13 +383,13 @@ def crossing_kernels(f: Any, g: Any, has_pattern: bool, dtype: str, field: dict[
                             val = wall_signed(x + eps * off, pprm, lab)
                         gv += off * val
                     n_eval += 4
-                    gn = gv.norm()
+                    gn = norm3(gv)
                     if gn > 0:
                         nv = gv / gn
                         dist = fv if kind == 0 else miss  # the quantity's value at x
                         xw = (x - dist * nv - cell_lo) / h
-                        ata += nv.outer_product(nv)
-                        atb += nv * nv.dot(xw - mass)
+                        ata += outer3(nv, nv)
+                        atb += nv * dot3(nv, xw - mass)
                         xs = solve(mass, ata, atb, ti.select(crowded(ls), COMPLETE_MARGIN, 1e9))
                         xs = ti.min(ti.max(xs, -COMPLETE_MARGIN), 1.0 + COMPLETE_MARGIN)
                         x = cell_lo + xs * h

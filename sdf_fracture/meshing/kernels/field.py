@@ -10,6 +10,7 @@ use (``lattice_gradient``), compiled per shape and pattern structure.
 from typing import Any
 
 from ..._taichi import ti
+from ..._ti_math import dot3, norm3
 from ...backends.taichi_backend import DTYPES
 from .storage import CURVED_TOL, I3, KINK_TOL, OCTANT_RADIUS, SMOOTH_TOL, SUB, corner, local, octant, slot
 
@@ -219,14 +220,14 @@ def field_kernels(f: Any, g: Any, has_pattern: bool, dtype: str) -> dict[str, An
                 ok_d, vd = sampled(q + ti.cast(step, ti.i32), m_kept, top, subs, ntop, vals, labs, olab)
                 if not ok_d:
                     sided = False
-                s1 = ti.max(s1, ti.abs(vd - fq - both.dot(sg * gl)))
-        nc = gc.norm()
+                s1 = ti.max(s1, ti.abs(vd - fq - dot3(both, sg * gl)))
+        nc = norm3(gc)
         sc = ti.cast(-1.0, F)
         if central and nc > 0:
             sc = s2 / nc
             if curved and s3 <= KINK_TOL * nc:
                 sc *= SMOOTH_TOL / CURVED_TOL
-        nl = gl.norm()
+        nl = norm3(gl)
         sl = ti.cast(-1.0, F)
         if sided and nl > 0:
             sl = s1 / nl

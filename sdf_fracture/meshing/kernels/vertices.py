@@ -10,6 +10,7 @@ per dtype.
 from typing import Any
 
 from ..._taichi import ti
+from ..._ti_math import dot3, norm3, norm_sqr3, outer3
 from ...backends.taichi_backend import DTYPES, KERNELS
 from .. import tables
 from .storage import (
@@ -110,14 +111,14 @@ def vertex_kernels(dtype: str) -> dict[str, Any]:
                     if w[i] > tol * wmax:
                         rank += 1
                         col = ti.Vector([v[0, i], v[1, i], v[2, i]])
-                        off += col * (col.dot(atb) / w[i])
-                        kept += col.outer_product(col)
+                        off += col * (dot3(col, atb) / w[i])
+                        kept += outer3(col, col)
                 x0 = mass + off
                 x = x0
                 if rank < 3:
                     for _ in range(QEF_SLIDE_STEPS):
                         y = ti.min(ti.max(x, 0.0), 1.0)
-                        if (y - x).norm_sqr() == 0.0:
+                        if norm_sqr3(y - x) == 0.0:
                             break  # inside the cell already
                         x = y - kept @ (y - x0)
                 if x.min() >= -margin and x.max() <= 1.0 + margin:
@@ -183,8 +184,8 @@ def vertex_kernels(dtype: str) -> dict[str, Any]:
                             cnt += 1
                         else:
                             nv = nrm[e]
-                            ata += nv.outer_product(nv)
-                            atb += nv * nv.dot(x - mass)
+                            ata += outer3(nv, nv)
+                            atb += nv * dot3(nv, x - mass)
             if pass_ == 0:
                 if cnt > 0:
                     mass /= cnt
@@ -195,7 +196,7 @@ def vertex_kernels(dtype: str) -> dict[str, Any]:
         if use_qef:
             x = solve(mass, ata, atb, margin)
             xc = ti.min(ti.max(x, -QEF_MARGIN), 1.0 + QEF_MARGIN)
-            clamped = (xc - x).norm() > 1e-6
+            clamped = norm3(xc - x) > 1e-6
             x = xc
         return cell_lo + x * h, clamped, mass, ata, atb
 
@@ -385,8 +386,8 @@ def vertex_kernels(dtype: str) -> dict[str, Any]:
                 t0 = ti.Vector([-1, -1, -1], ti.i32)
                 t1 = ti.Vector([-1, -1, -1], ti.i32)
                 if quad[0] >= 0:
-                    d02 = (vpos[quad[0]] - vpos[quad[2]]).norm()
-                    d13 = (vpos[quad[1]] - vpos[quad[3]]).norm()
+                    d02 = norm3(vpos[quad[0]] - vpos[quad[2]])
+                    d13 = norm3(vpos[quad[1]] - vpos[quad[3]])
                     # ties split on the same diagonal from both sides (side 1 is reversed)
                     if d02 < d13 or (d02 == d13 and side == 0):
                         t0 = ti.Vector([quad[0], quad[1], quad[2]])
