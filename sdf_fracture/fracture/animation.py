@@ -13,7 +13,6 @@ import os
 from pathlib import Path
 
 import numpy as np
-import pygltflib
 import trimesh
 
 from .._files import atomic_write
@@ -47,6 +46,8 @@ def export_animation(fracture: Fracture, sim: Simulation, path: str | os.PathLik
     if sim.positions.shape[1] != len(fracture.fragments):
         raise ValueError("export_animation: the simulation does not belong to this fracture")
     scene, names = _fragment_scene(fracture)
+    import pygltflib  # only here: 70 ms of imports a process that exports no animation skips
+
     gltf = pygltflib.GLTF2.load_from_bytes(scene.export(file_type="glb"))
     blob = bytearray(gltf.binary_blob() or b"")
     node_of = {n.name: i for i, n in enumerate(gltf.nodes)}
