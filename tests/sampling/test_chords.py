@@ -227,7 +227,8 @@ def test_low_quantile_is_numpys_linear_quantile():
     a[0, :, 1:] = np.inf  # one finite value: numpy interpolates inf - inf there
     a[1, 0, :] = np.inf
     for q in (0.0, 0.02, 0.3, 0.6):
-        ref = np.quantile(a, q, axis=-1)
+        with np.errstate(invalid="ignore"):  # numpy's own inf - inf where it interpolates
+            ref = np.quantile(a, q, axis=-1)
         got = _low_quantile(a, q)
         finite = np.isfinite(ref)
         assert np.array_equal(got[finite], ref[finite])
