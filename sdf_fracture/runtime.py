@@ -44,6 +44,7 @@ import logging
 import os
 import subprocess
 import sys
+import tempfile
 import textwrap
 import threading
 import weakref
@@ -160,7 +161,7 @@ _CACHE_INDEX = "ticache.tcb"
 _LOG = logging.getLogger("sdf_fracture.runtime")
 _PROBE = """
 import os, sys
-from ._taichi import ti
+import taichi as ti  # a script of its own: no package to import from
 ti.init(arch=ti.cpu, offline_cache=True, offline_cache_file_path=sys.argv[1], log_level=ti.ERROR)
 @ti.kernel
 def probe(x: ti.i32) -> ti.i32:
@@ -198,7 +199,11 @@ def check_cache(folder: str | os.PathLike) -> bool:
     digest = _digest(index)
     if stamp.is_file() and stamp.read_text().strip() == digest:
         return True
-    probe = subprocess.run([sys.executable, "-c", _PROBE, str(folder)], capture_output=True, timeout=600)
+    # a file, not ``python -c``: Taichi reads a kernel's source through inspect
+    with tempfile.TemporaryDirectory() as tmp:
+        script = Path(tmp) / "probe.py"
+        script.write_text(_PROBE)
+        probe = subprocess.run([sys.executable, str(script), str(folder)], capture_output=True, timeout=600)
     if probe.returncode == 0:
         _write_stamp(folder, digest)
         return True

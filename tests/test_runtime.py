@@ -85,6 +85,10 @@ def test_a_corrupt_offline_cache_is_rebuilt_not_fatal(tmp_path):
     assert (tmp_path / runtime.CACHE_STAMP).read_text().strip() == digest  # stamped at exit
     # the index a process of ours left is opened without a probe
     assert runtime.check_cache(tmp_path)
+    # a sound index no process of ours stamped (another Taichi program wrote it) is probed and kept
+    (tmp_path / runtime.CACHE_STAMP).unlink()
+    assert runtime.check_cache(tmp_path) and index.is_file()
+    assert (tmp_path / runtime.CACHE_STAMP).read_text().strip() == digest
     # 64 flipped bytes in the index made Taichi 1.7 abort the process on its first compile
     data = bytearray(index.read_bytes())
     for i in range(len(data) // 3, min(len(data), len(data) // 3 + 64)):
