@@ -8,8 +8,9 @@ pattern's SDF at 27 call sites, so those reductions were paid hundreds of
 times in a process's first fracture.  These helpers do the same arithmetic
 in the same order (``(x0 y0 + x1 y1) + x2 y2``, then ``sqrt``), so they give
 the same numbers bit for bit (README's example: the same meshes, volumes and
-hulls), and Taichi's IR step of its meshing kernels fell by about 8% with a
-warm cache (docs/DESIGN.md, "Taichi").  Use them in ``@ti.func`` and
+hulls); with the pasted SDF bodies (``backends/taichi_backend.py``) the
+meshing kernels' IR step with a warm cache fell from about 1.07 s to 0.82 s
+(``python benchmarks/bench_speed.py --sections frontend``).  Use them in ``@ti.func`` and
 ``@ti.kernel`` code instead of those methods.
 """
 
@@ -48,10 +49,4 @@ def outer3(a, b):
     )
 
 
-@ti.func
-def norm2(v):
-    """``v.norm()`` of a 2-vector."""
-    return ti.sqrt(v[0] * v[0] + v[1] * v[1])
-
-
-__all__ = ["dot3", "norm2", "norm3", "norm_sqr3", "outer3"]
+__all__ = ["dot3", "norm3", "norm_sqr3", "outer3"]

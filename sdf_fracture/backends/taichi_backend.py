@@ -116,11 +116,13 @@ def _param_exprs(op) -> list[str]:
 @dataclass(frozen=True)
 class _Body:
     """An instruction's ``ti.func`` as text to paste: its parameters, which
-    of them its body assigns to, its statements before the final ``return``
-    and that return's expression (ASTs), and the module globals it reads."""
+    of them its body assigns to and how often each is read, its statements
+    before the final ``return`` and that return's expression (ASTs), and the
+    module globals it reads."""
 
     params: tuple[str, ...]
     assigned: frozenset[str]
+    uses: dict[str, int]
     locals_: frozenset[str]
     statements: tuple[ast.stmt, ...]
     result: ast.expr
@@ -160,13 +162,15 @@ def _body(name: str) -> _Body | None:
                             base = base.value
                         if isinstance(base, ast.Name) and base.id in params:
                             written.add(base.id)
-                loads = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Load)}
+                names = [n.id for n in ast.walk(tree) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Load)]
+                loads = set(names)
                 free = loads - stored - set(params)
                 missing = [g for g in free if g not in fn.__globals__ and not hasattr(builtins, g)]
                 if not missing:
                     out = _Body(
                         params,
                         frozenset(written),
+                        {p: names.count(p) for p in params},
                         frozenset(stored - set(params)),
                         tuple(body[:-1]),
                         body[-1].value,
@@ -202,16 +206,12 @@ def _pasted(op, args: list[str], namespace: dict[str, Any]) -> list[str] | None:
     prefix = f"_{op.out}_"
     mapping: dict[str, ast.expr] = {}
     lines = []
-    uses: dict[str, int] = {}
-    for node in ast.walk(ast.Module(body=[*body.statements, ast.Expr(body.result)], type_ignores=[])):
-        if isinstance(node, ast.Name) and node.id in body.params:
-            uses[node.id] = uses.get(node.id, 0) + 1
     for param, arg in zip(body.params, args, strict=True):
         expr = ast.parse(arg, mode="eval").body
         simple = isinstance(expr, (ast.Name, ast.Constant)) or (
             isinstance(expr, ast.Subscript) and isinstance(expr.value, ast.Name)
         )
-        if param in body.assigned or (not simple and uses.get(param, 0) > 1):
+        if param in body.assigned or (not simple and body.uses[param] > 1):
             lines.append(f"    {prefix}{param} = {arg}")
             mapping[param] = ast.Name(prefix + param, ast.Load())
         else:

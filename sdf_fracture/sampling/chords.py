@@ -490,11 +490,15 @@ def _kernel(program: Program, dtype: str) -> Any:
     return KERNELS.put(key, ns["chords"])
 
 
+def _unit_parts(q: np.ndarray) -> np.ndarray:
+    """The components ``w, x, y, z`` of the quaternions ``q`` (..., 4), normalised."""
+    return np.moveaxis(q / np.linalg.norm(q, axis=-1, keepdims=True), -1, 0)
+
+
 def _directions(q: np.ndarray) -> np.ndarray:
     """The third columns (..., 3) of :func:`_rotations` of ``q`` (the same
     numbers), without the other six entries."""
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = np.moveaxis(q, -1, 0)
+    w, x, y, z = _unit_parts(q)
     return np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], -1)
 
 
@@ -517,8 +521,7 @@ def _low_quantile(a: np.ndarray, q: float) -> np.ndarray:
 
 def _rotations(q: np.ndarray) -> np.ndarray:
     """Rotation matrices (..., 3, 3) of the quaternions ``q`` (..., 4) (normalised here)."""
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = np.moveaxis(q, -1, 0)
+    w, x, y, z = _unit_parts(q)
     return np.stack(
         [
             np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),

@@ -977,9 +977,10 @@ def _reference_volume(shape: SDF, local: SDF, caster, seed: int, dtype: str) -> 
     from .chords import ChordCaster
 
     lo, hi = shape.bounds
-    # a function of the object (structure, parameters, bounds), the seed and
-    # the precision alone: remembered, as a real-time loop breaks one object
-    # many times (the same number, bit for bit)
+    # a function of the object (structure, parameters, bounds: the caster's
+    # scale and leaves follow from them), the seed and the precision alone:
+    # remembered, as a real-time loop breaks one object many times (the same
+    # number, bit for bit)
     program = local.program()
     key = (
         program.key,
@@ -988,8 +989,6 @@ def _reference_volume(shape: SDF, local: SDF, caster, seed: int, dtype: str) -> 
         np.asarray(hi, np.float64).tobytes(),
         int(seed),
         dtype,
-        float(caster.scale),
-        int(caster.modes.shape[1]),
     )
     hit = _REFERENCE_CACHE.get(key)
     if hit is not None:
