@@ -42,6 +42,53 @@ OVERLAP_DEPTH = 5e-5
 """Initial interpenetration (m) beyond which two pieces do not collide until they have come apart."""
 
 
+def quaternion_matrices(quats: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) rotation matrices of quaternions (n, 4; x, y, z, w, any
+    length): scipy's ``Rotation.from_quat(q).as_matrix()``, the same
+    arithmetic (bit for bit), without its per-call cost (a simulation asks
+    for every body's pose each frame)."""
+    q = np.asarray(quats, float).reshape(-1, 4)
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    x, y, z, w = q.T
+    x2, y2, z2, w2 = x * x, y * y, z * z, w * w
+    xy, zw, xz, yw, yz, xw = x * y, z * w, x * z, y * w, y * z, x * w
+    m = np.empty((len(q), 3, 3))
+    m[:, 0, 0] = x2 - y2 - z2 + w2
+    m[:, 1, 0] = 2 * (xy + zw)
+    m[:, 2, 0] = 2 * (xz - yw)
+    m[:, 0, 1] = 2 * (xy - zw)
+    m[:, 1, 1] = -x2 + y2 - z2 + w2
+    m[:, 2, 1] = 2 * (yz + xw)
+    m[:, 0, 2] = 2 * (xz + yw)
+    m[:, 1, 2] = 2 * (yz - xw)
+    m[:, 2, 2] = -x2 - y2 + z2 + w2
+    return m
+
+
+def matrix_quaternions(matrices: np.ndarray) -> np.ndarray:
+    """Unit quaternions (n, 4; x, y, z, w) of rotation matrices (n, 3, 3):
+    scipy's ``Rotation.from_matrix(m).as_quat()`` (the largest of the
+    trace and the diagonal picks the formula; bit for bit the same)."""
+    m = np.asarray(matrices, float).reshape(-1, 3, 3)
+    d = np.stack([m[:, 0, 0], m[:, 1, 1], m[:, 2, 2], m[:, 0, 0] + m[:, 1, 1] + m[:, 2, 2]], axis=1)
+    k = np.argmax(d, axis=1)
+    q = np.empty((len(m), 4))
+    t = k == 3
+    mt = m[t]
+    q[t] = np.stack([mt[:, 2, 1] - mt[:, 1, 2], mt[:, 0, 2] - mt[:, 2, 0], mt[:, 1, 0] - mt[:, 0, 1], 1 + d[t, 3]], 1)
+    for i in range(3):
+        s = k == i
+        if s.any():
+            j, l, ms, tr = (i + 1) % 3, (i + 2) % 3, m[s], d[s, 3]
+            qs = np.empty((len(ms), 4))
+            qs[:, i] = 1 - tr + 2 * ms[:, i, i]
+            qs[:, j] = ms[:, j, i] + ms[:, i, j]
+            qs[:, l] = ms[:, l, i] + ms[:, i, l]
+            qs[:, 3] = ms[:, l, j] - ms[:, j, l]
+            q[s] = qs
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
 @dataclass
 class Simulation:
     """Poses per frame: ``positions[f, i]`` (m) and ``quaternions[f, i]``
@@ -64,7 +111,7 @@ class Simulation:
         """(n, 4, 4) rigid transforms of every fragment at ``frame``."""
         n = self.positions.shape[1]
         out = np.tile(np.eye(4), (n, 1, 1))
-        out[:, :3, :3] = Rotation.from_quat(self.quaternions[frame]).as_matrix()
+        out[:, :3, :3] = quaternion_matrices(self.quaternions[frame])
         out[:, :3, 3] = self.positions[frame]
         return out
 
@@ -380,14 +427,14 @@ class PhysicsWorld:
         com = np.array([r[0] for r in self._rest], float)
         axes = np.array([r[1] for r in self._rest], float)
         # rest pose -> now, for all bodies in one pass each
-        r = Rotation.from_quat(np.array([g[1] for g in got], float)).as_matrix() @ axes.transpose(0, 2, 1)
-        return p - np.einsum("nij,nj->ni", r, com), Rotation.from_matrix(r).as_quat()
+        r = quaternion_matrices(np.array([g[1] for g in got], float)) @ axes.transpose(0, 2, 1)
+        return p - np.einsum("nij,nj->ni", r, com), matrix_quaternions(r)
 
     def transforms(self) -> np.ndarray:
         """(n, 4, 4) rigid transforms of every fragment now (world from rest)."""
         pos, quat = self.poses()
         out = np.tile(np.eye(4), (len(pos), 1, 1))
-        out[:, :3, :3] = Rotation.from_quat(quat).as_matrix()
+        out[:, :3, :3] = quaternion_matrices(quat)
         out[:, :3, 3] = pos
         return out
 

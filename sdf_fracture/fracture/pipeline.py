@@ -206,9 +206,29 @@ MAX_BOND_CORNERS = 64
 """Vertices kept per bond face (its convex hull's, at most this many) for the peak stress."""
 
 
-def _bond_geometry(a: int, b: int, tri: np.ndarray, normals: np.ndarray, areas: np.ndarray) -> Bond:
+def _unique_rows(points: np.ndarray) -> np.ndarray:
+    """``np.unique(points, axis=0)`` (the distinct rows, in lexicographic
+    order) by one lexsort: some 5x sooner on a seam's thousands of corners."""
+    if len(points) == 0:
+        return points.reshape(0, 3)
+    s = points[np.lexsort(points.T[::-1])]
+    keep = np.ones(len(s), bool)
+    keep[1:] = np.any(s[1:] != s[:-1], axis=1)
+    return s[keep]
+
+
+def _bond_geometry(
+    a: int,
+    b: int,
+    tri: np.ndarray,
+    normals: np.ndarray,
+    areas: np.ndarray,
+    corners: np.ndarray | None = None,
+) -> Bond:
     """A :class:`Bond` from the seam triangles ``tri`` (k, 3, 3) of fragment
-    ``a`` facing ``b`` (their outward normals and areas)."""
+    ``a`` facing ``b`` (their outward normals and areas).  ``corners``: the
+    triangles' corners once each where the caller knows them (rows may
+    repeat; default: from ``tri``)."""
     total = float(areas.sum())
     cen = tri.mean(axis=1)
     center = (areas[:, None] * cen).sum(axis=0) / total
@@ -218,12 +238,12 @@ def _bond_geometry(a: int, b: int, tri: np.ndarray, normals: np.ndarray, areas: 
     s = v.sum(axis=1)
     # integral of x x^T over a triangle with corners v_j: A/12 (sum v_j v_j^T + s s^T)
     second = np.einsum("k,kij->ij", areas / 12.0, np.einsum("kci,kcj->kij", v, v) + np.einsum("ki,kj->kij", s, s))
-    pts = np.unique(tri.reshape(-1, 3), axis=0)
+    pts = _unique_rows(tri.reshape(-1, 3) if corners is None else np.asarray(corners, float))
     if len(pts) > MAX_BOND_CORNERS:  # the in-plane extremes carry the peak stress
         u = np.linalg.svd(second)[0][:, :2]
         ang = np.linspace(0, 2 * np.pi, MAX_BOND_CORNERS, endpoint=False)
         dirs = np.stack([np.cos(ang), np.sin(ang)], 1) @ u.T
-        pts = np.unique(pts[np.argmax((pts - center) @ dirs.T, axis=0)], axis=0)
+        pts = _unique_rows(pts[np.argmax((pts - center) @ dirs.T, axis=0)])
     return Bond(a, b, total, center, n, second, pts)
 
 
@@ -806,29 +826,50 @@ class Fracture:
         frs = self.fragments
         if not self.meshes:
             return []
+        k_cells = len(self.cell_ids) + 1
         kept_of = {int(cid): i for i, cid in enumerate(self.cell_ids)}
-
-        def keys(fr: Fragment, faces: np.ndarray) -> list[bytes]:
-            # a seam triangle by its corners, in any order (both sides hold the
-            # same floats): the corners' bits ordered, as one 72-byte string
-            bits = np.ascontiguousarray(fr.mesh.vertices[fr.mesh.faces[faces]], np.float64).view(np.uint64)
+        # every seam triangle by its corners in any order (both sides hold the
+        # same floats): the corners' bits ordered, one 72-byte record each
+        inner = [np.flatnonzero(fr.neighbor >= 0) for fr in frs]
+        rows = []
+        for fr, fis in zip(frs, inner, strict=True):
+            bits = np.ascontiguousarray(fr.mesh.vertices[fr.mesh.faces[fis]], np.float64).view(np.uint64)
             order = np.lexsort((bits[:, :, 2], bits[:, :, 1], bits[:, :, 0]), axis=-1)
-            rows = np.ascontiguousarray(np.take_along_axis(bits, order[:, :, None], axis=1)).reshape(len(bits), 9)
-            return rows.view("S72").ravel().tolist()
-
-        seams = [(fr, np.flatnonzero(fr.neighbor >= 0)) for fr in frs]
-        seam_keys = [keys(fr, inner) for fr, inner in seams]
-        owner = {(kept_of[fr.cell], k): fr.index for (fr, _), ks in zip(seams, seam_keys, strict=True) for k in ks}
-        faces: dict[tuple[int, int], list[int]] = {}
-        for (fr, inner), ks in zip(seams, seam_keys, strict=True):
-            for fi, k in zip(inner.tolist(), ks, strict=True):
-                other = owner.get((int(fr.neighbor[fi]), k))
-                if other is not None and other > fr.index:
-                    faces.setdefault((fr.index, other), []).append(fi)
+            rows.append(np.ascontiguousarray(np.take_along_axis(bits, order[:, :, None], axis=1)).reshape(len(bits), 9))
+        if not sum(len(f) for f in inner):
+            return [b for _, b in sorted(self._thin_bonds().items())]
+        _, tri_id = np.unique(np.concatenate(rows).view("V72").ravel(), return_inverse=True)
+        tri_id = tri_id.ravel().astype(np.int64)
+        frag = np.concatenate([np.full(len(f), fr.index, np.int64) for fr, f in zip(frs, inner, strict=True)])
+        face = np.concatenate(inner)
+        cell = np.concatenate([np.full(len(f), kept_of[fr.cell], np.int64) for fr, f in zip(frs, inner, strict=True)])
+        facing = np.concatenate([fr.neighbor[f].astype(np.int64) for fr, f in zip(frs, inner, strict=True)])
+        # a triangle of cell c facing n belongs to the fragment of cell n that
+        # holds the same triangle (the last such, were there two)
+        owned = tri_id * k_cells + cell
+        order = np.argsort(owned, kind="stable")
+        j = np.searchsorted(owned[order], tri_id * k_cells + facing, side="right") - 1
+        found = (j >= 0) & (owned[order][np.maximum(j, 0)] == tri_id * k_cells + facing)
+        other = np.where(found, frag[order[np.maximum(j, 0)]], -1)
+        pick = found & (other > frag)  # each pair once, from its lower fragment's side
+        a, b, fi = frag[pick], other[pick], face[pick]
+        o = np.lexsort((fi, b, a))
+        a, b, fi = a[o], b[o], fi[o]
+        cuts = np.flatnonzero((np.diff(a) != 0) | (np.diff(b) != 0)) + 1
         out = {}
-        for (a, b), fis in sorted(faces.items()):
-            m = frs[a].mesh
-            out[(a, b)] = _bond_geometry(a, b, m.vertices[m.faces[fis]], m.face_normals[fis], m.area_faces[fis])
+        for s0, s1 in zip(np.r_[0, cuts], np.r_[cuts, len(a)], strict=True) if len(a) else ():
+            m = frs[int(a[s0])].mesh
+            fis = fi[s0:s1]
+            tri = m.vertices[m.faces[fis]]
+            # trimesh's face normals and areas of these faces alone (the same
+            # arithmetic, the same bits, without the whole mesh's)
+            cross = trimesh.triangles.cross(tri)
+            unit, valid = trimesh.triangles.normals(tri, crosses=cross)
+            normals = np.zeros((len(tri), 3))
+            normals[valid] = unit  # a degenerate triangle's is zero, as trimesh pads it
+            areas = np.sqrt((cross**2).sum(axis=1)) / 2.0
+            corners = m.vertices[np.unique(m.faces[fis])]
+            out[(int(a[s0]), int(b[s0]))] = _bond_geometry(int(a[s0]), int(b[s0]), tri, normals, areas, corners)
         out.update(self._thin_bonds())
         return [out[k] for k in sorted(out)]
 

@@ -267,12 +267,21 @@ class Lattice:
         olab = _SCRATCH.get("olab", max(m, 1) * 8, np.int32)
         oval = _SCRATCH.get("oval", max(m, 1) * 8, F)
         plip = self.pattern.lipschitz if self.pattern is not None else 1.0
-        if m:
-            self.k["octants"](
-                blocks, m, self.lo.astype(F), F(self.h), F(self.shape.lipschitz), F(plip), *self.prm, olab, oval
-            )
         self.k["sample"](
-            blocks, m, top, subs, ntop.astype(np.int32), vals, labs, self.lo.astype(F), F(self.h), *self.prm, olab, oval
+            blocks,
+            m,
+            top,
+            subs,
+            ntop.astype(np.int32),
+            vals,
+            labs,
+            self.lo.astype(F),
+            F(self.h),
+            F(self.shape.lipschitz),
+            F(plip),
+            *self.prm,
+            olab,
+            oval,
         )
         skipped = olab[: m * 8] != -3
         inside = oval[: m * 8] < 0
@@ -364,8 +373,9 @@ class Lattice:
         counts = np.zeros(m * 64, np.int32)
         if m and len(a["eq"]):
             flag = np.zeros(m * 64, np.int32)
-            self.k["mark_cells"](a["eq"], a["eax"], m, top, subs, ntop, flag)
             self.k["count_cells"](
+                a["eq"],
+                a["eax"],
                 blocks,
                 m,
                 top,

@@ -152,3 +152,16 @@ def test_pairs_that_started_interpenetrated_collide_again_once_apart(cutout_piec
         world.step()
         after = world.stats["overlapping_left"]
     assert after < before
+
+
+def test_pose_conversions_are_scipys_bit_for_bit():
+    from scipy.spatial.transform import Rotation
+
+    from sdf_fracture.fracture.physics import matrix_quaternions, quaternion_matrices
+
+    q = np.random.default_rng(4).normal(size=(3000, 4))
+    assert np.array_equal(quaternion_matrices(q), Rotation.from_quat(q).as_matrix())
+    # products of rotations: each branch of the largest of trace and diagonal
+    m = Rotation.random(3000, random_state=5).as_matrix() @ Rotation.random(3000, random_state=6).as_matrix()
+    assert np.array_equal(matrix_quaternions(m), Rotation.from_matrix(m).as_quat())
+    assert quaternion_matrices(np.zeros((0, 4))).shape == (0, 3, 3)

@@ -76,6 +76,47 @@ def test_bonds_join_neighbours_with_their_contact_area(csg):
     assert area_a == pytest.approx(area_b, rel=1e-9) and b.area <= area_a * (1 + 1e-9)
 
 
+def test_bonds_pair_every_seam_triangle_with_its_twin_as_a_face_by_face_search_does(csg):
+    # the reference: each seam triangle (corners in any order) looked up in
+    # the neighbour cell's fragments one by one, trimesh's normals and areas
+    from sdf_fracture.fracture.pipeline import _bond_geometry
+
+    _, _, frac = csg
+    frs = frac.fragments
+    kept = {int(c): i for i, c in enumerate(frac.cell_ids)}
+    owner = {}
+    for fr in frs:
+        for fi in np.flatnonzero(fr.neighbor >= 0):
+            owner[(kept[fr.cell], frozenset(map(tuple, fr.mesh.vertices[fr.mesh.faces[fi]])))] = fr.index
+    faces = {}
+    for fr in frs:
+        for fi in np.flatnonzero(fr.neighbor >= 0):
+            key = frozenset(map(tuple, fr.mesh.vertices[fr.mesh.faces[fi]]))
+            other = owner.get((int(fr.neighbor[fi]), key))
+            if other is not None and other > fr.index:
+                faces.setdefault((fr.index, other), []).append(fi)
+    want = []
+    for (a, b), fis in sorted(faces.items()):
+        m = frs[a].mesh
+        want.append(_bond_geometry(a, b, m.vertices[m.faces[fis]], m.face_normals[fis], m.area_faces[fis]))
+    got = [b for b in frac.bonds if (b.a, b.b) in faces]
+    assert len(got) == len(want) > 40
+    for g, w in zip(got, want, strict=True):
+        assert (g.a, g.b, g.area) == (w.a, w.b, w.area)
+        for name in ("center", "normal", "second_moment", "corners"):
+            assert np.array_equal(getattr(g, name), getattr(w, name)), name
+
+
+def test_unique_rows_match_numpy_unique():
+    from sdf_fracture.fracture.pipeline import _unique_rows
+
+    rng = np.random.default_rng(3)
+    pts = rng.integers(-3, 4, size=(500, 3)).astype(float) * 0.25
+    pts[::7] = -0.0 * pts[::7]  # signed zeros are one value, as for np.unique
+    assert np.array_equal(_unique_rows(pts), np.unique(pts, axis=0))
+    assert _unique_rows(np.zeros((0, 3))).shape == (0, 3)
+
+
 def test_broad_phase_culls_far_cells_without_changing_the_partition():
     shape = sf.sphere(0.2, center=(0.3, 0.3, 0.3))
     seeds = sf.uniform_seeds(2000, (-1, -1, -1), (1, 1, 1), seed=5)

@@ -76,7 +76,7 @@ def build(shape, pattern, dtype: str) -> dict[str, Any]:
     field = field_kernels(f, g, has_pattern, dtype)
     out = {k: v for k, v in {**topo, **vert}.items() if k != "funcs"}
     out["funcs"] = {**topo["funcs"], **vert["funcs"]}
-    out.update(octants=field["octants"], sample=field["sample"])
+    out.update(sample=field["sample"])
     out.update(crossing_kernels(f, g, has_pattern, dtype, field["funcs"]))
     return KERNELS.put(key, out)
 

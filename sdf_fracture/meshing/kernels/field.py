@@ -1,6 +1,6 @@
-"""The field on the lattice: which octants the surface can reach
-(``octants``), the object's distance and the pattern's cell at every kept
-lattice point (``sample``), and the lattice gradients that smooth crossings
+"""The field on the lattice: which octants the surface can reach, then the
+object's distance and the pattern's cell at every kept lattice point they
+leave in doubt (both in ``sample``), and the lattice gradients that smooth crossings
 use (``lattice_gradient``), compiled per shape and pattern structure.
 """
 
@@ -27,9 +27,14 @@ def field_kernels(f: Any, g: Any, has_pattern: bool, dtype: str) -> dict[str, An
         return ti.Vector([ti.cast(a == 0, F), ti.cast(a == 1, F), ti.cast(a == 2, F)])
 
     @ti.kernel
-    def octants(
+    def sample(
         blocks: ti.types.ndarray(dtype=I3, ndim=1),
         m_kept: ti.i32,
+        top: ti.types.ndarray(dtype=ti.i32, ndim=3),
+        subs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        ntop: I3,
+        vals: ti.types.ndarray(dtype=F, ndim=1),
+        labs: ti.types.ndarray(dtype=ti.i32, ndim=1),
         lo: V3,
         h: F,
         lip: F,
@@ -60,23 +65,8 @@ def field_kernels(f: Any, g: Any, has_pattern: bool, dtype: str) -> dict[str, An
                         lab = ti.cast(cc[0], ti.i32)
             olab[t * 8 + o] = lab
             oval[t * 8 + o] = v
-
-    @ti.kernel
-    def sample(
-        blocks: ti.types.ndarray(dtype=I3, ndim=1),
-        m_kept: ti.i32,
-        top: ti.types.ndarray(dtype=ti.i32, ndim=3),
-        subs: ti.types.ndarray(dtype=ti.i32, ndim=1),
-        ntop: I3,
-        vals: ti.types.ndarray(dtype=F, ndim=1),
-        labs: ti.types.ndarray(dtype=ti.i32, ndim=1),
-        lo: V3,
-        h: F,
-        prm: ti.types.ndarray(dtype=F, ndim=1),
-        pprm: ti.types.ndarray(dtype=F, ndim=1),
-        olab: ti.types.ndarray(dtype=ti.i32, ndim=1),
-        oval: ti.types.ndarray(dtype=F, ndim=1),
-    ):
+        # then every point those octants leave in doubt (the loops run one
+        # after the other; one kernel: one compile, one cache load)
         for t, k in ti.ndrange(blocks.shape[0], 64):
             lq = local(k)
             b = blocks[t]
@@ -233,6 +223,4 @@ def field_kernels(f: Any, g: Any, has_pattern: bool, dtype: str) -> dict[str, An
             sl = s1 / nl
         return gc, sc, gl, sl
 
-    return dict(
-        octants=octants, sample=sample, funcs=dict(unit=unit, sampled=sampled, lattice_gradient=lattice_gradient)
-    )
+    return dict(sample=sample, funcs=dict(unit=unit, sampled=sampled, lattice_gradient=lattice_gradient))

@@ -3,7 +3,7 @@ lattice's labels but never evaluate the field, one set per dtype.
 
 ``classify`` keeps the sub-blocks the surface can reach, ``write_edges``
 writes every crossing edge (ends of different labels) after a prefix sum,
-``mark_cells`` flags the cells around them, ``count_cells`` counts each
+``count_cells`` flags the cells around them and counts each such
 cell's dual vertices from its case (``dual_case``: the corners' labels, the
 table's loops) so that ``vertices.py`` writes them in one pass.
 """
@@ -114,26 +114,6 @@ def topology_kernels(dtype: str) -> dict[str, Any]:
                         eval_[e] = ti.Vector([vals[i], vals[j]])
                         e += 1
 
-    @ti.kernel
-    def mark_cells(
-        eq: ti.types.ndarray(dtype=I3, ndim=1),
-        eax: ti.types.ndarray(dtype=ti.i32, ndim=1),
-        m_kept: ti.i32,
-        top: ti.types.ndarray(dtype=ti.i32, ndim=3),
-        subs: ti.types.ndarray(dtype=ti.i32, ndim=1),
-        ntop: I3,
-        flag: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    ):
-        # flag[cell] = 1 for the four cells around every crossing edge (all
-        # other cells have no crossing edge and make nothing)
-        for e in range(eq.shape[0]):
-            a = eax[e]
-            for r in range(4):
-                cq, _ = ring_cell(eq[e], a, r)
-                s = slot(cq, top, subs, ntop)
-                if s >= 0 and s < m_kept * 64:
-                    flag[s] = 1
-
     @ti.func
     def stored_label(s, labs: ti.template()):
         """Label in slot ``s`` (0 if none) and whether it holds one (``s``
@@ -217,6 +197,8 @@ def topology_kernels(dtype: str) -> dict[str, Any]:
 
     @ti.kernel
     def count_cells(
+        eq: ti.types.ndarray(dtype=I3, ndim=1),
+        eax: ti.types.ndarray(dtype=ti.i32, ndim=1),
         blocks: ti.types.ndarray(dtype=I3, ndim=1),
         m_kept: ti.i32,
         top: ti.types.ndarray(dtype=ti.i32, ndim=3),
@@ -230,6 +212,16 @@ def topology_kernels(dtype: str) -> dict[str, Any]:
         nbr: ti.types.ndarray(dtype=ti.i32, ndim=1),
         counts: ti.types.ndarray(dtype=ti.i32, ndim=1),
     ):
+        # first flag[cell] = 1 for the four cells around every crossing edge
+        # (all other cells have no crossing edge and make nothing); the loops
+        # run one after the other (one kernel: one compile, one cache load)
+        for e in range(eq.shape[0]):
+            a = eax[e]
+            for r in range(4):
+                cq, _ = ring_cell(eq[e], a, r)
+                s = slot(cq, top, subs, ntop)
+                if s >= 0 and s < m_kept * 64:
+                    flag[s] = 1
         for t, k in ti.ndrange(m_kept, 64):
             n = 0
             if flag[t * 64 + k]:
@@ -244,7 +236,6 @@ def topology_kernels(dtype: str) -> dict[str, Any]:
     out = dict(
         classify=classify,
         write_edges=write_edges,
-        mark_cells=mark_cells,
         count_cells=count_cells,
         funcs=dict(cell_labels=cell_labels, cell_labels_at=cell_labels_at, dual_case=dual_case, first_of=first_of),
     )
