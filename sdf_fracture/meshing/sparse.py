@@ -333,12 +333,13 @@ class Lattice:
         xp = _SCRATCH.get("xp", (e, 3), F)
         nrm = _SCRATCH.get("nrm", (e, 3), F)
         evals = _SCRATCH.get("evals", e, np.int32)
-        if m:
-            self.k["write_edges"](
-                blocks, m, a["nbr"], cases, a["labs"], a["vals"], base[:-1].copy(), epoint, eq, eax, elab, ev
-            )
-        if e:
+        if e:  # no crossing edge: nothing reads ``epoint``
             self.k["edge_points"](
+                blocks,
+                a["nbr"],
+                cases,
+                base[:-1].copy(),
+                epoint,
                 eq,
                 eax,
                 elab,

@@ -193,10 +193,7 @@ class _Cells:
             _, inv = np.unique(blk, axis=0, return_inverse=True)
             inv = inv.reshape(-1)
             nb = int(inv.max()) + 1
-            lo_b = np.full((nb, 3), np.inf)
-            hi_b = np.full((nb, 3), -np.inf)
-            np.minimum.at(lo_b, inv, pts)
-            np.maximum.at(hi_b, inv, pts)
+            lo_b, hi_b = _group_bounds(inv, pts, nb)
             centre = (lo_b + hi_b) / 2
             reach = np.linalg.norm(hi_b - lo_b, axis=1) / 2 + half * math.sqrt(3)
             order = np.argsort(inv, kind="stable")
@@ -738,39 +735,49 @@ def _touching(key: np.ndarray, lev: np.ndarray, levels: int) -> np.ndarray:
     return np.concatenate(pairs).astype(np.int64).reshape(-1, 2)
 
 
-DENSE_PAIRS = 64
-"""Table entries per box that :func:`_same_level_pairs` fills at most (cells
-x lattice positions over the boxes' extent) to find neighbours by one gather each."""
+def _group_bounds(group: np.ndarray, values: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per group ``0 .. n-1`` the least and greatest of ``values`` (N, 3)
+    rows, column by column (``np.minimum.at`` on 1-D arrays is some 5x
+    faster than on rows).  A group without rows gets the dtype's extremes."""
+    big = np.inf if values.dtype.kind == "f" else np.iinfo(values.dtype).max
+    lo = np.empty((n, 3), values.dtype)
+    hi = np.empty((n, 3), values.dtype)
+    for k in range(3):
+        a = np.full(n, big, values.dtype)
+        b = np.full(n, -big, values.dtype)
+        np.minimum.at(a, group, values[:, k])
+        np.maximum.at(b, group, values[:, k])
+        lo[:, k], hi[:, k] = a, b
+    return lo, hi
+
+
 _FORWARD = np.array([o for o in np.ndindex(3, 3, 3) if o > (1, 1, 1)], np.int64) - 1  # 13 of the 26 neighbours
 
 
 def _same_level_pairs(key: np.ndarray, side: int) -> np.ndarray:
     """Touching pairs (E, 2) among boxes of one size (``side`` finest units;
-    ``key`` as :func:`_touching`'s), by hashing their lattice positions."""
+    ``key`` as :func:`_touching`'s), by a table of box indices over each
+    cell's own bounding box of lattice positions, padded by one (so a
+    neighbour's position never falls in another cell's part): each of the
+    13 forward neighbours one gather.  The table holds about the boxes'
+    cells' boxes, not every cell times the whole lattice."""
     if len(key) < 2:
         return np.zeros((0, 2), np.int64)
     ijk = (key[:, :3] - side) // (2 * side)
-    ijk = ijk - ijk.min(axis=0) + 1  # lattice position, 1-based: neighbours never wrap
-    dims = ijk.max(axis=0) + 2
-    cell = key[:, 3]
-    _, cell = np.unique(cell, return_inverse=True)
-    code = ((cell.reshape(-1) * dims[0] + ijk[:, 0]) * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
-    delta = (_FORWARD[:, 0] * dims[1] + _FORWARD[:, 1]) * dims[2] + _FORWARD[:, 2]
-    size = (int(cell.max()) + 1) * int(np.prod(dims))
-    if size <= max(DENSE_PAIRS * len(code), 1 << 16):
-        # a dense table of box indices: each neighbour one gather (13 at once)
-        table = np.full(size, -1, np.int32)
-        table[code] = np.arange(len(code))
-        nb = table[code[None, :] + delta[:, None]]  # (13, N)
-        o, i = np.nonzero(nb >= 0)
-        return np.stack([i, nb[o, i].astype(np.int64)], axis=1)
-    order = np.argsort(code)
-    sorted_code = code[order]
-    out = []
-    for d in delta:
-        want = code + d
-        j = np.searchsorted(sorted_code, want)
-        j = np.minimum(j, len(code) - 1)
-        hit = sorted_code[j] == want
-        out.append(np.stack([np.flatnonzero(hit), order[j[hit]]], axis=1))
-    return np.concatenate(out)
+    _, cell = np.unique(key[:, 3], return_inverse=True)
+    cell = cell.reshape(-1)
+    n_cells = int(cell.max()) + 1
+    lo, hi = _group_bounds(cell, ijk, n_cells)
+    dims = hi - lo + 3  # one free position each side
+    size = np.prod(dims, axis=1)
+    start = np.concatenate([[0], np.cumsum(size)[:-1]])
+    d = dims[cell]
+    loc = ijk - lo[cell] + 1
+    code = start[cell] + (loc[:, 0] * d[:, 1] + loc[:, 1]) * d[:, 2] + loc[:, 2]
+    table = np.full(int(size.sum()), -1, np.int64)
+    table[code] = np.arange(len(code))
+    # (13, N): each box's neighbour positions in its own cell's table
+    delta = (_FORWARD[:, 0, None] * d[None, :, 1] + _FORWARD[:, 1, None]) * d[None, :, 2] + _FORWARD[:, 2, None]
+    nb = table[code[None, :] + delta]
+    o, i = np.nonzero(nb >= 0)
+    return np.stack([i, nb[o, i]], axis=1)

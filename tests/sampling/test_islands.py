@@ -123,3 +123,17 @@ def test_cells_known_to_hold_one_convex_piece_need_no_boxes(monkeypatch):
         if len(segs[c]):
             assert fast.counts[c] == 1 and np.all(fast.segment_island[c] == 0)
             assert np.all(fast.label(c, segs[c].reshape(-1, 2, 3).mean(axis=1)) == 0)
+
+
+def test_touching_boxes_of_one_size_are_the_brute_force_pairs():
+    from sdf_fracture.sampling.islands import _same_level_pairs
+
+    rng = np.random.default_rng(7)
+    for side, n, cells, span in ((1, 400, 5, 12), (2, 900, 30, 40), (4, 60, 2, 200)):
+        ijk = rng.integers(0, span, size=(n, 3)) * 2 * side + side  # centres, half finest units
+        key = np.unique(np.column_stack([ijk, rng.integers(0, cells, n) * 10**6]), axis=0)
+        got = {tuple(sorted(p)) for p in _same_level_pairs(key, side).tolist()}
+        d = np.abs(key[:, None, :3] - key[None, :, :3]).max(axis=2)
+        same = key[:, None, 3] == key[None, :, 3]
+        i, j = np.nonzero(np.triu(same & (d <= 2 * side), 1))
+        assert got == set(zip(i.tolist(), j.tolist()))

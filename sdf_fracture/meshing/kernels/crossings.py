@@ -1,6 +1,7 @@
-"""Crossings and their vertices: every crossing edge's point and normal (a
-bracketed root of the object's distance or of the pattern's wall, or the
-lattice gradient where the field is smooth: ``edge_points``), vertices
+"""Crossings and their vertices: every crossing edge written after the
+prefix sum of their counts, then its point and normal (a bracketed root of
+the object's distance or of the pattern's wall, or the lattice gradient
+where the field is smooth: both in ``edge_points``), vertices
 moved onto the surface (``project``) and shared vertices completed with
 the walls and surfaces their quadric missed (``complete``), compiled per
 shape and pattern structure.
@@ -24,7 +25,10 @@ from .storage import (
     ROOT_TOL,
     SMOOTH_STEP,
     SMOOTH_TOL,
+    SUB,
     WALL_NORMAL_TRIES,
+    local,
+    nslot,
 )
 from .topology import topology_kernels
 from .vertices import vertex_kernels
@@ -76,6 +80,11 @@ def crossing_kernels(f: Any, g: Any, has_pattern: bool, dtype: str, field: dict[
 
     @ti.kernel
     def edge_points(
+        blocks: ti.types.ndarray(dtype=I3, ndim=1),
+        nbr: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        cases: ti.types.ndarray(dtype=ti.i16, ndim=1),
+        base: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        epoint: ti.types.ndarray(dtype=ti.i32, ndim=1),
         eq: ti.types.ndarray(dtype=I3, ndim=1),
         eax: ti.types.ndarray(dtype=ti.i32, ndim=1),
         elab: ti.types.ndarray(dtype=ti.types.vector(2, ti.i32), ndim=1),
@@ -96,6 +105,23 @@ def crossing_kernels(f: Any, g: Any, has_pattern: bool, dtype: str, field: dict[
         nrm: ti.types.ndarray(dtype=V3, ndim=1),
         evals: ti.types.ndarray(dtype=ti.i32, ndim=1),
     ):
+        # first every crossing edge (ends of different labels) at its place
+        # after the prefix sum ``base`` (the loops run one after the other;
+        # one kernel: one compile, one cache load)
+        for t in range(m_kept):
+            e0 = base[t]
+            for k in range(64):
+                i = t * 64 + k
+                eb = ti.cast(cases[i], ti.i32) >> 8
+                epoint[i] = e0
+                for a in ti.static(range(3)):
+                    if (eb >> a) & 1:
+                        j = nslot(t, local(k), 1 << a, nbr)
+                        eq[e0] = blocks[t] * SUB + local(k)
+                        eax[e0] = a
+                        elab[e0] = ti.Vector([labs[i], labs[j]])
+                        eval_[e0] = ti.Vector([vals[i], vals[j]])
+                        e0 += 1
         for e in range(eq.shape[0]):
             d = unit(eax[e])
             p0 = lo + ti.cast(eq[e], F) * h

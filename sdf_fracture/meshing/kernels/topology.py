@@ -1,8 +1,8 @@
 """Labels, crossing edges and dual-contouring cases: the kernels that read the
 lattice's labels but never evaluate the field, one set per dtype.
 
-``classify`` keeps the sub-blocks the surface can reach, ``write_edges``
-writes every crossing edge (ends of different labels) after a prefix sum,
+``classify`` keeps the sub-blocks the surface can reach and counts their
+crossing edges (``crossings.edge_points`` writes them after a prefix sum),
 ``count_cells`` flags the cells around them and counts each such
 cell's dual vertices from its case (``dual_case``: the corners' labels, the
 table's loops) so that ``vertices.py`` writes them in one pass.
@@ -14,7 +14,7 @@ table's loops) so that ``vertices.py`` writes them in one pass.
 from typing import Any
 
 from ..._taichi import ti
-from ...backends.taichi_backend import DTYPES, KERNELS
+from ...backends.taichi_backend import KERNELS
 from .storage import I3, SUB, corner, local, nslot, ring_cell, slot
 
 
@@ -25,7 +25,6 @@ def topology_kernels(dtype: str) -> dict[str, Any]:
     hit = KERNELS.get(("meshing.topology", dtype))
     if hit is not None:
         return hit
-    F = DTYPES[dtype][0]
 
     @ti.func
     def corner_slot(t, k, lq, c: ti.template(), nbr: ti.template()):
@@ -83,36 +82,6 @@ def topology_kernels(dtype: str) -> dict[str, Any]:
                 if mc:
                     tris[t * 64 + k] = ti.cast(tri_count[cfg], ti.i8)
             counts[t] = ne
-
-    @ti.kernel
-    def write_edges(
-        blocks: ti.types.ndarray(dtype=I3, ndim=1),
-        m_kept: ti.i32,
-        nbr: ti.types.ndarray(dtype=ti.i32, ndim=1),
-        cases: ti.types.ndarray(dtype=ti.i16, ndim=1),
-        labs: ti.types.ndarray(dtype=ti.i32, ndim=1),
-        vals: ti.types.ndarray(dtype=F, ndim=1),
-        base: ti.types.ndarray(dtype=ti.i32, ndim=1),
-        epoint: ti.types.ndarray(dtype=ti.i32, ndim=1),
-        eq: ti.types.ndarray(dtype=I3, ndim=1),
-        eax: ti.types.ndarray(dtype=ti.i32, ndim=1),
-        elab: ti.types.ndarray(dtype=ti.types.vector(2, ti.i32), ndim=1),
-        eval_: ti.types.ndarray(dtype=ti.types.vector(2, F), ndim=1),
-    ):
-        for t in range(m_kept):
-            e = base[t]
-            for k in range(64):
-                i = t * 64 + k
-                eb = ti.cast(cases[i], ti.i32) >> 8
-                epoint[i] = e
-                for a in ti.static(range(3)):
-                    if (eb >> a) & 1:
-                        j = nslot(t, local(k), 1 << a, nbr)
-                        eq[e] = blocks[t] * SUB + local(k)
-                        eax[e] = a
-                        elab[e] = ti.Vector([labs[i], labs[j]])
-                        eval_[e] = ti.Vector([vals[i], vals[j]])
-                        e += 1
 
     @ti.func
     def stored_label(s, labs: ti.template()):
@@ -235,7 +204,6 @@ def topology_kernels(dtype: str) -> dict[str, Any]:
 
     out = dict(
         classify=classify,
-        write_edges=write_edges,
         count_cells=count_cells,
         funcs=dict(cell_labels=cell_labels, cell_labels_at=cell_labels_at, dual_case=dual_case, first_of=first_of),
     )
