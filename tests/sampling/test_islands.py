@@ -136,4 +136,4 @@ def test_touching_boxes_of_one_size_are_the_brute_force_pairs():
         d = np.abs(key[:, None, :3] - key[None, :, :3]).max(axis=2)
         same = key[:, None, 3] == key[None, :, 3]
         i, j = np.nonzero(np.triu(same & (d <= 2 * side), 1))
-        assert got == set(zip(i.tolist(), j.tolist()))
+        assert got == set(zip(i.tolist(), j.tolist(), strict=True))
