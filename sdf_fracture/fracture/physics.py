@@ -48,7 +48,10 @@ def quaternion_matrices(quats: np.ndarray) -> np.ndarray:
     arithmetic (bit for bit), without its per-call cost (a simulation asks
     for every body's pose each frame)."""
     q = np.asarray(quats, float).reshape(-1, 4)
-    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    norm = np.linalg.norm(q, axis=1, keepdims=True)
+    if not (np.isfinite(norm).all() and (norm > 0).all()):
+        raise ValueError("quaternion_matrices: every quaternion must be finite and nonzero")
+    q = q / norm
     x, y, z, w = q.T
     x2, y2, z2, w2 = x * x, y * y, z * z, w * w
     xy, zw, xz, yw, yz, xw = x * y, z * w, x * z, y * w, y * z, x * w

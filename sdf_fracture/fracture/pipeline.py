@@ -826,7 +826,6 @@ class Fracture:
         frs = self.fragments
         if not self.meshes:
             return []
-        k_cells = len(self.cell_ids) + 1
         kept_of = {int(cid): i for i, cid in enumerate(self.cell_ids)}
         # every seam triangle by its corners in any order (both sides hold the
         # same floats): the corners' bits ordered, one 72-byte record each
@@ -844,6 +843,7 @@ class Fracture:
         face = np.concatenate(inner)
         cell = np.concatenate([np.full(len(f), kept_of[fr.cell], np.int64) for fr, f in zip(frs, inner, strict=True)])
         facing = np.concatenate([fr.neighbor[f].astype(np.int64) for fr, f in zip(frs, inner, strict=True)])
+        k_cells = max(len(self.cell_ids), int(facing.max()) + 1, int(cell.max()) + 1)  # a stride past every cell
         # a triangle of cell c facing n belongs to the fragment of cell n that
         # holds the same triangle (the last such, were there two)
         owned = tri_id * k_cells + cell

@@ -754,13 +754,20 @@ def _group_bounds(group: np.ndarray, values: np.ndarray, n: int) -> tuple[np.nda
 _FORWARD = np.array([o for o in np.ndindex(3, 3, 3) if o > (1, 1, 1)], np.int64) - 1  # 13 of the 26 neighbours
 
 
+DENSE_PAIRS = 64
+"""Table entries per box that :func:`_same_level_pairs` fills at most (over
+the boxes' cells' own bounding boxes) to find neighbours by one gather each;
+beyond that (a cell's boxes far apart) it searches sorted codes instead."""
+
+
 def _same_level_pairs(key: np.ndarray, side: int) -> np.ndarray:
     """Touching pairs (E, 2) among boxes of one size (``side`` finest units;
-    ``key`` as :func:`_touching`'s), by a table of box indices over each
-    cell's own bounding box of lattice positions, padded by one (so a
-    neighbour's position never falls in another cell's part): each of the
-    13 forward neighbours one gather.  The table holds about the boxes'
-    cells' boxes, not every cell times the whole lattice."""
+    ``key`` as :func:`_touching`'s).  Each box's lattice position is coded in
+    a table over its cell's own bounding box of positions, padded by one (so
+    a neighbour's position never falls in another cell's part), and each of
+    the 13 forward neighbours is one gather; where that table would hold
+    more than :data:`DENSE_PAIRS` entries a box (boxes of one cell far
+    apart), the codes are sorted and searched."""
     if len(key) < 2:
         return np.zeros((0, 2), np.int64)
     ijk = (key[:, :3] - side) // (2 * side)
@@ -769,15 +776,30 @@ def _same_level_pairs(key: np.ndarray, side: int) -> np.ndarray:
     n_cells = int(cell.max()) + 1
     lo, hi = _group_bounds(cell, ijk, n_cells)
     dims = hi - lo + 3  # one free position each side
-    size = np.prod(dims, axis=1)
-    start = np.concatenate([[0], np.cumsum(size)[:-1]])
-    d = dims[cell]
-    loc = ijk - lo[cell] + 1
-    code = start[cell] + (loc[:, 0] * d[:, 1] + loc[:, 1]) * d[:, 2] + loc[:, 2]
-    table = np.full(int(size.sum()), -1, np.int64)
-    table[code] = np.arange(len(code))
-    # (13, N): each box's neighbour positions in its own cell's table
-    delta = (_FORWARD[:, 0, None] * d[None, :, 1] + _FORWARD[:, 1, None]) * d[None, :, 2] + _FORWARD[:, 2, None]
-    nb = table[code[None, :] + delta]
-    o, i = np.nonzero(nb >= 0)
-    return np.stack([i, nb[o, i]], axis=1)
+    size = np.prod(dims.astype(np.float64), axis=1)  # float: no overflow for cells far apart
+    if size.sum() <= max(DENSE_PAIRS * len(key), 1 << 16):
+        size = size.astype(np.int64)
+        start = np.concatenate([[0], np.cumsum(size)[:-1]])
+        d = dims[cell]
+        loc = ijk - lo[cell] + 1
+        code = start[cell] + (loc[:, 0] * d[:, 1] + loc[:, 1]) * d[:, 2] + loc[:, 2]
+        table = np.full(int(size.sum()), -1, np.int32)
+        table[code] = np.arange(len(code))
+        # (13, N): each box's neighbour positions in its own cell's table
+        delta = (_FORWARD[:, 0, None] * d[None, :, 1] + _FORWARD[:, 1, None]) * d[None, :, 2] + _FORWARD[:, 2, None]
+        nb = table[code[None, :] + delta]
+        o, i = np.nonzero(nb >= 0)
+        return np.stack([i, nb[o, i].astype(np.int64)], axis=1)
+    # sparse: one code per (cell, position) over the lattice all the cells share
+    ijk = ijk - ijk.min(axis=0) + 1
+    gd = ijk.max(axis=0) + 2
+    code = ((cell * gd[0] + ijk[:, 0]) * gd[1] + ijk[:, 1]) * gd[2] + ijk[:, 2]
+    order = np.argsort(code)
+    sorted_code = code[order]
+    out = []
+    for delta in (_FORWARD[:, 0] * gd[1] + _FORWARD[:, 1]) * gd[2] + _FORWARD[:, 2]:
+        want = code + delta
+        j = np.minimum(np.searchsorted(sorted_code, want), len(code) - 1)
+        hit = sorted_code[j] == want
+        out.append(np.stack([np.flatnonzero(hit), order[j[hit]]], axis=1))
+    return np.concatenate(out)

@@ -165,3 +165,5 @@ def test_pose_conversions_are_scipys_bit_for_bit():
     m = Rotation.random(3000, random_state=5).as_matrix() @ Rotation.random(3000, random_state=6).as_matrix()
     assert np.array_equal(matrix_quaternions(m), Rotation.from_matrix(m).as_quat())
     assert quaternion_matrices(np.zeros((0, 4))).shape == (0, 3, 3)
+    with pytest.raises(ValueError, match="nonzero"):
+        quaternion_matrices(np.zeros((2, 4)))

@@ -129,7 +129,8 @@ def test_touching_boxes_of_one_size_are_the_brute_force_pairs():
     from sdf_fracture.sampling.islands import _same_level_pairs
 
     rng = np.random.default_rng(7)
-    for side, n, cells, span in ((1, 400, 5, 12), (2, 900, 30, 40), (4, 60, 2, 200)):
+    # compact cells (a table over each cell's box) and boxes of one cell far apart (sorted search)
+    for side, n, cells, span in ((1, 400, 5, 12), (2, 900, 30, 40), (4, 60, 2, 200), (1, 5, 1, 5000)):
         ijk = rng.integers(0, span, size=(n, 3)) * 2 * side + side  # centres, half finest units
         key = np.unique(np.column_stack([ijk, rng.integers(0, cells, n) * 10**6]), axis=0)
         got = {tuple(sorted(p)) for p in _same_level_pairs(key, side).tolist()}
@@ -137,3 +138,17 @@ def test_touching_boxes_of_one_size_are_the_brute_force_pairs():
         same = key[:, None, 3] == key[None, :, 3]
         i, j = np.nonzero(np.triu(same & (d <= 2 * side), 1))
         assert got == set(zip(i.tolist(), j.tolist(), strict=True))
+
+
+def test_far_apart_boxes_of_one_cell_need_no_table_over_their_span():
+    import tracemalloc
+
+    from sdf_fracture.sampling.islands import _same_level_pairs
+
+    span = 1 << 16  # base 256 with 8 levels: a table over this cell's box would be 2 PiB
+    key = np.array([[1, 1, 1, 0], [2 * span + 1, 2 * span + 1, 2 * span + 1, 0], [3, 1, 1, 0]])
+    tracemalloc.start()
+    pairs = _same_level_pairs(key, 1)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert sorted(map(sorted, pairs.tolist())) == [[0, 2]] and peak < 1 << 20
