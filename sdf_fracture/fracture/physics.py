@@ -71,7 +71,9 @@ def quaternion_matrices(quats: np.ndarray) -> np.ndarray:
 def matrix_quaternions(matrices: np.ndarray) -> np.ndarray:
     """Unit quaternions (n, 4; x, y, z, w) of rotation matrices (n, 3, 3):
     scipy's ``Rotation.from_matrix(m).as_quat()`` (the largest of the
-    trace and the diagonal picks the formula; bit for bit the same)."""
+    trace and the diagonal picks the formula; bit for bit the same).  The
+    batched form of :func:`collision.quaternion`, which stays for a single
+    matrix (several times faster there: a body's shape is built one at a time)."""
     m = np.asarray(matrices, float).reshape(-1, 3, 3)
     d = np.stack([m[:, 0, 0], m[:, 1, 1], m[:, 2, 2], m[:, 0, 0] + m[:, 1, 1] + m[:, 2, 2]], axis=1)
     k = np.argmax(d, axis=1)
