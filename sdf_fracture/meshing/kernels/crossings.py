@@ -220,7 +220,7 @@ def crossing_kernels(f: Any, g: Any, has_pattern: bool, dtype: str, field: dict[
             if surface:
                 fa = eval_[e][0]
                 fb = eval_[e][1]
-                if not want_normals:
+                if ti.static(not want_normals):
                     # linear guess, one evaluation, one secant step
                     t = ti.min(ti.max(fa / (fa - fb), 0.0), 1.0)
                     xt = p0 + t * h * d
@@ -353,12 +353,12 @@ def crossing_kernels(f: Any, g: Any, has_pattern: bool, dtype: str, field: dict[
             ls, _ok = cell_labels(q, top, subs, ntop, labs)
             outside = False
             walls = False
-            for c8 in ti.static(range(8)):
+            for c8 in range(8):
                 if ls[c8] == -1:
                     outside = True
                 if ls[c8] >= 0 and ls[c8] != ls[0] and ls[0] >= 0:
                     walls = True
-                for c2 in ti.static(range(c8)):
+                for c2 in range(c8):
                     if ls[c8] >= 0 and ls[c2] >= 0 and ls[c8] != ls[c2]:
                         walls = True
             mo = moments[v0]
@@ -387,7 +387,7 @@ def crossing_kernels(f: Any, g: Any, has_pattern: bool, dtype: str, field: dict[
                     n_eval += 1
                     cid = ti.cast(c[0], ti.i32)
                     known = False
-                    for c8 in ti.static(range(8)):
+                    for c8 in range(8):
                         if ls[c8] == cid:
                             known = True
                     # inside a pattern cell: fine if the vertex's cell has one

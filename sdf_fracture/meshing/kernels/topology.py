@@ -36,6 +36,16 @@ def topology_kernels(dtype: str) -> dict[str, Any]:
             r = nslot(t, lq, c, nbr)
         return r
 
+    @ti.func
+    def corner_slot_at(t, k, lq, c, nbr: ti.template()):
+        """``corner_slot`` for a corner ``c`` known only at run time."""
+        r = 0
+        if lq[0] < SUB - 1 and lq[1] < SUB - 1 and lq[2] < SUB - 1:
+            r = t * 64 + k + 16 * (c & 1) + 4 * ((c >> 1) & 1) + ((c >> 2) & 1)
+        else:
+            r = nslot(t, lq, c, nbr)
+        return r
+
     @ti.kernel
     def classify(
         m_kept: ti.i32,
@@ -100,8 +110,9 @@ def topology_kernels(dtype: str) -> dict[str, Any]:
         is not stored)."""
         ls = ti.Vector([0] * 8, ti.i32)
         ok = True
-        for c in ti.static(range(8)):
-            ls[c], ok_c = stored_label(slot(q + corner(c), top, subs, ntop), labs)
+        for c in range(8):  # runtime loops here and below: each lookup compiled once
+            lab, ok_c = stored_label(slot(q + corner(c), top, subs, ntop), labs)
+            ls[c] = lab
             ok = ok and ok_c
         return ls, ok
 
@@ -112,15 +123,16 @@ def topology_kernels(dtype: str) -> dict[str, Any]:
         ls = ti.Vector([0] * 8, ti.i32)
         ok = True
         lq = local(k)
-        for c in ti.static(range(8)):
-            ls[c], ok_c = stored_label(corner_slot(t, k, lq, c, nbr), labs)
+        for c in range(8):
+            lab, ok_c = stored_label(corner_slot_at(t, k, lq, c, nbr), labs)
+            ls[c] = lab
             ok = ok and ok_c
         return ls, ok
 
     @ti.func
     def config_of(ls, lab):
         cfg = 0
-        for c in ti.static(range(8)):
+        for c in range(8):
             if ls[c] == lab:
                 cfg |= 1 << c
         return cfg

@@ -52,10 +52,10 @@ def vertex_kernels(dtype: str) -> dict[str, Any]:
         for _ in range(5):
             if ti.abs(A[0, 1]) + ti.abs(A[0, 2]) + ti.abs(A[1, 2]) <= 1e-7 * scale:
                 break  # diagonal to float32 precision
-            for pq in ti.static(((0, 1), (0, 2), (1, 2))):
-                p = ti.static(pq[0])
-                q = ti.static(pq[1])
-                r = ti.static(3 - pq[0] - pq[1])
+            for pq in range(3):  # runtime: the rotation's code is compiled once
+                p = ti.select(pq == 2, 1, 0)
+                q = ti.select(pq == 0, 1, 2)
+                r = 3 - p - q
                 apq = A[p, q]
                 if ti.abs(apq) > 1e-30:
                     # the rotation J (J[p,p] = J[q,q] = c, J[p,q] = s =
@@ -132,9 +132,9 @@ def vertex_kernels(dtype: str) -> dict[str, Any]:
         the cell's labels ``ls``: walls crowd in, and bad wall normals make
         barely constrained quadric directions (see ``solve``)."""
         n = 0
-        for c in ti.static(range(8)):
+        for c in range(8):
             first = ls[c] >= 0
-            for c2 in ti.static(range(c)):
+            for c2 in range(c):
                 if ls[c2] == ls[c]:
                     first = False
             if first:
