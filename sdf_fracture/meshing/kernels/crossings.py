@@ -261,36 +261,39 @@ def crossing_kernels(f: Any, g: Any, has_pattern: bool, dtype: str, field: dict[
                         # back along the edge until the stencil lies inside the
                         # cell and its values fit a plane through the crossing
                         # (else the cell's nearest wall there is another one)
+                        # (the last attempt, if none fits: the first cell's
+                        # differences at the crossing itself; one loop, so the
+                        # pattern's SDF is inlined once here)
                         found = False
-                        for side in range(2):
-                            cid = lab[side]
-                            sgn = ti.select(side == 0, -1.0, 1.0)
-                            back = 2.0 * ti.sqrt(3.0) * eps
-                            for _try in range(WALL_NORMAL_TRIES):
-                                if not found:
-                                    xin = x + sgn * back * d
-                                    g4 = ti.Vector([0.0, 0.0, 0.0], F)
-                                    mean = 0.0 * h
-                                    inside = True
-                                    for c in range(4):
-                                        off = tetra(c)
-                                        val = wall_signed(xin + eps * off, pprm, cid)
-                                        if val <= 0:
-                                            inside = False
-                                        g4 += off * val
-                                        mean += 0.25 * val
-                                    n_eval += 4
-                                    grad = g4 / (4.0 * eps)
-                                    pred = dot3(grad, xin - x)
-                                    if inside and ti.abs(mean - pred) <= 0.1 * ti.abs(pred):
-                                        nv = g4
-                                        found = True
+                        for attempt in range(2 * WALL_NORMAL_TRIES + 1):
+                            if not found:
+                                last = attempt == 2 * WALL_NORMAL_TRIES
+                                side = ti.min(attempt // WALL_NORMAL_TRIES, 1)
+                                cid = lab[side]
+                                sgn = ti.select(side == 0, -1.0, 1.0)
+                                back = 2.0 * ti.sqrt(3.0) * eps
+                                for _far in range(attempt % WALL_NORMAL_TRIES):
                                     back *= 4.0
-                        if not found:
-                            for c in range(4):
-                                off = tetra(c)
-                                nv += off * wall_signed(x + eps * off, pprm, ca)
-                            n_eval += 4
+                                xin = x + sgn * back * d
+                                if last:
+                                    cid = ca
+                                    xin = x
+                                g4 = ti.Vector([0.0, 0.0, 0.0], F)
+                                mean = 0.0 * h
+                                inside = True
+                                for c in range(4):
+                                    off = tetra(c)
+                                    val = wall_signed(xin + eps * off, pprm, cid)
+                                    if val <= 0:
+                                        inside = False
+                                    g4 += off * val
+                                    mean += 0.25 * val
+                                n_eval += 4
+                                grad = g4 / (4.0 * eps)
+                                pred = dot3(grad, xin - x)
+                                if last or (inside and ti.abs(mean - pred) <= 0.1 * ti.abs(pred)):
+                                    nv = g4
+                                    found = True
             nn = norm3(nv)
             if nn > 0:
                 nv = nv / nn
@@ -375,40 +378,54 @@ def crossing_kernels(f: Any, g: Any, has_pattern: bool, dtype: str, field: dict[
                 # surface if its cell has corners outside, else not outside
                 # the object.  The worse miss (m) picks the plane: 1 the
                 # nearest wall of the pattern cell it lies in, 0 the surface.
-                fv = f(x, prm)
-                n_eval += 1
-                miss = ti.max(fv, 0.0)
-                if outside:
-                    miss = ti.abs(fv)
+                # Evaluations in one runtime loop (slot 0: f at x, 1: the
+                # pattern at x, 2-5: the chosen quantity's tetrahedral
+                # stencil), so each SDF is inlined at one site.
+                fv = 0.0 * h
+                miss = 0.0 * h
                 kind = 0
                 lab = -1
-                if ti.static(has_pattern):
-                    c = g(x, pprm)
-                    n_eval += 1
-                    cid = ti.cast(c[0], ti.i32)
-                    known = False
-                    for c8 in range(8):
-                        if ls[c8] == cid:
-                            known = True
-                    # inside a pattern cell: fine if the vertex's cell has one
-                    # label and it is that one, else off the wall by c[1]
-                    if (walls or not known) and c[1] > miss:
-                        miss = c[1]
-                        kind = 1
-                        lab = cid
-                if miss > COMPLETE_TOL * h:
-                    # that plane, by tetrahedral differences
-                    gv = ti.Vector([0.0, 0.0, 0.0], F)
-                    eps = NORMAL_EPS * h
-                    for c4 in range(4):
-                        off = tetra(c4)
+                eps = NORMAL_EPS * h
+                gv = ti.Vector([0.0, 0.0, 0.0], F)
+                go = True
+                for k6 in range(6):
+                    if go and (k6 != 1 or ti.static(has_pattern)):
+                        off = ti.Vector([0.0, 0.0, 0.0], F)
+                        if k6 >= 2:
+                            off = tetra(k6 - 2)
+                        p = x + eps * off
                         val = 0.0 * h
-                        if kind == 0:
-                            val = f(x + eps * off, prm)
+                        cc = ti.Vector([0.0, 0.0], F)
+                        if k6 == 0 or (k6 >= 2 and kind == 0):
+                            val = f(p, prm)
                         else:
-                            val = wall_signed(x + eps * off, pprm, lab)
-                        gv += off * val
-                    n_eval += 4
+                            if ti.static(has_pattern):
+                                cc = g(p, pprm)
+                                val = ti.select(cc[0] == lab, cc[1], -cc[1])
+                        n_eval += 1
+                        if k6 == 0:
+                            fv = val
+                            miss = ti.max(fv, 0.0)
+                            if outside:
+                                miss = ti.abs(fv)
+                        elif k6 == 1:
+                            cid = ti.cast(cc[0], ti.i32)
+                            known = False
+                            for c8 in range(8):
+                                if ls[c8] == cid:
+                                    known = True
+                            # inside a pattern cell: fine if the vertex's cell has one
+                            # label and it is that one, else off the wall by c[1]
+                            if (walls or not known) and cc[1] > miss:
+                                miss = cc[1]
+                                kind = 1
+                                lab = cid
+                        else:
+                            gv += off * val
+                        if k6 == 1 or (k6 == 0 and ti.static(not has_pattern)):
+                            # that plane, by tetrahedral differences, if the miss is worth it
+                            go = miss > COMPLETE_TOL * h
+                if go:
                     gn = norm3(gv)
                     if gn > 0:
                         nv = gv / gn

@@ -82,12 +82,11 @@ def field_kernels(f: Any, g: Any, has_pattern: bool, dtype: str) -> dict[str, An
                     vals[i] = oval[t * 8 + o]
             else:
                 # a ghost block: only points on the faces of kept blocks below it
-                for d in ti.static(range(1, 8)):
+                for d in range(1, 8):  # runtime: the lookup compiled once
                     ok = True
-                    for a in ti.static(range(3)):
-                        if ti.static((d >> a) & 1 == 1):
-                            if lq[a] != 0:
-                                ok = False
+                    for a in range(3):
+                        if (d >> a) & 1 == 1 and lq[a] != 0:
+                            ok = False
                     if ok:
                         s = slot((b - corner(d)) * SUB, top, subs, ntop)
                         if s >= 0 and s // 64 < m_kept:

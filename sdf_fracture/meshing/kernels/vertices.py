@@ -107,7 +107,7 @@ def vertex_kernels(dtype: str) -> dict[str, Any]:
                 off = ti.Vector([0.0, 0.0, 0.0], F)
                 kept = ti.Matrix.zero(F, 3, 3)  # projector onto the constrained directions
                 rank = 0
-                for i in ti.static(range(3)):
+                for i in range(3):  # runtime: compiled once
                     if w[i] > tol * wmax:
                         rank += 1
                         col = ti.Vector([v[0, i], v[1, i], v[2, i]])
