@@ -10,7 +10,9 @@ mesh pipeline (manifold3d) measured in the same run.
    with another seed, again in that process (cells, fragments, hulls).
 3. ``service``: ``sf.FractureService``, 64 impact cells: meshed requests
    (resolution 48, rtol 3e-3; the first compiles in the worker), then, after
-   ``warm_up``, real-time requests (``meshes=False``); and the offscreen
+   ``warm_up``, real-time requests (``meshes=False``) at impacts whose
+   pattern placements nothing before computed (as every new impact in a
+   game: the cells' polytopes are not cached); and the offscreen
    real-time demo's click-to-fragments latency (needs GGUI, i.e. Vulkan).
 4. ``accuracy``: fragment volumes against time on five cases: the CSG scene
    with 32 and 128 uniform Voronoi cells and with 64 impact cells (slivers
@@ -161,8 +163,8 @@ if __name__ == "__main__":
             frac, seconds = fut.result()
             out["meshed"].append(dict(wall_s=time.perf_counter() - t, worker_s=seconds, fragments=len(frac.fragments)))
         service.warm_up(shape, sf.voronoi(seeds), meshes=False).result()
-        for k, p in enumerate(points):
-            fut = service.submit(shape, sf.voronoi(seeds), sf.Impact(p, (0, 0, -1)), rtol=1e-2, seed=k, meshes=False)
+        for k, p in enumerate(points):  # new placements (seeds the meshed requests did not use): nothing cached
+            fut = service.submit(shape, sf.voronoi(seeds), sf.Impact(p, (0, 0, -1)), rtol=1e-2, seed=10 + k, meshes=False)
             frac, seconds = fut.result()
             t = frac.timings  # cumulative: cells, then islands, then the hulls (and their bodies)
             out["realtime"].append(dict(worker_s=seconds, fragments=len(frac.fragments),

@@ -15,7 +15,7 @@ from typing import Any
 from ..._taichi import ti
 from ..._ti_math import dot3, norm3, outer3
 from ...backends.taichi_backend import DTYPES
-from ...sampling.roots import bracketed_root, cell_sampler, sign_sampler
+from ...sampling.roots import bracketed_root, sign_sampler
 from .storage import (
     COMPLETE_MARGIN,
     COMPLETE_STEPS,
@@ -40,7 +40,6 @@ def crossing_kernels(f: Any, g: Any, has_pattern: bool, dtype: str, field: dict[
     ``field`` and the vertex stage's solver."""
     F = DTYPES[dtype][0]
     V3 = ti.types.vector(3, F)
-    root_cell = bracketed_root(cell_sampler(g))
     root_sign = bracketed_root(sign_sampler(f))
     unit, lattice_gradient = field["unit"], field["lattice_gradient"]
     vertex_funcs = vertex_kernels(dtype)["funcs"]
@@ -59,14 +58,6 @@ def crossing_kernels(f: Any, g: Any, has_pattern: bool, dtype: str, field: dict[
             ],
             F,
         )
-
-    @ti.func
-    def wall_signed(p, pprm: ti.template(), cid):
-        r = 0.0 * p[0]
-        if ti.static(has_pattern):
-            c = g(p, pprm)
-            r = ti.select(c[0] == cid, c[1], -c[1])
-        return r
 
     @ti.func
     def hermite(t, fa, da, fb, db):
@@ -244,30 +235,50 @@ def crossing_kernels(f: Any, g: Any, has_pattern: bool, dtype: str, field: dict[
                     n_eval += 4
             else:
                 if ti.static(has_pattern):
-                    # a wall between two cells: regula falsi on the signed wall distance
+                    # a wall between two cells: regula falsi on the signed wall
+                    # distance (as ``roots.bracketed_root``), then with normals
+                    # one-sided differences: across the wall the signed
+                    # distance measures the far cell's nearest wall, which for
+                    # a wedge thinner than a cell is another wall.  Try the
+                    # first cell's side, then the second's, stepping back along
+                    # the edge until the stencil lies inside the cell and its
+                    # values fit a plane through the crossing (else the cell's
+                    # nearest wall there is another one); the last attempt, if
+                    # none fits: the first cell's differences at the crossing
+                    # itself.  Every evaluation in one loop (stage 0-1: the
+                    # edge's ends, 2: the root's steps, 3: the stencils), so
+                    # the pattern's SDF is inlined once here.
                     ca = lab[0]
-                    w2 = ti.Vector([0.0, 0.0], F)
-                    for end in range(2):
-                        w2[end] = wall_signed(p0 + ti.cast(end, F) * h * d, pprm, ca)
-                    n_eval += 2
-                    a_, b_, nb = root_cell(p0, d, pprm, 0.0 * h, h, w2[0], w2[1], ca, ROOT_TOL * h)
-                    n_eval += nb
-                    x = p0 + 0.5 * (a_ + b_) * d
-                    if want_normals:
-                        # one-sided differences: across the wall the signed
-                        # distance measures the far cell's nearest wall, which
-                        # for a wedge thinner than a cell is another wall.  Try
-                        # the first cell's side, then the second's, stepping
-                        # back along the edge until the stencil lies inside the
-                        # cell and its values fit a plane through the crossing
-                        # (else the cell's nearest wall there is another one)
-                        # (the last attempt, if none fits: the first cell's
-                        # differences at the crossing itself; one loop, so the
-                        # pattern's SDF is inlined once here)
-                        found = False
-                        for attempt in range(2 * WALL_NORMAL_TRIES + 1):
-                            if not found:
-                                last = attempt == 2 * WALL_NORMAL_TRIES
+                    tol = ROOT_TOL * h
+                    r_lo = 0.0 * h
+                    r_hi = h
+                    f_lo = 0.0 * h
+                    f_hi = 0.0 * h
+                    n_root = 0
+                    last_side = 0
+                    attempt = 0
+                    c4 = 0
+                    cid = ca
+                    xin = p0
+                    g4 = ti.Vector([0.0, 0.0, 0.0], F)
+                    mean = 0.0 * h
+                    inside = True
+                    stage = 0
+                    while stage < 4:
+                        q = p0
+                        key = ca
+                        off = ti.Vector([0.0, 0.0, 0.0], F)
+                        m = 0.5 * (r_lo + r_hi)
+                        if stage == 1:
+                            q = p0 + h * d
+                        elif stage == 2:
+                            if n_root % 4 != 3 and f_hi != f_lo:
+                                m = (r_lo * f_hi - r_hi * f_lo) / (f_hi - f_lo)
+                                m = ti.min(ti.max(m, r_lo + 0.5 * tol), r_hi - 0.5 * tol)
+                            q = p0 + m * d
+                        elif stage == 3:
+                            if c4 == 0:
+                                final = attempt == 2 * WALL_NORMAL_TRIES
                                 side = ti.min(attempt // WALL_NORMAL_TRIES, 1)
                                 cid = lab[side]
                                 sgn = ti.select(side == 0, -1.0, 1.0)
@@ -275,25 +286,60 @@ def crossing_kernels(f: Any, g: Any, has_pattern: bool, dtype: str, field: dict[
                                 for _far in range(attempt % WALL_NORMAL_TRIES):
                                     back *= 4.0
                                 xin = x + sgn * back * d
-                                if last:
+                                if final:
                                     cid = ca
                                     xin = x
                                 g4 = ti.Vector([0.0, 0.0, 0.0], F)
                                 mean = 0.0 * h
                                 inside = True
-                                for c in range(4):
-                                    off = tetra(c)
-                                    val = wall_signed(xin + eps * off, pprm, cid)
-                                    if val <= 0:
-                                        inside = False
-                                    g4 += off * val
-                                    mean += 0.25 * val
+                            off = tetra(c4)
+                            q = xin + eps * off
+                            key = cid
+                        cc = g(q, pprm)
+                        same = cc[0] == key
+                        val = ti.select(same, cc[1], -cc[1])
+                        if stage == 0:
+                            f_lo = val
+                            stage = 1
+                        elif stage == 1:
+                            f_hi = val
+                            n_eval += 2
+                            stage = 2
+                        elif stage == 2:
+                            n_root += 1
+                            if same:
+                                r_lo, f_lo = m, val
+                                if last_side == -1:
+                                    f_hi *= 0.5
+                                last_side = -1
+                            else:
+                                r_hi, f_hi = m, val
+                                if last_side == 1:
+                                    f_lo *= 0.5
+                                last_side = 1
+                        else:
+                            if val <= 0:
+                                inside = False
+                            g4 += off * val
+                            mean += 0.25 * val
+                            c4 += 1
+                            if c4 == 4:
                                 n_eval += 4
                                 grad = g4 / (4.0 * eps)
                                 pred = dot3(grad, xin - x)
-                                if last or (inside and ti.abs(mean - pred) <= 0.1 * ti.abs(pred)):
+                                if attempt == 2 * WALL_NORMAL_TRIES or (
+                                    inside and ti.abs(mean - pred) <= 0.1 * ti.abs(pred)
+                                ):
                                     nv = g4
-                                    found = True
+                                    stage = 4
+                                else:
+                                    attempt += 1
+                                    c4 = 0
+                        if stage == 2 and not (r_hi - r_lo > tol and n_root < 200):
+                            # the root is bracketed: the crossing, then its normal
+                            n_eval += n_root
+                            x = p0 + 0.5 * (r_lo + r_hi) * d
+                            stage = ti.select(want_normals, 3, 4)
             nn = norm3(nv)
             if nn > 0:
                 nv = nv / nn

@@ -27,18 +27,8 @@ def topology_kernels(dtype: str) -> dict[str, Any]:
         return hit
 
     @ti.func
-    def corner_slot(t, k, lq, c: ti.template(), nbr: ti.template()):
-        """``nslot`` with a fast path for corners inside the block."""
-        r = 0
-        if lq[0] < SUB - 1 and lq[1] < SUB - 1 and lq[2] < SUB - 1:
-            r = t * 64 + k + ti.static(16 * (c & 1) + 4 * ((c >> 1) & 1) + ((c >> 2) & 1))
-        else:
-            r = nslot(t, lq, c, nbr)
-        return r
-
-    @ti.func
     def corner_slot_at(t, k, lq, c, nbr: ti.template()):
-        """``corner_slot`` for a corner ``c`` known only at run time."""
+        """``nslot`` of corner ``c`` with a fast path for corners inside the block."""
         r = 0
         if lq[0] < SUB - 1 and lq[1] < SUB - 1 and lq[2] < SUB - 1:
             r = t * 64 + k + 16 * (c & 1) + 4 * ((c >> 1) & 1) + ((c >> 2) & 1)
@@ -72,9 +62,10 @@ def topology_kernels(dtype: str) -> dict[str, Any]:
                 if l0 == 0:
                     cfg = 1
                 eb = 0
-                for c in ti.static(range(1, 8)):
-                    if ti.static(c in (1, 2, 4)) or mc:
-                        s = corner_slot(t, k, lq, c, nbr)
+                for c in range(1, 8):  # runtime: the lookup compiled once
+                    axis = c == 1 or c == 2 or c == 4  # the corner along an axis: its edge's bit is c
+                    if axis or mc:
+                        s = corner_slot_at(t, k, lq, c, nbr)
                         lab = -2
                         if s >= 0:
                             lab = labs[s]
@@ -82,10 +73,9 @@ def topology_kernels(dtype: str) -> dict[str, Any]:
                             ok = False
                         elif lab == 0:
                             cfg |= 1 << c
-                        if ti.static(c in (1, 2, 4)):
-                            if lab != -2 and l0 != -2 and lab != l0:
-                                eb |= ti.static({1: 1, 2: 2, 4: 4}[c])
-                                ne += 1
+                        if axis and lab != -2 and l0 != -2 and lab != l0:
+                            eb |= c
+                            ne += 1
                 if not ok or not mc:
                     cfg = 0
                 cases[t * 64 + k] = ti.cast(cfg | (eb << 8), ti.i16)
