@@ -596,17 +596,20 @@ class ChordCaster:
         frame_cell = fi[:, 0]
         by_cell = np.argsort(frame_cell, kind="stable")
         cuts = np.searchsorted(frame_cell[by_cell], np.arange(self.n_cells + 1))
+        # every recorded piece once, ray by ray (global ray index), and where each frame's rays start among them
+        all_ray, all_piece = np.nonzero(np.isfinite(rec[:, :, 0]))
+        starts = np.searchsorted(all_ray, offsets)
         chosen_ray, chosen_piece, chosen_end, owners = [], [], [], []
         for c in cells:
             frames = by_cell[cuts[c] : cuts[c + 1]]  # its lattices, in order
             if not len(frames):
                 continue
-            rows = np.concatenate([np.arange(offsets[f], offsets[f + 1]) for f in frames])
-            ray, piece = np.nonzero(np.isfinite(rec[rows, :, 0]))  # its pieces, ray by ray
+            sel = np.concatenate([np.arange(starts[f], starts[f + 1]) for f in frames])
+            ray, piece = all_ray[sel], all_piece[sel]  # its pieces, ray by ray
             k = np.arange(2 * len(ray))  # the pieces' ends: (start, end) of each in turn
             if len(k) > 4 * most:
                 k = np.random.default_rng([SURFACE_SEED, int(c)]).choice(len(k), 4 * most, replace=False)
-            chosen_ray.append(rows[ray[k // 2]])
+            chosen_ray.append(ray[k // 2])
             chosen_piece.append(piece[k // 2])
             chosen_end.append(k % 2)
             owners.append(np.full(len(k), c))
@@ -623,15 +626,20 @@ class ChordCaster:
         fval = shape(p)
         on = np.abs(fval) <= 1e-9 * self.scale  # on the object's surface, not on a wall inside it
         p, owner = p[on], owner[on]
+        # each cell keeps its first ``most`` such points: only theirs get gradients
+        order = np.argsort(owner, kind="stable")
+        cut = np.searchsorted(owner[order], np.arange(self.n_cells + 1))
+        rank = np.arange(len(order)) - cut[owner[order]]
+        order = order[rank < most]
+        p, owner = p[order], owner[order]
         # the six offset points in one evaluation: +x, -x, +y, -y, +z, -z
         step = np.concatenate([eps * np.eye(3), -eps * np.eye(3)])[[0, 3, 1, 4, 2, 5]]
         f6 = np.asarray(shape((p[None] + step[:, None]).reshape(-1, 3))).reshape(6, len(p))
         g = np.stack([f6[0] - f6[1], f6[2] - f6[3], f6[4] - f6[5]], axis=1)
         g /= np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-300)
-        order = np.argsort(owner, kind="stable")
-        cut = np.searchsorted(owner[order], np.arange(self.n_cells + 1))
+        cut = np.searchsorted(owner, np.arange(self.n_cells + 1))
         for c in cells:
-            got_c = g[order[cut[c] : cut[c + 1]]][:most]
+            got_c = g[cut[c] : cut[c + 1]]
             out[c, : len(got_c)] = got_c
 
     def level(

@@ -15,7 +15,6 @@ from typing import Any
 from ..._taichi import ti
 from ..._ti_math import dot3, norm3, outer3
 from ...backends.taichi_backend import DTYPES
-from ...sampling.roots import bracketed_root, sign_sampler
 from .storage import (
     COMPLETE_MARGIN,
     COMPLETE_STEPS,
@@ -40,7 +39,6 @@ def crossing_kernels(f: Any, g: Any, has_pattern: bool, dtype: str, field: dict[
     ``field`` and the vertex stage's solver."""
     F = DTYPES[dtype][0]
     V3 = ti.types.vector(3, F)
-    root_sign = bracketed_root(sign_sampler(f))
     unit, lattice_gradient = field["unit"], field["lattice_gradient"]
     vertex_funcs = vertex_kernels(dtype)["funcs"]
     solve, crowded = vertex_funcs["solve"], vertex_funcs["crowded"]
@@ -122,96 +120,146 @@ def crossing_kernels(f: Any, g: Any, has_pattern: bool, dtype: str, field: dict[
             nv = ti.Vector([0.0, 0.0, 0.0], F)
             eps = NORMAL_EPS * h
             surface = lab[0] < 0 or lab[1] < 0
-            smooth = False
-            if surface and want_normals:
-                # where the field is smooth about the edge (all neighbours
-                # of both ends evaluated, small second differences), or
-                # linear on the same side of a crease at both ends, the
-                # lattice's differences give the gradient, a cubic Hermite
-                # fit along the edge the crossing, and one evaluation there
-                # a Newton correction: one evaluation instead of about
-                # seven, the same crossings to well under 1e-3 h
-                fa = eval_[e][0]
-                fb = eval_[e][1]
-                ga = ti.Vector([0.0, 0.0, 0.0], F)
-                gb = ti.Vector([0.0, 0.0, 0.0], F)
-                la = ti.Vector([0.0, 0.0, 0.0], F)
-                lb = ti.Vector([0.0, 0.0, 0.0], F)
-                sa = 0.0 * fa
-                sb = 0.0 * fa
-                ta = 0.0 * fa
-                tb = 0.0 * fa
-                use = False
-                # first the nearest neighbours only; then the points two
-                # steps away too (curvature, or one side of a crease).
-                # Runtime loops: the lookups are compiled once.
-                for full in range(2):
-                    if full == 0 or not use:
-                        for end in range(2):
-                            g_, s_, l_, t_ = lattice_gradient(
-                                eq[e] + end * ti.cast(d, ti.i32),
-                                ti.select(end == 0, fa, fb),
-                                full,
-                                m_kept,
-                                top,
-                                subs,
-                                ntop,
-                                vals,
-                                labs,
-                                olab,
-                            )
-                            if end == 0:
-                                ga, sa, la, ta = g_, s_, l_, t_
-                            else:
-                                gb, sb, lb, tb = g_, s_, l_, t_
-                        use = sa >= 0 and sb >= 0 and ti.max(sa, sb) <= SMOOTH_TOL
-                if not use and ta >= 0 and tb >= 0 and ti.max(ta, tb) <= SMOOTH_TOL:
-                    # one linear piece at both ends, the same one (same
-                    # gradient, and the ends' values differ by its step):
-                    # the edge lies on it, as the region of one piece of a
-                    # CSG of planes is convex
-                    lmin = ti.min(norm3(la), norm3(lb))
-                    if (
-                        norm3(la - lb) <= SMOOTH_TOL * lmin
-                        and ti.abs(fb - fa - 0.5 * dot3(la + lb, d)) <= SMOOTH_TOL * lmin
-                    ):
-                        ga = la
-                        gb = lb
-                        use = True
-                if use:
-                    da = dot3(ga, d)
-                    db = dot3(gb, d)
-                    t = fa / (fa - fb)
-                    for _ in range(4):
-                        pv, pd = hermite(t, fa, da, fb, db)
-                        if pd != 0:
-                            t = ti.min(ti.max(t - pv / pd, 0.0), 1.0)
-                    gt = (1.0 - t) * ga + t * gb
-                    slope = dot3(gt, d)
-                    if ti.abs(slope) > 0.1 * norm3(gt):
-                        ft = f(p0 + t * h * d, prm)
-                        n_eval += 1
-                        step = ft / slope
-                        t1 = t - step
-                        if ti.abs(step) <= SMOOTH_STEP and t1 >= 0 and t1 <= 1:
-                            # off the lattice points by as much as a refined crossing
-                            t1 = ti.min(ti.max(t1, 0.5 * ROOT_TOL), 1.0 - 0.5 * ROOT_TOL)
-                            x = p0 + t1 * h * d
-                            nv = gt
-                            smooth = True
-            if surface and want_normals and not smooth:
-                # sharp features need the crossing itself: near an edge of
-                # the surface f is piecewise linear along the edge, so one
-                # secant step can miss by a good part of a cell
-                s_lo, s_hi, s_n = root_sign(
-                    p0, d, prm, 0.0 * h, h, eval_[e][0], eval_[e][1], eval_[e][0] < 0, ROOT_TOL * h
-                )
-                n_eval += s_n
-                x = p0 + 0.5 * (s_lo + s_hi) * d
             if surface:
                 fa = eval_[e][0]
                 fb = eval_[e][1]
-                if ti.static(not want_normals):
+                if ti.static(want_normals):
+                    # where the field is smooth about the edge (all neighbours
+                    # of both ends evaluated, small second differences), or
+                    # linear on the same side of a crease at both ends, the
+                    # lattice's differences give the gradient, a cubic Hermite
+                    # fit along the edge the crossing, and one evaluation there
+                    # a Newton correction: one evaluation instead of about
+                    # seven, the same crossings to well under 1e-3 h
+                    ga = ti.Vector([0.0, 0.0, 0.0], F)
+                    gb = ti.Vector([0.0, 0.0, 0.0], F)
+                    la = ti.Vector([0.0, 0.0, 0.0], F)
+                    lb = ti.Vector([0.0, 0.0, 0.0], F)
+                    sa = 0.0 * fa
+                    sb = 0.0 * fa
+                    ta = 0.0 * fa
+                    tb = 0.0 * fa
+                    use = False
+                    # first the nearest neighbours only; then the points two
+                    # steps away too (curvature, or one side of a crease).
+                    # Runtime loops: the lookups are compiled once.
+                    for full in range(2):
+                        if full == 0 or not use:
+                            for end in range(2):
+                                g_, s_, l_, t_ = lattice_gradient(
+                                    eq[e] + end * ti.cast(d, ti.i32),
+                                    ti.select(end == 0, fa, fb),
+                                    full,
+                                    m_kept,
+                                    top,
+                                    subs,
+                                    ntop,
+                                    vals,
+                                    labs,
+                                    olab,
+                                )
+                                if end == 0:
+                                    ga, sa, la, ta = g_, s_, l_, t_
+                                else:
+                                    gb, sb, lb, tb = g_, s_, l_, t_
+                            use = sa >= 0 and sb >= 0 and ti.max(sa, sb) <= SMOOTH_TOL
+                    if not use and ta >= 0 and tb >= 0 and ti.max(ta, tb) <= SMOOTH_TOL:
+                        # one linear piece at both ends, the same one (same
+                        # gradient, and the ends' values differ by its step):
+                        # the edge lies on it, as the region of one piece of a
+                        # CSG of planes is convex
+                        lmin = ti.min(norm3(la), norm3(lb))
+                        if (
+                            norm3(la - lb) <= SMOOTH_TOL * lmin
+                            and ti.abs(fb - fa - 0.5 * dot3(la + lb, d)) <= SMOOTH_TOL * lmin
+                        ):
+                            ga = la
+                            gb = lb
+                            use = True
+                    # every evaluation of the object in one loop (stage 0: the
+                    # Newton correction of the smooth case, 1: the bracketed
+                    # root's steps, as ``roots.bracketed_root``, 2: the normal's
+                    # tetrahedral stencil about the crossing), so its SDF is
+                    # inlined once here
+                    t = 0.0 * fa
+                    gt = ti.Vector([0.0, 0.0, 0.0], F)
+                    slope = 0.0 * fa
+                    stage = 1
+                    if use:
+                        da = dot3(ga, d)
+                        db = dot3(gb, d)
+                        t = fa / (fa - fb)
+                        for _ in range(4):
+                            pv, pd = hermite(t, fa, da, fb, db)
+                            if pd != 0:
+                                t = ti.min(ti.max(t - pv / pd, 0.0), 1.0)
+                        gt = (1.0 - t) * ga + t * gb
+                        slope = dot3(gt, d)
+                        if ti.abs(slope) > 0.1 * norm3(gt):
+                            stage = 0
+                    # sharp features need the crossing itself: near an edge of
+                    # the surface f is piecewise linear along the edge, so one
+                    # secant step can miss by a good part of a cell
+                    tol = ROOT_TOL * h
+                    r_lo = 0.0 * h
+                    r_hi = h
+                    f_lo = fa
+                    f_hi = fb
+                    key = fa < 0
+                    n_root = 0
+                    last_side = 0
+                    c4 = 0
+                    m = 0.5 * (r_lo + r_hi)
+                    off = ti.Vector([0.0, 0.0, 0.0], F)
+                    if stage == 1 and not (r_hi - r_lo > tol):
+                        x = p0 + 0.5 * (r_lo + r_hi) * d
+                        stage = 2
+                    while stage < 3:
+                        q = p0 + t * h * d
+                        if stage == 1:
+                            m = 0.5 * (r_lo + r_hi)
+                            if n_root % 4 != 3 and f_hi != f_lo:
+                                m = (r_lo * f_hi - r_hi * f_lo) / (f_hi - f_lo)
+                                m = ti.min(ti.max(m, r_lo + 0.5 * tol), r_hi - 0.5 * tol)
+                            q = p0 + m * d
+                        elif stage == 2:
+                            off = tetra(c4)
+                            q = x + eps * off
+                        val = f(q, prm)
+                        if stage == 0:
+                            n_eval += 1
+                            step = val / slope
+                            t1 = t - step
+                            stage = 1
+                            if ti.abs(step) <= SMOOTH_STEP and t1 >= 0 and t1 <= 1:
+                                # off the lattice points by as much as a refined crossing
+                                t1 = ti.min(ti.max(t1, 0.5 * ROOT_TOL), 1.0 - 0.5 * ROOT_TOL)
+                                x = p0 + t1 * h * d
+                                nv = gt
+                                stage = 3
+                        elif stage == 1:
+                            n_root += 1
+                            if (val < 0) == key:
+                                r_lo, f_lo = m, val
+                                if last_side == -1:
+                                    f_hi *= 0.5
+                                last_side = -1
+                            else:
+                                r_hi, f_hi = m, val
+                                if last_side == 1:
+                                    f_lo *= 0.5
+                                last_side = 1
+                        else:
+                            nv += off * val
+                            c4 += 1
+                            if c4 == 4:
+                                n_eval += 4
+                                stage = 3
+                        if stage == 1 and not (r_hi - r_lo > tol and n_root < 200):
+                            n_eval += n_root
+                            x = p0 + 0.5 * (r_lo + r_hi) * d
+                            stage = 2
+                else:
                     # linear guess, one evaluation, one secant step
                     t = ti.min(ti.max(fa / (fa - fb), 0.0), 1.0)
                     xt = p0 + t * h * d
@@ -227,12 +275,6 @@ def crossing_kernels(f: Any, g: Any, has_pattern: bool, dtype: str, field: dict[
                     t2 = ti.min(ti.max(t2, t_lo), t_hi)
                     t2 = ti.min(ti.max(t2, 1e-3), 1.0 - 1e-3)
                     x = p0 + t2 * h * d
-                if want_normals and not smooth:
-                    # tetrahedral differences about the crossing
-                    for c in range(4):
-                        off = tetra(c)
-                        nv += off * f(x + eps * off, prm)
-                    n_eval += 4
             else:
                 if ti.static(has_pattern):
                     # a wall between two cells: regula falsi on the signed wall
