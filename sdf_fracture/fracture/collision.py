@@ -56,6 +56,13 @@ CLIP_TOLERANCE = 1e-5
 wall vertices stray by float32 rounding, and so small an overlap pushes nothing apart."""
 CLIP_ROUNDS = 16
 """Rounds of moving vertices onto the planes they are outside (:func:`clip_parts`)."""
+INSET_TOLERANCE = 1e-3
+"""An inset hull's faces may lie this fraction of the inset short of where they should
+(float rounding and quickhull's merging of nearly coplanar faces); further short, the hull
+is shrunk towards its centre instead."""
+PLANE_TOLERANCE = 1e-6
+"""A hull face with one of the hull's vertices further beyond it than this fraction of the
+hull's diagonal is a sliver whose plane is noise, and bounds nothing (:func:`hulls_and_insets`)."""
 MIN_PART = 1e-4
 """Parts below this fraction of the fragment's volume are not cut further."""
 
@@ -86,49 +93,177 @@ def extreme_points(points: np.ndarray) -> np.ndarray:
 
 
 def hull_mesh(points: np.ndarray) -> trimesh.Trimesh | None:
-    """The convex hull of ``points`` (m) as a closed, outward mesh (qhull,
-    faces wound along its outward normals), or None for fewer than four
-    points or a flat set."""
-    return hull_and_inset(points, None)[0]
+    """The convex hull of ``points`` (m) as a closed, outward mesh
+    (manifold3d's quickhull: qhull's vertices, wound outward), or None for
+    fewer than four points or a flat set."""
+    return hulls_and_insets([points], None)[0][0]
 
 
 def hull_and_inset(
     points: np.ndarray, margin: float | None
 ) -> tuple[trimesh.Trimesh | None, np.ndarray | None, float | None]:
     """:func:`hull_mesh` of ``points`` and, with a ``margin`` (m), its
-    inset (:func:`inset_hull`) and the margin it was inset by, from the
-    same qhull call; (None, None, None) for fewer than four points or a
-    flat set."""
-    if len(points) < 4:
-        return None, None, None
+    inset (:func:`inset_hull`) and the margin it was inset by;
+    (None, None, None) for fewer than four points or a flat set."""
+    return hulls_and_insets([points], margin)[0]
+
+
+def hulls_and_insets(
+    point_sets: Sequence[np.ndarray], margin: float | None
+) -> list[tuple[trimesh.Trimesh | None, np.ndarray | None, float | None]]:
+    """:func:`hull_and_inset` of every point set (m), with the per-face
+    arithmetic of all of them done at once: a real-time fracture makes some
+    forty small hulls, where numpy's per-call cost, not the hulls, was the
+    time (qhull's ``ConvexHull`` and ``HalfspaceIntersection`` took 0.5 ms a
+    hull of 45 points; this takes about a fifth of that).
+
+    Each hull is manifold3d's quickhull of the points; its inset is the
+    intersection of its faces' halfspaces moved in by the margin, found as
+    qhull's halfspace intersection finds it: the hull of the dual points
+    ``n / (h - inset)`` (``h`` the face's distance from the hull's vertex
+    centroid), whose faces ``m . q = k`` are the inset's vertices
+    ``centre + m / k``."""
+    hulls = [_hull(pts) for pts in point_sets]
+    out: list[tuple[trimesh.Trimesh | None, np.ndarray | None, float | None]] = [
+        (None, None, None) if hv is None else (trimesh.Trimesh(hv[0], hv[1], process=False), None, None) for hv in hulls
+    ]
+    live = [i for i, hv in enumerate(hulls) if hv is not None]
+    if margin is None or not live:
+        return out
+    # every live hull's faces at once: planes, the centre's distance, the inset, the dual points
+    verts = [hulls[i][0] for i in live]
+    V, F, piece, voff, foff = _stack([hulls[i] for i in live])
+    nv = np.diff(np.append(voff, len(V)))
+    centre = np.add.reduceat(V, voff, axis=0) / nv[:, None]
+    nrm, off = _planes(V, F)
+    h = off - np.einsum("ij,ij->i", nrm, centre[piece])
+    # a face bounds the hull when none of its vertices lies beyond it: quickhull
+    # leaves slivers between nearly coplanar faces whose computed normal is off
+    # (one of 4e-9 m^2 in a test had a vertex 0.9 mm beyond it) and faces of no area
+    ok = np.isfinite(h)
+    faces = [slice(foff[k], foff[k + 1] if k + 1 < len(live) else len(F)) for k in range(len(live))]
+    for k, mine in enumerate(faces):
+        v = verts[k]
+        tol = PLANE_TOLERANCE * float(np.sqrt(((v.max(axis=0) - v.min(axis=0)) ** 2).sum()))
+        with np.errstate(invalid="ignore"):
+            ok[mine] &= (v @ nrm[mine].T - off[mine]).max(axis=0) <= tol
+    depth = np.minimum.reduceat(np.where(ok, h, np.inf), foff)
+    inset = np.where(depth > 2 * margin, margin, THIN_INSET * depth)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        dual = nrm / (h - inset[piece])[:, None]
+    # the dual hulls one by one, then their faces at once: the inset's vertices
+    duals: list[tuple[np.ndarray, np.ndarray] | None] = []
+    for k, mine in enumerate(faces):
+        q = dual[mine][ok[mine]]
+        duals.append(_dual_hull(q) if depth[k] > 0 else None)
+    done = [k for k, d in enumerate(duals) if d is not None]
+    got: dict[int, np.ndarray] = {}
+    if done:
+        DV, DF, dpiece, _, _ = _stack([duals[k] for k in done])
+        dn, do = _planes(DV, DF)
+        keep = np.isfinite(do) & (do > 0)
+        owner = np.asarray(done)[dpiece[keep]]
+        pts = centre[owner] + dn[keep] / do[keep, None]
+        # coplanar dual triangles give one vertex each: merged
+        key = np.column_stack([owner, np.round(pts, 12)])
+        order = np.lexsort(key.T[::-1])
+        key, pts, owner = key[order], pts[order], owner[order]
+        first = np.ones(len(key), bool)
+        first[1:] = np.any(key[1:] != key[:-1], axis=1)
+        pts, owner = pts[first], owner[first]
+        cuts = np.searchsorted(owner, np.arange(len(live) + 1))
+        got = {k: pts[cuts[k] : cuts[k + 1]] for k in done}
+    for k, i in enumerate(live):
+        v = verts[k]
+        if not depth[k] > 0:
+            out[i] = (out[i][0], v, MIN_MARGIN)
+            continue
+        g = got.get(k)
+        if g is not None and len(g) >= 4:
+            # every face the inset in, to INSET_TOLERANCE of it: a dual point
+            # quickhull merged into a near neighbour (two nearly coplanar
+            # faces) leaves its face's halfspace out, by 6e-8 m in a test
+            mine = faces[k]
+            sel = ok[mine]
+            if (g @ nrm[mine][sel].T - off[mine][sel]).max() > -inset[k] * (1.0 - INSET_TOLERANCE):
+                g = None
+        else:
+            g = None
+        if g is None:  # qhull's halfspace intersection, more careful with nearly coplanar faces
+            mine = faces[k]
+            g = _halfspace_inset(nrm[mine][ok[mine]], off[mine][ok[mine]] - inset[k], centre[k])
+        if g is None:  # shrink towards the centre instead, which moves every face in by >= inset
+            g = centre[k] + (v - centre[k]) * (1.0 - inset[k] / depth[k])
+        out[i] = (out[i][0], g, max(float(inset[k]), MIN_MARGIN))
+    return out
+
+
+def _hull(points: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Vertices and outward triangles of the hull of ``points`` (manifold3d's
+    quickhull), or None for fewer than four, non-finite or flat points."""
+    import manifold3d
+
+    pts = np.asarray(points, float)
+    if pts.ndim != 2 or pts.shape[1:] != (3,) or len(pts) < 4 or not np.isfinite(pts).all():
+        return None
+    h = manifold3d.Manifold.hull_points(np.ascontiguousarray(pts))
+    if h.is_empty():  # flat (or thinner than manifold's tolerance)
+        return None
+    m = h.to_mesh64()
+    return np.array(m.vert_properties[:, :3], float), np.array(m.tri_verts, np.int64)
+
+
+def _dual_hull(dual: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """:func:`_hull` of an inset's dual points (its own name, for tests to make it fail)."""
+    return _hull(dual)
+
+
+def _halfspace_inset(nrm: np.ndarray, off: np.ndarray, centre: np.ndarray) -> np.ndarray | None:
+    """The vertices of ``nrm . x <= off`` around ``centre`` by qhull's
+    halfspace intersection (the fallback of :func:`hulls_and_insets`), None where qhull gives up."""
     try:
-        hull = ConvexHull(points)
+        return HalfspaceIntersection(np.column_stack([nrm, -off]), centre).intersections
     except QhullError:
-        return None, None, None
-    verts = hull.points[hull.vertices]
-    remap = np.full(len(hull.points), -1, np.int64)
-    remap[hull.vertices] = np.arange(len(hull.vertices))
-    faces = remap[hull.simplices]
-    a, b, c = (verts[faces[:, k]] for k in range(3))
-    u, v, nrm = b - a, c - a, hull.equations[:, :3]
-    # (u x v) . n, written out (np.cross costs more than qhull on small hulls)
-    flip = (
-        nrm[:, 0] * (u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1])
-        + nrm[:, 1] * (u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2])
-        + nrm[:, 2] * (u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0])
-    ) < 0
-    faces[flip] = faces[flip][:, ::-1]
-    mesh = trimesh.Trimesh(verts, faces, process=False)
-    if margin is None:
-        return mesh, None, None
-    return (mesh, *_inset(hull.equations, verts, margin))
+        return None
+
+
+def _stack(meshes: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, ...]:
+    """The meshes as one: vertices, faces (renumbered), each face's mesh, and
+    where each mesh's vertices and faces start."""
+    nv = np.array([len(v) for v, _ in meshes])
+    nf = np.array([len(f) for _, f in meshes])
+    voff = np.concatenate([[0], np.cumsum(nv)[:-1]])
+    foff = np.concatenate([[0], np.cumsum(nf)[:-1]])
+    V = np.concatenate([v for v, _ in meshes])
+    F = np.concatenate([f for _, f in meshes]) + np.repeat(voff, nf)[:, None]
+    return V, F, np.repeat(np.arange(len(meshes)), nf), voff, foff
+
+
+def _planes(verts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit outward normals ``n`` and offsets ``o`` (``n . p = o`` on the
+    face) of counter-clockwise triangles; NaN rows for faces of no area."""
+    a, b, c = verts[faces[:, 0]], verts[faces[:, 1]], verts[faces[:, 2]]
+    u, w = b - a, c - a
+    # the cross product written out (np.cross costs more than the rest on small arrays)
+    cr = np.stack(
+        [
+            u[:, 1] * w[:, 2] - u[:, 2] * w[:, 1],
+            u[:, 2] * w[:, 0] - u[:, 0] * w[:, 2],
+            u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0],
+        ],
+        axis=1,
+    )
+    length = np.sqrt(np.einsum("ij,ij->i", cr, cr))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        nrm = cr / np.where(length > 0, length, np.nan)[:, None]
+    return nrm, np.einsum("ij,ij->i", nrm, a)
 
 
 def inset_hull(points: np.ndarray, margin: float) -> np.ndarray:
     """Vertices of the convex hull of ``points`` with every face moved
     ``margin`` inward, or less where the hull is too thin for that
     (:func:`inset_and_margin` says how much); the points as they are if
-    qhull finds them flat."""
+    they are flat."""
     return inset_and_margin(points, margin)[0]
 
 
@@ -138,34 +273,12 @@ def inset_and_margin(points: np.ndarray, margin: float) -> tuple[np.ndarray, flo
     within ``2 margin`` of a face (at least ``MIN_MARGIN``), so that the
     physics engine padding the inset by that margin puts its surface back
     where the hull's is (padded by the full margin, a 2 mm sliver lying on
-    the ground would start 1 mm into it and jump); ``MIN_MARGIN`` for a flat set."""
-    try:
-        hull = ConvexHull(points)
-    except QhullError:
-        try:
-            hull = ConvexHull(points, qhull_options="QJ")  # nearly flat: joggle the input
-        except QhullError:
-            return np.asarray(points, float), MIN_MARGIN  # flat: as little padding as there can be
-    return _inset(hull.equations, points[hull.vertices], margin)
-
-
-def _inset(equations: np.ndarray, verts: np.ndarray, margin: float) -> tuple[np.ndarray, float]:
-    """The hull with faces ``equations`` (qhull's ``n . p + c <= 0``) and
-    vertices ``verts``, every face moved inward by ``margin`` or, when the
-    hull's centre is within ``2 margin`` of a face, by ``THIN_INSET`` of
-    that depth; and the margin to pad it by (see :func:`inset_and_margin`)."""
-    eq = equations.copy()
-    centre = verts.mean(axis=0)
-    depth = float((-(eq[:, :3] @ centre + eq[:, 3])).min())  # distance from the centre to the nearest face
-    if depth <= 0:
-        return verts, MIN_MARGIN
-    inset = margin if depth > 2 * margin else THIN_INSET * depth
-    eq[:, 3] += inset
-    try:
-        out = HalfspaceIntersection(eq, centre).intersections
-    except QhullError:  # hundreds of nearly coplanar faces: shrink towards the centre instead,
-        out = centre + (verts - centre) * (1.0 - inset / depth)  # which moves every face in by >= inset
-    return out, max(inset, MIN_MARGIN)
+    the ground would start 1 mm into it and jump); the points and
+    ``MIN_MARGIN`` for a flat set (as little padding as there can be)."""
+    _, inset, used = hulls_and_insets([points], margin)[0]
+    if inset is None:
+        return np.asarray(points, float), MIN_MARGIN
+    return inset, used
 
 
 @dataclass(frozen=True)
@@ -520,6 +633,7 @@ __all__ = [
     "extreme_points",
     "hull_and_inset",
     "hull_mesh",
+    "hulls_and_insets",
     "inset_and_margin",
     "inset_hull",
     "project",

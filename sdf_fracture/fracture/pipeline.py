@@ -83,7 +83,7 @@ from .collision import (
     clip_parts,
     collision_parts,
     extreme_points,
-    hull_and_inset,
+    hulls_and_insets,
 )
 from .impact import Impact
 
@@ -748,6 +748,7 @@ class Fracture:
         cells = self.cells
         out: list[Fragment] = []
         floor = BOX_FLOOR * float(np.max(np.ptp(self.shape.bounds, axis=0)))
+        pieces, points = [], []
         for c in np.flatnonzero(~cells.empty):
             n, lab, _, crumb = self._cell_islands(int(c))
             seg = cells.boundary_segments[c]
@@ -762,26 +763,28 @@ class Fracture:
                 rays = (lab == k) & ~crumb
                 if not rays.any():
                     rays = lab == k
-                # the hull and its inset for the physics from one qhull call
-                mesh, inset, margin = hull_and_inset(extreme_points(seg.ends[rays].reshape(-1, 3)), MARGIN)
-                if mesh is None:  # too few points: its equivalent box
-                    mesh = _box_mesh(*equivalent_box(props), floor)
-                self._insets.append(None if inset is None else (inset, margin))
-                m = len(mesh.faces)
-                out.append(
-                    Fragment(
-                        len(out),
-                        int(self.cell_ids[c]),
-                        k,
-                        props,
-                        mesh,
-                        np.full(m, EXTERIOR, np.int8),
-                        np.full(m, -1, np.int64),
-                        np.zeros((m, 3, 2), np.float32),
-                        depth=self.depth,
-                        source=(self.shape, self.pattern, int(c)),
-                    )
+                pieces.append((int(c), k, props))
+                points.append(extreme_points(seg.ends[rays].reshape(-1, 3)))
+        # the hulls and their insets for the physics, all at once
+        for (c, k, props), (mesh, inset, margin) in zip(pieces, hulls_and_insets(points, MARGIN), strict=True):
+            if mesh is None:  # too few points: its equivalent box
+                mesh = _box_mesh(*equivalent_box(props), floor)
+            self._insets.append(None if inset is None else (inset, margin))
+            m = len(mesh.faces)
+            out.append(
+                Fragment(
+                    len(out),
+                    int(self.cell_ids[c]),
+                    k,
+                    props,
+                    mesh,
+                    np.full(m, EXTERIOR, np.int8),
+                    np.full(m, -1, np.int64),
+                    np.zeros((m, 3, 2), np.float32),
+                    depth=self.depth,
+                    source=(self.shape, self.pattern, c),
                 )
+            )
         self.timings["hulls_s"] = time.perf_counter() - t0
         if not out:
             warnings.warn("fracture: no fragment has any volume", stacklevel=3)

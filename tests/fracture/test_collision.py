@@ -99,7 +99,7 @@ def test_quaternion_is_scipys():
         assert np.allclose(Rotation.from_quat(quaternion(m)).as_matrix(), m)
 
 
-def test_hull_and_inset_from_one_qhull_call_match_the_two_functions():
+def test_hull_and_inset_match_the_two_functions():
     from sdf_fracture.fracture.collision import MARGIN, hull_and_inset, hull_mesh
 
     pts = np.random.default_rng(9).normal(size=(300, 3)) * (0.2, 0.1, 0.05)
@@ -126,23 +126,48 @@ def test_clip_parts_cuts_a_part_to_its_cell_and_keeps_those_inside():
     assert len(clip_parts([far], planes)) == 1  # nothing left: the parts as they were
 
 
-def test_an_inset_qhull_gives_up_on_is_a_shrunk_hull(monkeypatch):
+def test_an_inset_whose_dual_hull_fails_is_a_shrunk_hull(monkeypatch):
     import importlib
 
-    from scipy.spatial import QhullError
-
     col = importlib.import_module("sdf_fracture.fracture.collision")
-
-    def fail(*args, **kwargs):
-        raise QhullError("QH6297 Qhull precision error (qh_check_maxout)")
-
+    monkeypatch.setattr(col, "_dual_hull", lambda dual: None)
     cube = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
-    monkeypatch.setattr(col, "HalfspaceIntersection", fail)
     inset, margin = col.inset_and_margin(cube, 0.01)
     assert margin == 0.01
     hull = ConvexHull(cube)
     depth = -(inset @ hull.equations[:, :3].T + hull.equations[:, 3])
     assert depth.min() >= 0.01 - 1e-12  # every face at least the margin in
+
+
+def test_batched_hulls_and_insets_match_qhulls_halfspace_intersection():
+    from scipy.spatial import HalfspaceIntersection
+
+    from sdf_fracture.fracture.collision import MARGIN, hulls_and_insets
+
+    rng = np.random.default_rng(5)
+    sets = [rng.normal(size=(n, 3)) * rng.uniform(0.01, 0.3, 3) + rng.normal(size=3) for n in (4, 9, 45, 128, 300)]
+    sets += [np.zeros((3, 3)), np.c_[rng.uniform(size=(20, 2)), np.zeros(20)]]  # too few, flat
+    cube = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
+    sets.append(cube * [0.5, 0.5, 0.003])  # thinner than twice the margin
+    got = hulls_and_insets(sets, MARGIN)
+    assert got[5] == (None, None, None) and got[6] == (None, None, None)
+    for pts, (mesh, inset, used) in zip(sets, got, strict=True):
+        if mesh is None:
+            continue
+        ref = ConvexHull(pts)
+        assert mesh.is_volume and mesh.volume == pytest.approx(ref.volume, rel=1e-12)
+        assert sorted(map(tuple, mesh.vertices)) == sorted(map(tuple, pts[ref.vertices]))
+        centre = mesh.vertices.mean(axis=0)
+        depth = float((-(ref.equations[:, :3] @ centre + ref.equations[:, 3])).min())
+        assert used == pytest.approx(MARGIN if depth > 2 * MARGIN else 0.45 * depth)
+        eq = ref.equations.copy()
+        eq[:, 3] += used
+        exact = HalfspaceIntersection(eq, centre).intersections
+        assert ConvexHull(inset).volume == pytest.approx(ConvexHull(exact).volume, rel=1e-6)
+        # every face moved in by the margin (to INSET_TOLERANCE of it), none by much more
+        over = inset @ ref.equations[:, :3].T + ref.equations[:, 3]
+        assert over.max() <= -used * (1 - 1e-3)
+        assert np.all(over.max(axis=0) >= -used * (1 + 1e-6) - 1e-12)
 
 
 def test_a_compound_keeps_its_thick_parts_and_makes_the_thickest_its_base():
