@@ -949,11 +949,17 @@ class Fracture:
         tol = CONCAVE_TOLERANCE if tolerance is None else float(tolerance)
         if tol not in self._bodies:
             frs = self.fragments
-            # without meshes each fragment's one part is its hull, inset when it was made
-            insets = [[x] for x in self._insets] if not self.meshes else [None] * len(frs)
+            parts = self.convex_parts(tol)
+            if self.meshes:  # every part's inset at once (an inset does not change with the frame)
+                flat = [p for ps in parts for p in ps]
+                done = [(i, m) if i is not None else None for _, i, m in hulls_and_insets(flat, MARGIN)]
+                at = np.cumsum([0] + [len(ps) for ps in parts])
+                insets = [done[at[k] : at[k + 1]] for k in range(len(parts))]
+            else:  # each fragment's one part is its hull, inset when it was made
+                insets = [[x] for x in self._insets]
             self._bodies[tol] = [
-                body_shape(fr.mass_properties.principal_frame(), parts, insets=ins)
-                for fr, parts, ins in zip(frs, self.convex_parts(tol), insets, strict=True)
+                body_shape(fr.mass_properties.principal_frame(), ps, insets=ins)
+                for fr, ps, ins in zip(frs, parts, insets, strict=True)
             ]
         return self._bodies[tol]
 
