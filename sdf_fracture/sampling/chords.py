@@ -400,6 +400,7 @@ def chords(prm: ti.types.ndarray(dtype=F, ndim=1), fp: ti.types.ndarray(dtype=F,
            ff: ti.types.ndarray(dtype=F, ndim=2),
            fi: ti.types.ndarray(dtype=ti.i32, ndim=2), tasks: ti.types.ndarray(dtype=ti.i32, ndim=2),
            acc: ti.types.ndarray(dtype=ti.i64, ndim=3), rec: ti.types.ndarray(dtype=F, ndim=3),
+           cnt: ti.types.ndarray(dtype=ti.i32, ndim=1),
            lm: ti.types.ndarray(dtype=ti.i32, ndim=2), cfg: ti.types.ndarray(dtype=F, ndim=1)):
     inv_s = cfg[0]
     q = cfg[1]
@@ -466,6 +467,8 @@ def chords(prm: ti.types.ndarray(dtype=F, ndim=1), fp: ti.types.ndarray(dtype=F,
                         npc += 1
                     inside = now
                     t = tn
+                if base >= 0:
+                    cnt[base + i] = ti.min(npc, rec.shape[1])
         for e in ti.static(range(10)):
             ti.atomic_add(acc[r, c, e], ti.cast(ti.round(mf[e] * q), ti.i64))
             ti.atomic_add(acc[r, c, 10 + e], ti.cast(ti.round(mp[e] * q), ti.i64))
@@ -597,7 +600,7 @@ class ChordCaster:
         by_cell = np.argsort(frame_cell, kind="stable")
         cuts = np.searchsorted(frame_cell[by_cell], np.arange(self.n_cells + 1))
         # every recorded piece once, ray by ray (global ray index), and where each frame's rays start among them
-        all_ray, all_piece = np.nonzero(np.isfinite(rec[:, :, 0]))
+        all_ray, all_piece = recorded_pieces(got["cnt"])
         starts = np.searchsorted(all_ray, offsets)
         chosen_ray, chosen_piece, chosen_end, owners = [], [], [], []
         for c in cells:
@@ -735,7 +738,9 @@ class ChordCaster:
         last = np.minimum(first + rows[frame], n_rows[frame])
         tasks = np.ascontiguousarray(np.column_stack([frame, first, last]), np.int32)
         acc = np.zeros((runs, self.n_cells, 21), np.int64)
-        rec = np.full((int(offsets[-1]), MAX_PIECES, 2) if record else (1, 1, 2), np.nan, self.np_dtype)
+        # the pieces of each ray, its first ``cnt`` slots written (the rest left as they come)
+        rec = np.empty((int(offsets[-1]), MAX_PIECES, 2) if record else (1, 1, 2), self.np_dtype)
+        cnt = np.zeros(int(offsets[-1]) if record else 1, np.int32)
         cfg = np.array([1.0 / self.scale, 1.0 / _QUANTUM], self.np_dtype)
         if len(tasks):
             self.kernel(
@@ -746,6 +751,7 @@ class ChordCaster:
                 tasks,
                 acc,
                 rec,
+                cnt,
                 self.modes,
                 cfg,
             )
@@ -753,15 +759,23 @@ class ChordCaster:
         walks = int(acc[:, :, 20].sum())
         got = None
         if record:
-            got = dict(ff=ff, fi=fi, n_rays=n_rays, offsets=offsets, rec=rec.astype(np.float64, copy=False))
+            got = dict(ff=ff, fi=fi, n_rays=n_rays, offsets=offsets, rec=rec.astype(np.float64, copy=False), cnt=cnt)
         return mom, walks + int(n_rays.sum()), got
+
+
+def recorded_pieces(cnt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(ray, piece) of every recorded piece, ray by ray, from each ray's piece count."""
+    cnt = np.asarray(cnt, np.int64)
+    ray = np.repeat(np.arange(len(cnt)), cnt)
+    start = np.cumsum(cnt) - cnt
+    return ray, np.arange(len(ray)) - start[ray]
 
 
 def recorded_segments(got: dict, n_cells: int, center: np.ndarray, scale: float):
     """Per cell (world metres) the ends of the recorded pieces, their runs
     and the cross-section each ray stands for (see ``RaySegments``)."""
     ff, fi, offsets, rec = got["ff"], got["fi"], got["offsets"], got["rec"]
-    ray, piece = np.nonzero(np.isfinite(rec[..., 0]))
+    ray, piece = recorded_pieces(got["cnt"])
     frame = np.searchsorted(offsets, ray, side="right") - 1
     i = ray - offsets[frame]
     mu = fi[frame, 2]
