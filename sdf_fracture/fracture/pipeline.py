@@ -49,7 +49,7 @@ import time
 import warnings
 from collections import Counter
 from dataclasses import dataclass, field, replace
-from functools import cached_property
+from functools import cached_property, partial
 from typing import Any
 
 import numpy as np
@@ -288,6 +288,21 @@ class FractureOptions:
     depth: int = 0
     interior: Any = None
     """The cut faces' material (``meshing.appearance.interior_material``)."""
+
+
+def _cut_field(shape: SDF, planes: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """A field whose zero set is ``shape`` ∩ the convex cell ``planes`` (rows
+    ``(n, o)``: ``n . p <= o``): the larger of the object's SDF and the
+    distance beyond the farthest plane (m; negative inside both)."""
+    p = np.asarray(points, float)
+    n = planes[:, :3] / np.linalg.norm(planes[:, :3], axis=1, keepdims=True)
+    o = planes[:, 3] / np.linalg.norm(planes[:, :3], axis=1)
+    return np.maximum(np.asarray(shape(p), float), (p @ n.T - o).max(axis=1))
+
+
+def _fragment_field(fragment: Fragment, points: np.ndarray) -> np.ndarray:
+    """The fragment's own SDF at ``points`` (built on first use)."""
+    return np.asarray(fragment.sdf(points), float)
 
 
 class Fracture:
@@ -925,14 +940,24 @@ class Fracture:
             t0 = time.perf_counter()
             frs = self.fragments
             per_cell = Counter(fr.cell for fr in frs)
-            sdfs = [fr.sdf if per_cell[fr.cell] == 1 else None for fr in frs]
+            polys = self.cell_polytopes
+            kept = {int(cid): i for i, cid in enumerate(self.cell_ids)}
+            cuts = [polys[0][kept[fr.cell]] if polys is not None else None for fr in frs]
+            # what a lone piece's hull vertices are projected onto: the object
+            # cut by its cell's planes (no SDF of the cell to build), else its
+            # own SDF, built when a convex piece needs it
+            sdfs = [
+                None
+                if per_cell[fr.cell] != 1
+                else partial(_cut_field, self.shape, cut)
+                if cut is not None
+                else partial(_fragment_field, fr)
+                for fr, cut in zip(frs, cuts, strict=True)
+            ]
             parts = collision_parts([fr.mesh for fr in frs], tol, sdfs)
             # no hull pokes out of its cell into a neighbour's, nor out of the
             # object's bounds into the ground (non-convex cells: the bounds only)
-            polys = self.cell_polytopes
             bounds = box_halfspaces(*self.shape.bounds)
-            kept = {int(cid): i for i, cid in enumerate(self.cell_ids)}
-            cuts = [polys[0][kept[fr.cell]] if polys is not None else None for fr in frs]
             self._parts[tol] = [
                 clip_parts(ps, bounds if cut is None else cut) for ps, cut in zip(parts, cuts, strict=True)
             ]
