@@ -455,6 +455,17 @@ def _hull_volume(points: np.ndarray) -> float:
     return float(manifold3d.Manifold.hull_points(np.ascontiguousarray(points, float)).volume())
 
 
+_SCORE_DIRECTIONS = sphere_directions(64)
+
+
+def _extremes(points: np.ndarray) -> np.ndarray:
+    """The points farthest along each of 64 directions (their hull: the
+    points' hull to a few per cent, at a third of its cost)."""
+    if len(points) <= len(_SCORE_DIRECTIONS):
+        return points
+    return points[np.unique(np.argmax(_SCORE_DIRECTIONS @ points.T, axis=1))]
+
+
 def _split(part: _Part, total: float) -> tuple[_Part, _Part] | None:
     """The best cut of ``part`` (smallest sum of the two hulls), or None
     when no candidate plane makes the hulls smaller.  Candidates are scored
@@ -482,7 +493,9 @@ def _split(part: _Part, total: float) -> tuple[_Part, _Part] | None:
             cross = edges[(ta < 0) != (tb < 0)]
             w = (t[cross[:, 0]] - cut) / (t[cross[:, 0]] - t[cross[:, 1]])
             ring = verts[cross[:, 0]] + w[:, None] * (verts[cross[:, 1]] - verts[cross[:, 0]])
-            score = _hull_volume(np.vstack([verts[t >= cut], ring])) + _hull_volume(np.vstack([verts[t < cut], ring]))
+            score = _hull_volume(_extremes(np.vstack([verts[t >= cut], ring]))) + _hull_volume(
+                _extremes(np.vstack([verts[t < cut], ring]))
+            )
             if score < best_score:
                 best, best_score = (axis, cut), score
     if best is None:
