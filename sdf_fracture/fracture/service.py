@@ -18,6 +18,7 @@ if the first click must not pay for it) and ``restarts`` counts them.
 
 from __future__ import annotations
 
+import gc
 import multiprocessing
 import os
 import time
@@ -99,6 +100,13 @@ def _warm_up(shape: SDF, pattern: Pattern, impact: Impact | None, kwargs: dict[s
     kwargs = dict(kwargs, resolution=WARM_UP_RESOLUTION, rtol=WARM_UP_RTOL)
     frac = fracture(shape, pattern, impact, **kwargs)
     _ = frac.fragments, frac.bonds, frac.body_shapes()
+    del frac
+    # what the worker holds now (modules, kernels, caches) lives as long as it
+    # does: out of the collector's sight, a full collection during a request
+    # scans only what requests made (40-46 ms pauses otherwise, some 1 in 4
+    # real-time requests of bench_speed's service section)
+    gc.collect()
+    gc.freeze()
     return time.perf_counter() - t0
 
 

@@ -109,3 +109,20 @@ def test_service_breaks_a_mesh_sdf_in_its_worker():
         frac, _ = fut.result()
     assert len(frac.fragments) >= 6
     assert abs(sum(f.volume for f in frac.fragments) / shape.grid.source.volume - 1) < 0.05
+
+
+def test_warm_up_puts_what_the_worker_holds_out_of_the_collectors_sight():
+    import gc
+    import importlib
+
+    service = importlib.import_module("sdf_fracture.fracture.service")
+    shape = sf.box((1.0, 1.0, 0.2))
+    pattern = sf.voronoi(sf.uniform_seeds(4, (-0.5, -0.5, -0.1), (0.5, 0.5, 0.1), seed=2))
+    gc.unfreeze()
+    try:
+        assert gc.get_freeze_count() == 0
+        assert service._warm_up(shape, pattern, None, dict(meshes=False)) > 0
+        # a full collection in a request then scans only what requests made
+        assert gc.get_freeze_count() > 1000
+    finally:
+        gc.unfreeze()
