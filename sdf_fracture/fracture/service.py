@@ -199,8 +199,10 @@ class FractureService:
         same structure (resolution 16, rtol 0.2; ``impact`` defaults to a
         point deep inside the shape), so that the first click pays no
         compile.  Keyword arguments as for :meth:`submit` (their resolution
-        and rtol are replaced).  Returns a future of the seconds it took; it
-        is not reported by :meth:`poll`."""
+        and rtol are replaced).  The worker then freezes what it holds
+        (``gc.freeze``), so that no full collection of its heap pauses a
+        request.  Returns a future of the seconds it took; it is not
+        reported by :meth:`poll`."""
         if not isinstance(shape, SDF) or not isinstance(pattern, Pattern):
             raise ValueError("warm_up: expected an SDF shape and a pattern")
         return self._submit("a warm-up", _warm_up, shape, pattern, impact, kwargs)
