@@ -759,7 +759,7 @@ class ChordCaster:
         walks = int(acc[:, :, 20].sum())
         got = None
         if record:
-            got = dict(ff=ff, fi=fi, n_rays=n_rays, offsets=offsets, rec=rec.astype(np.float64, copy=False), cnt=cnt)
+            got = dict(ff=ff, fi=fi, n_rays=n_rays, offsets=offsets, rec=rec, cnt=cnt)
         return mom, walks + int(n_rays.sum()), got
 
 
