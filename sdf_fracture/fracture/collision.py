@@ -113,9 +113,9 @@ def hulls_and_insets(
 ) -> list[tuple[trimesh.Trimesh | None, np.ndarray | None, float | None]]:
     """:func:`hull_and_inset` of every point set (m), with the per-face
     arithmetic of all of them done at once: a real-time fracture makes some
-    forty small hulls, where numpy's per-call cost, not the hulls, was the
-    time (qhull's ``ConvexHull`` and ``HalfspaceIntersection`` took 0.5 ms a
-    hull of 45 points; this takes about a fifth of that).
+    forty small hulls, where per-call costs were much of the time (the 79
+    hulls of 45 points of two real-time fractures: 45 ms by qhull's
+    ``ConvexHull`` and ``HalfspaceIntersection`` one at a time, 29-31 ms here).
 
     Each hull is manifold3d's quickhull of the points; its inset is the
     intersection of its faces' halfspaces moved in by the margin, found as
