@@ -148,6 +148,7 @@ def hulls_and_insets(
         with np.errstate(invalid="ignore"):
             ok[mine] &= (v @ nrm[mine].T - off[mine]).max(axis=0) <= tol
     depth = np.minimum.reduceat(np.where(ok, h, np.inf), foff)
+    depth[~np.isfinite(depth)] = 0.0  # no face left to bound it: taken as flat
     inset = np.where(depth > 2 * margin, margin, THIN_INSET * depth)
     with np.errstate(invalid="ignore", divide="ignore"):
         dual = nrm / (h - inset[piece])[:, None]
@@ -223,7 +224,7 @@ def _halfspace_inset(nrm: np.ndarray, off: np.ndarray, centre: np.ndarray) -> np
     halfspace intersection (the fallback of :func:`hulls_and_insets`), None where qhull gives up."""
     try:
         return HalfspaceIntersection(np.column_stack([nrm, -off]), centre).intersections
-    except QhullError:
+    except (QhullError, ValueError):
         return None
 
 
