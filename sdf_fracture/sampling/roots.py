@@ -13,6 +13,36 @@ always shrinks to ``tol``.
 from .._taichi import ti
 
 
+@ti.func
+def root_guess(lo, hi, flo, fhi, n, tol):
+    """The next point of the bracket ``[lo, hi]`` (values ``flo``, ``fhi``)
+    after ``n`` steps: the regula-falsi point kept ``tol / 2`` inside, the
+    midpoint every fourth step."""
+    m = 0.5 * (lo + hi)
+    if n % 4 != 3 and fhi != flo:
+        m = (lo * fhi - hi * flo) / (fhi - flo)
+        m = ti.min(ti.max(m, lo + 0.5 * tol), hi - 0.5 * tol)
+    return m
+
+
+@ti.func
+def root_update(same, m, fm, lo, hi, flo, fhi, last):
+    """The bracket after sampling ``fm`` at ``m`` (``same``: on the side of
+    ``lo``), with Illinois' halving of the end kept twice running;
+    ``last`` says which end moved (-1 lo, 1 hi, 0 none yet)."""
+    if same:
+        lo, flo = m, fm
+        if last == -1:
+            fhi *= 0.5
+        last = -1
+    else:
+        hi, fhi = m, fm
+        if last == 1:
+            flo *= 0.5
+        last = 1
+    return lo, hi, flo, fhi, last
+
+
 def bracketed_root(sample):
     """A ``ti.func`` ``root(o, d, prm, a, b, fa, fb, key, tol) -> (lo, hi,
     evaluations)`` narrowing ``[a, b]`` along ``o + t d`` to width ``tol``.
@@ -27,22 +57,10 @@ def bracketed_root(sample):
         n = 0
         last = 0
         while hi - lo > tol and n < 200:
-            m = 0.5 * (lo + hi)
-            if n % 4 != 3 and fhi != flo:
-                m = (lo * fhi - hi * flo) / (fhi - flo)
-                m = ti.min(ti.max(m, lo + 0.5 * tol), hi - 0.5 * tol)
+            m = root_guess(lo, hi, flo, fhi, n, tol)
             same, fm = sample(o + m * d, prm, key)
             n += 1
-            if same:
-                lo, flo = m, fm
-                if last == -1:
-                    fhi *= 0.5
-                last = -1
-            else:
-                hi, fhi = m, fm
-                if last == 1:
-                    flo *= 0.5
-                last = 1
+            lo, hi, flo, fhi, last = root_update(same, m, fm, lo, hi, flo, fhi, last)
         return lo, hi, n
 
     return root

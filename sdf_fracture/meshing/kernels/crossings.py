@@ -15,6 +15,7 @@ from typing import Any
 from ..._taichi import ti
 from ..._ti_math import dot3, norm3, outer3
 from ...backends.taichi_backend import DTYPES
+from ...sampling.roots import root_guess, root_update
 from .storage import (
     COMPLETE_MARGIN,
     COMPLETE_STEPS,
@@ -217,10 +218,7 @@ def crossing_kernels(f: Any, g: Any, has_pattern: bool, dtype: str, field: dict[
                     while stage < 3:
                         q = p0 + t * h * d
                         if stage == 1:
-                            m = 0.5 * (r_lo + r_hi)
-                            if n_root % 4 != 3 and f_hi != f_lo:
-                                m = (r_lo * f_hi - r_hi * f_lo) / (f_hi - f_lo)
-                                m = ti.min(ti.max(m, r_lo + 0.5 * tol), r_hi - 0.5 * tol)
+                            m = root_guess(r_lo, r_hi, f_lo, f_hi, n_root, tol)
                             q = p0 + m * d
                         elif stage == 2:
                             off = tetra(c4)
@@ -239,16 +237,9 @@ def crossing_kernels(f: Any, g: Any, has_pattern: bool, dtype: str, field: dict[
                                 stage = 3
                         elif stage == 1:
                             n_root += 1
-                            if (val < 0) == key:
-                                r_lo, f_lo = m, val
-                                if last_side == -1:
-                                    f_hi *= 0.5
-                                last_side = -1
-                            else:
-                                r_hi, f_hi = m, val
-                                if last_side == 1:
-                                    f_lo *= 0.5
-                                last_side = 1
+                            r_lo, r_hi, f_lo, f_hi, last_side = root_update(
+                                (val < 0) == key, m, val, r_lo, r_hi, f_lo, f_hi, last_side
+                            )
                         else:
                             nv += off * val
                             c4 += 1
@@ -314,9 +305,7 @@ def crossing_kernels(f: Any, g: Any, has_pattern: bool, dtype: str, field: dict[
                         if stage == 1:
                             q = p0 + h * d
                         elif stage == 2:
-                            if n_root % 4 != 3 and f_hi != f_lo:
-                                m = (r_lo * f_hi - r_hi * f_lo) / (f_hi - f_lo)
-                                m = ti.min(ti.max(m, r_lo + 0.5 * tol), r_hi - 0.5 * tol)
+                            m = root_guess(r_lo, r_hi, f_lo, f_hi, n_root, tol)
                             q = p0 + m * d
                         elif stage == 3:
                             if c4 == 0:
@@ -349,16 +338,9 @@ def crossing_kernels(f: Any, g: Any, has_pattern: bool, dtype: str, field: dict[
                             stage = 2
                         elif stage == 2:
                             n_root += 1
-                            if same:
-                                r_lo, f_lo = m, val
-                                if last_side == -1:
-                                    f_hi *= 0.5
-                                last_side = -1
-                            else:
-                                r_hi, f_hi = m, val
-                                if last_side == 1:
-                                    f_lo *= 0.5
-                                last_side = 1
+                            r_lo, r_hi, f_lo, f_hi, last_side = root_update(
+                                same, m, val, r_lo, r_hi, f_lo, f_hi, last_side
+                            )
                         else:
                             if val <= 0:
                                 inside = False
